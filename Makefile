@@ -1,0 +1,25 @@
+# Two entry points (README): `make run` installs and runs the main job on a
+# small CPU default; `make test` installs and runs the test suite.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+OUT ?= runs/quickstart
+
+.PHONY: install run test bench clean
+
+$(BIN)/ttjax: pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[dev]'
+	@touch $(BIN)/ttjax
+
+install: $(BIN)/ttjax
+
+run: install
+	$(BIN)/ttjax quickstart --out $(OUT)
+
+test: install
+	JAX_PLATFORMS=cpu $(BIN)/python -m pytest tests
+
+clean:
+	rm -rf $(VENV) runs .cache

@@ -1,0 +1,5 @@
+import sys
+
+from ttjax.cli import main
+
+sys.exit(main())

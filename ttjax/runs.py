@@ -1,0 +1,199 @@
+"""Run directories: metrics.csv, TensorBoard events, progress lines, plots, summary.json.
+
+Every long job (train, sweep, table4, sysid, isr2) writes through `RunDir`, so
+all of them show progress the same way (rate, ETA) and leave the same files.
+Writes are atomic (temp file + rename): a killed run never leaves a
+half-written JSON or PNG behind.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import numpy as np
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if hasattr(x, "tolist"):
+        return _jsonable(x.tolist())
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def write_json(path: str | Path, obj) -> None:
+    atomic_write_text(path, json.dumps(_jsonable(obj), indent=2, sort_keys=False) + "\n")
+
+
+def save_figure(fig, path: str | Path, dpi: int = 120) -> None:
+    """Save a matplotlib figure atomically and close it."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def plt():
+    """matplotlib.pyplot with the non-interactive backend (headless machines, CI)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as pyplot
+
+    return pyplot
+
+
+class Progress:
+    """One line per report: done/total, rate, ETA and the latest numbers."""
+
+    def __init__(self, total: int, unit: str = "updates", stream=None, every_s: float = 2.0):
+        self.total, self.unit = int(total), unit
+        self.stream = stream or sys.stderr
+        self.every_s = every_s
+        self.t0 = time.perf_counter()
+        self._last = -math.inf
+
+    def update(self, done: int, force: bool = False, **numbers) -> None:
+        now = time.perf_counter()
+        if not force and now - self._last < self.every_s and done < self.total:
+            return
+        self._last = now
+        elapsed = now - self.t0
+        rate = done / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - done) / rate if rate > 0 else float("nan")
+        extra = "  ".join(f"{k}={_fmt(v)}" for k, v in numbers.items())
+        print(f"[{done:>{len(str(self.total))}}/{self.total} {self.unit}] {rate:8.2f} {self.unit}/s "
+              f"elapsed {_hms(elapsed)} ETA {_hms(eta)}  {extra}", file=self.stream, flush=True)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}" if abs(v) < 1e5 else f"{v:.3e}"
+    return str(v)
+
+
+def _hms(s: float) -> str:
+    if not math.isfinite(s):
+        return "--:--"
+    s = int(s)
+    return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
+
+
+class RunDir:
+    """The output folder of one run: metrics rows, TensorBoard scalars, plots, summary."""
+
+    def __init__(self, path: str | Path, *, resume: bool = False, tensorboard: bool = True):
+        self.path = Path(path)
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.metrics_path = self.path / "metrics.csv"
+        self._rows: list[dict] = []
+        if resume and self.metrics_path.exists():
+            with open(self.metrics_path) as fh:
+                self._rows = [{k: _num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        self._tb = None
+        if tensorboard:
+            try:
+                from tensorboardX import SummaryWriter
+
+                self._tb = SummaryWriter(str(self.path / "tb"))
+            except Exception:  # TensorBoard is a convenience; metrics.csv is the record
+                self._tb = None
+
+    @property
+    def rows(self) -> list[dict]:
+        return list(self._rows)
+
+    def truncate(self, step_key: str, last_step: int) -> None:
+        """Drop rows past `last_step` (resume from a checkpoint older than the CSV)."""
+        self._rows = [r for r in self._rows if r.get(step_key, 0) <= last_step]
+        self._flush()
+
+    def log(self, row: Mapping[str, float], step_key: str = "update") -> None:
+        row = {k: (float(v) if hasattr(v, "__float__") and not isinstance(v, (int, str)) else v)
+               for k, v in row.items()}
+        self._rows.append(row)
+        if self._tb is not None:
+            step = int(row.get(step_key, len(self._rows)))
+            for k, v in row.items():
+                if k != step_key and isinstance(v, (int, float)) and math.isfinite(v):
+                    self._tb.add_scalar(k, v, step)
+        self._flush()
+
+    def _flush(self) -> None:
+        keys: list[str] = []
+        for r in self._rows:
+            keys.extend(k for k in r if k not in keys)
+        import io
+
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=keys)
+        w.writeheader()
+        w.writerows(self._rows)
+        atomic_write_text(self.metrics_path, buf.getvalue())
+
+    def learning_curve(self, x: str, ys: Iterable[str], name: str = "learning_curve.png",
+                       title: str | None = None) -> Path:
+        pyplot = plt()
+        ys = [y for y in ys if any(y in r for r in self._rows)]
+        fig, axes = pyplot.subplots(len(ys), 1, figsize=(7, 2.4 * max(1, len(ys))), squeeze=False,
+                                    sharex=True)
+        for ax, y in zip(axes[:, 0], ys):
+            pts = [(r[x], r[y]) for r in self._rows if x in r and isinstance(r.get(y), (int, float))]
+            if pts:
+                xs, vs = np.array(pts).T
+                ax.plot(xs, vs, lw=1.5)
+            ax.set_ylabel(y)
+            ax.grid(alpha=0.3)
+        axes[-1, 0].set_xlabel(x)
+        if title:
+            axes[0, 0].set_title(title)
+        out = self.path / name
+        save_figure(fig, out)
+        return out
+
+    def summary(self, obj: dict, name: str = "summary.json") -> Path:
+        out = self.path / name
+        write_json(out, obj)
+        return out
+
+    def close(self) -> None:
+        if self._tb is not None:
+            self._tb.close()
+
+
+def _num(v: str):
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return v
+    return int(f) if f.is_integer() and "." not in v and "e" not in v.lower() else f
