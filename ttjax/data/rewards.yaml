@@ -1,0 +1,23 @@
+# Reward weights of the i-S2R rally task (seed 000, Appendix G.2, Table 5), columns
+# "Sim weight" and "Real weight"; ranges from the column "Range" (T = the episode's
+# policy steps). Term definitions live beside their code in envs/rewards.py.
+source: "seed 000, Table 5 (Rewards used in simulation and the real world)"
+terms:
+  #                 row  range                    sim   real
+  state_transition:   {row: 1,  range: [0, 5],    sim: 1.0, real: 1.0}
+  net_clearance:      {row: 2,  range: [0, 1],    sim: 1.0, real: 1.0}
+  hit_and_land:       {row: 3,  range: [0, 1],    sim: 0.1, real: 0.1}
+  real_fault:         {row: 4,  range: [-2, 0],   sim: 0.0, real: 1.0}
+  episodic_jerk:      {row: 5,  range: [0, 1],    sim: 0.3, real: 0.0}
+  episodic_accel:     {row: 6,  range: [0, 1],    sim: 0.3, real: 0.0}
+  episodic_velocity:  {row: 7,  range: [0, 1],    sim: 0.4, real: 0.0}
+  episodic_joint_angle: {row: 8, range: [0, 1],   sim: 1.0, real: 0.0}
+  collision:          {row: 9,  range: [-T, 0],   sim: 1.0, real: 0.0}
+  paddle_height:      {row: 10, range: [-T, 0],   sim: 0.5, real: 0.0}
+  style:              {row: 11, range: [-T, 0],   sim: 1.0, real: 0.0}
+# Sparse evaluation reward (seed 000, Appendix C.1): +1 robot hits the ball, +1 more if it
+# then lands on the human side, -2 for a fault or a stop (0 for a miss).
+sparse_eval:
+  hit: 1.0
+  land_opponent: 1.0
+  fault: -2.0
