@@ -1,0 +1,348 @@
+"""Antithetic evolution strategies shared by BGS (seed 000 App. B) and ARS (Mania et al. 2018):
+orthogonal or i.i.d. perturbations, repeat-averaged rollouts, elite ranking, fault filtering.
+
+Pure and jit-able. `Strategy(cfg)` has evosax-style `init/ask/tell`; `make_update` fuses ask,
+all N x 2 x m rollouts (vmapped, `lax.scan` over the horizon) and tell into one function;
+`make_train` scans updates and is vmapped over seeds. Numbers live in ttjax/data/es_presets.yaml.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from ttjax import config
+from ttjax.errors import InputError
+from ttjax.policies import FlatPolicy, ObsMoments, ObsNorm, merge_moments
+
+RANKINGS = ("abs_diff", "diff", "max")
+
+
+@dataclasses.dataclass(frozen=True)
+class ESConfig:
+    """One ES run's hyperparameters. Fields left None come from `preset` (es_presets.yaml)."""
+
+    preset: str = config.choice("bgs_sim", "bgs_sim", "bgs_real", "ars",
+                                doc="seed 000 Table 3 'Simulation' / 'Real fine-tuning', or ARS V2-t")
+    step_size: float | None = config.bounded(None, lo=0.0, lo_open=True, doc="alpha")
+    sigma: float | None = config.bounded(None, lo=0.0, lo_open=True, doc="perturbation std")
+    n_directions: int | None = config.bounded(None, lo=1, doc="N, antithetic pairs per update")
+    n_repeats: int | None = config.bounded(None, lo=1, doc="m, rollouts per direction and sign")
+    top_frac: float | None = config.bounded(None, lo=0.0, hi=1.0, lo_open=True, doc="elites k = frac N")
+    horizon: int | None = config.bounded(None, lo=1, doc="max env steps per rollout")
+    orthogonal: bool | None = None
+    obs_norm: bool | None = None
+    ranking: str | None = config.choice(None, None, *RANKINGS)
+    filter_faults: bool | None = None
+    common_env_keys: bool | None = None
+
+    def resolved(self) -> "ESConfig":
+        """This config with every None filled from its preset."""
+        base = preset_values(self.preset)
+        return dataclasses.replace(self, **{k: base[k] for k, v in dataclasses.asdict(self).items()
+                                            if v is None})
+
+    @property
+    def n_elites(self) -> int:
+        return max(1, int(round(self.top_frac * self.n_directions)))
+
+    @property
+    def rollouts_per_update(self) -> int:
+        return self.n_directions * 2 * self.n_repeats
+
+    @property
+    def env_steps_per_update(self) -> int:
+        return self.rollouts_per_update * self.horizon
+
+
+@functools.lru_cache(maxsize=None)
+def _presets() -> dict:
+    return config.load_yaml(Path(str(resources.files("ttjax") / "data" / "es_presets.yaml")))
+
+
+def preset_values(name: str) -> dict:
+    presets = _presets()
+    if name not in presets:
+        raise InputError(f"unknown ES preset {name!r} (known: {', '.join(presets)})", field="preset")
+    values = dict(presets[name])
+    fields = {f.name for f in dataclasses.fields(ESConfig)} - {"preset"}
+    if set(values) != fields:
+        raise InputError(f"preset {name!r} must set exactly {sorted(fields)}",
+                         file="ttjax/data/es_presets.yaml", field=name)
+    return values
+
+
+def preset(name: str, **overrides) -> ESConfig:
+    """A fully resolved config: `preset('bgs_sim', n_directions=8)`."""
+    return dataclasses.replace(ESConfig(preset=name), **overrides).resolved()
+
+
+# ------------------------------------------------------------------ perturbations
+def orthogonal_directions(key, n: int, d: int) -> jax.Array:
+    """(n, d) Gaussian directions, pairwise orthogonal within blocks of at most d (REFERENCE.md).
+
+    Per block: reduced QR of a d x b Gaussian, column signs fixed by sign(diag R) so Q is Haar
+    distributed, each row rescaled by the norm of an independent N(0, I_d) vector, so every
+    direction has the chi_d norm of a plain Gaussian (E||delta||^2 = d).
+    """
+    block = min(n, d)
+    n_blocks = -(-n // block)
+    k_q, k_norm = jax.random.split(key)
+
+    def one_block(k):
+        g = jax.random.normal(k, (d, block), jnp.float32)
+        q, r = jnp.linalg.qr(g, mode="reduced")
+        q = q * jnp.where(jnp.diagonal(r) < 0, -1.0, 1.0)[None, :]
+        return q.T
+
+    rows = jax.vmap(one_block)(jax.random.split(k_q, n_blocks)).reshape(n_blocks * block, d)[:n]
+    norms = jnp.linalg.norm(jax.random.normal(k_norm, (n, d), jnp.float32), axis=1)
+    return rows * norms[:, None]
+
+
+def gaussian_directions(key, n: int, d: int) -> jax.Array:
+    return jax.random.normal(key, (n, d), jnp.float32)
+
+
+# ------------------------------------------------------------------ ranking and step
+def rank_scores(r_plus, r_minus, ranking: str):
+    """The score elites are picked by (higher is better)."""
+    if ranking == "abs_diff":
+        return jnp.abs(r_plus - r_minus)
+    if ranking == "diff":
+        return r_plus - r_minus
+    if ranking == "max":
+        return jnp.maximum(r_plus, r_minus)
+    raise ValueError(f"ranking must be one of {RANKINGS}, got {ranking!r}")
+
+
+class StepInfo(NamedTuple):
+    elites: jax.Array       # (k,) indices of the elite directions
+    elite_valid: jax.Array  # (k,) which of them count (valid directions)
+    sigma_r: jax.Array      # std of the 2k elite rewards
+    n_used: jax.Array       # number of elites used
+    step: jax.Array         # (d,) parameter change
+
+
+def es_step(deltas, r_plus, r_minus, valid, *, step_size, n_elites, ranking):
+    """theta change alpha / (k sigma_R) sum_elites (R+ - R-) delta (seed 000 Eq. 3, ARS V2-t).
+
+    Invalid directions (faulted or non-finite) are never elites; if fewer than k are valid, the
+    valid ones are used and k counts only them. sigma_R is the std of the elites' R+ and R-.
+    """
+    valid = valid & jnp.isfinite(r_plus) & jnp.isfinite(r_minus)
+    r_plus = jnp.where(valid, r_plus, 0.0)
+    r_minus = jnp.where(valid, r_minus, 0.0)
+    score = jnp.where(valid, rank_scores(r_plus, r_minus, ranking), -jnp.inf)
+    _, elites = jax.lax.top_k(score, n_elites)
+    used = valid[elites].astype(jnp.float32)
+    n_used = used.sum()
+    both = jnp.concatenate([r_plus[elites], r_minus[elites]])
+    w2 = jnp.concatenate([used, used])
+    mean = (w2 * both).sum() / jnp.maximum(w2.sum(), 1.0)
+    sigma_r = jnp.sqrt((w2 * (both - mean) ** 2).sum() / jnp.maximum(w2.sum(), 1.0))
+    # Equal elite rewards give a zero difference anyway; guard the division, not the update.
+    sigma_r_safe = jnp.where(sigma_r > 1e-8, sigma_r, 1.0)
+    weights = used * (r_plus[elites] - r_minus[elites])
+    step = step_size / (jnp.maximum(n_used, 1.0) * sigma_r_safe) * (weights @ deltas[elites])
+    return StepInfo(elites, used > 0, sigma_r, n_used, step)
+
+
+# ------------------------------------------------------------------ evosax-style strategy
+@struct.dataclass
+class ESState:
+    theta: jax.Array        # (d,) current parameters
+    obs_norm: ObsNorm       # running observation statistics (frozen within an update)
+    deltas: jax.Array       # (N, d) directions of the last ask (unit-sigma)
+    update: jax.Array       # int32, updates done
+
+
+class Strategy:
+    """BGS or ARS by its config; every method is pure (state in, state out)."""
+
+    def __init__(self, cfg: ESConfig):
+        self.cfg = cfg.resolved()
+
+    def init(self, key, theta, obs_channels: int = 1) -> ESState:
+        del key  # the initial parameters come from the policy init
+        theta = jnp.asarray(theta, jnp.float32)
+        return ESState(theta, ObsNorm.create(obs_channels),
+                       jnp.zeros((self.cfg.n_directions, theta.shape[0]), jnp.float32),
+                       jnp.zeros((), jnp.int32))
+
+    def ask(self, state: ESState, key) -> tuple[ESState, jax.Array]:
+        """New directions; returns (state, perturbations (N, d)); candidates are theta +- pert."""
+        d = state.theta.shape[0]
+        make = orthogonal_directions if self.cfg.orthogonal else gaussian_directions
+        deltas = make(key, self.cfg.n_directions, d)
+        return state.replace(deltas=deltas), self.cfg.sigma * deltas
+
+    def tell(self, state: ESState, r_plus, r_minus, valid=None) -> ESState:
+        """Update theta from repeat-averaged rewards (N,) of theta + pert and theta - pert."""
+        return self.tell_info(state, r_plus, r_minus, valid)[0]
+
+    def tell_info(self, state, r_plus, r_minus, valid=None):
+        if valid is None or not self.cfg.filter_faults:
+            valid = jnp.ones_like(r_plus, dtype=bool) if valid is None else jnp.ones_like(valid)
+        info = es_step(state.deltas, r_plus, r_minus, valid, step_size=self.cfg.step_size,
+                       n_elites=self.cfg.n_elites, ranking=self.cfg.ranking)
+        return state.replace(theta=state.theta + info.step, update=state.update + 1), info
+
+
+# ------------------------------------------------------------------ rollouts
+@dataclasses.dataclass(frozen=True)
+class EnvKeys:
+    """Names of the env's per-step metrics the learner reads (env contract: State.metrics)."""
+
+    fault: str = "physics_fault"
+    sparse_reward: str = "sparse_reward"
+
+
+class Rollout(NamedTuple):
+    ret: jax.Array          # () sum of training rewards until done
+    sparse_ret: jax.Array   # () sum of the sparse (C.1) reward until done
+    faulted: jax.Array      # () bool: physics fault or non-finite state while alive
+    steps: jax.Array        # () env steps while alive
+    moments: ObsMoments     # observation moments while alive (for ObsNorm)
+
+
+def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: float,
+                 use_obs_norm: bool, keys: EnvKeys = EnvKeys()) -> Callable:
+    """rollout(theta, obs_norm, key) -> Rollout: one episode of at most `horizon` steps.
+
+    The env keeps stepping after `done` (a vmap cannot stop one lane); `alive` masks what a
+    finished episode would add, so returns, faults and statistics count the episode only.
+    """
+    action_scale = jnp.asarray(action_scale, jnp.float32)
+    channels = policy.obs_shape[-1]
+
+    def rollout(theta, obs_norm: ObsNorm, key) -> Rollout:
+        state = env.reset(key)
+
+        def body(carry, _):
+            state, ret, sparse, alive, faulted, steps, moments = carry
+            obs = state.obs
+            obs_ok = jnp.all(jnp.isfinite(obs))
+            moments = moments.add(obs, obs_norm.mean, alive * obs_ok)
+            x = obs_norm.normalize(obs, obs_clip) if use_obs_norm else obs
+            action = policy.apply(theta, jnp.where(obs_ok, x, 0.0), action_scale)
+            nxt = env.step(state, action)
+            reward = jnp.asarray(nxt.reward, jnp.float32)
+            fault = (jnp.asarray(nxt.metrics.get(keys.fault, 0.0)) > 0) | ~jnp.isfinite(reward) \
+                | ~jnp.all(jnp.isfinite(nxt.obs))
+            sparse_r = jnp.asarray(nxt.metrics.get(keys.sparse_reward, 0.0), jnp.float32)
+            ret = ret + alive * jnp.where(jnp.isfinite(reward), reward, 0.0)
+            sparse = sparse + alive * jnp.where(jnp.isfinite(sparse_r), sparse_r, 0.0)
+            faulted = faulted | ((alive > 0) & fault)
+            steps = steps + alive
+            alive = alive * (1.0 - jnp.asarray(nxt.done, jnp.float32))
+            return (nxt, ret, sparse, alive, faulted, steps, moments), None
+
+        z = jnp.zeros((), jnp.float32)
+        init = (state, z, z, jnp.ones((), jnp.float32), jnp.zeros((), bool), z, ObsMoments.zeros(channels))
+        (_, ret, sparse, _, faulted, steps, moments), _ = jax.lax.scan(body, init, None, length=horizon)
+        return Rollout(ret, sparse, faulted, steps, moments)
+
+    return rollout
+
+
+def _sum_moments(m: ObsMoments, weight) -> ObsMoments:
+    w = weight.astype(jnp.float32)
+    return ObsMoments((m.count * w).sum(), (m.sum * w[..., None]).reshape(-1, m.sum.shape[-1]).sum(0),
+                      (m.sumsq * w[..., None]).reshape(-1, m.sumsq.shape[-1]).sum(0))
+
+
+def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: float = 5.0,
+                keys: EnvKeys = EnvKeys()) -> Callable:
+    """update(state, seed_key) -> (state, metrics): ask, N x 2 x m rollouts, tell, obs stats.
+
+    The update's randomness is fold_in(seed_key, state.update), so a resumed run draws the same
+    directions and throws as an uninterrupted one. The observation statistics are merged after
+    tell: every rollout of one update (both signs) saw the same normalization.
+    """
+    cfg = cfg.resolved()
+    strategy = Strategy(cfg)
+    rollout = make_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys)
+    n, m = cfg.n_directions, cfg.n_repeats
+    signs = jnp.array([1.0, -1.0], jnp.float32)
+
+    def update(state: ESState, seed_key):
+        k_dir, k_env = jax.random.split(jax.random.fold_in(seed_key, state.update))
+        state, pert = strategy.ask(state, k_dir)
+        if cfg.common_env_keys:  # + and - of one repeat face the same throw: a paired difference
+            env_keys = jax.random.split(k_env, n * m).reshape(n, 1, m, -1)
+            env_keys = jnp.broadcast_to(env_keys, (n, 2, m, env_keys.shape[-1]))
+        else:
+            env_keys = jax.random.split(k_env, n * 2 * m).reshape(n, 2, m, -1)
+
+        def per_candidate(p, s, key):
+            return rollout(state.theta + s * p, state.obs_norm, key)
+
+        over_repeats = jax.vmap(per_candidate, in_axes=(None, None, 0))
+        over_signs = jax.vmap(over_repeats, in_axes=(None, 0, 0))
+        res = jax.vmap(over_signs, in_axes=(0, None, 0))(pert, signs, env_keys)  # (N, 2, m)
+        direction_faulted = res.faulted.any(axis=(1, 2))
+        mean_ret = res.ret.mean(axis=2)
+        new_state, info = strategy.tell_info(state, mean_ret[:, 0], mean_ret[:, 1], ~direction_faulted)
+        if cfg.obs_norm:
+            rollout_ok = ~res.faulted if cfg.filter_faults else jnp.ones_like(res.faulted)
+            new_state = new_state.replace(obs_norm=merge_moments(state.obs_norm,
+                                                                 _sum_moments(res.moments, rollout_ok)))
+        finite = jnp.isfinite(res.ret)
+        metrics = {
+            "return_mean": jnp.where(finite, res.ret, 0.0).sum() / jnp.maximum(finite.sum(), 1),
+            "return_max": jnp.max(jnp.where(finite, res.ret, -jnp.inf)),
+            "sparse_mean": res.sparse_ret.mean(),
+            "fault_frac": direction_faulted.mean(),
+            "elites_used": info.n_used,
+            "sigma_r": info.sigma_r,
+            "step_norm": jnp.linalg.norm(info.step),
+            "theta_norm": jnp.linalg.norm(new_state.theta),
+            "episode_steps": res.steps.mean(),
+        }
+        return new_state, metrics
+
+    return update
+
+
+def make_evaluate(env, policy: FlatPolicy, horizon: int, action_scale, n_episodes: int,
+                  obs_clip: float = 5.0, use_obs_norm: bool = True, keys: EnvKeys = EnvKeys()):
+    """evaluate(theta, obs_norm, key) -> dict over `n_episodes` unperturbed episodes.
+
+    Sparse reward of seed 000 C.1 per episode: +1 hit, +1 more if it lands on the opponent
+    side, -2 for a fault, so hit = sparse >= 1, returned = sparse >= 2 (faults count as misses).
+    """
+    rollout = make_rollout(env, policy, horizon, action_scale, obs_clip, use_obs_norm, keys)
+
+    def evaluate(theta, obs_norm, key):
+        res = jax.vmap(rollout, in_axes=(None, None, 0))(theta, obs_norm, jax.random.split(key, n_episodes))
+        sparse = jnp.where(res.faulted, -2.0, res.sparse_ret)
+        return {"mean_return": res.ret.mean(), "mean_sparse_reward": sparse.mean(),
+                "hit_rate": (sparse >= 1.0).mean(), "return_rate": (sparse >= 2.0).mean(),
+                "fault_rate": res.faulted.mean(), "episode_steps": res.steps.mean()}
+
+    return evaluate
+
+
+def make_train(env, policy: FlatPolicy, cfg: ESConfig, n_updates: int, action_scale,
+               obs_clip: float = 5.0, keys: EnvKeys = EnvKeys()) -> Callable:
+    """train(seed_key, state=None) -> (state, metrics (n_updates,)): `lax.scan` of updates.
+
+    `jax.jit(train)` compiles the whole run; `jax.vmap(train)` trains many seeds at once.
+    """
+    update = make_update(env, policy, cfg, action_scale, obs_clip, keys)
+    strategy = Strategy(cfg)
+
+    def train(seed_key, state: Any = None):
+        if state is None:
+            state = strategy.init(seed_key, policy.theta0, policy.obs_shape[-1])
+        return jax.lax.scan(lambda s, _: update(s, seed_key), state, None, length=n_updates)
+
+    return train
