@@ -1,0 +1,151 @@
+"""Recorded ball detections in, padded per-trajectory arrays out, or one InputError.
+
+Reads `traj_id,t,x,y,z` CSVs (seconds, metres) as a stereo rig writes them and
+refuses, with file, line and problem, anything the fit would silently misread.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ttjax.errors import InputError
+
+REQUIRED_COLUMNS = ("traj_id", "t", "x", "y", "z")
+MIN_POINTS_PER_TRAJECTORY = 12
+# A thrown ball moves at < 40 m/s and lives in a room of < 20 m; median step
+# speeds or coordinate spreads 100x beyond that are a units mistake, not data.
+MAX_PLAUSIBLE_MEDIAN_SPEED_MPS = 100.0
+MAX_PLAUSIBLE_EXTENT_M = 50.0
+# Camera rigs record at >= 20 Hz; a median gap above this is time in milliseconds.
+MAX_PLAUSIBLE_MEDIAN_DT_S = 0.05
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectories:
+    """Detections of N trajectories padded to L points (valid points first).
+
+    t_s: (N, L) seconds from each trajectory's first detection; pos_m: (N, L, 3);
+    valid: (N, L) bool; line: (N, L) CSV line of each point (0 for padding);
+    traj_id: the id strings in file order; t0_s: (N,) the dropped time origin.
+    """
+
+    source: str
+    traj_id: tuple[str, ...]
+    t_s: np.ndarray
+    pos_m: np.ndarray
+    valid: np.ndarray
+    line: np.ndarray
+    t0_s: np.ndarray
+
+    @property
+    def n_trajectories(self) -> int:
+        return len(self.traj_id)
+
+    @property
+    def n_points(self) -> int:
+        return int(self.valid.sum())
+
+    def subset(self, index) -> "Trajectories":
+        index = np.asarray(index)
+        ids = tuple(self.traj_id[i] for i in index)
+        return dataclasses.replace(self, traj_id=ids, t_s=self.t_s[index], pos_m=self.pos_m[index],
+                                   valid=self.valid[index], line=self.line[index], t0_s=self.t0_s[index])
+
+    def transformed(self, rot: np.ndarray, offset_m: np.ndarray) -> "Trajectories":
+        """Positions mapped p -> rot @ p + offset_m (rigid data-frame -> world-frame change)."""
+        pos = np.einsum("ij,nlj->nli", rot, self.pos_m) + offset_m
+        pos = np.where(self.valid[..., None], pos, 0.0)
+        return dataclasses.replace(self, pos_m=pos)
+
+
+def _number(text: str, file: str, line: int, field: str) -> float:
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise InputError(f"not a number: {text!r}", file=file, line=line, field=field) from None
+    if not math.isfinite(value):
+        raise InputError(f"value is {text.strip()} (NaN/inf not allowed)", file=file, line=line, field=field)
+    return value
+
+
+def load_csv(path: str | Path, min_points: int = MIN_POINTS_PER_TRAJECTORY) -> Trajectories:
+    """Parse and validate a detections CSV; every problem is one InputError naming file and line."""
+    path = Path(path)
+    file = str(path)
+    if not path.is_file():
+        raise InputError("no such file", file=file)
+    rows_by_traj: dict[str, list[tuple[int, float, float, float, float]]] = {}
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = next(reader)
+        except StopIteration:
+            raise InputError("empty file (expected a header traj_id,t,x,y,z)", file=file, line=1) from None
+        header = [h.strip().lstrip("\ufeff") for h in header]
+        missing = [c for c in REQUIRED_COLUMNS if c not in header]
+        if missing:
+            raise InputError(f"missing column(s) {', '.join(missing)} in header {','.join(header)!r} "
+                             f"(need {','.join(REQUIRED_COLUMNS)})", file=file, line=1)
+        col = {c: header.index(c) for c in REQUIRED_COLUMNS}
+        for line_no, row in enumerate(reader, start=2):
+            if not row or all(not c.strip() for c in row):
+                continue
+            if len(row) < len(header):
+                raise InputError(f"{len(row)} fields, header has {len(header)}", file=file, line=line_no)
+            tid = row[col["traj_id"]].strip()
+            if not tid:
+                raise InputError("empty traj_id", file=file, line=line_no, field="traj_id")
+            vals = tuple(_number(row[col[c]], file, line_no, c) for c in ("t", "x", "y", "z"))
+            rows_by_traj.setdefault(tid, []).append((line_no,) + vals)
+    if not rows_by_traj:
+        raise InputError("no data rows after the header", file=file, line=2)
+
+    for tid, rows in rows_by_traj.items():
+        if len(rows) < min_points:
+            raise InputError(f"trajectory {tid} has {len(rows)} points, need at least {min_points}",
+                             file=file, line=rows[0][0], field="traj_id")
+        for prev, cur in zip(rows, rows[1:]):
+            if cur[1] <= prev[1]:
+                raise InputError(f"time not increasing within trajectory {tid}: t={cur[1]:g} after "
+                                 f"t={prev[1]:g} (line {prev[0]})", file=file, line=cur[0], field="t")
+
+    ids = tuple(rows_by_traj)
+    n, length = len(ids), max(len(r) for r in rows_by_traj.values())
+    t_s = np.zeros((n, length))
+    pos = np.zeros((n, length, 3))
+    valid = np.zeros((n, length), bool)
+    lines = np.zeros((n, length), np.int64)
+    t0 = np.zeros(n)
+    for i, tid in enumerate(ids):
+        arr = np.asarray(rows_by_traj[tid], dtype=np.float64)
+        k = len(arr)
+        t0[i] = arr[0, 1]
+        t_s[i, :k] = arr[:, 1] - arr[0, 1]
+        pos[i, :k] = arr[:, 2:5]
+        valid[i, :k] = True
+        lines[i, :k] = arr[:, 0].astype(np.int64)
+    _check_units(file, t_s, pos, valid, lines)
+    return Trajectories(file, ids, t_s, pos, valid, lines, t0)
+
+
+def _check_units(file: str, t_s, pos, valid, lines) -> None:
+    pair = valid[:, 1:] & valid[:, :-1]
+    dt = np.diff(t_s, axis=1)[pair]
+    step = np.linalg.norm(np.diff(pos, axis=1), axis=-1)[pair]
+    median_dt = float(np.median(dt))
+    if median_dt > MAX_PLAUSIBLE_MEDIAN_DT_S:
+        raise InputError(f"median time between detections is {median_dt:g}: t looks like milliseconds, "
+                         "expected seconds", file=file, line=int(lines[0, 1]), field="t")
+    speed = float(np.median(step / dt))
+    coords = pos[valid]
+    extent = float(np.max(np.abs(coords)))
+    if speed > MAX_PLAUSIBLE_MEDIAN_SPEED_MPS or extent > MAX_PLAUSIBLE_EXTENT_M:
+        worst = np.unravel_index(np.argmax(np.where(valid, np.abs(pos).max(-1), -1)), valid.shape)
+        raise InputError(f"positions look like millimetres, expected metres (median speed {speed:.4g} "
+                         f"units/s, largest |coordinate| {extent:.4g}): divide x,y,z by 1000",
+                         file=file, line=int(lines[worst]), field="x")

@@ -1,0 +1,197 @@
+"""Split recorded trajectories into flights and impacts, reject false detections, measure the noise.
+
+Everything is a batched local polynomial fit over padded (N, L) arrays: a false
+detection disagrees with the flight on both of its sides, an impact is where
+the left and right flights disagree in velocity, and the sensor noise is the
+residual of local cubic fits inside flights, corrected for their leverage.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ttjax.sysid.io import Trajectories
+
+# Local-fit windows in samples (not seconds) so the rules hold at any frame rate.
+SIDE_WINDOW = 6          # one-sided quadratic extrapolation for outliers and impacts
+NOISE_HALF_WINDOW = 6    # centred cubic fit (13 samples) for the noise floor
+OUTLIER_SCALE = 6.0      # x median one-sided prediction error
+OUTLIER_PASSES = 3
+IMPACT_MIN_JUMP_MPS = 1.5
+IMPACT_JUMP_SCALE = 6.0  # x median velocity disagreement between the two sides
+MAX_IMPACTS = 4
+TIME_UNIT_S = 0.05       # polynomial time scaling, for well-conditioned normal equations
+
+
+@dataclasses.dataclass(frozen=True)
+class Segmentation:
+    """Per-point inlier flags and flight segment ids, impacts, and the noise estimate.
+
+    impact_t_s / impact_pos_m: (N, MAX_IMPACTS) / (..., 3), NaN where none;
+    impact_is_table: ball moving down before and up after; segment: (N, L)
+    number of impacts before each point; noise_sigma_m: (3,) per-axis sensor
+    noise; noise_floor_m: RMS 3-D distance a perfect model would leave.
+    """
+
+    inlier: np.ndarray
+    segment: np.ndarray
+    impact_t_s: np.ndarray
+    impact_pos_m: np.ndarray
+    impact_is_table: np.ndarray
+    noise_sigma_m: np.ndarray
+    noise_floor_m: float
+    n_noise_points: int
+    outliers_rejected: int
+
+    def first_table_impact_t_s(self) -> np.ndarray:
+        t = np.where(self.impact_is_table, self.impact_t_s, np.inf)
+        first = t.min(axis=1)
+        return np.where(np.isfinite(first), first, np.nan)
+
+
+def _window_fit(t, pos, weight, index, t_eval, degree, min_count=None):
+    """Weighted polynomial fits of pos over `index` windows, evaluated at t_eval.
+
+    t: (N, L); pos: (N, L, 3); weight: (N, L); index: (L, W) window members
+    (out-of-range entries clipped, their weight zeroed); t_eval: (N, L).
+    Returns position, velocity at t_eval, leverage of the point itself when it
+    is a window member (else 0), and the number of weighted members.
+    """
+    length = t.shape[1]
+    in_range = (index >= 0) & (index < length)
+    idx = np.clip(index, 0, length - 1)
+    tw = t[:, idx]                                   # (N, L, W)
+    pw = pos[:, idx]                                 # (N, L, W, 3)
+    ww = weight[:, idx] * in_range[None]
+    tau = (tw - t_eval[..., None]) / TIME_UNIT_S
+    powers = np.arange(degree + 1)
+    design = tau[..., None] ** powers                # (N, L, W, D)
+    normal = np.einsum("nlwd,nlw,nlwe->nlde", design, ww, design)
+    normal += 1e-9 * np.eye(degree + 1)
+    rhs = np.einsum("nlwd,nlw,nlwk->nldk", design, ww, pw)
+    count = ww.sum(-1)
+    enough = count >= (degree + 2 if min_count is None else min_count)
+    normal = np.where(enough[..., None, None], normal, np.eye(degree + 1))
+    coef = np.linalg.solve(normal, rhs)              # (N, L, D, 3)
+    position = coef[:, :, 0]
+    velocity = coef[:, :, 1] / TIME_UNIT_S
+    inv00 = np.linalg.inv(normal)[:, :, 0, 0]        # leverage of a member at tau = 0
+    return position, velocity, inv00, count, enough
+
+
+def _outliers(traj: Trajectories) -> np.ndarray:
+    t, pos, valid = traj.t_s, traj.pos_m, traj.valid
+    length = t.shape[1]
+    offsets = np.arange(1, SIDE_WINDOW + 1)
+    left = np.arange(length)[:, None] - offsets[::-1]
+    right = np.arange(length)[:, None] + offsets
+    inlier = valid.copy()
+    for _ in range(OUTLIER_PASSES):
+        w = inlier.astype(float)
+        errs = []
+        for index in (left, right):
+            pred, _, _, _, ok = _window_fit(t, pos, w, index, t, 2)
+            err = np.linalg.norm(pos - pred, axis=-1)
+            errs.append(np.where(ok, err, np.inf))
+        err = np.minimum(*errs)
+        scale = np.median(err[inlier & np.isfinite(err)])
+        # A point no side can predict (isolated by gaps) is kept: the fit's robust weights judge it.
+        inlier = valid & ((err <= OUTLIER_SCALE * scale) | ~np.isfinite(err))
+    return inlier
+
+
+def _impacts(traj: Trajectories, inlier: np.ndarray):
+    t, pos = traj.t_s, traj.pos_m
+    n, length = t.shape
+    w = inlier.astype(float)
+    # Pair (i, next inlier): left window ends at i, right window starts after it.
+    left = np.arange(length)[:, None] - np.arange(SIDE_WINDOW)[::-1]
+    right = np.arange(length)[:, None] + 1 + np.arange(SIDE_WINDOW)
+    t_next = np.concatenate([t[:, 1:], t[:, -1:] + 1.0], axis=1)
+    t_mid = 0.5 * (t + t_next)
+    pl, vl, _, _, okl = _window_fit(t, pos, w, left, t_mid, 2)
+    # Recordings often stop a few frames after the bounce: three points define the rebound.
+    pr, vr, _, _, okr = _window_fit(t, pos, w, right, t_mid, 2, min_count=3)
+    has_next = np.concatenate([traj.valid[:, 1:], np.zeros((n, 1), bool)], axis=1)
+    usable = okl & okr & inlier & has_next
+    jump = np.where(usable, np.linalg.norm(vr - vl, axis=-1), 0.0)
+    threshold = max(IMPACT_MIN_JUMP_MPS, IMPACT_JUMP_SCALE * float(np.median(jump[usable])))
+    # Non-maximum suppression over +-SIDE_WINDOW samples: one impact per kink.
+    padded = np.pad(jump, ((0, 0), (SIDE_WINDOW, SIDE_WINDOW)))
+    neighbourhood = np.lib.stride_tricks.sliding_window_view(padded, 2 * SIDE_WINDOW + 1, axis=1)
+    is_peak = (jump > threshold) & (jump >= neighbourhood.max(-1))
+    # The kink lies between the last inlier of the left window and the first of the right one;
+    # a fine grid search for where the two flights meet finds the impact time inside it.
+    grid = np.linspace(0.0, 1.0, 33)
+    tg = t[..., None] + (t_next - t)[..., None] * grid - t_mid[..., None]   # relative to t_mid
+    # Second-order Taylor from the fits at t_mid is exact for the quadratic windows.
+    acc_l = _window_acc(t, pos, w, left, t_mid)
+    acc_r = _window_acc(t, pos, w, right, t_mid)
+    gap = ((pl - pr)[..., None, :] + (vl - vr)[..., None, :] * tg[..., None]
+           + 0.5 * (acc_l - acc_r)[..., None, :] * tg[..., None] ** 2)
+    best = np.argmin(np.linalg.norm(gap, axis=-1), axis=-1)
+    t_hit = np.take_along_axis(tg, best[..., None], -1)[..., 0]
+    p_hit = 0.5 * (pl + pr + (vl + vr) * t_hit[..., None] + 0.5 * (acc_l + acc_r) * t_hit[..., None] ** 2)
+    t_hit = t_hit + t_mid
+    is_table = (vl[..., 2] < 0) & (vr[..., 2] > 0)
+
+    impact_t = np.full((n, MAX_IMPACTS), np.nan)
+    impact_p = np.full((n, MAX_IMPACTS, 3), np.nan)
+    impact_table = np.zeros((n, MAX_IMPACTS), bool)
+    rank = np.cumsum(is_peak, axis=1) - 1
+    rows, cols = np.nonzero(is_peak & (rank < MAX_IMPACTS))
+    impact_t[rows, rank[rows, cols]] = t_hit[rows, cols]
+    impact_p[rows, rank[rows, cols]] = p_hit[rows, cols]
+    impact_table[rows, rank[rows, cols]] = is_table[rows, cols]
+    return impact_t, impact_p, impact_table
+
+
+def _window_acc(t, pos, w, index, t_eval):
+    length = t.shape[1]
+    in_range = (index >= 0) & (index < length)
+    idx = np.clip(index, 0, length - 1)
+    tau = (t[:, idx] - t_eval[..., None]) / TIME_UNIT_S
+    ww = w[:, idx] * in_range[None]
+    design = tau[..., None] ** np.arange(3)
+    normal = np.einsum("nlwd,nlw,nlwe->nlde", design, ww, design) + 1e-9 * np.eye(3)
+    normal = np.where((ww.sum(-1) >= 3)[..., None, None], normal, np.eye(3))
+    rhs = np.einsum("nlwd,nlw,nlwk->nldk", design, ww, pos[:, idx])
+    coef = np.linalg.solve(normal, rhs)
+    return 2.0 * coef[:, :, 2] / TIME_UNIT_S ** 2
+
+
+def _noise(traj: Trajectories, inlier: np.ndarray, segment: np.ndarray):
+    t, pos = traj.t_s, traj.pos_m
+    length = t.shape[1]
+    h = NOISE_HALF_WINDOW
+    index = np.arange(length)[:, None] + np.arange(-h, h + 1)
+    in_range = (index >= 0) & (index < length)
+    idx = np.clip(index, 0, length - 1)
+    same_flight = (segment[:, idx] == segment[..., None]) | ~inlier[:, idx]
+    whole = in_range.all(-1)[None] & same_flight.all(-1)
+    w = inlier.astype(float)
+    fit, _, inv00, count, ok = _window_fit(t, pos, w, index, t, 3)
+    eligible = inlier & whole & ok & (count >= 2 * h - 1)
+    # The centre point is a member of its own fit: E[r^2] = sigma^2 (1 - leverage).
+    leverage = inv00
+    resid = (pos - fit) / np.sqrt(np.clip(1.0 - leverage, 1e-3, None))[..., None]
+    r = resid[eligible]
+    if len(r) < 20:
+        return np.full(3, np.nan), float("nan"), int(len(r))
+    mad = 1.4826 * np.median(np.abs(r), axis=0)
+    keep = (np.abs(r) <= 5.0 * mad).all(-1)
+    sigma = np.sqrt(np.mean(r[keep] ** 2, axis=0))
+    return sigma, float(np.sqrt(np.sum(sigma ** 2))), int(keep.sum())
+
+
+def segment(traj: Trajectories) -> Segmentation:
+    """Inliers, impacts and flight segments of every trajectory, and the sensor noise floor."""
+    inlier = _outliers(traj)
+    impact_t, impact_p, impact_table = _impacts(traj, inlier)
+    before = np.where(np.isnan(impact_t), np.inf, impact_t)
+    seg = (traj.t_s[..., None] > before[:, None, :]).sum(-1)
+    sigma, floor, n_noise = _noise(traj, inlier, seg)
+    return Segmentation(inlier, seg, impact_t, impact_p, impact_table, sigma, floor, n_noise,
+                        int((traj.valid & ~inlier).sum()))
