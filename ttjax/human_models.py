@@ -348,7 +348,10 @@ def player_model_document(player: str, rounds: Sequence[Mapping[str, float]],
             raise InputError(f"round {i} lacks {missing[0]}", field=f"{player}_M{i}")
         dists[f"{player}_M{i}"] = {k: round(float(r[k]), 4) for k in TABLE1_ROWS}
     mixtures = {f"{player}_D{i}": [f"{player}_M{j}" for j in range(i + 1)] for i in range(1, len(rounds))}
-    doc = {"rows": list(TABLE1_ROWS), "distributions": dists}
+    # `components` is the current model D_n (every round, equal weight) for
+    # `samplers.distribution_from_file`; `distributions`/`mixtures` name each round for
+    # `samplers.distribution(name, path)`, as in the seed's table file.
+    doc = {"rows": list(TABLE1_ROWS), "components": [dict(d) for d in dists.values()], "distributions": dists}
     if mixtures:
         doc["mixtures"] = mixtures
     if provenance:

@@ -93,3 +93,16 @@ def test_bad_inputs_are_one_line_errors(tmp_path):
         hm.load_ball_states(states)
     with pytest.raises(InputError, match="coverage"):
         hm.estimate(hm.Throws(np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 2)), np.zeros(3)), 0.0)
+
+
+def test_player_model_loads_in_the_throw_sampler(tmp_path, shared_data):
+    from ttjax import samplers
+
+    throws = hm.throws_from_trajectories(shared_data / "rig_a.csv")
+    est = hm.estimate(throws)
+    path = hm.write_player_model(tmp_path / "p.yaml", "rig", [est, est])
+    boxes = samplers.distribution_from_file(path)
+    assert boxes.n_components == 2
+    assert float(boxes.speed_y_hi_mps[1]) == pytest.approx(est["max_y_velocity_mps"], abs=1e-4)
+    mix = samplers.distribution("rig_D1", path)
+    assert mix.n_components == 2
