@@ -21,3 +21,14 @@ sparse_eval:
   hit: 1.0
   land_opponent: 1.0
   fault: -2.0
+# Shape parameters of our term definitions (not from the seed: Table 5 names the terms only;
+# each is defined in envs/rewards.py and chosen as stated there).
+shape:
+  landing_target_m: [0.0, 0.685]   # centre of the opponent half (x, y): "a target in the centre of the table"
+  landing_bonus_radius_m: 0.685    # bonus 2 at the target, falling linearly to 0 at this distance
+  net_target_height_m: 0.15        # above the net top: bonus 1 there, 0 at the net or twice as high
+  soft_limit_fraction: 0.8         # |qd|, |qdd| above this fraction of the limit start to cost
+  jerk_ref_s: 0.05                 # jerk scale = qdd_max / jerk_ref_s (no jerk limit is published)
+  joint_margin_fraction: 0.9       # |q - centre| above this fraction of the half range costs
+  paddle_min_height_m: 0.15        # paddle centre above the table surface while over the table
+  home_scale_rad: 1.0              # style: distance from home (rad or m) that costs the full -1

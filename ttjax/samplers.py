@@ -1,0 +1,358 @@
+"""Ball throw samplers: the seed 000 Table 1 / Table 9 distributions, their mixtures, and recorded throws.
+
+A throw draws a start point, a landing point on the robot half and a y speed, then solves the
+launch velocity under the current ball model (`ttjax.ball`) so that the ball lands there.
+
+How a table throw is drawn (vectorized, fixed shapes):
+1. K candidates: start uniform in the start box, landing uniform in the landing box, the speed
+   toward the robot uniform in [min, max y velocity] (a distribution that is a mixture first
+   picks its component per candidate, with equal weight per round, seed 000 Fig. 13).
+2. A cheap screen (drag along the track, no drag vertically) predicts vx, vz and the height at
+   the net; candidates outside the velocity ranges, into the net, or starting inside the table
+   are dropped. The first `n_solve` survivors are solved exactly.
+3. Solve: unknowns (vx, vz, time of flight T) with vy fixed to the drawn speed; the flight is
+   `N_FLIGHT_STEPS` steps of T/N of `ttjax.ball.step` (the model's own flight terms and
+   integrator), Newton on the landing residual with a 3x3 Jacobian from `jax.jacfwd`.
+4. Check the solved throw: finite, converged, vx and vz inside the ranges, no bounce or net hit
+   before the landing. The first valid one is the throw; `rejected` counts the candidates passed
+   over, and `valid` is False only when all K failed (then the env treats it as a dead episode).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import yaml
+from flax import struct
+
+from ttjax import constants
+from ttjax.errors import InputError
+
+TABLES_PATH = Path(__file__).resolve().parent / "data" / "ball_tables.yaml"
+
+# Rows of seed 000 Table 1 / Table 9 (the keys of ball_tables.yaml and ttjax.human_models).
+ROWS = ("min_z_velocity_mps", "max_z_velocity_mps", "max_x_velocity_mps",
+        "min_y_velocity_mps", "max_y_velocity_mps",
+        "x_start_min_m", "x_start_max_m", "y_start_min_m", "y_start_max_m",
+        "z_start_min_m", "z_start_max_m",
+        "x_land_min_m", "x_land_max_m", "y_land_min_m", "y_land_max_m")
+
+N_FLIGHT_STEPS = 32        # steps of T/N in the launch solve: < 3 mm landing error vs. a 0.5 ms flight
+NEWTON_ITERS = 4           # from the screen's guess, the residual is < 0.1 mm after 3
+LAND_HEIGHT_M = constants.BALL_RADIUS_M + 1e-3   # aim 1 mm above contact: the solve never bounces
+CONVERGED_M = 2e-3
+
+
+@struct.dataclass
+class ThrowBoxes:
+    """One or more Table-1-form boxes stacked on a leading axis (M,), equal weight each."""
+
+    start_lo_m: jax.Array   # (M, 3)
+    start_hi_m: jax.Array   # (M, 3)
+    land_lo_m: jax.Array    # (M, 2) x, y on the robot half
+    land_hi_m: jax.Array    # (M, 2)
+    speed_y_lo_mps: jax.Array   # (M,) speed toward the robot (world vel_y = -speed)
+    speed_y_hi_mps: jax.Array   # (M,)
+    vx_max_mps: jax.Array   # (M,) |vx| <= max
+    vz_lo_mps: jax.Array    # (M,)
+    vz_hi_mps: jax.Array    # (M,)
+
+    @property
+    def n_components(self) -> int:
+        return self.start_lo_m.shape[0]
+
+
+@struct.dataclass
+class Throw:
+    """A solved throw: the ball's launch state and what was aimed at."""
+
+    pos_m: jax.Array        # (3,)
+    vel_mps: jax.Array      # (3,)
+    spin_radps: jax.Array   # (3,)
+    land_target_m: jax.Array  # (2,) x, y aimed at (NaN-free; recorded throws give their start x, y)
+    valid: jax.Array        # bool: solved, inside the ranges, clears the net
+    rejected: jax.Array     # int32: candidates passed over before this one
+
+
+@struct.dataclass
+class RecordedThrows:
+    """Recorded ball states coming to the robot (vel_y < 0), drawn uniformly."""
+
+    pos_m: jax.Array        # (N, 3)
+    vel_mps: jax.Array      # (N, 3)
+    spin_radps: jax.Array   # (N, 3)
+
+
+# ------------------------------------------------------------------ tables as data
+def load_tables(path: str | Path | None = None) -> dict:
+    """The raw `ball_tables.yaml`: {'distributions': {name: {row: value}}, 'mixtures': {...}}."""
+    path = Path(path) if path is not None else TABLES_PATH
+    if not path.is_file():
+        raise InputError("ball table file not found", file=str(path))
+    data = yaml.safe_load(path.read_text()) or {}
+    dists = data.get("distributions")
+    if not isinstance(dists, dict) or not dists:
+        raise InputError("missing mapping 'distributions'", file=str(path), field="distributions")
+    for name, row in dists.items():
+        _check_ranges(row, file=str(path), field=f"distributions.{name}")
+    return {"distributions": dists, "mixtures": data.get("mixtures") or {}}
+
+
+def names(path: str | Path | None = None) -> list[str]:
+    """Every distribution and mixture name the tables define."""
+    t = load_tables(path)
+    return sorted(t["distributions"]) + sorted(t["mixtures"])
+
+
+def _check_ranges(row, *, file=None, field=None):
+    if not isinstance(row, Mapping):
+        raise InputError("must be a mapping of the 15 Table 1 rows", file=file, field=field)
+    missing = [r for r in ROWS if r not in row]
+    if missing:
+        raise InputError(f"missing rows {missing}", file=file, field=field)
+    for r in ROWS:
+        if not isinstance(row[r], (int, float)) or not np.isfinite(row[r]):
+            raise InputError(f"must be a finite number, got {row[r]!r}", file=file, field=f"{field}.{r}")
+    for lo, hi in (("min_z_velocity_mps", "max_z_velocity_mps"), ("min_y_velocity_mps", "max_y_velocity_mps"),
+                   ("x_start_min_m", "x_start_max_m"), ("y_start_min_m", "y_start_max_m"),
+                   ("z_start_min_m", "z_start_max_m"), ("x_land_min_m", "x_land_max_m"),
+                   ("y_land_min_m", "y_land_max_m")):
+        if row[lo] > row[hi]:
+            raise InputError(f"{lo} {row[lo]} > {hi} {row[hi]}", file=file, field=field)
+    if row["min_y_velocity_mps"] <= 0:
+        raise InputError("min_y_velocity_mps must be > 0 (speed toward the robot)", file=file, field=field)
+    if row["y_land_max_m"] >= 0 or row["y_start_min_m"] <= 0:
+        raise InputError("starts need y > 0 and landings y < 0", file=file, field=field)
+
+
+def boxes_from_ranges(rows: list[Mapping[str, float]]) -> ThrowBoxes:
+    """Stack Table-1-form range dicts (one per mixture component) into `ThrowBoxes`."""
+    for i, r in enumerate(rows):
+        _check_ranges(r, field=f"component {i}")
+    a = lambda key: jnp.asarray([float(r[key]) for r in rows], jnp.float32)  # noqa: E731
+    return ThrowBoxes(
+        start_lo_m=jnp.stack([a("x_start_min_m"), a("y_start_min_m"), a("z_start_min_m")], -1),
+        start_hi_m=jnp.stack([a("x_start_max_m"), a("y_start_max_m"), a("z_start_max_m")], -1),
+        land_lo_m=jnp.stack([a("x_land_min_m"), a("y_land_min_m")], -1),
+        land_hi_m=jnp.stack([a("x_land_max_m"), a("y_land_max_m")], -1),
+        speed_y_lo_mps=a("min_y_velocity_mps"), speed_y_hi_mps=a("max_y_velocity_mps"),
+        vx_max_mps=a("max_x_velocity_mps"),
+        vz_lo_mps=a("min_z_velocity_mps"), vz_hi_mps=a("max_z_velocity_mps"))
+
+
+def distribution(name: str | list[str], path: str | Path | None = None) -> ThrowBoxes:
+    """A named Table 1 / Table 9 distribution, a named mixture, or a list of names (a mixture).
+
+    Mixtures follow seed 000 Fig. 13: D_i = D_0 + dD_1 + ... + dD_i, one component per round,
+    equal weight per round.
+    """
+    tables = load_tables(path)
+    dists, mixes = tables["distributions"], tables["mixtures"]
+    parts = [name] if isinstance(name, str) else list(name)
+    expanded: list[str] = []
+    for p in parts:
+        if p in mixes:
+            expanded.extend(mixes[p])
+        elif p in dists:
+            expanded.append(p)
+        else:
+            raise InputError(f"unknown ball distribution {p!r} (known: {', '.join(sorted(dists) + sorted(mixes))})",
+                             file=str(path or TABLES_PATH), field="ball_distribution")
+    for p in expanded:
+        if p not in dists:
+            raise InputError(f"mixture names unknown distribution {p!r}", file=str(path or TABLES_PATH),
+                             field="mixtures")
+    return boxes_from_ranges([dists[p] for p in expanded])
+
+
+def distribution_from_file(path: str | Path) -> ThrowBoxes:
+    """A player model written by `ttjax.human_models` (JSON or YAML of the 15 rows, or a list of them)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("ball distribution file not found", file=str(path))
+    text = path.read_text()
+    try:
+        data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+    except (json.JSONDecodeError, yaml.YAMLError) as err:
+        raise InputError(f"cannot parse ({err.__class__.__name__})", file=str(path)) from None
+    if isinstance(data, Mapping) and "components" in data:
+        data = data["components"]
+    if isinstance(data, Mapping) and "ranges" in data:
+        data = data["ranges"]
+    rows = data if isinstance(data, list) else [data]
+    for i, r in enumerate(rows):
+        _check_ranges(r, file=str(path), field=f"components[{i}]" if len(rows) > 1 else None)
+    return boxes_from_ranges(rows)
+
+
+# ------------------------------------------------------------------ the launch solve
+def _drag_kd(params) -> jax.Array:
+    return jnp.asarray(getattr(params, "drag_kd_per_m", 0.0), jnp.float32)
+
+
+def _gravity(params) -> jax.Array:
+    return jnp.asarray(getattr(params, "gravity_mps2", constants.GRAVITY_MPS2), jnp.float32)
+
+
+def _screen(params, start, land_xy, speed_y):
+    """Drag-along-track guess of (vx, vz, T) and the height at the net plane (closed form)."""
+    kd = jnp.maximum(_drag_kd(params), 1e-6)
+    g = _gravity(params)
+    dx, dy = land_xy[0] - start[0], start[1] - land_xy[1]
+    dist = jnp.sqrt(dx * dx + dy * dy)
+    v_track = speed_y * dist / jnp.maximum(dy, 1e-3)
+    time_to = lambda s: jnp.expm1(kd * s) / (kd * v_track)  # noqa: E731  (1-D quadratic drag)
+    t_land = time_to(dist)
+    vx = v_track * dx / jnp.maximum(dist, 1e-6)
+    vz = (LAND_HEIGHT_M - start[2] + 0.5 * g * t_land ** 2) / t_land
+    t_net = time_to(dist * start[1] / jnp.maximum(dy, 1e-3))
+    z_net = start[2] + vz * t_net - 0.5 * g * t_net ** 2
+    return vx, vz, t_land, z_net
+
+
+def _flight(ball, model, params, start, vel, spin, t_flight):
+    """N steps of T/N of the ball model; returns the end state and any bounce/net/floor event."""
+    dt = t_flight / N_FLIGHT_STEPS
+    s0 = ball.BallState(pos=start, vel=vel, spin=spin)
+
+    def body(carry, _):
+        s, hit = carry
+        s, ev = ball.step(model, params, s, dt)
+        hit = hit | ev.table_bounce | ev.net_hit | ev.floor_hit
+        return (s, hit), None
+
+    (s, hit), _ = jax.lax.scan(body, (s0, jnp.asarray(False)), None, length=N_FLIGHT_STEPS)
+    return s, hit
+
+
+def solve_launch(model, params, start_m, land_xy_m, speed_y_mps, spin_radps=None):
+    """Launch velocity (3,) from `start_m` landing at `land_xy_m` with world vel_y = -speed_y.
+
+    Returns (vel_mps, t_flight_s, residual_m, touched) where `touched` is True if the solved
+    flight bounced, hit the net or the floor before the landing point.
+    """
+    from ttjax import ball
+
+    spin = jnp.zeros(3, jnp.float32) if spin_radps is None else spin_radps
+    vx0, vz0, t0, _ = _screen(params, start_m, land_xy_m, speed_y_mps)
+    target = jnp.stack([land_xy_m[0], land_xy_m[1], jnp.asarray(LAND_HEIGHT_M, jnp.float32)])
+
+    def vel_of(u):
+        return jnp.stack([u[0], -speed_y_mps, u[1]])
+
+    def residual(u):
+        s, _ = _flight(ball, model, params, start_m, vel_of(u), spin, u[2])
+        return s.pos - target
+
+    def newton(u, _):
+        r = residual(u)
+        jac = jax.jacfwd(residual)(u)
+        du = jnp.linalg.solve(jac + 1e-6 * jnp.eye(3), r)
+        u = u - du
+        return u.at[2].set(jnp.maximum(u[2], 1e-2)), None
+
+    u, _ = jax.lax.scan(newton, jnp.stack([vx0, vz0, t0]), None, length=NEWTON_ITERS)
+    s, touched = _flight(ball, model, params, start_m, vel_of(u), spin, u[2])
+    return vel_of(u), u[2], jnp.linalg.norm(s.pos - target), touched
+
+
+def _inside_table(p):
+    return ((jnp.abs(p[0]) <= constants.TABLE_HALF_WIDTH_M)
+            & (jnp.abs(p[1]) <= constants.TABLE_HALF_LENGTH_M)
+            & (p[2] < constants.BALL_RADIUS_M))
+
+
+def sample_throw(key, boxes: ThrowBoxes, model, params, n_candidates: int = 16,
+                 n_solve: int = 2, margin: float = 0.03) -> Throw:
+    """One throw from `boxes` under the ball model (vmap for many). See the module docstring.
+
+    `margin` shrinks the velocity ranges in the screen only (its drag guess is a few % off), so
+    nearly every screened candidate also passes the exact check.
+    """
+    k_comp, k_u = jax.random.split(key)
+    comp = jax.random.randint(k_comp, (n_candidates,), 0, boxes.n_components)
+    b = jax.tree_util.tree_map(lambda a: a[comp], boxes)
+    u = jax.random.uniform(k_u, (n_candidates, 6), jnp.float32)
+    start = b.start_lo_m + u[:, :3] * (b.start_hi_m - b.start_lo_m)
+    land = b.land_lo_m + u[:, 3:5] * (b.land_hi_m - b.land_lo_m)
+    speed = b.speed_y_lo_mps + u[:, 5] * (b.speed_y_hi_mps - b.speed_y_lo_mps)
+
+    vx, vz, _, z_net = jax.vmap(lambda s, l, v: _screen(params, s, l, v))(start, land, speed)
+    span = b.vz_hi_mps - b.vz_lo_mps
+    net_top = constants.NET_HEIGHT_M + constants.BALL_RADIUS_M
+    screened = ((jnp.abs(vx) <= b.vx_max_mps * (1 - margin))
+                & (vz >= b.vz_lo_mps + margin * span) & (vz <= b.vz_hi_mps - margin * span)
+                & (z_net > net_top + 0.02)
+                & ~jax.vmap(_inside_table)(start))
+    # Indices of the first n_solve screened candidates (fixed shape; unscreened ones pad the tail).
+    order = jnp.argsort(jnp.where(screened, 0, 1) * n_candidates + jnp.arange(n_candidates))
+    pick = order[:n_solve]
+
+    vel, _, resid, touched = jax.vmap(lambda s, l, v: solve_launch(model, params, s, l, v))(
+        start[pick], land[pick], speed[pick])
+    bp = jax.tree_util.tree_map(lambda a: a[pick], b)
+    ok = (screened[pick] & (resid < CONVERGED_M) & ~touched & jnp.all(jnp.isfinite(vel), -1)
+          & (jnp.abs(vel[:, 0]) <= bp.vx_max_mps)
+          & (vel[:, 2] >= bp.vz_lo_mps) & (vel[:, 2] <= bp.vz_hi_mps))
+    first = jnp.argmax(ok)
+    chosen = pick[first]
+    n_screened_out = jnp.sum(~screened & (jnp.arange(n_candidates) < chosen))
+    return Throw(pos_m=start[chosen], vel_mps=vel[first], spin_radps=jnp.zeros(3, jnp.float32),
+                 land_target_m=land[chosen], valid=ok[first],
+                 rejected=(n_screened_out + first).astype(jnp.int32))
+
+
+# ------------------------------------------------------------------ recorded throws
+def load_recorded(paths) -> RecordedThrows:
+    """Recorded ball states (deepmind_ball_states JSON: id, pos_*, vel_*, w_vel_*) with vel_y < 0."""
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    pos, vel, spin = [], [], []
+    for path in paths:
+        path = Path(path)
+        if path.is_dir():
+            files = sorted(path.glob("*.json"))
+            if not files:
+                raise InputError("no *.json ball-state files in folder", file=str(path))
+            r = load_recorded(files)
+            pos.append(np.asarray(r.pos_m)); vel.append(np.asarray(r.vel_mps)); spin.append(np.asarray(r.spin_radps))
+            continue
+        if not path.is_file():
+            raise InputError("recorded ball-state file not found", file=str(path))
+        try:
+            rows = json.loads(path.read_text())
+        except json.JSONDecodeError as err:
+            raise InputError(f"not valid JSON ({err.msg})", file=str(path), line=err.lineno) from None
+        if isinstance(rows, Mapping):
+            rows = next((v for v in rows.values() if isinstance(v, list)), None)
+        if not isinstance(rows, list):
+            raise InputError("expected a list of ball states", file=str(path))
+        keys = ("pos_x", "pos_y", "pos_z", "vel_x", "vel_y", "vel_z", "w_vel_x", "w_vel_y", "w_vel_z")
+        arr = np.empty((len(rows), 9), np.float64)
+        for i, r in enumerate(rows):
+            try:
+                arr[i] = [float(r[k]) for k in keys]
+            except (KeyError, TypeError, ValueError):
+                missing = [k for k in keys if not isinstance(r, Mapping) or k not in r]
+                raise InputError(f"ball state {i} (id {r.get('id') if isinstance(r, Mapping) else '?'}) "
+                                 f"lacks or mangles {missing or keys}", file=str(path)) from None
+        keep = np.isfinite(arr).all(1) & (arr[:, 4] < 0)
+        pos.append(arr[keep, 0:3]); vel.append(arr[keep, 3:6]); spin.append(arr[keep, 6:9])
+    pos, vel, spin = (np.concatenate(x) for x in (pos, vel, spin))
+    if len(pos) == 0:
+        raise InputError("no recorded ball state comes to the robot (vel_y < 0)", file=str(paths[0]))
+    f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    return RecordedThrows(pos_m=f(pos), vel_mps=f(vel), spin_radps=f(spin))
+
+
+def sample_recorded(key, recorded: RecordedThrows) -> Throw:
+    """One recorded throw, uniformly (the state as recorded: position, velocity, spin)."""
+    i = jax.random.randint(key, (), 0, recorded.pos_m.shape[0])
+    return Throw(pos_m=recorded.pos_m[i], vel_mps=recorded.vel_mps[i], spin_radps=recorded.spin_radps[i],
+                 land_target_m=recorded.pos_m[i, :2], valid=jnp.asarray(True),
+                 rejected=jnp.asarray(0, jnp.int32))
