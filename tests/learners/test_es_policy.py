@@ -1,0 +1,120 @@
+"""The 976-parameter CNN, the MLP, observation normalization, and ES on a real small task."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from reacher_env import Reacher
+
+from ttjax import policies
+from ttjax.learners import es
+
+
+def test_cnn_has_976_parameters_and_8_scaled_actions():
+    pol = policies.cnn((8, 11), 8)
+    params = pol.init(jax.random.PRNGKey(0))
+    assert policies.n_params(params) == 976
+    # Layers 1, 2 gated (tanh and gate convs), layer 3 plain: the count by layer.
+    per_layer = [policies.n_params(params[f"conv{i}"]) for i in (1, 2, 3)]
+    assert per_layer == [2 * (2 * 11 * 8 + 8), 2 * (2 * 8 * 12 + 12), 2 * 12 * 8 + 8]
+    scale = jnp.arange(1.0, 9.0)
+    obs = 3.0 * jax.random.normal(jax.random.PRNGKey(1), (8, 11))
+    action = pol.apply(params, obs, scale)
+    assert action.shape == (8,) and bool(jnp.all(jnp.abs(action) <= scale))
+    fp = policies.flat(pol, jax.random.PRNGKey(0))
+    assert fp.dim == 976
+    np.testing.assert_array_equal(fp.apply(fp.theta0, obs, scale), action)
+    with pytest.raises(ValueError, match="observation steps"):
+        policies.cnn((7, 11), 8)
+
+
+def test_cnn_uses_the_whole_history():
+    pol = policies.cnn((8, 11), 8)
+    params = pol.init(jax.random.PRNGKey(0))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (8, 11))
+    # Receptive field 1 + 1 + 2 + 4 = 8 steps: the oldest row changes the action.
+    assert not np.allclose(pol.apply(params, obs, 1.0), pol.apply(params, obs.at[0].add(1.0), 1.0))
+
+
+def test_mlp_option():
+    pol = policies.make(policies.PolicyConfig(kind="mlp", mlp_hidden=(16,)), (8, 11), 8)
+    params = pol.init(jax.random.PRNGKey(0))
+    assert policies.n_params(params) == 88 * 16 + 16 + 16 * 8 + 8
+    assert pol.apply(params, jnp.ones((8, 11)), 2.0).shape == (8,)
+
+
+def test_obs_norm_matches_batch_statistics():
+    rng = np.random.default_rng(0)
+    batches = [rng.normal(3.0, 2.0, size=(n, 11)).astype(np.float32) * np.arange(1, 12) for n in (40, 7, 200)]
+    norm = policies.ObsNorm.create(11)
+    for b in batches:
+        m = policies.ObsMoments.zeros(11)
+        for row in b.reshape(-1, 1, 11):  # rows one at a time, as a rollout adds them
+            m = m.add(jnp.asarray(row), norm.mean, 1.0)
+        m = m.add(jnp.asarray(b[:1] * 1e6), norm.mean, 0.0)  # weight 0 (dead or faulted) is ignored
+        norm = policies.merge_moments(norm, m)
+    data = np.concatenate(batches)
+    assert float(norm.count) == len(data)
+    np.testing.assert_allclose(norm.mean, data.mean(0), rtol=1e-4)
+    np.testing.assert_allclose(norm.var, data.var(0, ddof=1), rtol=1e-3)
+    z = norm.normalize(jnp.asarray(data), clip=100.0)
+    np.testing.assert_allclose(np.asarray(z).std(0), 1.0, atol=1e-2)
+
+
+# ------------------------------------------------------------------ ES on the reacher task
+CFG = es.preset("bgs_sim", n_directions=16, n_repeats=2, horizon=40, step_size=0.05, sigma=0.05)
+
+
+@pytest.fixture(scope="module")
+def reacher_setup():
+    env = Reacher()
+    fp = policies.flat(policies.cnn((8, 11), 8), jax.random.PRNGKey(0))
+    update = jax.jit(es.make_update(env, fp, CFG, jnp.ones(8)))
+    evaluate = jax.jit(es.make_evaluate(env, fp, 40, jnp.ones(8), n_episodes=64))
+    state0 = es.Strategy(CFG).init(None, fp.theta0, 11)
+    return env, fp, update, evaluate, state0
+
+
+def _run(update, state, key, n):
+    for _ in range(n):
+        state, metrics = update(state, key)
+    return state, metrics
+
+
+def test_bgs_improves_reacher_return(reacher_setup):
+    _, _, update, evaluate, state0 = reacher_setup
+    key = jax.random.PRNGKey(11)
+    before = float(evaluate(state0.theta, state0.obs_norm, jax.random.PRNGKey(99))["mean_return"])
+    state, metrics = _run(update, state0, key, 60)
+    after = float(evaluate(state.theta, state.obs_norm, jax.random.PRNGKey(99))["mean_return"])
+    assert int(state.update) == 60 and float(state.obs_norm.count) > 0
+    # Measured over 4 seeds: 17-28 % less distance-time to the target after 60 updates.
+    assert after > before + 0.15 * abs(before), (before, after)
+
+
+def test_same_seed_same_result(reacher_setup):
+    _, _, update, _, state0 = reacher_setup
+    a, _ = _run(update, state0, jax.random.PRNGKey(5), 3)
+    b, _ = _run(update, state0, jax.random.PRNGKey(5), 3)
+    c, _ = _run(update, state0, jax.random.PRNGKey(6), 3)
+    np.testing.assert_array_equal(a.theta, b.theta)
+    np.testing.assert_array_equal(a.obs_norm.mean, b.obs_norm.mean)
+    assert not np.array_equal(a.theta, c.theta)
+
+
+def test_faulted_directions_are_filtered():
+    # A joint range that some perturbed policies leave within 40 steps (saturated actions).
+    env = Reacher(q_limit=1.2)
+    pcfg = policies.PolicyConfig(kind="mlp", mlp_hidden=(4,), init_scale=0.0)
+    fp = policies.flat(policies.make(pcfg, (8, 11), 8), jax.random.PRNGKey(0))
+    used = {}
+    for filt in (True, False):
+        cfg = es.preset("bgs_sim", n_directions=8, n_repeats=1, horizon=40, sigma=0.3, filter_faults=filt)
+        state0 = es.Strategy(cfg).init(None, fp.theta0, 11)
+        state, metrics = jax.jit(es.make_update(env, fp, cfg, jnp.ones(8)))(state0, jax.random.PRNGKey(2))
+        frac = float(metrics["fault_frac"])
+        assert 0 < frac < 1, frac
+        assert bool(jnp.all(jnp.isfinite(state.theta)))
+        used[filt] = float(metrics["elites_used"])
+    # Filtering: elites only from the valid directions; without it all k = 2 are used.
+    assert used[True] <= round((1 - frac) * 8) and used[False] == 2
