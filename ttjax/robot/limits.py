@@ -1,0 +1,184 @@
+"""Joint limits and the kinematic chain of the 8-DOF robot, read from robot_limits.yaml.
+
+`robot_limits.yaml` is the single source of the joint ranges, speeds, accelerations and
+masses (cited there); the kinematic chain is read from the MJCF so the two cannot drift.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import yaml
+from flax import struct
+
+from ttjax.errors import InputError
+
+JOINT_NAMES = ("gantry_x", "gantry_y", "j1", "j2", "j3", "j4", "j5", "j6")
+N_JOINTS = len(JOINT_NAMES)
+
+_DATA = Path(__file__).resolve().parent.parent / "data"
+LIMITS_PATH = _DATA / "robot_limits.yaml"
+ASSETS = Path(__file__).resolve().parent.parent.parent / "assets"
+ROBOT_XML = ASSETS / "irb120t_gantry.xml"
+SCENE_XML = ASSETS / "scene.xml"
+
+
+@struct.dataclass
+class KinematicChain:
+    """Serial chain world -> paddle as plain arrays, so numpy can evaluate it too.
+
+    Joint i's frame is its body frame (the MJCF puts every joint at its body origin):
+    T_i = T_{i-1} * [joint_rot[i], joint_pos[i]] * motion_i(q_i), where motion is a
+    rotation about `joint_axis[i]` (hinge) or a translation along it (slide). Fixed bodies
+    between joints are folded into the next offset. `paddle_*` and `flange_*` are the
+    site frames in the last joint's frame.
+    """
+    joint_pos: jnp.ndarray       # (8, 3) m, in the previous joint frame
+    joint_rot: jnp.ndarray       # (8, 3, 3)
+    joint_axis: jnp.ndarray      # (8, 3) unit, in the joint's own frame
+    joint_is_slide: tuple = struct.field(pytree_node=False)  # (8,) bool, static under jit
+    paddle_pos: jnp.ndarray      # (3,) m, in the j6 frame
+    paddle_rot: jnp.ndarray      # (3, 3)
+    flange_pos: jnp.ndarray      # (3,)
+    flange_rot: jnp.ndarray      # (3, 3)
+
+
+@struct.dataclass
+class RobotLimits:
+    """Per-joint limits in `JOINT_NAMES` order (m and rad; m/s and rad/s; m/s^2 and rad/s^2),
+    plus what the safety layer needs to keep the paddle off the table."""
+    q_min: jnp.ndarray
+    q_max: jnp.ndarray
+    qd_max: jnp.ndarray
+    qdd_max: jnp.ndarray
+    chain: KinematicChain
+    paddle_radius_m: jnp.ndarray          # blade as the equal-area disc of the ellipse
+    paddle_half_thickness_m: jnp.ndarray
+    table_clearance_m: jnp.ndarray        # lowest blade point kept this far above z = 0
+    table_half_extent_m: jnp.ndarray      # (2,) half width (x), half length (y)
+
+
+# ---------------------------------------------------------------- the limits file
+def _need(entry: dict, key: str, where: str):
+    if key not in entry:
+        raise InputError(f"missing '{key}'", file=str(LIMITS_PATH), field=where)
+    return entry[key]
+
+
+@functools.lru_cache(maxsize=4)
+def read_limits_file(path: str | None = None) -> dict:
+    """The parsed limits file, with every joint converted to SI (m, rad)."""
+    path = Path(path) if path else LIMITS_PATH
+    if not path.is_file():
+        raise InputError("robot limits file not found", file=str(path))
+    raw = yaml.safe_load(path.read_text())
+    joints = raw.get("joints") if isinstance(raw, dict) else None
+    if not isinstance(joints, list):
+        raise InputError("must be a list of joints", file=str(path), field="joints")
+    names = tuple(j.get("name") for j in joints)
+    if names != JOINT_NAMES:
+        raise InputError(f"joints must be {list(JOINT_NAMES)} in this order, got {list(names)}",
+                         file=str(path), field="joints")
+    out = {"q_min": [], "q_max": [], "qd_max": [], "qdd_max": []}
+    for j in joints:
+        where = f"joints.{j['name']}"
+        if j.get("type") == "slide":
+            lo, hi = _need(j, "range_m", where)
+            v, a = _need(j, "speed_max_mps", where), _need(j, "accel_max_mps2", where)
+        elif j.get("type") == "hinge":
+            lo, hi = np.deg2rad(_need(j, "range_deg", where))
+            v = np.deg2rad(_need(j, "speed_max_degps", where))
+            a = np.deg2rad(_need(j, "accel_max_degps2", where))
+        else:
+            raise InputError(f"type must be slide or hinge, got {j.get('type')!r}", file=str(path),
+                             field=f"{where}.type")
+        if not (lo < hi and v > 0 and a > 0):
+            raise InputError("need range lo < hi and positive speed and acceleration", file=str(path),
+                             field=where)
+        for k, x in zip(out, (lo, hi, v, a)):
+            out[k].append(float(x))
+    result = {k: np.asarray(v) for k, v in out.items()}
+    result.update({k: raw[k] for k in raw if k != "joints"})
+    return result
+
+
+# ---------------------------------------------------------------- chain from the MJCF
+def _quat_to_mat(q) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def chain_from_mjmodel(model) -> KinematicChain:
+    """Read the world -> paddle chain out of a compiled `mujoco.MjModel`."""
+    import mujoco
+
+    def body_of(kind, name):
+        return mujoco.mj_name2id(model, kind, name)
+
+    site_paddle = body_of(mujoco.mjtObj.mjOBJ_SITE, "paddle")
+    site_flange = body_of(mujoco.mjtObj.mjOBJ_SITE, "flange")
+    jids = [body_of(mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
+    if min(jids) < 0 or site_paddle < 0 or site_flange < 0:
+        raise InputError("MJCF lacks a joint or the paddle/flange site", file=str(ROBOT_XML))
+    pos, rot, axis, slide = [], [], [], []
+    prev_body = 0  # world
+    for jid in jids:
+        if np.any(model.jnt_pos[jid] != 0):
+            raise InputError("joints must sit at their body origin", file=str(ROBOT_XML),
+                             field=JOINT_NAMES[jids.index(jid)])
+        body = model.jnt_bodyid[jid]
+        # Fold fixed bodies between the previous joint's body and this one.
+        path = []
+        b = body
+        while b != prev_body:
+            path.append(b)
+            b = model.body_parentid[b]
+            if b == 0 and prev_body != 0:
+                raise InputError("joints are not one serial chain", file=str(ROBOT_XML))
+        r, p = np.eye(3), np.zeros(3)
+        for b in reversed(path):
+            p = p + r @ model.body_pos[b]
+            r = r @ _quat_to_mat(model.body_quat[b])
+        pos.append(p)
+        rot.append(r)
+        axis.append(model.jnt_axis[jid])
+        slide.append(model.jnt_type[jid] == mujoco.mjtJoint.mjJNT_SLIDE)
+        prev_body = body
+
+    def site_in_last(site):
+        b, r, p = model.site_bodyid[site], _quat_to_mat(model.site_quat[site]), model.site_pos[site].copy()
+        while b != prev_body:
+            p = model.body_pos[b] + _quat_to_mat(model.body_quat[b]) @ p
+            r = _quat_to_mat(model.body_quat[b]) @ r
+            b = model.body_parentid[b]
+        return p, r
+
+    pp, pr = site_in_last(site_paddle)
+    fp, fr = site_in_last(site_flange)
+    f32 = lambda a: jnp.asarray(np.asarray(a), jnp.float32)  # noqa: E731
+    return KinematicChain(joint_pos=f32(pos), joint_rot=f32(rot), joint_axis=f32(axis),
+                          joint_is_slide=tuple(bool(x) for x in slide), paddle_pos=f32(pp), paddle_rot=f32(pr),
+                          flange_pos=f32(fp), flange_rot=f32(fr))
+
+
+@functools.lru_cache(maxsize=1)
+def default_limits() -> RobotLimits:
+    """Limits of robot_limits.yaml and the chain of assets/irb120t_gantry.xml."""
+    from ttjax.constants import TABLE_HALF_LENGTH_M, TABLE_HALF_WIDTH_M
+    from ttjax.robot.model import load_mjmodel
+
+    lim = read_limits_file()
+    paddle = lim["paddle"]
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    return RobotLimits(
+        q_min=f32(lim["q_min"]), q_max=f32(lim["q_max"]), qd_max=f32(lim["qd_max"]),
+        qdd_max=f32(lim["qdd_max"]), chain=chain_from_mjmodel(load_mjmodel()),
+        paddle_radius_m=f32(np.sqrt(paddle["blade_length_m"] * paddle["blade_width_m"]) / 2),
+        paddle_half_thickness_m=f32(paddle["thickness_m"] / 2),
+        table_clearance_m=f32(paddle["table_clearance_m"]),
+        table_half_extent_m=f32([TABLE_HALF_WIDTH_M, TABLE_HALF_LENGTH_M]))

@@ -1,0 +1,152 @@
+"""The MJCF scene and the robot's forward kinematics: MJX (`paddle_pose`) and a plain-array
+chain (`chain_paddle_pose`, same numbers, evaluable by numpy for the exporter).
+
+Everything here is pure and jit/vmap-able in the joint vector q (8,) of `JOINT_NAMES` order.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ttjax.errors import InputError
+from ttjax.robot.limits import JOINT_NAMES, SCENE_XML, KinematicChain, read_limits_file
+
+
+def scene_path():
+    """Path of assets/scene.xml (table, net, floor, visual ball, robot)."""
+    return SCENE_XML
+
+
+@functools.lru_cache(maxsize=1)
+def _load_cached():
+    import mujoco
+
+    if not SCENE_XML.is_file():
+        raise InputError("scene MJCF not found", file=str(SCENE_XML))
+    try:
+        model = mujoco.MjModel.from_xml_path(str(SCENE_XML))
+    except ValueError as err:
+        raise InputError(f"MJCF does not compile: {str(err).splitlines()[0]}", file=str(SCENE_XML)) from None
+    names = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(model.njnt))
+    if names != JOINT_NAMES:
+        raise InputError(f"joints must be {list(JOINT_NAMES)}, got {list(names)}", file=str(SCENE_XML))
+    return model
+
+
+def load_mjmodel():
+    """The compiled scene as a `mujoco.MjModel` (a fresh copy: callers may edit it)."""
+    import copy
+
+    return copy.copy(_load_cached())
+
+
+def load_mjx(mjmodel=None):
+    """The scene as an `mjx.Model` (JAX backend, float32)."""
+    from mujoco import mjx
+
+    return mjx.put_model(mjmodel if mjmodel is not None else _load_cached(), impl="jax")
+
+
+@functools.lru_cache(maxsize=1)
+def _site_ids():
+    import mujoco
+
+    m = _load_cached()
+    return (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "paddle"),
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "flange"))
+
+
+def _kinematics(mjx_model, q):
+    from mujoco import mjx
+
+    data = mjx.make_data(mjx_model)
+    return mjx.kinematics(mjx_model, data.replace(qpos=jnp.asarray(q, data.qpos.dtype)))
+
+
+def paddle_pose(mjx_model, q):
+    """Paddle centre position (3,) m and rotation (3, 3) in the world frame, by
+    `mjx.kinematics`; columns are the paddle axes, face normal = rot[:, 2]."""
+    data = _kinematics(mjx_model, q)
+    sid = _site_ids()[0]
+    return data.site_xpos[sid], data.site_xmat[sid].reshape(3, 3)
+
+
+def flange_pose(mjx_model, q):
+    """Flange (ROS-Industrial `flange` frame = link_6) position and rotation, world frame."""
+    data = _kinematics(mjx_model, q)
+    sid = _site_ids()[1]
+    return data.site_xpos[sid], data.site_xmat[sid].reshape(3, 3)
+
+
+def paddle_velocity(mjx_model, q, qd):
+    """Paddle centre linear (3,) m/s and angular (3,) rad/s velocity, world frame.
+
+    Exact Jacobian-vector product: forward-mode autodiff of `paddle_pose` along qd (no
+    finite differences); omega comes from dR/dt = [omega]x R.
+    """
+    (pos, rot), (vel, rot_dot) = jax.jvp(lambda x: paddle_pose(mjx_model, x), (q,), (qd,))
+    skew = rot_dot @ rot.T
+    ang_vel = jnp.stack([skew[2, 1] - skew[1, 2], skew[0, 2] - skew[2, 0], skew[1, 0] - skew[0, 1]]) / 2
+    return vel, ang_vel
+
+
+# ---------------------------------------------------------------- plain-array chain
+def _axis_angle(xp, axis, angle):
+    """Rodrigues' rotation about unit `axis` by `angle` (rad)."""
+    x, y, z = axis[0], axis[1], axis[2]
+    zero = 0.0 * x
+    k = xp.stack([xp.stack([zero, -z, y]), xp.stack([z, zero, -x]), xp.stack([-y, x, zero])])
+    return xp.eye(3) + xp.sin(angle) * k + (1.0 - xp.cos(angle)) * (k @ k)
+
+
+def chain_frames(chain: KinematicChain, q, xp=jnp):
+    """World pose (pos (3,), rot (3,3)) of the last joint frame (j6) for joint vector q.
+
+    `xp` is `jax.numpy` or `numpy`: the exporter runs the same arithmetic without JAX.
+    The 8 joints are unrolled (a fixed, tiny chain), so this traces to a flat graph.
+    """
+    pos = xp.zeros(3)
+    rot = xp.eye(3)
+    for i in range(len(JOINT_NAMES)):
+        pos = pos + rot @ chain.joint_pos[i]
+        rot = rot @ chain.joint_rot[i]
+        if chain.joint_is_slide[i]:
+            pos = pos + rot @ (chain.joint_axis[i] * q[i])
+        else:
+            rot = rot @ _axis_angle(xp, chain.joint_axis[i], q[i])
+    return pos, rot
+
+
+def chain_paddle_pose(chain: KinematicChain, q, xp=jnp):
+    """Paddle centre and rotation by the plain-array chain (agrees with `paddle_pose`)."""
+    pos, rot = chain_frames(chain, q, xp)
+    return pos + rot @ chain.paddle_pos, rot @ chain.paddle_rot
+
+
+def chain_flange_pose(chain: KinematicChain, q, xp=jnp):
+    pos, rot = chain_frames(chain, q, xp)
+    return pos + rot @ chain.flange_pos, rot @ chain.flange_rot
+
+
+def paddle_lowest_z(limits, pos, rot, xp=jnp):
+    """Height (m) of the blade's lowest point: a disc of the limits' radius and thickness
+    centred at `pos` with normal rot[:, 2]."""
+    n_z = rot[2, 2]
+    return (pos[2] - limits.paddle_radius_m * xp.sqrt(xp.maximum(1.0 - n_z * n_z, 0.0))
+            - limits.paddle_half_thickness_m * xp.abs(n_z))
+
+
+def home_q():
+    """Forehand-ready home pose (8,) from robot_limits.yaml `home_pose` (seed 000 D.1:
+    "the robot starts from a forehand-pose as the home position")."""
+    home = read_limits_file()["home_pose"]
+    try:
+        vals = [float(home["gantry_x_m"]), float(home["gantry_y_m"])]
+        vals += [float(np.deg2rad(home[f"j{i}_deg"])) for i in range(1, 7)]
+    except KeyError as err:
+        raise InputError("missing entry", field=f"home_pose.{err.args[0]}") from None
+    return jnp.asarray(vals, jnp.float32)
