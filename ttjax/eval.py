@@ -1,0 +1,205 @@
+"""Evaluation as seed 000 App. H-K: rallies in sim against a simulated player, Table 8 statistics.
+
+The robot's episodes (one incoming ball each, robot reset to home, seed 000 D.1) are run in
+batches by `jax.vmap` + `lax.scan`; rallies are assembled from them in order (each ball is a
+fresh throw from the player's distribution, so episodes are exchangeable), with a skill-dependent
+chance that the simulated human misses a ball the robot landed on its half.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from ttjax import constants
+from ttjax.errors import InputError
+
+OPPONENTS_PATH = Path(__file__).resolve().parent / "data" / "opponents.yaml"
+GRID = 3  # Figures 16/17: 3 x 3 cells per half
+
+
+# ------------------------------------------------------------------ opponents
+def opponents() -> dict:
+    """`ttjax/data/opponents.yaml`: skills, players -> skill, Table 8 rows."""
+    return yaml.safe_load(OPPONENTS_PATH.read_text())
+
+
+def miss_probability(player: str, override: float | None = None) -> float:
+    """The simulated human's miss probability for a player name like 'player3' or 'player3_D2'."""
+    if override is not None:
+        if not 0.0 <= override < 1.0:
+            raise InputError(f"must be in [0, 1), got {override}", field="human_miss_probability")
+        return float(override)
+    opp = opponents()
+    base = player.split("_")[0]
+    skill = opp["players"].get(base, {}).get("skill", "intermediate")
+    return float(opp["skills"][skill]["miss_probability"])
+
+
+# ------------------------------------------------------------------ per-episode outcomes
+@dataclasses.dataclass(frozen=True)
+class Outcomes:
+    """One row per robot turn (an incoming ball), numpy arrays in the order they were played.
+
+    valid: the throw was solvable and the episode did not hit a physics fault (Table 7 filters
+    the others); hit: the paddle touched the ball; returned: it then landed on the opponent
+    half; fault: the robot faulted (a -2 episode in C.1); start_xy_m, in_land_xy_m: the throw's
+    start and its bounce on the robot half; return_xy_m: where the robot's return came down on
+    the opponent's side (NaN if it never did); sparse_reward: C.1's evaluation reward.
+    """
+
+    valid: np.ndarray
+    hit: np.ndarray
+    returned: np.ndarray
+    fault: np.ndarray
+    start_xy_m: np.ndarray
+    in_land_xy_m: np.ndarray
+    return_xy_m: np.ndarray
+    sparse_reward: np.ndarray
+
+    def __len__(self):
+        return int(self.valid.shape[0])
+
+    def subset(self, mask) -> "Outcomes":
+        return Outcomes(**{f.name: getattr(self, f.name)[mask] for f in dataclasses.fields(self)})
+
+    @staticmethod
+    def concat(parts: Sequence["Outcomes"]) -> "Outcomes":
+        return Outcomes(**{f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                           for f in dataclasses.fields(Outcomes)})
+
+
+@dataclasses.dataclass(frozen=True)
+class Rallies:
+    """Rallies assembled from outcomes: length (paddle touches of both players), who ended them."""
+
+    length: np.ndarray          # (R,) int
+    ended_by: np.ndarray        # (R,) str: "robot", "human" or "cap" (max_robot_turns reached)
+    turns: Outcomes             # the robot turns the rallies used, in order
+    rally_of_turn: np.ndarray   # (len(turns),) which rally each turn belongs to
+
+
+def assemble_rallies(outcomes: Outcomes, human_u: np.ndarray, n_rallies: int, miss_prob: float,
+                     max_robot_turns: int) -> Rallies | None:
+    """Rallies from consecutive valid turns (None if the outcomes run out first).
+
+    Seed 000 H: the human starts (1 touch); each robot turn adds a touch if the paddle hit the
+    ball; a return that lands on the human's half is returned by the human (1 touch) unless
+    `human_u < miss_prob`. The rally ends at the first turn that is not followed by both a
+    robot return and a human return, or after `max_robot_turns` turns.
+    """
+    keep = outcomes.valid
+    turns = outcomes.subset(keep)
+    u = np.asarray(human_u)[keep]
+    human_returns = u >= miss_prob
+    cont = turns.returned & human_returns
+    ends = []
+    start = 0
+    # Scan the boundaries (not the turns): at most n_rallies iterations of vectorized search.
+    for _ in range(n_rallies):
+        window = cont[start:start + max_robot_turns]
+        stop = np.flatnonzero(~window)
+        if stop.size:
+            end = start + int(stop[0])
+        elif len(window) == max_robot_turns:
+            end = start + max_robot_turns - 1
+        else:
+            return None
+        ends.append(end)
+        start = end + 1
+    ends = np.asarray(ends)
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    k = ends - starts + 1
+    last_hit = turns.hit[ends].astype(int)
+    capped = cont[ends]
+    # 1 serve + 2 per continued turn + the last turn's robot touch (+1 human touch if capped).
+    length = 1 + 2 * (k - 1) + last_hit + capped.astype(int)
+    ended_by = np.where(capped, "cap", np.where(turns.returned[ends] & ~human_returns[ends], "human", "robot"))
+    used = turns.subset(np.arange(len(turns)) <= ends[-1])
+    rally_of_turn = np.repeat(np.arange(n_rallies), k)
+    return Rallies(length.astype(int), ended_by, used, rally_of_turn)
+
+
+# ------------------------------------------------------------------ statistics
+def table8_stats(length) -> dict:
+    """Seed 000 Table 8 columns: min, 25th, mean (std), 75th, max of rally length."""
+    x = np.asarray(length, float)
+    return {"n": int(x.size), "min": float(x.min()), "p25": float(np.percentile(x, 25)),
+            "mean": float(x.mean()), "std": float(x.std(ddof=0)), "p75": float(np.percentile(x, 75)),
+            "max": float(x.max())}
+
+
+def normalized(length, mean: float, std: float) -> np.ndarray:
+    """Seed 000 App. J, Eq. 6: (x - mu_x) / sigma_x."""
+    return (np.asarray(length, float) - mean) / max(std, 1e-9)
+
+
+def _cell(xy, y_lo, y_hi):
+    """3 x 3 cell (row along y from the net outward, column along x) of points on one half."""
+    w = constants.TABLE_HALF_WIDTH_M
+    col = np.clip(np.floor((xy[:, 0] + w) / (2 * w) * GRID), 0, GRID - 1)
+    frac = (np.abs(xy[:, 1]) - y_lo) / (y_hi - y_lo)
+    row = np.clip(np.floor(frac * GRID), 0, GRID - 1)
+    return np.where(np.isfinite(xy).all(1), (row * GRID + col), -1).astype(int)
+
+
+def heatmaps(turns: Outcomes) -> dict:
+    """Figures 16 and 17: per incoming-landing cell (3x3, robot half) x small cell (3x3).
+
+    fig16 small cells: the throw's start on the player's half; fig17: where the robot's return
+    came down on the player's side. Each map: share (% of the map's balls) and return_rate per
+    (big, small) cell, arrays (9, 9) indexed [big cell, small cell], NaN where no ball.
+    """
+    half = constants.TABLE_HALF_LENGTH_M
+    big = _cell(turns.in_land_xy_m, 0.0, half)
+    out = {}
+    for name, small_xy, mask in (("fig16", turns.start_xy_m, np.ones(len(turns), bool)),
+                                 ("fig17", turns.return_xy_m, turns.hit)):
+        small = _cell(small_xy, 0.0, half)
+        ok = mask & (big >= 0) & (small >= 0)
+        count = np.zeros((GRID * GRID, GRID * GRID))
+        ret = np.zeros_like(count)
+        np.add.at(count, (big[ok], small[ok]), 1)
+        np.add.at(ret, (big[ok], small[ok]), turns.returned[ok].astype(float))
+        total = max(count.sum(), 1.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rate = np.where(count > 0, ret / count, np.nan)
+        out[name] = {"share_pct": 100 * count / total, "return_rate": rate, "n": int(count.sum())}
+    return out
+
+
+def heatmap_figure(maps: Mapping[str, dict], path, title: str = ""):
+    """PNG of Figures 16/17: a 3x3 grid of 3x3 blocks, colour = return rate, text = % of balls."""
+    from ttjax.runs import plt, save_figure
+
+    pyplot = plt()
+    fig, axes = pyplot.subplots(1, len(maps), figsize=(6.2 * len(maps), 6.4), squeeze=False)
+    for ax, (name, m) in zip(axes[0], maps.items()):
+        img = np.full((GRID * GRID, GRID * GRID), np.nan)
+        for b in range(GRID * GRID):
+            br, bc = divmod(b, GRID)
+            for s in range(GRID * GRID):
+                sr, sc = divmod(s, GRID)
+                r, c = br * GRID + sr, bc * GRID + sc
+                img[r, c] = m["return_rate"][b, s]
+                if m["share_pct"][b, s] > 0:
+                    ax.text(c, r, f"{m['share_pct'][b, s]:.1f}", ha="center", va="center", fontsize=7,
+                            color="w" if (np.nan_to_num(m["return_rate"][b, s]) > 0.6) else "k")
+        im = ax.imshow(img, cmap="Blues", vmin=0, vmax=1)
+        for k in range(1, GRID):
+            ax.axhline(k * GRID - 0.5, color="k", lw=2)
+            ax.axvline(k * GRID - 0.5, color="k", lw=2)
+        ax.set_xticks([1, 4, 7], ["left (-x)", "centre", "right (+x)"])
+        ax.set_yticks([1, 4, 7], ["near net", "middle", "far end"])
+        small = "start on the player's half" if name == "fig16" else "return's landing on the player's half"
+        ax.set_title(f"{'Figure 16' if name == 'fig16' else 'Figure 17'}: big = incoming bounce on robot half,\n"
+                     f"small = {small} (n={m['n']})", fontsize=9)
+        fig.colorbar(im, ax=ax, fraction=0.046, label="robot return rate")
+    if title:
+        fig.suptitle(title)
+    save_figure(fig, path)
+    return Path(path)
