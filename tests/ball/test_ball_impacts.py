@@ -1,0 +1,167 @@
+"""Impacts: exact restitution, Nakashima sliding/rolling closed forms, energy, net, floor, table edge."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ttjax import ball
+from ttjax import constants as C
+
+R = 0.02
+
+
+def _nakashima(v, w, e, mu, r):
+    """REFERENCE.md 'Bounce' (Nakashima et al. 2010), written out component by component."""
+    vx, vy, vz = v
+    wx, wy, wz = w
+    u = np.array([vx - r * wy, vy + r * wx])
+    alpha = mu * (1 + e) * abs(vz) / np.linalg.norm(u)
+    alpha = min(alpha, 0.4)  # rolling
+    return (np.array([(1 - alpha) * vx + alpha * r * wy, (1 - alpha) * vy - alpha * r * wx, -e * vz]),
+            np.array([-(3 * alpha / (2 * r)) * vy + (1 - 3 * alpha / 2) * wx,
+                      (3 * alpha / (2 * r)) * vx + (1 - 3 * alpha / 2) * wy, wz]), alpha)
+
+
+@pytest.mark.parametrize("v,w,mu,regime", [
+    ((3.0, 0.0, -4.0), (0.0, 0.0, 0.0), 0.1, "sliding"),
+    ((2.0, -1.5, -3.0), (40.0, -60.0, 10.0), 0.05, "sliding"),
+    ((3.0, 0.0, -4.0), (0.0, 0.0, 0.0), 0.5, "rolling"),
+    ((-1.0, 2.5, -5.0), (-80.0, 120.0, 0.0), 0.3, "rolling"),
+])
+def test_coulomb_table_matches_nakashima(v, w, mu, regime):
+    model = ball.BallModel(table_impact="coulomb")
+    _, params = ball.isr_model()
+    params = params.replace(table_restitution=jnp.float32(0.9), table_friction=jnp.float32(mu))
+    out = ball.table_impact(model, params, ball.BallState.make((0, 0, R), v, w))
+    v_ref, w_ref, alpha = _nakashima(np.array(v), np.array(w), 0.9, mu, R)
+    assert (alpha < 0.4) == (regime == "sliding")
+    np.testing.assert_allclose(out.vel, v_ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(out.spin, w_ref, rtol=1e-5, atol=1e-3)
+    if regime == "rolling":  # contact point leaves without slip
+        slip = np.asarray(out.vel[:2]) + R * np.array([-out.spin[1], out.spin[0]])
+        np.testing.assert_allclose(slip, 0.0, atol=1e-5)
+
+
+def test_restitution_only_table_keeps_tangential_and_spin():
+    model, params = ball.isr_model()
+    s = ball.BallState.make((0.1, -0.3, R), (1.5, -4.0, -3.0), (10.0, 20.0, 30.0))
+    out = ball.table_impact(model, params, s)
+    np.testing.assert_allclose(out.vel, [1.5, -4.0, 3.0 * float(params.table_restitution)], rtol=1e-6)
+    np.testing.assert_allclose(out.spin, s.spin)
+
+
+@pytest.fixture(scope="module")
+def drop():
+    """Vacuum drops onto the table, stepped through the bounce with `rollout`."""
+    _, params = ball.isr_model()
+    model = ball.BallModel(flight_terms=("gravity",), dt_s=0.0005)
+    fn = jax.jit(lambda s: ball.rollout(model, params, s, 1200))
+    return model, params, fn
+
+
+def test_vertical_drop_rebounds_with_exactly_e(drop):
+    model, params, fn = drop
+    h, g, e, dt = 0.3, float(params.gravity_mps2), float(params.table_restitution), model.dt_s
+    states, events = fn(ball.BallState.make((0.2, -0.5, h), (0, 0, 0)))
+    k = int(np.flatnonzero(np.asarray(events.table_bounce))[0])
+    t_c = float(events.table_bounce_time_s[k])
+    v_contact = np.sqrt(2 * g * (h - R))
+    # Exact contact time of the vacuum drop, then the rebound undone by the rest of the step.
+    assert k * dt + t_c == pytest.approx(np.sqrt(2 * (h - R) / g), abs=1e-6)
+    vz_after = float(states.vel[k + 1, 2]) + g * (dt - t_c)
+    assert vz_after / v_contact == pytest.approx(e, abs=1e-5)
+    np.testing.assert_allclose(events.table_bounce_pos[k], [0.2, -0.5, R], atol=1e-6)
+    assert np.asarray(states.pos[:, 2]).min() >= R - 1e-6
+
+
+def test_no_table_bounce_outside_the_table(drop):
+    _, _, fn = drop
+    states, events = fn(ball.BallState.make((C.TABLE_HALF_WIDTH_M + 0.05, 0.0, 0.3), (0, 0, 0)))
+    assert not bool(events.table_bounce.any())
+    assert bool(events.floor_hit.any())
+    assert np.asarray(states.pos[:, 2]).min() >= C.FLOOR_Z_M + R - 1e-6
+
+
+def test_no_impact_adds_energy():
+    """Random table (Coulomb) and paddle-at-rest impacts: kinetic energy incl. spin
+    (I = 2/3 m r^2) never grows."""
+    n = 4096
+    rng = np.random.default_rng(0)
+    _, params = ball.isr_model()
+    m, k = float(params.mass_kg), ball.shell_inertia_factor()
+
+    def energy(s):
+        return 0.5 * m * jnp.sum(s.vel ** 2, -1) + 0.5 * k * m * R ** 2 * jnp.sum(s.spin ** 2, -1)
+
+    v = rng.normal(0, 8, (n, 3)).astype(np.float32)
+    v[:, 2] = -np.abs(v[:, 2]) - 0.1
+    w = rng.normal(0, 150, (n, 3)).astype(np.float32)
+    e = rng.uniform(0, 1, n).astype(np.float32)
+    mu = rng.uniform(0, 1.5, n).astype(np.float32)
+    states = ball.BallState.make(np.tile([0, 0, R], (n, 1)).astype(np.float32), v, w)
+    model = ball.BallModel(table_impact="coulomb")
+
+    @jax.jit
+    def table(states, e, mu):
+        p = params.replace(table_restitution=e, table_friction=mu)
+        return jax.vmap(lambda s, p: ball.table_impact(model, p, s), in_axes=(0, ball.BallParams(
+            **{f: (0 if f in ("table_restitution", "table_friction") else None) for f in vars(params)})))(states, p)
+
+    out = table(states, e, mu)
+    e0, e1 = np.asarray(energy(states)), np.asarray(energy(out))
+    assert np.all(e1 <= e0 * (1 + 1e-5))
+    assert np.mean(e1 < e0 * 0.999) > 0.9  # and it does dissipate
+
+    # Paddle at rest, random orientation, ball approaching its face.
+    q, _ = np.linalg.qr(rng.normal(size=(n, 3, 3)))
+    normals = q[:, :, 2]
+    v_paddle = np.where((np.sum(v * normals, 1) < 0)[:, None], v, -v).astype(np.float32)
+    paddles = ball.Paddle.make(np.zeros((n, 3)), q.astype(np.float32), np.zeros((n, 3)), np.zeros((n, 3)))
+    paddles = paddles.replace(radius_m=jnp.full(n, paddles.radius_m), half_thickness_m=jnp.full(n, paddles.half_thickness_m))
+    at_face = ball.BallState.make((normals * (R + 0.005)).astype(np.float32), v_paddle, w)
+    out = jax.jit(jax.vmap(lambda s, pd: ball.paddle_impact(params, s, pd)))(at_face, paddles)
+    e0, e1 = np.asarray(energy(at_face)), np.asarray(energy(out))
+    assert np.all(e1 <= e0 * (1 + 1e-5))
+
+
+@pytest.fixture(scope="module")
+def net_run():
+    model, params = ball.isr_model()
+    model = model.replace(dt_s=0.0005)
+    fn = jax.jit(jax.vmap(lambda s: ball.rollout(model, params, s, 1200)))
+    return model, params, fn
+
+
+def test_net_hit_and_crossing(net_run):
+    model, params, fn = net_run
+    # Ball 0 flies low into the net; ball 1 clears it.
+    states, events = fn(ball.BallState.make(np.array([[0.0, 1.0, 0.05], [0.0, 1.0, 0.25]], np.float32),
+                                            np.array([[0.0, -6.0, 0.5], [0.0, -6.0, 1.0]], np.float32)))
+    assert bool(events.net_hit[0].any()) and not bool(events.net_cross[0].any())
+    k = int(np.flatnonzero(np.asarray(events.net_hit[0]))[0])
+    assert float(states.vel[0, k + 1, 1]) > 0  # reflected back toward the opponent
+    assert np.all(np.asarray(states.pos[0, : k + 2, 1]) >= R - 1e-6)  # never through the net
+    assert not bool(events.net_hit[1].any()) and int(events.net_cross[1].sum()) == 1
+    j = int(np.flatnonzero(np.asarray(events.net_cross[1]))[0])
+    # Crossing height against linear interpolation of the states around it (dt = 0.5 ms).
+    y0, y1 = float(states.pos[1, j, 1]), float(states.pos[1, j + 1, 1])
+    z_lin = float(states.pos[1, j, 2]) + y0 / (y0 - y1) * float(states.pos[1, j + 1, 2] - states.pos[1, j, 2])
+    assert float(events.net_cross_height_m[1, j]) + C.NET_HEIGHT_M == pytest.approx(z_lin, abs=1e-5)
+    summary = ball.summarize_rollout(jax.tree.map(lambda a: a[1], states), jax.tree.map(lambda a: a[1], events),
+                                     model.dt_s)
+    assert summary["landing_side"] == "robot" and summary["table_bounces"][0]["pos_m"][1] < 0
+    assert summary["net_crossings"][0]["height_above_net_m"] > 0
+
+
+@pytest.mark.parametrize("dt_s", [0.002, 1 / 75])
+def test_fast_ball_never_tunnels_through_table(dt_s):
+    """30 m/s straight down, at the env substep and at the full policy step."""
+    model, params = ball.isr_model()
+    fn = jax.jit(lambda s: ball.step(model, params, s, dt_s))
+    for z0 in np.linspace(R + 1e-4, R + 0.95 * 30 * dt_s, 7):
+        out, ev = fn(ball.BallState.make((0.1, -0.6, float(z0)), (2.0, -1.0, -30.0)))
+        assert bool(ev.table_bounce), z0
+        assert float(out.pos[2]) >= R - 1e-6 and float(out.vel[2]) > 0

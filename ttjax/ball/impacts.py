@@ -1,0 +1,89 @@
+"""Instantaneous impacts of the ball with the table, net, floor and a moving paddle:
+normal restitution plus Coulomb friction coupling spin and tangential slip (Nakashima et al.)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ttjax.ball.params import shell_inertia_factor
+from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
+from ttjax.ball.terms import safe_norm
+
+_TINY = 1e-12
+
+
+def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, inertia_factor=None):
+    """Impact of a thin-shell ball on a surface with outward unit `normal` (toward the ball).
+
+    Normal: the relative normal velocity is reversed and scaled by `restitution`.
+    Tangential: the friction impulse opposes the contact-point slip u = v_t - r (w x n);
+    per unit mass it is mu (1 + e) |v_n| (sliding) capped at the value that brings the slip
+    to zero (rolling), alpha_roll |u| with alpha_roll = k / (1 + k) for I = k m r^2 (0.4 for
+    the shell). This is Nakashima et al.'s table model written for any normal and any
+    moving surface. Does nothing unless the ball approaches the surface.
+    Returns (vel, spin)."""
+    k = shell_inertia_factor() if inertia_factor is None else inertia_factor
+    alpha_roll = k / (1.0 + k)
+    v_rel = vel - surface_vel
+    v_n = jnp.sum(v_rel * normal, axis=-1, keepdims=True)
+    v_t = v_rel - v_n * normal
+    slip = v_t - radius_m * jnp.cross(spin, normal)
+    slip_speed = safe_norm(slip, keepdims=True)
+    approach = jnp.maximum(-v_n, 0.0)
+    dv_t = jnp.minimum(friction * (1.0 + restitution) * approach, alpha_roll * slip_speed)
+    slip_dir = slip / jnp.maximum(slip_speed, _TINY)
+    impulse_t = dv_t * slip_dir                      # tangential velocity change is -impulse_t
+    new_vel = vel - (1.0 + restitution) * v_n * normal - impulse_t
+    new_spin = spin + jnp.cross(normal, impulse_t) / (k * radius_m)
+    hit = v_n < 0
+    return jnp.where(hit, new_vel, vel), jnp.where(hit, new_spin, spin)
+
+
+def _z_up(state: BallState):
+    return jnp.zeros_like(state.pos).at[..., 2].set(1.0)
+
+
+def table_impact(model: BallModel, params: BallParams, state: BallState) -> BallState:
+    """The table bounce alone (no position check): 'restitution' reverses v_z scaled by e;
+    'coulomb' adds the friction coupling of `collide`."""
+    friction = params.table_friction if model.table_impact == "coulomb" else jnp.zeros_like(
+        params.table_friction)
+    vel, spin = collide(state.vel, state.spin, _z_up(state), jnp.zeros_like(state.vel),
+                        params.table_restitution, friction, params.radius_m)
+    return state.replace(vel=vel, spin=spin)
+
+
+def floor_impact(params: BallParams, state: BallState) -> BallState:
+    vel, spin = collide(state.vel, state.spin, _z_up(state), jnp.zeros_like(state.vel),
+                        params.floor_restitution, params.floor_friction, params.radius_m)
+    return state.replace(vel=vel, spin=spin)
+
+
+def net_impact(params: BallParams, state: BallState) -> BallState:
+    """The net as a frictionless vertical plane y = 0: v_y reversed and scaled by
+    net_restitution, facing the side the ball is on."""
+    side = jnp.where(state.pos[..., 1:2] >= 0, 1.0, -1.0)
+    normal = jnp.zeros_like(state.pos).at[..., 1:2].set(side)
+    vel, spin = collide(state.vel, state.spin, normal, jnp.zeros_like(state.vel),
+                        params.net_restitution, jnp.zeros_like(params.net_restitution),
+                        params.radius_m)
+    return state.replace(vel=vel, spin=spin)
+
+
+def paddle_face_normal(paddle: Paddle, pos) -> jnp.ndarray:
+    """Outward normal of the face the ball centre `pos` is in front of."""
+    n = paddle.rot[..., :, 2]
+    side = jnp.where(jnp.sum((pos - paddle.pos) * n, axis=-1, keepdims=True) >= 0, 1.0, -1.0)
+    return side * n
+
+
+def paddle_impact(params: BallParams, state: BallState, paddle: Paddle) -> BallState:
+    """Impact on the paddle face the ball is in front of, with `paddle` at the moment of
+    contact: restitution and friction act on the velocity relative to the blade surface
+    point under the ball, v_p + w_p x (c - p)."""
+    normal = paddle_face_normal(paddle, state.pos)
+    contact = state.pos - params.radius_m * normal
+    surface_vel = paddle.vel + jnp.cross(paddle.ang_vel, contact - paddle.pos)
+    vel, spin = collide(state.vel, state.spin, normal, surface_vel, params.paddle_restitution,
+                        params.paddle_friction, params.radius_m)
+    return state.replace(vel=vel, spin=spin)

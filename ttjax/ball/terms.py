@@ -1,0 +1,79 @@
+"""Named flight terms of the ball (gravity, drag, Magnus, spin decay) and their registry.
+A model sums the terms it names; `register_flight_term` adds candidate effects for sysid."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax.numpy as jnp
+
+from ttjax.ball.state import BallModel, BallParams, BallState
+
+FlightTerm = Callable[[BallParams, BallState], tuple[jnp.ndarray, jnp.ndarray]]
+
+# Keeps |v| differentiable at v = 0 (the gradient of a plain norm is NaN there); the bias
+# is 1e-6 m/s in speed, far below anything a camera measures.
+_SPEED_EPS2 = 1e-12
+
+
+def safe_norm(x: jnp.ndarray, axis: int = -1, keepdims: bool = False) -> jnp.ndarray:
+    return jnp.sqrt(jnp.sum(x * x, axis=axis, keepdims=keepdims) + _SPEED_EPS2)
+
+
+def _zeros(state: BallState) -> jnp.ndarray:
+    return jnp.zeros_like(state.vel)
+
+
+def gravity(params: BallParams, state: BallState):
+    """a = (0, 0, -g)."""
+    g = jnp.zeros_like(state.vel).at[..., 2].set(-params.gravity_mps2)
+    return g, _zeros(state)
+
+
+def drag(params: BallParams, state: BallState):
+    """Quadratic drag on the velocity relative to the air: a = -Kd |v - wind| (v - wind)."""
+    v_rel = state.vel - params.wind_mps
+    return -params.drag_kd_per_m * safe_norm(v_rel, keepdims=True) * v_rel, _zeros(state)
+
+
+def magnus(params: BallParams, state: BallState):
+    """Magnus lift: a = k_M (w x (v - wind))."""
+    v_rel = state.vel - params.wind_mps
+    return params.magnus_km * jnp.cross(state.spin, v_rel), _zeros(state)
+
+
+def spin_decay(params: BallParams, state: BallState):
+    """Exponential spin decay from air torque: dw/dt = -c w."""
+    return _zeros(state), -params.spin_decay_per_s * state.spin
+
+
+FLIGHT_TERMS: dict[str, FlightTerm] = {
+    "gravity": gravity,
+    "drag": drag,
+    "magnus": magnus,
+    "spin_decay": spin_decay,
+}
+
+
+def register_flight_term(name: str, fn: FlightTerm, *, replace: bool = False) -> None:
+    """Add `fn(params, state) -> (lin_acc_mps2, spin_rate_radps2)` under `name`.
+
+    Its parameters live in `params.extra[...]`. Register before the first jit of a model
+    that names the term: compiled functions are cached per BallModel, so swapping the
+    function behind a name afterwards would not be seen by them (hence `replace`)."""
+    if not callable(fn):
+        raise TypeError(f"flight term {name!r}: {fn!r} is not callable")
+    if name in FLIGHT_TERMS and FLIGHT_TERMS[name] is not fn and not replace:
+        raise ValueError(f"flight term {name!r} is already registered (pass replace=True)")
+    FLIGHT_TERMS[name] = fn
+
+
+def derivatives(model: BallModel, params: BallParams, state: BallState):
+    """(lin_acc_mps2, spin_rate_radps2): the sum of the model's flight terms."""
+    acc = jnp.zeros_like(state.vel)
+    spin_rate = jnp.zeros_like(state.spin)
+    for name in model.flight_terms:
+        a, w = FLIGHT_TERMS[name](params, state)
+        acc = acc + a
+        spin_rate = spin_rate + w
+    return acc, spin_rate
