@@ -104,7 +104,7 @@ def load_ball_states(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return rows[:, 0:3], rows[:, 3:6], rows[:, 6:9]
 
 
-def landing_points(pos_m, vel_mps, spin_radps, ball_model=None, horizon_s: float = 2.0,
+def landing_points(pos_m, vel_mps, spin_radps, ball_model=None, horizon_s: float = 1.5,
                    dt_s: float = 0.002) -> np.ndarray:
     """First bounce on the robot half (x, y) of each state, flown with `ttjax.ball`; NaN if none.
 
@@ -300,7 +300,7 @@ def estimate(throws: Throws, coverage: float = 0.98) -> dict[str, float]:
     lo = np.percentile(f, lo_q, axis=0)
     hi = np.percentile(f, hi_q, axis=0)
     vz, vx_abs, vy, sx, sy, sz, lx, ly = range(8)
-    return {
+    ranges = {
         "min_z_velocity_mps": lo[vz], "max_z_velocity_mps": hi[vz],
         "max_x_velocity_mps": hi[vx_abs],
         "min_y_velocity_mps": lo[vy], "max_y_velocity_mps": hi[vy],
@@ -310,6 +310,7 @@ def estimate(throws: Throws, coverage: float = 0.98) -> dict[str, float]:
         "x_land_min_m": lo[lx], "x_land_max_m": hi[lx],
         "y_land_min_m": lo[ly], "y_land_max_m": hi[ly],
     }
+    return {k: float(v) for k, v in ranges.items()}
 
 
 def inside(throws: Throws, ranges: Mapping[str, float]) -> np.ndarray:
