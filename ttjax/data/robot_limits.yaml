@@ -63,7 +63,8 @@ paddle:
   blade_length_m: 0.158  # along the extension (chosen: common blade)
   blade_width_m: 0.150   # chosen: common blade
   thickness_m: 0.010     # chosen: ~6 mm ply + two 2 mm rubbers
-  table_clearance_m: 0.02  # safety layer: lowest blade point kept this far above the surface
+  table_clearance_m: 0.02  # safety layer (chosen): lowest blade point kept this far above the surface
+  table_brake_mps2: 20.0   # safety layer (chosen): deceleration of the blade's descent near the table
 
 # Physics step (assets/README.md "Timestep"): 4 substeps per 75 Hz policy step.
 policy_rate_hz: 75       # seed 000 D.1

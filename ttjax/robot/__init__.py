@@ -7,7 +7,7 @@ from ttjax.robot.limits import (JOINT_NAMES, N_JOINTS, KinematicChain, RobotLimi
                                 default_limits, read_limits_file)
 from ttjax.robot.model import (chain_flange_pose, chain_paddle_pose, flange_pose, home_q, load_mjmodel,
                                load_mjx, paddle_lowest_z, paddle_pose, paddle_velocity, scene_path)
-from ttjax.robot.safety import TABLE_VETO_SCALES, braking_speed, safety_layer, safety_layer_with_scale
+from ttjax.robot.safety import TABLE_SCALE_ITERS, braking_speed, safety_layer, safety_layer_with_scale
 from ttjax.robot.servo import (ServoParams, dynamics_step, load_servo_params, make_dynamics_data,
                                physics_diverged, servo_step)
 
@@ -16,6 +16,6 @@ __all__ = [
     "chain_from_mjmodel", "scene_path", "load_mjmodel", "load_mjx", "paddle_pose", "paddle_velocity",
     "flange_pose", "chain_paddle_pose", "chain_flange_pose", "paddle_lowest_z", "home_q",
     "ServoParams", "load_servo_params", "servo_step", "dynamics_step", "make_dynamics_data",
-    "physics_diverged", "safety_layer", "safety_layer_with_scale", "braking_speed", "TABLE_VETO_SCALES",
+    "physics_diverged", "safety_layer", "safety_layer_with_scale", "braking_speed", "TABLE_SCALE_ITERS",
     "ik", "ik_multistart", "IKResult",
 ]

@@ -58,6 +58,7 @@ class RobotLimits:
     paddle_radius_m: jnp.ndarray          # blade as the equal-area disc of the ellipse
     paddle_half_thickness_m: jnp.ndarray
     table_clearance_m: jnp.ndarray        # lowest blade point kept this far above z = 0
+    table_brake_mps2: jnp.ndarray         # deceleration of the blade's descent toward the table
     table_half_extent_m: jnp.ndarray      # (2,) half width (x), half length (y)
 
 
@@ -181,4 +182,5 @@ def default_limits() -> RobotLimits:
         paddle_radius_m=f32(np.sqrt(paddle["blade_length_m"] * paddle["blade_width_m"]) / 2),
         paddle_half_thickness_m=f32(paddle["thickness_m"] / 2),
         table_clearance_m=f32(paddle["table_clearance_m"]),
+        table_brake_mps2=f32(paddle["table_brake_mps2"]),
         table_half_extent_m=f32([TABLE_HALF_WIDTH_M, TABLE_HALF_LENGTH_M]))

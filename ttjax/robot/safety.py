@@ -11,12 +11,16 @@ What `safety_layer(limits, q, qd_prev_cmd, qd_cmd, dt_s)` guarantees, for q insi
   4. Acceleration: |qd - qd_prev_cmd| <= a dt_s, unless 2-3 or 5 force a larger change.
      2-3 never do when qd_prev_cmd was this layer's output and the joint moved by
      qd_prev_cmd dt_s since (the braking bound shrinks by at most a dt per step).
-  5. Table: the one-step kinematic prediction q + qd dt_s never puts the blade (a disc of
-     `paddle_radius_m`, thickness 2 `paddle_half_thickness_m`) over the table footprint
-     (inflated by the blade radius) with its lowest point below `table_clearance_m`; if it is
-     already there, it may not go lower. Enforced by scaling the whole command by the largest
-     of TABLE_VETO_SCALES that passes (scale 0 always passes); scaling toward zero keeps 1-3.
-     This is the only rule allowed to override 4 (a hard stop beats a table strike).
+  5. Table: let h be the height of the blade's lowest point (a disc of `paddle_radius_m`,
+     thickness 2 `paddle_half_thickness_m`) and "over" mean its centre is within the table
+     footprint inflated by the blade radius. If the paddle is over the table now or after the
+     step, the one-step kinematic prediction q + qd dt_s satisfies
+     h_next >= h - min(braking_speed(table_brake_mps2, h - clearance) dt, h - clearance),
+     so h never goes below `table_clearance_m` (and never lower if it already is); entering
+     the footprint from outside while below the clearance height is stopped (scale 0).
+     Enforced by scaling the whole command by one factor in [0, 1] (scaling toward zero keeps
+     1-3). This is the only rule allowed to override 4 (a hard stop beats a table strike);
+     the braking makes such stops gradual except at the table's edge.
 Not guaranteed: anything the servo's lag adds beyond the one-step prediction, the net
 (unreachable: the arm base stands >= 1.5 m behind it and reaches ~1 m), self-collision.
 """
@@ -27,8 +31,8 @@ import jax.numpy as jnp
 
 from ttjax.robot.model import chain_paddle_pose, paddle_lowest_z
 
-# Descending candidate scales for the table veto; a fixed list keeps the layer branch-free.
-TABLE_VETO_SCALES = (1.0, 0.75, 0.5, 0.25, 0.0)
+# Fixed iteration count keeps the layer branch-free (and identical in numpy).
+TABLE_SCALE_ITERS = 3
 
 
 def braking_speed(qdd_max, dist, dt_s, xp=jnp):
@@ -52,20 +56,39 @@ def _over_table(limits, pos, xp):
         (xp.abs(pos[1]) <= limits.table_half_extent_m[1] + reach)
 
 
-def table_scale(limits, q, qd, dt_s, xp=jnp):
-    """Largest scale in TABLE_VETO_SCALES for which q + scale qd dt_s obeys rule 5."""
+def _lowest_z(limits, q, xp):
     pos, rot = chain_paddle_pose(limits.chain, q, xp)
-    z_now = paddle_lowest_z(limits, pos, rot, xp)
-    over_now = _over_table(limits, pos, xp)
-    best = xp.asarray(0.0)
-    # Reverse order so the largest passing scale is written last.
-    for scale in TABLE_VETO_SCALES[::-1]:
-        pos_n, rot_n = chain_paddle_pose(limits.chain, q + scale * qd * dt_s, xp)
-        z_next = paddle_lowest_z(limits, pos_n, rot_n, xp)
-        ok = (~_over_table(limits, pos_n, xp)) | (z_next >= limits.table_clearance_m) | \
-            (over_now & (z_next >= z_now))
-        best = xp.where(ok, scale, best)
-    return best
+    return paddle_lowest_z(limits, pos, rot, xp), _over_table(limits, pos, xp)
+
+
+def table_scale(limits, q, qd, dt_s, xp=jnp):
+    """Scale in [0, 1] for the whole command so that q + scale qd dt_s obeys rule 5.
+
+    The blade's lowest point h may drop by at most the braking step toward the clearance
+    height (the joint rule 3 applied to h with `table_brake_mps2`), so a paddle approaching
+    the table slows down smoothly instead of stopping dead. h is nonlinear in the scale:
+    TABLE_SCALE_ITERS regula-falsi steps from the always-feasible scale 0 find the scale,
+    and a final check falls back to 0 if the last one still fails.
+    """
+    h_now, over_now = _lowest_z(limits, q, xp)
+    gap = xp.maximum(h_now - limits.table_clearance_m, 0.0)
+    drop = xp.minimum(braking_speed(limits.table_brake_mps2, gap, dt_s, xp) * dt_s, gap)
+    h_floor = h_now - drop
+    h_full, over_full = _lowest_z(limits, q + qd * dt_s, xp)
+    constrained = over_now | over_full
+    # Entering the footprint from beside/behind the table below the clearance height is
+    # a strike on the table's edge: stop.
+    edge_strike = (~over_now) & over_full & (h_now < limits.table_clearance_m)
+    g0, g_full = drop, h_full - h_floor  # g(s) = h(s) - h_floor; g(0) = drop >= 0
+    scale = xp.where(g_full >= 0.0, 1.0, g0 / xp.maximum(g0 - g_full, 1e-9))
+    for _ in range(TABLE_SCALE_ITERS):
+        h_s, _ = _lowest_z(limits, q + scale * qd * dt_s, xp)
+        g_s = h_s - h_floor
+        scale = xp.where(g_s >= 0.0, scale, scale * g0 / xp.maximum(g0 - g_s, 1e-9))
+    h_s, _ = _lowest_z(limits, q + scale * qd * dt_s, xp)
+    scale = xp.where(h_s - h_floor >= 0.0, scale, 0.0)
+    scale = xp.where(constrained, scale, 1.0)
+    return xp.where(edge_strike, 0.0, scale)
 
 
 def safety_layer_with_scale(limits, q, qd_prev_cmd, qd_cmd, dt_s, xp=jnp):
