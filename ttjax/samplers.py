@@ -4,15 +4,16 @@ A throw draws a start point, a landing point on the robot half and a y speed, th
 launch velocity under the current ball model (`ttjax.ball`) so that the ball lands there.
 
 How a table throw is drawn (vectorized, fixed shapes):
-1. K candidates: start uniform in the start box, landing uniform in the landing box, the speed
+1. K candidates: start uniform in the start box, landing uniform in the landing box (kept
+   `LAND_MARGIN_M` inside it and the table), the speed
    toward the robot uniform in [min, max y velocity] (a distribution that is a mixture first
    picks its component per candidate, with equal weight per round, seed 000 Fig. 13).
 2. A cheap screen (drag along the track, no drag vertically) predicts vx, vz and the height at
    the net; candidates outside the velocity ranges, into the net, or starting inside the table
    are dropped. The first `n_solve` survivors are solved exactly.
 3. Solve: unknowns (vx, vz, time of flight T) with vy fixed to the drawn speed; the flight is
-   `N_FLIGHT_STEPS` steps of T/N of `ttjax.ball.step` (the model's own flight terms and
-   integrator), Newton on the landing residual with a 3x3 Jacobian from `jax.jacfwd`.
+   `N_FLIGHT_STEPS` steps of T/N of `ttjax.ball.fly` (the model's own flight terms and
+   integrator, no contacts), Newton on the landing residual with a 3x3 Jacobian (`jax.jacfwd`).
 4. Check the solved throw: finite, converged, vx and vz inside the ranges, no bounce or net hit
    before the landing. The first valid one is the throw; `rejected` counts the candidates passed
    over, and `valid` is False only when all K failed (then the env treats it as a dead episode).
@@ -42,10 +43,13 @@ ROWS = ("min_z_velocity_mps", "max_z_velocity_mps", "max_x_velocity_mps",
         "z_start_min_m", "z_start_max_m",
         "x_land_min_m", "x_land_max_m", "y_land_min_m", "y_land_max_m")
 
-N_FLIGHT_STEPS = 32        # steps of T/N in the launch solve: < 3 mm landing error vs. a 0.5 ms flight
+N_FLIGHT_STEPS = 48        # steps of T/N in the launch solve (landing error vs. the env step: see tests)
 NEWTON_ITERS = 4           # from the screen's guess, the residual is < 0.1 mm after 3
-LAND_HEIGHT_M = constants.BALL_RADIUS_M + 1e-3   # aim 1 mm above contact: the solve never bounces
+LAND_HEIGHT_M = constants.BALL_RADIUS_M  # ball centre at contact height: the landing point
 CONVERGED_M = 2e-3
+# Aim points keep this far inside the landing box (and the table): the solve's step (T/N) and
+# the env's physics step integrate a few mm apart, which must not carry a landing outside.
+LAND_MARGIN_M = 0.01
 
 
 @struct.dataclass
@@ -77,6 +81,7 @@ class Throw:
     land_target_m: jax.Array  # (2,) x, y aimed at (NaN-free; recorded throws give their start x, y)
     valid: jax.Array        # bool: solved, inside the ranges, clears the net
     rejected: jax.Array     # int32: candidates passed over before this one
+    component: jax.Array    # int32: mixture component (round) it was drawn from
 
 
 @struct.dataclass
@@ -216,17 +221,32 @@ def _screen(params, start, land_xy, speed_y):
 
 
 def _flight(ball, model, params, start, vel, spin, t_flight):
-    """N steps of T/N of the ball model; returns the end state and any bounce/net/floor event."""
+    """N contact-free steps of T/N (`ttjax.ball.fly`: the model's flight terms and integrator).
+
+    Returns the end state and whether the path met the table or the net before the end: a
+    point inside the table slab over the table, or the crossing of y = 0 below the net top.
+    """
     dt = t_flight / N_FLIGHT_STEPS
     s0 = ball.BallState(pos=start, vel=vel, spin=spin)
+    r = params.radius_m
 
     def body(carry, _):
         s, hit = carry
-        s, ev = ball.step(model, params, s, dt)
-        hit = hit | ev.table_bounce | ev.net_hit | ev.floor_hit
-        return (s, hit), None
+        s2 = ball.fly(model, params, s, dt)
+        over = (jnp.abs(s2.pos[0]) <= constants.TABLE_HALF_WIDTH_M) & \
+            (jnp.abs(s2.pos[1]) <= constants.TABLE_HALF_LENGTH_M)
+        crosses = (s.pos[1] > 0) & (s2.pos[1] <= 0)
+        w = s.pos[1] / jnp.where(crosses, s.pos[1] - s2.pos[1], 1.0)
+        z_net = s.pos[2] + w * (s2.pos[2] - s.pos[2])
+        x_net = s.pos[0] + w * (s2.pos[0] - s.pos[0])
+        net = crosses & (jnp.abs(x_net) <= constants.NET_HALF_SPAN_M + r) & \
+            (z_net < constants.NET_HEIGHT_M + r)
+        hit = hit | net | (over & (s2.pos[2] < r) & (s2.pos[2] > -constants.BALL_RADIUS_M * 5))
+        return (s2, hit), None
 
-    (s, hit), _ = jax.lax.scan(body, (s0, jnp.asarray(False)), None, length=N_FLIGHT_STEPS)
+    # The last step ends at the aimed landing height: only steps before it may not touch.
+    (s, hit), _ = jax.lax.scan(body, (s0, jnp.asarray(False)), None, length=N_FLIGHT_STEPS - 1)
+    s = ball.fly(model, params, s, dt)
     return s, hit
 
 
@@ -279,7 +299,10 @@ def sample_throw(key, boxes: ThrowBoxes, model, params, n_candidates: int = 16,
     b = jax.tree_util.tree_map(lambda a: a[comp], boxes)
     u = jax.random.uniform(k_u, (n_candidates, 6), jnp.float32)
     start = b.start_lo_m + u[:, :3] * (b.start_hi_m - b.start_lo_m)
-    land = b.land_lo_m + u[:, 3:5] * (b.land_hi_m - b.land_lo_m)
+    half_table = jnp.asarray([constants.TABLE_HALF_WIDTH_M, constants.TABLE_HALF_LENGTH_M]) - LAND_MARGIN_M
+    land_lo = jnp.clip(b.land_lo_m + LAND_MARGIN_M, -half_table, half_table)
+    land_hi = jnp.maximum(jnp.clip(b.land_hi_m - LAND_MARGIN_M, -half_table, half_table), land_lo)
+    land = land_lo + u[:, 3:5] * (land_hi - land_lo)
     speed = b.speed_y_lo_mps + u[:, 5] * (b.speed_y_hi_mps - b.speed_y_lo_mps)
 
     vx, vz, _, z_net = jax.vmap(lambda s, l, v: _screen(params, s, l, v))(start, land, speed)
@@ -304,7 +327,7 @@ def sample_throw(key, boxes: ThrowBoxes, model, params, n_candidates: int = 16,
     n_screened_out = jnp.sum(~screened & (jnp.arange(n_candidates) < chosen))
     return Throw(pos_m=start[chosen], vel_mps=vel[first], spin_radps=jnp.zeros(3, jnp.float32),
                  land_target_m=land[chosen], valid=ok[first],
-                 rejected=(n_screened_out + first).astype(jnp.int32))
+                 rejected=(n_screened_out + first).astype(jnp.int32), component=comp[chosen])
 
 
 # ------------------------------------------------------------------ recorded throws
@@ -355,4 +378,4 @@ def sample_recorded(key, recorded: RecordedThrows) -> Throw:
     i = jax.random.randint(key, (), 0, recorded.pos_m.shape[0])
     return Throw(pos_m=recorded.pos_m[i], vel_mps=recorded.vel_mps[i], spin_radps=recorded.spin_radps[i],
                  land_target_m=recorded.pos_m[i, :2], valid=jnp.asarray(True),
-                 rejected=jnp.asarray(0, jnp.int32))
+                 rejected=jnp.asarray(0, jnp.int32), component=jnp.asarray(0, jnp.int32))
