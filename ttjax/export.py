@@ -233,11 +233,12 @@ def limits_section(limits) -> dict:
 
 def safety_section(limits, dt_s: float) -> dict:
     """The manifest's `safety`: step, table-veto geometry and the kinematic chain the port needs."""
-    from ttjax.robot.safety import TABLE_VETO_SCALES
+    from ttjax.robot.safety import TABLE_SCALE_ITERS
 
     c = limits.chain
     arr = lambda x: np.asarray(x, np.float64).tolist()  # noqa: E731
-    return {"dt_s": float(dt_s), "table_veto_scales": list(TABLE_VETO_SCALES),
+    return {"dt_s": float(dt_s), "table_scale_iters": int(TABLE_SCALE_ITERS),
+            "table_brake_mps2": float(limits.table_brake_mps2),
             "paddle_radius_m": float(limits.paddle_radius_m),
             "paddle_half_thickness_m": float(limits.paddle_half_thickness_m),
             "table_clearance_m": float(limits.table_clearance_m),
@@ -247,7 +248,8 @@ def safety_section(limits, dt_s: float) -> dict:
                       "paddle_pos": arr(c.paddle_pos), "paddle_rot": arr(c.paddle_rot)},
             "reference": f"{REFERENCE_DIR}/safety.py",
             "rules": "clip to qd_max; |qd - qd_prev| <= qdd_max dt; position + braking bounds; "
-                     "scale by the largest table_veto_scales entry keeping the blade off the table"}
+                     "one scale in [0, 1] (regula falsi, table_scale_iters steps) so the blade's lowest "
+                     "point descends at most a table_brake_mps2 braking step toward table_clearance_m"}
 
 
 def agreement(export_dir, jax_apply, observations) -> dict:

@@ -130,7 +130,7 @@ def test_loader_refuses_tampering(exported_cnn, tmp_path):
 
 def test_numpy_safety_layer_property_and_agreement(exported_cnn, limits):
     from ttjax.export_runtime import load
-    from ttjax.robot.safety import safety_layer
+    from ttjax.robot.safety import safety_layer_with_scale
 
     _, out, *_ = exported_cnn
     exp = load(out)
@@ -159,9 +159,20 @@ def test_numpy_safety_layer_property_and_agreement(exported_cnn, limits):
     brake_up = np.sqrt((a * dt / 2) ** 2 + 2 * a * (lim.q_max - q)) - a * dt / 2
     brake_lo = np.sqrt((a * dt / 2) ** 2 + 2 * a * (q - lim.q_min)) - a * dt / 2
     assert np.all(safe <= brake_up + tol) and np.all(-safe <= brake_lo + tol)
+    # Table: over the table, the blade's lowest point never ends below the clearance height
+    # (nor lower than it already was).
+    h_now, over_now = np_safety._lowest_z(lim, q)
+    h_next, over_next = np_safety._lowest_z(lim, q_next)
+    guarded = over_now | over_next
+    assert np.all(h_next[guarded] >= np.minimum(h_now[guarded], lim.table_clearance_m) - 1e-6)
     # The JAX layer gives the same commands (float32 vs float64).
-    jax_safe = jax.jit(jax.vmap(lambda a, b, c: safety_layer(limits, a, b, c, dt)))(
+    jax_safe, jax_scale = jax.jit(jax.vmap(lambda a, b, c: safety_layer_with_scale(limits, a, b, c, dt)))(
         jnp.asarray(q, jnp.float32), jnp.asarray(prev, jnp.float32), jnp.asarray(cmd, jnp.float32))
-    diff = np.abs(np.asarray(jax_safe) - safe)
-    assert np.max(diff) < 1e-3 * np.max(lim.qd_max), np.max(diff)
-    assert np.mean(diff < 1e-4) > 0.999
+    jax_safe, jax_scale = np.asarray(jax_safe), np.asarray(jax_scale)
+    same = np.all(np.abs(jax_safe - safe) <= 1e-4 * np.maximum(1.0, lim.qd_max), axis=1)
+    # The table rule's last check (is the found scale feasible? else stop) sits exactly on its
+    # boundary after regula falsi converges, so float32 (JAX) and float64 (numpy) can fall on
+    # different sides of it: those cases differ by a full stop (scale 0) on one side only.
+    boundary = (scale == 0.0) ^ (jax_scale == 0.0)
+    assert np.all(same | boundary)
+    assert same.mean() > 0.98, same.mean()

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# Must equal ttjax.robot.safety.TABLE_VETO_SCALES; the exporter writes it into the manifest
+# Must equal ttjax.robot.safety.TABLE_SCALE_ITERS; the exporter writes it into the manifest
 # and the loader passes the manifest's value here.
-TABLE_VETO_SCALES = (1.0, 0.75, 0.5, 0.25, 0.0)
+TABLE_SCALE_ITERS = 3
 
 
 @dataclass(frozen=True)
@@ -40,8 +40,9 @@ class Limits:
     paddle_radius_m: float = 0.0
     paddle_half_thickness_m: float = 0.0
     table_clearance_m: float = 0.0
+    table_brake_mps2: float = 1.0
     table_half_extent_m: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    table_veto_scales: tuple = TABLE_VETO_SCALES
+    table_scale_iters: int = TABLE_SCALE_ITERS
 
 
 def braking_speed(qdd_max, dist, dt_s):
@@ -95,20 +96,34 @@ def _over_table(limits: Limits, pos):
             & (np.abs(pos[..., 1]) <= limits.table_half_extent_m[1] + reach))
 
 
+def _lowest_z(limits: Limits, q):
+    pos, rot = paddle_pose(limits.chain, q)
+    return paddle_lowest_z(limits, pos, rot), _over_table(limits, pos)
+
+
 def table_scale(limits: Limits, q, qd, dt_s):
-    """Largest veto scale for which q + scale qd dt_s keeps the blade off the table."""
+    """Scale in [0, 1] of the whole command so the blade's lowest point h drops by at most the
+    braking step toward the clearance height (regula falsi from the feasible scale 0)."""
     if limits.chain is None:
         return np.ones(q.shape[:-1])
-    pos, rot = paddle_pose(limits.chain, q)
-    z_now = paddle_lowest_z(limits, pos, rot)
-    over_now = _over_table(limits, pos)
-    best = np.zeros(q.shape[:-1])
-    for scale in limits.table_veto_scales[::-1]:
-        pos_n, rot_n = paddle_pose(limits.chain, q + scale * qd * dt_s)
-        z_next = paddle_lowest_z(limits, pos_n, rot_n)
-        ok = (~_over_table(limits, pos_n)) | (z_next >= limits.table_clearance_m) | (over_now & (z_next >= z_now))
-        best = np.where(ok, scale, best)
-    return best
+    h_now, over_now = _lowest_z(limits, q)
+    gap = np.maximum(h_now - limits.table_clearance_m, 0.0)
+    drop = np.minimum(braking_speed(limits.table_brake_mps2, gap, dt_s) * dt_s, gap)
+    h_floor = h_now - drop
+    h_full, over_full = _lowest_z(limits, q + qd * dt_s)
+    constrained = over_now | over_full
+    edge_strike = (~over_now) & over_full & (h_now < limits.table_clearance_m)
+    g0, g_full = drop, h_full - h_floor
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(g_full >= 0.0, 1.0, g0 / np.maximum(g0 - g_full, 1e-9))
+        for _ in range(limits.table_scale_iters):
+            h_s, _ = _lowest_z(limits, q + scale[..., None] * qd * dt_s)
+            g_s = h_s - h_floor
+            scale = np.where(g_s >= 0.0, scale, scale * g0 / np.maximum(g0 - g_s, 1e-9))
+    h_s, _ = _lowest_z(limits, q + scale[..., None] * qd * dt_s)
+    scale = np.where(h_s - h_floor >= 0.0, scale, 0.0)
+    scale = np.where(constrained, scale, 1.0)
+    return np.where(edge_strike, 0.0, scale)
 
 
 def safety_layer_with_scale(limits: Limits, q, qd_prev_cmd, qd_cmd, dt_s):
@@ -138,5 +153,6 @@ def limits_from_manifest(lim: dict, safety: dict) -> Limits:
                       np.asarray(c["joint_is_slide"], bool), a(c["paddle_pos"]), a(c["paddle_rot"]))
     return Limits(a(lim["q_min"]), a(lim["q_max"]), a(lim["qd_max"]), a(lim["qdd_max"]), chain,
                   float(safety.get("paddle_radius_m", 0.0)), float(safety.get("paddle_half_thickness_m", 0.0)),
-                  float(safety.get("table_clearance_m", 0.0)), a(safety.get("table_half_extent_m", [0.0, 0.0])),
-                  tuple(float(s) for s in safety.get("table_veto_scales", TABLE_VETO_SCALES)))
+                  float(safety.get("table_clearance_m", 0.0)), float(safety.get("table_brake_mps2", 1.0)),
+                  a(safety.get("table_half_extent_m", [0.0, 0.0])),
+                  int(safety.get("table_scale_iters", TABLE_SCALE_ITERS)))
