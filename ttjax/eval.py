@@ -203,3 +203,191 @@ def heatmap_figure(maps: Mapping[str, dict], path, title: str = ""):
         fig.suptitle(title)
     save_figure(fig, path)
     return Path(path)
+
+
+# ------------------------------------------------------------------ running the robot's turns
+# A ball below this height (centre, m) is at the table plane: within one 13 ms policy step of its
+# bounce (or of passing the table's edge) at rally speeds.
+LOW_Z_M = constants.BALL_RADIUS_M + 0.05
+
+
+def make_turn_runner(env, flat_policy, horizon: int, action_scale, obs_clip: float, use_obs_norm: bool = True,
+                     fault_metric: str = "physics_fault", sparse_metric: str = "sparse_reward"):
+    """run(theta, obs_norm, keys (B, 2)) -> dict of (B,) arrays: one robot turn per key.
+
+    Reads the rally env's state: `info['throw']` (the sampled throw, `valid`), `data.ball.pos`
+    (to find where the incoming ball bounced and where the return came down) and the metrics
+    `hit`, `sparse_reward`, `physics_fault`. `jax.vmap` over keys, `lax.scan` over steps.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    scale = jnp.asarray(action_scale, jnp.float32)
+
+    def one(theta, obs_norm, key):
+        state = env.reset(key)
+        throw = state.info["throw"]
+
+        def body(carry, _):
+            s, alive, hit, sparse, fault, in_xy, in_found, ret_xy, ret_found = carry
+            obs = s.obs
+            x = obs_norm.normalize(obs, obs_clip) if use_obs_norm else obs
+            action = flat_policy.apply(theta, jnp.where(jnp.isfinite(x), x, 0.0), scale)
+            nxt = env.step(s, action)
+            m = nxt.metrics
+            hit_now = hit | ((alive > 0) & (m["hit"] > 0))
+            sparse = sparse + alive * jnp.nan_to_num(m[sparse_metric])
+            fault = fault | ((alive > 0) & ((m[fault_metric] > 0) | ~jnp.isfinite(nxt.reward)))
+            pos = nxt.data.ball.pos
+            low = (pos[2] < LOW_Z_M) & (alive > 0)
+            new_in = low & ~hit & ~in_found & (pos[1] < 0)
+            in_xy = jnp.where(new_in, pos[:2], in_xy)
+            new_ret = low & hit_now & ~ret_found & (pos[1] > 0)
+            ret_xy = jnp.where(new_ret, pos[:2], ret_xy)
+            alive = alive * (1.0 - jnp.asarray(nxt.done, jnp.float32))
+            return (nxt, alive, hit_now, sparse, fault, in_xy, in_found | new_in, ret_xy, ret_found | new_ret), None
+
+        nan2 = jnp.full(2, jnp.nan, jnp.float32)
+        f = jnp.zeros((), bool)
+        init = (state, jnp.ones((), jnp.float32), f, jnp.zeros((), jnp.float32), f, nan2, f, nan2, f)
+        (_, _, hit, sparse, fault, in_xy, _, ret_xy, _), _ = jax.lax.scan(body, init, None, length=horizon)
+        sparse_eval = jnp.where(fault, -2.0, sparse)   # seed 000 C.1
+        return {"valid": throw.valid & ~fault, "hit": hit & ~fault, "returned": (sparse_eval >= 2.0),
+                "fault": fault, "start_xy_m": throw.pos_m[:2], "in_land_xy_m": in_xy,
+                "return_xy_m": ret_xy, "sparse_reward": sparse_eval}
+
+    def run(theta, obs_norm, keys):
+        return jax.vmap(one, in_axes=(None, None, 0))(theta, obs_norm, keys)
+
+    return jax.jit(run)
+
+
+def play_rallies(run_turns, theta, obs_norm, key, *, n_rallies: int, miss_prob: float,
+                 max_robot_turns: int, batch: int) -> Rallies:
+    """Play turns in batches of `batch` until `n_rallies` rallies are complete."""
+    import jax
+
+    parts, u_parts = [], []
+    rng_key = key
+    max_batches = 1 + (n_rallies * max_robot_turns) // batch + 8
+    for _ in range(max_batches):
+        rng_key, k_turns, k_human = jax.random.split(rng_key, 3)
+        res = jax.device_get(run_turns(theta, obs_norm, jax.random.split(k_turns, batch)))
+        parts.append(Outcomes(**{k: np.asarray(v) for k, v in res.items()}))
+        u_parts.append(np.asarray(jax.random.uniform(k_human, (batch,))))
+        outcomes = Outcomes.concat(parts)
+        if outcomes.valid.sum() == 0 and len(parts) >= 2:
+            raise InputError("no valid throw in two batches: the player's distribution cannot be sampled "
+                             "by this ball model", field="player")
+        rallies = assemble_rallies(outcomes, np.concatenate(u_parts), n_rallies, miss_prob, max_robot_turns)
+        if rallies is not None:
+            return rallies
+    raise RuntimeError("rallies did not complete within the batch budget")  # unreachable by construction
+
+
+def rally_report(rallies: Rallies, player: str, table8_ref: Mapping | None = None) -> dict:
+    """Table 8 statistics, who ended the rallies, C.1 rates and the heatmaps of one evaluation."""
+    stats = table8_stats(rallies.length)
+    ended = {k: int(np.sum(rallies.ended_by == k)) for k in ("robot", "human", "cap")}
+    t = rallies.turns
+    report = {"player": player, "rallies": int(len(rallies.length)), "table8": stats, "ended_by": ended,
+              "robot_turns": int(len(t)), "hit_rate": float(t.hit.mean()), "return_rate": float(t.returned.mean()),
+              "fault_rate": float(t.fault.mean()), "mean_sparse_reward": float(t.sparse_reward.mean()),
+              "lengths": rallies.length.tolist()}
+    if table8_ref is not None:
+        report["normalized_vs_table8"] = {
+            "reference": dict(table8_ref),
+            "mean": float(normalized(rallies.length, table8_ref["mean"], table8_ref["std"]).mean())}
+    return report
+
+
+# ------------------------------------------------------------------ checkpoints x players
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """`ttjax eval` settings (seed 000 H: 50 rallies per evaluation)."""
+
+    rallies: int = 50
+    max_robot_turns: int = 100
+    batch: int = 256
+    seed: int = 0
+    human_miss_probability: float | None = None   # None: by the player's skill (opponents.yaml)
+
+
+def load_run(run_dir):
+    """(rally trainer config, flat theta, obs_norm, policy) of a `ttjax train` rally run folder."""
+    from jax.flatten_util import ravel_pytree
+
+    from ttjax import config as cfgmod
+    from ttjax import policies
+    from ttjax.trainers import rally
+
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.json").is_file():
+        raise InputError("not a rally run folder (no config.json)", file=str(run_dir))
+    params, cfg_dict, norm = rally.load_policy(run_dir)
+    cfg = cfgmod.from_dict(rally.RallyConfig, cfg_dict, file=str(run_dir / "config.json"))
+    theta, _ = ravel_pytree(params)
+    return cfg, theta, norm, cfg_dict
+
+
+def evaluate_policy(cfg, theta, obs_norm, player: str, ecfg: EvalConfig, env=None) -> tuple[dict, Rallies]:
+    """Rallies of one policy (rally trainer config `cfg`) against `player`'s throw distribution."""
+    import jax
+
+    from ttjax import policies
+    from ttjax.trainers import rally
+
+    env = env if env is not None else rally.make_env(cfg, player)
+    pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
+    flat = policies.flat(pol, jax.random.PRNGKey(0))
+    es_cfg = cfg.learner.resolved()
+    runner = make_turn_runner(env, flat, es_cfg.horizon, rally.action_scale(env), cfg.policy.obs_clip,
+                              es_cfg.obs_norm, cfg.fault_metric, cfg.sparse_metric)
+    rallies = play_rallies(runner, theta, obs_norm, jax.random.PRNGKey(ecfg.seed), n_rallies=ecfg.rallies,
+                           miss_prob=miss_probability(player, ecfg.human_miss_probability),
+                           max_robot_turns=ecfg.max_robot_turns, batch=ecfg.batch)
+    ref = opponents()["table8"].get(player.split("_")[0])
+    return rally_report(rallies, player, ref), rallies
+
+
+def cross_evaluate(models: Mapping[str, tuple], players: Sequence[str], ecfg: EvalConfig, out_dir=None) -> dict:
+    """Every model (name -> (cfg, theta, obs_norm)) against every player; App. J normalization.
+
+    Per player, mu and sigma are taken over all rallies that player played here (App. J
+    "Evaluations"); `normalized_mean` of a cell is the mean normalized rally length.
+    """
+    cells = {}
+    for mname, (cfg, theta, norm) in models.items():
+        for player in players:
+            report, rallies = evaluate_policy(cfg, theta, norm, player, ecfg)
+            if out_dir is not None:
+                heatmap_figure(heatmaps(rallies.turns), Path(out_dir) / f"heatmaps_{mname}_{player}.png",
+                               f"{mname} vs {player}: robot return rate (Figures 16/17)")
+                report["heatmaps_png"] = f"heatmaps_{mname}_{player}.png"
+            report["heatmaps"] = {k: {"share_pct": v["share_pct"].round(2).tolist(),
+                                      "return_rate": np.round(v["return_rate"], 3).tolist(), "n": v["n"]}
+                                  for k, v in heatmaps(rallies.turns).items()}
+            cells[(mname, player)] = report
+    for player in players:
+        all_len = np.concatenate([np.asarray(cells[(m, player)]["lengths"]) for m in models])
+        mu, sd = float(all_len.mean()), float(all_len.std())
+        for m in models:
+            c = cells[(m, player)]
+            c["normalized"] = {"mu": mu, "sigma": sd,
+                               "mean": float(normalized(c["lengths"], mu, sd).mean())}
+    return {"players": list(players), "models": list(models),
+            "cells": [{"model": m, **cells[(m, p)]} for m in models for p in players]}
+
+
+def markdown(result: dict) -> str:
+    lines = ["| model | player | rallies | min | 25th | mean (std) | 75th | max | normalized mean | "
+             "ended by robot / human / cap | hit rate | return rate |", "|---|" * 12]
+    lines[1] = "|" + "---|" * 12
+    for c in result["cells"]:
+        s = c["table8"]
+        e = c["ended_by"]
+        lines.append(f"| {c['model']} | {c['player']} | {c['rallies']} | {s['min']:.0f} | {s['p25']:.1f} | "
+                     f"{s['mean']:.1f} ({s['std']:.1f}) | {s['p75']:.1f} | {s['max']:.0f} | "
+                     f"{c['normalized']['mean']:+.2f} | {e['robot']} / {e['human']} / {e['cap']} | "
+                     f"{c['hit_rate']:.2f} | {c['return_rate']:.2f} |")
+    return "\n".join(lines) + "\n"

@@ -252,6 +252,80 @@ def safety_section(limits, dt_s: float) -> dict:
                      "point descends at most a table_brake_mps2 braking step toward table_clearance_m"}
 
 
+# Seed 000 E: the observation is timesteps x [ball position, robot joint position] (8 x 11);
+# used when the env does not describe its own channels.
+def _default_channels():
+    from ttjax.robot.limits import JOINT_NAMES
+
+    ball = [{"name": f"ball_{a}", "unit": "m", "frame": "world (table centre, z up, +y to the opponent)"}
+            for a in "xyz"]
+    joints = [{"name": f"q_{n}", "unit": "m" if n.startswith("gantry") else "rad"} for n in JOINT_NAMES]
+    return ball + joints
+
+
+def export_checkpoint(run_dir, out_dir, n_golden: int = 64) -> dict:
+    """Export the policy of a rally run folder (`ttjax train` output) to `out_dir`; the manifest."""
+    return _export_run(run_dir, out_dir, n_golden)[0]
+
+
+def _export_run(run_dir, out_dir, n_golden: int = 64):
+    """(manifest, jax_apply over batched raw observations, observation mean, std)."""
+    import jax
+    import jax.numpy as jnp
+
+    from ttjax import latency, policies
+    from ttjax.robot.limits import JOINT_NAMES, default_limits
+    from ttjax.trainers import rally
+
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.json").is_file():
+        raise InputError("not a rally run folder (no config.json)", file=str(run_dir))
+    params, cfg_dict, norm = rally.load_policy(run_dir)
+    from ttjax import config as cfgmod
+
+    cfg = cfgmod.from_dict(rally.RallyConfig, cfg_dict, file=str(run_dir / "config.json"))
+    env = rally.make_env(cfg, cfg.player)
+    obs_shape = tuple(int(s) for s in env.observation_size)
+    scale = np.asarray(rally.action_scale(env), np.float64)
+    pol = policies.make(cfg.policy, obs_shape, int(env.action_size))
+    limits = getattr(env, "limits", None) or default_limits()
+    std = np.asarray(jnp.sqrt(norm.var + 1e-8), np.float32)
+    use_norm = bool(cfg_dict["learner"].get("obs_norm", True))
+    if not use_norm:  # the policy saw raw observations: identity normalization, no clip
+        mean, std, clip = np.zeros(obs_shape[1], np.float32), np.ones(obs_shape[1], np.float32), 3.0e38
+    else:
+        mean, clip = np.asarray(norm.mean, np.float32), float(cfg.policy.obs_clip)
+
+    def jax_apply(obs):
+        x = (obs - mean) / std
+        x = jnp.clip(x, -clip, clip)
+        return jax.vmap(lambda o: pol.apply(params, o, jnp.asarray(scale, jnp.float32)))(x)
+
+    rng = np.random.default_rng(0)
+    golden = (rng.normal(size=(n_golden, *obs_shape)) * std + mean).astype(np.float32)
+    lat = getattr(env, "latency_params", None) or latency.load_table()
+    latency_ms = {c: {"mean": float(np.asarray(lat.mean_s)[i] * 1e3), "std": float(np.asarray(lat.std_s)[i] * 1e3)}
+                  for i, c in enumerate(latency.COMPONENTS)}
+    latency_ms["source"] = "drawn per episode in training (seed 000 Table 4, ttjax/data/latency.yaml)"
+    channels = list(getattr(env, "observation_channels", None) or _default_channels())
+    dt = float(env.dt)
+    units = ["m/s" if n.startswith("gantry") else "rad/s" for n in JOINT_NAMES]
+    manifest = write_export(
+        out_dir, kind=cfg.policy.kind, params=params, norm_mean=mean, norm_std=std, obs_clip=clip,
+        action_scale=scale, obs_shape=obs_shape, dilations=getattr(policies, "CNN_DILATIONS", (1, 2, 4)),
+        observation={"channels": channels, "frame_rate_hz": 1.0 / dt, "order": "oldest frame first",
+                     "layout": "(frames, channels), float32"},
+        action={"joints": list(JOINT_NAMES), "units": units,
+                "meaning": "joint velocity commands = tanh(network) * scale; pass through the safety layer"},
+        rates_hz={"policy": 1.0 / dt, "physics": 1.0 / float(env.sim_dt)},
+        limits=limits_section(limits), safety=safety_section(limits, dt), latency_ms=latency_ms,
+        source={"run_dir": str(run_dir.resolve()), "player": cfg.player, "seed": cfg.seed,
+                "updates": int(cfg.updates), "learner": cfg_dict["learner"], "config": cfg_dict},
+        golden_obs=golden, golden_actions=np.asarray(jax_apply(jnp.asarray(golden))),
+        n_params=policies.n_params(params))
+    return manifest, jax.jit(jax_apply), mean, std
+
+
 def agreement(export_dir, jax_apply, observations) -> dict:
     """Largest |difference| between onnxruntime, the numpy reference and `jax_apply` (batched obs)."""
     exp = load(export_dir)

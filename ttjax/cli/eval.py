@@ -1,0 +1,53 @@
+"""`ttjax eval RUN [RUN ...]`: rallies in sim against simulated players (seed 000 H-K): Table 8
+statistics, normalized rally length (App. J), who ended each rally, Figure 16/17 heatmaps."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+HELP = "evaluate rally policies: 50 rallies per player model, Table 8 stats, Fig 16/17 heatmaps"
+
+
+def add_arguments(p):
+    p.add_argument("runs", nargs="+", help="rally run folders (ttjax train output)")
+    p.add_argument("--player", action="append", default=None,
+                   help="player model (ball_tables name, or file:<player model>); repeat to cross-evaluate "
+                        "(default: the player each run trained on)")
+    p.add_argument("--rallies", type=int, default=50, help="rallies per evaluation (seed 000 H: 50)")
+    p.add_argument("--max-robot-turns", type=int, default=100, help="a rally stops (ended_by 'cap') after this many")
+    p.add_argument("--batch", type=int, default=256, help="robot turns simulated per vmapped batch")
+    p.add_argument("--miss-probability", type=float, default=None,
+                   help="simulated human's miss chance (default: by skill, ttjax/data/opponents.yaml)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="folder for eval.json, eval.md and heatmap PNGs")
+    p.add_argument("--json", action="store_true", help="print the numbers as JSON")
+
+
+def run(args) -> int:
+    from ttjax import eval as ev
+    from ttjax.errors import InputError
+    from ttjax.runs import atomic_write_text, write_json
+
+    if args.rallies < 1 or args.max_robot_turns < 1 or args.batch < 1:
+        raise InputError("--rallies, --max-robot-turns and --batch must be >= 1")
+    ecfg = ev.EvalConfig(rallies=args.rallies, max_robot_turns=args.max_robot_turns, batch=args.batch,
+                         seed=args.seed, human_miss_probability=args.miss_probability)
+    models, trained_on = {}, []
+    for r in args.runs:
+        cfg, theta, norm, _ = ev.load_run(r)
+        name = Path(r).resolve().name
+        while name in models:
+            name += "'"
+        models[name] = (cfg, theta, norm)
+        trained_on.append(cfg.player)
+    players = args.player or sorted(set(trained_on))
+    result = ev.cross_evaluate(models, players, ecfg, args.out)
+    if args.out:
+        write_json(Path(args.out) / "eval.json", result)
+        atomic_write_text(Path(args.out) / "eval.md", ev.markdown(result))
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(ev.markdown(result), end="")
+    return 0
