@@ -233,11 +233,12 @@ def limits_section(limits) -> dict:
 
 def safety_section(limits, dt_s: float) -> dict:
     """The manifest's `safety`: step, table-veto geometry and the kinematic chain the port needs."""
-    from ttjax.robot.safety import TABLE_SCALE_ITERS
+    from ttjax.robot import safety as robot_safety
 
     c = limits.chain
     arr = lambda x: np.asarray(x, np.float64).tolist()  # noqa: E731
-    return {"dt_s": float(dt_s), "table_scale_iters": int(TABLE_SCALE_ITERS),
+    return {"dt_s": float(dt_s), "table_scale_iters": int(robot_safety.TABLE_SCALE_ITERS),
+            "table_scale_aim_m": float(getattr(robot_safety, "TABLE_SCALE_AIM_M", 0.0)),
             "table_brake_mps2": float(limits.table_brake_mps2),
             "paddle_radius_m": float(limits.paddle_radius_m),
             "paddle_half_thickness_m": float(limits.paddle_half_thickness_m),

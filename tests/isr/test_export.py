@@ -170,9 +170,5 @@ def test_numpy_safety_layer_property_and_agreement(exported_cnn, limits):
         jnp.asarray(q, jnp.float32), jnp.asarray(prev, jnp.float32), jnp.asarray(cmd, jnp.float32))
     jax_safe, jax_scale = np.asarray(jax_safe), np.asarray(jax_scale)
     same = np.all(np.abs(jax_safe - safe) <= 1e-4 * np.maximum(1.0, lim.qd_max), axis=1)
-    # The table rule's last check (is the found scale feasible? else stop) sits exactly on its
-    # boundary after regula falsi converges, so float32 (JAX) and float64 (numpy) can fall on
-    # different sides of it: those cases differ by a full stop (scale 0) on one side only.
-    boundary = (scale == 0.0) ^ (jax_scale == 0.0)
-    assert np.all(same | boundary)
-    assert same.mean() > 0.98, same.mean()
+    assert np.all(same), np.abs(jax_safe - safe).max()
+    assert (scale < 1).sum() > 20  # the table rule was exercised

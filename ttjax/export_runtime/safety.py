@@ -14,6 +14,7 @@ import numpy as np
 # Must equal ttjax.robot.safety.TABLE_SCALE_ITERS; the exporter writes it into the manifest
 # and the loader passes the manifest's value here.
 TABLE_SCALE_ITERS = 3
+TABLE_SCALE_AIM_M = 2e-4  # = ttjax.robot.safety.TABLE_SCALE_AIM_M (numerical margin inside the drop)
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,7 @@ class Limits:
     table_brake_mps2: float = 1.0
     table_half_extent_m: np.ndarray = field(default_factory=lambda: np.zeros(2))
     table_scale_iters: int = TABLE_SCALE_ITERS
+    table_scale_aim_m: float = TABLE_SCALE_AIM_M
 
 
 def braking_speed(qdd_max, dist, dt_s):
@@ -114,12 +116,13 @@ def table_scale(limits: Limits, q, qd, dt_s):
     constrained = over_now | over_full
     edge_strike = (~over_now) & over_full & (h_now < limits.table_clearance_m)
     g0, g_full = drop, h_full - h_floor
+    aim = 0.5 * np.minimum(g0, limits.table_scale_aim_m)
     with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(g_full >= 0.0, 1.0, g0 / np.maximum(g0 - g_full, 1e-9))
+        scale = np.where(g_full >= 0.0, 1.0, (g0 - aim) / np.maximum(g0 - g_full, 1e-9))
         for _ in range(limits.table_scale_iters):
             h_s, _ = _lowest_z(limits, q + scale[..., None] * qd * dt_s)
             g_s = h_s - h_floor
-            scale = np.where(g_s >= 0.0, scale, scale * g0 / np.maximum(g0 - g_s, 1e-9))
+            scale = np.where(g_s >= 0.0, scale, scale * (g0 - aim) / np.maximum(g0 - g_s, 1e-9))
     h_s, _ = _lowest_z(limits, q + scale[..., None] * qd * dt_s)
     scale = np.where(h_s - h_floor >= 0.0, scale, 0.0)
     scale = np.where(constrained, scale, 1.0)
@@ -155,4 +158,5 @@ def limits_from_manifest(lim: dict, safety: dict) -> Limits:
                   float(safety.get("paddle_radius_m", 0.0)), float(safety.get("paddle_half_thickness_m", 0.0)),
                   float(safety.get("table_clearance_m", 0.0)), float(safety.get("table_brake_mps2", 1.0)),
                   a(safety.get("table_half_extent_m", [0.0, 0.0])),
-                  int(safety.get("table_scale_iters", TABLE_SCALE_ITERS)))
+                  int(safety.get("table_scale_iters", TABLE_SCALE_ITERS)),
+                  float(safety.get("table_scale_aim_m", TABLE_SCALE_AIM_M)))
