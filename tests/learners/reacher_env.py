@@ -26,6 +26,7 @@ class State:
 class Reacher:
     observation_size = (8, 11)
     action_size = 8
+    action_scale = (1.0,) * 8   # actions are joint velocities in rad/s, at most 1
 
     def __init__(self, dt_s=0.05, q_limit=1.5, reach_m=0.05, horizon=40):
         self.dt_s, self.q_limit, self.reach_m, self.horizon = dt_s, q_limit, reach_m, horizon

@@ -47,3 +47,10 @@ ars:
   ranking: max
   filter_faults: false
   common_env_keys: false
+
+# Evaluation and seed selection, seed 000 C.1 ("Seed Selection for Rounds of Simulated Training"):
+# 3 models with 3 seeds, each evaluated for 50 episodes with the sparse reward (+1 hit, +1 lands
+# on the opponent side, -2 fault); the highest average return is kept.
+evaluation:
+  episodes: 50
+  seeds: 3

@@ -67,8 +67,16 @@ def _presets() -> dict:
     return config.load_yaml(Path(str(resources.files("ttjax") / "data" / "es_presets.yaml")))
 
 
+NON_PRESET_KEYS = ("evaluation",)
+
+
+def evaluation_protocol() -> dict:
+    """Seed 000 C.1: {"episodes": 50, "seeds": 3} from es_presets.yaml."""
+    return dict(_presets()["evaluation"])
+
+
 def preset_values(name: str) -> dict:
-    presets = _presets()
+    presets = {k: v for k, v in _presets().items() if k not in NON_PRESET_KEYS}
     if name not in presets:
         raise InputError(f"unknown ES preset {name!r} (known: {', '.join(presets)})", field="preset")
     values = dict(presets[name])

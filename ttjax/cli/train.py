@@ -1,0 +1,29 @@
+"""`ttjax train CONFIG --out DIR`: train a task from a YAML config in experiments/.
+
+Dispatches on the config's `task:` key to `ttjax.trainers.<task>.train`; `--resume DIR`
+continues a killed run from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+HELP = "train a policy from a YAML config (task: rally | stroke); --resume continues a run"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("config", help="YAML config, e.g. experiments/rally_oracle.yaml")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a config field (dotted keys, e.g. learner.n_directions=8)")
+    parser.add_argument("--out", required=True, help="run folder (metrics.csv, tb/, checkpoints/, summary.json)")
+    parser.add_argument("--resume", default=None, metavar="DIR",
+                        help="continue from the last checkpoint in DIR (usually the same as --out)")
+
+
+def run(args) -> int:
+    import json
+
+    from ttjax import trainers
+
+    summary = trainers.train(args.config, args.overrides, args.out, args.resume)
+    print(json.dumps(summary, indent=2, default=float))
+    print(f"outputs: {args.out} (metrics.csv, tb/, learning_curve.png, checkpoints/, summary.json)")
+    return 0

@@ -1,0 +1,396 @@
+"""The rally task's trainer: BGS or ARS on the i-S2R rally env, checkpoints, resume, the C.1
+evaluation, and sweeps over players x learners with the seeds of each vmapped in one training.
+
+`train` follows ttjax/trainers/__init__.py. One code path for both: `_train_group` trains a batch
+of seeds of one (player, learner) as `jit(vmap(update))`; `train` is a group of one seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import inspect
+import math
+import platform
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ttjax import config, policies
+from ttjax.errors import InputError
+from ttjax.learners import es
+from ttjax.runs import Progress, RunDir, write_json
+
+# Config sections that fix what a checkpoint contains: a resumed run must not change them.
+_RESUME_FIXED = ("player", "seed", "env_class", "env", "policy", "learner")
+
+
+@dataclasses.dataclass(frozen=True)
+class RallyConfig:
+    """The YAML schema of `task: rally` (experiments/rally_*.yaml)."""
+
+    task: str = config.choice("rally", "rally")
+    player: str = "s2r_oracle"          # ball distribution (ttjax.samplers.names()), e.g. player3_M0
+    seed: int = config.bounded(0, lo=0)
+    updates: int = config.bounded(100, lo=1)
+    checkpoint_every: int = config.bounded(50, lo=1, doc="updates between orbax checkpoints")
+    eval_every: int = config.bounded(0, lo=0, doc="updates between C.1 evaluations; 0 = final only")
+    eval_episodes: int | None = config.bounded(None, lo=1, doc="None: seed 000 C.1 (es_presets.yaml)")
+    env_class: str = "envs.rally:RallyEnv"   # module:Class of an env with the envs.base contract
+    env: dict = dataclasses.field(default_factory=dict)  # the env's own config, passed through
+    policy: policies.PolicyConfig = config.nested(policies.PolicyConfig)
+    learner: es.ESConfig = config.nested(es.ESConfig)
+    fault_metric: str = "physics_fault"
+    sparse_metric: str = "sparse_reward"
+    progress_every_s: float = config.bounded(2.0, lo=0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig(RallyConfig):
+    """`ttjax sweep`: players x learner presets, the seeds of each pair vmapped as one training."""
+
+    players: tuple[str, ...] = ("player1_M0", "player2_M0", "player3_M0", "player4_M0", "player5_M0")
+    presets: tuple[str, ...] = ("bgs_sim",)
+    seeds: tuple[int, ...] | None = None   # None: 0 .. C.1's count - 1
+
+
+CONFIG = RallyConfig
+
+
+def algo_of(preset: str) -> str:
+    return "ars" if preset == "ars" else "bgs"
+
+
+# ------------------------------------------------------------------ building blocks
+def _import_env_class(spec: str, file: str | None):
+    if ":" not in spec:
+        raise InputError(f"'{spec}' is not module:Class", file=file, field="env_class")
+    mod_name, cls_name = spec.split(":", 1)
+    try:
+        mod = importlib.import_module(mod_name)
+    except ImportError as err:
+        raise InputError(f"cannot import env module {mod_name!r} ({err})", file=file, field="env_class") from None
+    if not hasattr(mod, cls_name):
+        raise InputError(f"module {mod_name!r} has no {cls_name!r}", file=file, field="env_class")
+    return mod, getattr(mod, cls_name)
+
+
+def make_env(cfg: RallyConfig, player: str, file: str | None = None):
+    """The env of `player`. An env module may define `make_env(env_dict, player, file)`;
+    otherwise the class is called with the `env:` mapping as keywords (plus `player` if taken)."""
+    mod, cls = _import_env_class(cfg.env_class, file)
+    env_dict = dict(cfg.env)
+    if hasattr(mod, "make_env"):
+        return mod.make_env(env_dict, player, file)
+    params = inspect.signature(cls).parameters
+    if "player" in params:
+        env_dict["player"] = player
+    unknown = [k for k in env_dict if k not in params and not any(
+        p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())]
+    if unknown:
+        raise InputError(f"unknown key (known: {', '.join(params)})", file=file, field=f"env.{unknown[0]}")
+    return cls(**env_dict)
+
+
+def action_scale(env) -> jax.Array:
+    """Joint velocity limits qd_max (rad/s, m/s): the env's own `action_scale`, else the robot's."""
+    scale = getattr(env, "action_scale", None)
+    if scale is None:
+        from ttjax.robot import default_limits
+
+        scale = default_limits().qd_max
+    return jnp.asarray(scale, jnp.float32)
+
+
+@dataclasses.dataclass
+class Group:
+    """Compiled pieces of one (player, learner) training over a batch of seeds."""
+
+    env: Any
+    policy: policies.Policy
+    flat: policies.FlatPolicy
+    es_cfg: es.ESConfig
+    update: Any          # jit(vmap(update)): (states, train_keys) -> (states, metrics)
+    evaluate: Any        # jit(vmap(evaluate)): (theta, obs_norm, eval_keys) -> dict
+    eval_episodes: int
+
+
+def build_group(cfg: RallyConfig, player: str, learner: es.ESConfig, file: str | None = None) -> Group:
+    env = make_env(cfg, player, file)
+    pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
+    fp = policies.flat(pol, jax.random.PRNGKey(0))
+    es_cfg = learner.resolved()
+    scale = action_scale(env)
+    keys = es.EnvKeys(cfg.fault_metric, cfg.sparse_metric)
+    n_eval = cfg.eval_episodes or int(es.evaluation_protocol()["episodes"])
+    update = es.make_update(env, fp, es_cfg, scale, cfg.policy.obs_clip, keys)
+    evaluate = es.make_evaluate(env, fp, es_cfg.horizon, scale, n_eval, cfg.policy.obs_clip,
+                                es_cfg.obs_norm, keys)
+    return Group(env, pol, fp, es_cfg, jax.jit(jax.vmap(update)), jax.jit(jax.vmap(evaluate)), n_eval)
+
+
+def seed_keys(seeds) -> dict[str, jax.Array]:
+    """Per seed: the policy-init, training and evaluation keys (fixed by the seed alone)."""
+    ks = jnp.stack([jax.random.split(jax.random.PRNGKey(int(s)), 3) for s in seeds])
+    return {"init": ks[:, 0], "train": ks[:, 1], "eval": ks[:, 2]}
+
+
+def init_states(group: Group, seeds) -> es.ESState:
+    keys = seed_keys(seeds)
+    strategy = es.Strategy(group.es_cfg)
+    theta0 = jax.vmap(lambda k: ravel_pytree(group.policy.init(k))[0])(keys["init"])
+    return jax.vmap(lambda k, th: strategy.init(k, th, group.flat.obs_shape[-1]))(keys["init"], theta0)
+
+
+def _device() -> str:
+    d = jax.devices()[0]
+    kind = getattr(d, "device_kind", d.platform)
+    if d.platform == "cpu":
+        import os
+
+        return f"CPU ({platform.processor() or platform.machine()}), {os.cpu_count()} cores"
+    return f"{kind} x{jax.device_count()}"
+
+
+# ------------------------------------------------------------------ the training loop
+def _train_group(cfg: RallyConfig, group: Group, seeds: list[int], run: RunDir, ckpt,
+                 state: es.ESState, meta: dict, label: str = "") -> tuple[es.ESState, dict]:
+    """Run updates state.update .. cfg.updates for a batch of seeds; log, checkpoint, evaluate."""
+    keys = seed_keys(seeds)
+    steps_per_update = group.es_cfg.env_steps_per_update
+    start = int(np.asarray(state.update)[0])
+    wall0 = float(meta.get("wall_s", 0.0))
+    progress = Progress(cfg.updates, stream=None, every_s=cfg.progress_every_s)
+    progress.total = cfg.updates
+    t0 = time.perf_counter()
+    t_last, u_last = t0, start
+    for u in range(start, cfg.updates):
+        state, metrics = group.update(state, keys["train"])
+        m = jax.device_get(metrics)
+        done = u + 1
+        now = time.perf_counter()
+        wall = wall0 + now - t0
+        row = {"update": done, "env_steps": done * steps_per_update, "wall_s": wall}
+        for k, v in m.items():
+            row[k] = float(np.mean(v))
+        if len(seeds) > 1:
+            for i, s in enumerate(seeds):
+                row[f"return_mean_seed{s}"] = float(m["return_mean"][i])
+        if cfg.eval_every and done % cfg.eval_every == 0 and done < cfg.updates:
+            ev = jax.device_get(group.evaluate(state.theta, state.obs_norm, keys["eval"]))
+            row.update({f"eval_{k}": float(np.mean(v)) for k, v in ev.items()})
+        run.log(row)
+        if now - t_last >= cfg.progress_every_s or done == cfg.updates:
+            rate = (done - u_last) / max(now - t_last, 1e-9)
+            progress.update(done, force=True, **{"env_steps/s": rate * steps_per_update * len(seeds),
+                                                 "return": row["return_mean"], **({"run": label} if label else {})})
+            t_last, u_last = now, done
+        if done % cfg.checkpoint_every == 0 or done == cfg.updates:
+            ckpt.save(done, state, {**meta, "update": done, "wall_s": wall})
+    meta = {**meta, "update": cfg.updates, "wall_s": wall0 + time.perf_counter() - t0}
+    return state, meta
+
+
+def _evaluate(group: Group, state: es.ESState, seeds) -> list[dict]:
+    ev = jax.device_get(group.evaluate(state.theta, state.obs_norm, seed_keys(seeds)["eval"]))
+    return [{k: float(v[i]) for k, v in ev.items()} for i in range(len(seeds))]
+
+
+def _config_dict(cfg) -> dict:
+    d = config.to_dict(cfg)
+    d["learner"] = config.to_dict(cfg.learner.resolved())
+    return d
+
+
+def _first_difference(a, b, prefix: str) -> str | None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            found = _first_difference(a.get(k), b.get(k), f"{prefix}.{k}")
+            if found:
+                return found
+        return None
+    return None if a == b else prefix
+
+
+def _lookup(d, dotted: str):
+    for part in dotted.split("."):
+        d = d.get(part) if isinstance(d, dict) else None
+    return d
+
+
+def _check_resume(cfg_dict: dict, saved: dict, saved_update: int, file: str | None):
+    for key in _RESUME_FIXED:
+        where = _first_difference(cfg_dict.get(key), saved.get(key), key)
+        if where is not None:
+            raise InputError(f"differs from the checkpointed run's ({_lookup(saved, where)!r} there, "
+                             f"{_lookup(cfg_dict, where)!r} here); a resumed run keeps its config",
+                             file=file, field=where)
+    if cfg_dict["updates"] < saved_update:
+        raise InputError(f"the checkpoint is already at update {saved_update}", file=file, field="updates")
+
+
+def _prepare_out(out_dir: Path, resume: Path | None) -> None:
+    if resume is not None and resume.resolve() != out_dir.resolve():
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for name in ("metrics.csv",):
+            if (resume / name).exists():
+                shutil.copy2(resume / name, out_dir / name)
+        if (resume / "checkpoints").is_dir() and not (out_dir / "checkpoints").exists():
+            shutil.copytree(resume / "checkpoints", out_dir / "checkpoints")
+
+
+def train(config_path, overrides, out_dir, resume=None) -> dict:
+    from ttjax.checkpoint import Checkpointer
+
+    file = str(config_path)
+    cfg = config.load(RallyConfig, config_path, overrides)
+    group = build_group(cfg, cfg.player, cfg.learner, file)  # env/config errors before any output
+    out_dir = Path(out_dir)
+    resume = Path(resume) if resume is not None else None
+    if resume is not None and not (resume / "checkpoints").is_dir():
+        raise InputError("no checkpoints to resume from", file=str(resume / "checkpoints"))
+    cfg_dict = _config_dict(cfg)
+    seeds = [cfg.seed]
+    state = init_states(group, seeds)
+    meta = {"config": cfg_dict, "seeds": seeds, "update": 0, "wall_s": 0.0}
+    if resume is not None:
+        saved_state, saved_meta = Checkpointer(resume, must_exist=True).restore(state)
+        _check_resume(cfg_dict, saved_meta["config"], int(saved_meta["update"]), file)
+        state, meta = saved_state, {**saved_meta, "config": cfg_dict}
+    _prepare_out(out_dir, resume)
+    run = RunDir(out_dir, resume=resume is not None)
+    if resume is not None:
+        run.truncate("update", int(meta["update"]))
+    ckpt = Checkpointer(out_dir)
+    write_json(out_dir / "config.json", cfg_dict)
+    state, meta = _train_group(cfg, group, seeds, run, ckpt, state, meta)
+    ev = _evaluate(group, state, seeds)[0]
+    np.save(out_dir / "theta.npy", np.asarray(state.theta[0]))
+    run.learning_curve("update", ["return_mean", "eval_mean_sparse_reward", "fault_frac"],
+                       title=f"{algo_of(cfg.learner.preset)} on {cfg.player}, seed {cfg.seed}")
+    summary = {"algo": algo_of(cfg.learner.preset), "player": cfg.player, "seed": cfg.seed,
+               "updates": cfg.updates, "env_steps": cfg.updates * group.es_cfg.env_steps_per_update,
+               "wall_s": meta["wall_s"],
+               "eval": {"hit_rate": ev["hit_rate"], "return_rate": ev["return_rate"],
+                        "mean_sparse_reward": ev["mean_sparse_reward"], "episodes": group.eval_episodes,
+                        "mean_return": ev["mean_return"], "fault_rate": ev["fault_rate"]},
+               "preset": cfg.learner.preset, "policy": cfg.policy.kind, "n_params": group.flat.dim,
+               "device": _device()}
+    run.summary(summary)
+    run.close()
+    ckpt.close()
+    return summary
+
+
+def load_policy(run_dir) -> tuple[dict, dict, policies.ObsNorm]:
+    """(params pytree, config dict, obs normalizer) of a finished or checkpointed rally run."""
+    from ttjax.checkpoint import Checkpointer
+
+    run_dir = Path(run_dir)
+    cfg_dict = __import__("json").loads((run_dir / "config.json").read_text())
+    cfg = config.from_dict(RallyConfig, cfg_dict, file=str(run_dir / "config.json"))
+    group = build_group(cfg, cfg.player, cfg.learner)
+    like = init_states(group, [cfg.seed])
+    state, _ = Checkpointer(run_dir, must_exist=True).restore(like)
+    theta = state.theta[0]
+    norm = jax.tree_util.tree_map(lambda x: x[0], state.obs_norm)
+    return group.flat.unravel(theta), cfg_dict, norm
+
+
+# ------------------------------------------------------------------ sweeps
+def sweep(config_path, overrides, out_dir) -> dict:
+    from ttjax.checkpoint import Checkpointer
+
+    file = str(config_path)
+    cfg = config.load(SweepConfig, config_path, overrides)
+    seeds = list(cfg.seeds) if cfg.seeds is not None else list(range(int(es.evaluation_protocol()["seeds"])))
+    if len(set(seeds)) != len(seeds):
+        raise InputError("seeds must be distinct", file=file, field="seeds")
+    out_dir = Path(out_dir)
+    pairs = [(p, pr) for pr in cfg.presets for p in cfg.players]
+    groups = {}
+    for player, preset_name in pairs:  # every config error surfaces before training starts
+        learner = dataclasses.replace(cfg.learner, preset=preset_name)
+        groups[(player, preset_name)] = build_group(cfg, player, learner, file)
+    results = []
+    t_sweep = time.perf_counter()
+    for (player, preset_name), group in groups.items():
+        run_cfg = dataclasses.replace(cfg, player=player, learner=dataclasses.replace(cfg.learner, preset=preset_name))
+        sub = out_dir / preset_name / player
+        run = RunDir(sub)
+        ckpt = Checkpointer(sub)
+        cfg_dict = _config_dict(run_cfg)
+        write_json(sub / "config.json", {**cfg_dict, "seeds": seeds})
+        state = init_states(group, seeds)
+        t0 = time.perf_counter()
+        state, meta = _train_group(run_cfg, group, seeds, run, ckpt,
+                                   state, {"config": cfg_dict, "seeds": seeds, "update": 0, "wall_s": 0.0},
+                                   label=f"{preset_name}/{player}")
+        wall = time.perf_counter() - t0
+        evals = _evaluate(group, state, seeds)
+        best = int(np.argmax([e["mean_sparse_reward"] for e in evals]))  # C.1: highest average return
+        run.learning_curve("update", ["return_mean"] + [f"return_mean_seed{s}" for s in seeds],
+                           title=f"{preset_name} on {player}, seeds {seeds}")
+        results.append({"preset": preset_name, "algo": algo_of(preset_name), "player": player, "seeds": seeds,
+                        "eval": evals, "best_seed": seeds[best], "best": evals[best], "wall_s": wall,
+                        "updates": cfg.updates, "env_steps_per_seed": cfg.updates * group.es_cfg.env_steps_per_update,
+                        "curve": [r["return_mean"] for r in run.rows],
+                        "curves": {s: [r.get(f"return_mean_seed{s}", r["return_mean"]) for r in run.rows]
+                                   for s in seeds}})
+        run.summary({k: v for k, v in results[-1].items() if k not in ("curve", "curves")})
+        run.close()
+        ckpt.close()
+    table = {"seeds": seeds, "updates": cfg.updates, "device": _device(),
+             "wall_s": time.perf_counter() - t_sweep, "runs": results}
+    write_json(out_dir / "sweep.json", table)
+    from ttjax.runs import atomic_write_text
+
+    atomic_write_text(out_dir / "sweep.md", sweep_markdown(table))
+    sweep_figure(table, out_dir / "sweep.png")
+    return table
+
+
+def sweep_markdown(table: dict) -> str:
+    lines = [f"Sweep: seeds {table['seeds']}, {table['updates']} updates each; {table['device']}; "
+             f"total wall {table['wall_s']:.1f} s. Best seed per C.1 (highest mean sparse reward over the "
+             "evaluation episodes).", "",
+             "| learner | player | best seed | hit rate | return rate | mean sparse reward | per-seed mean sparse reward | wall (s) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in table["runs"]:
+        b = r["best"]
+        per = ", ".join(f"{e['mean_sparse_reward']:.3f}" for e in r["eval"])
+        lines.append(f"| {r['preset']} | {r['player']} | {r['best_seed']} | {b['hit_rate']:.3f} | "
+                     f"{b['return_rate']:.3f} | {b['mean_sparse_reward']:.3f} | {per} | {r['wall_s']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def sweep_figure(table: dict, path) -> None:
+    from ttjax.runs import plt, save_figure
+
+    pyplot = plt()
+    runs = table["runs"]
+    fig, (ax_c, ax_b) = pyplot.subplots(1, 2, figsize=(12, 4))
+    colors = pyplot.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, r in enumerate(runs):
+        c = colors[i % len(colors)]
+        for s, curve in r["curves"].items():
+            ax_c.plot(np.arange(1, len(curve) + 1), curve, color=c, alpha=0.3, lw=0.8)
+        ax_c.plot(np.arange(1, len(r["curve"]) + 1), r["curve"], color=c, lw=1.8, label=f"{r['preset']} {r['player']}")
+    ax_c.set_xlabel("update")
+    ax_c.set_ylabel("mean rollout return (thin: seeds)")
+    ax_c.grid(alpha=0.3)
+    ax_c.legend(fontsize=7)
+    x = np.arange(len(runs))
+    ax_b.bar(x - 0.2, [r["best"]["hit_rate"] for r in runs], 0.4, label="hit rate")
+    ax_b.bar(x + 0.2, [r["best"]["return_rate"] for r in runs], 0.4, label="return rate")
+    ax_b.set_xticks(x, [f"{r['preset']}\n{r['player']}" for r in runs], fontsize=7)
+    ax_b.set_ylim(0, 1)
+    ax_b.set_title("best seed (C.1)")
+    ax_b.legend(fontsize=7)
+    save_figure(fig, path)
