@@ -89,9 +89,12 @@ def paddle_velocity(mjx_model, q, qd):
     finite differences); omega comes from dR/dt = [omega]x R.
     """
     (pos, rot), (vel, rot_dot) = jax.jvp(lambda x: paddle_pose(mjx_model, x), (q,), (qd,))
-    skew = rot_dot @ rot.T
-    ang_vel = jnp.stack([skew[2, 1] - skew[1, 2], skew[0, 2] - skew[2, 0], skew[1, 0] - skew[0, 1]]) / 2
-    return vel, ang_vel
+    return vel, _axial(rot_dot @ rot.T)
+
+
+def _axial(skew):
+    """omega of a (numerically) skew matrix [omega]x."""
+    return jnp.stack([skew[2, 1] - skew[1, 2], skew[0, 2] - skew[2, 0], skew[1, 0] - skew[0, 1]]) / 2
 
 
 # ---------------------------------------------------------------- plain-array chain
@@ -125,6 +128,12 @@ def chain_paddle_pose(chain: KinematicChain, q, xp=jnp):
     """Paddle centre and rotation by the plain-array chain (agrees with `paddle_pose`)."""
     pos, rot = chain_frames(chain, q, xp)
     return pos + rot @ chain.paddle_pos, rot @ chain.paddle_rot
+
+
+def chain_paddle_velocity(chain: KinematicChain, q, qd):
+    """`paddle_velocity` on the plain-array chain (JAX only): cheaper to compile."""
+    (_, rot), (vel, rot_dot) = jax.jvp(lambda x: chain_paddle_pose(chain, x), (q,), (qd,))
+    return vel, _axial(rot_dot @ rot.T)
 
 
 def chain_flange_pose(chain: KinematicChain, q, xp=jnp):

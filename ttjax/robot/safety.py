@@ -33,6 +33,7 @@ from ttjax.robot.model import chain_paddle_pose, paddle_lowest_z
 
 # Fixed iteration count keeps the layer branch-free (and identical in numpy).
 TABLE_SCALE_ITERS = 3
+TABLE_SCALE_AIM_M = 2e-4  # aim this far inside the allowed drop (numerical margin, not physics)
 
 
 def braking_speed(qdd_max, dist, dt_s, xp=jnp):
@@ -80,11 +81,14 @@ def table_scale(limits, q, qd, dt_s, xp=jnp):
     # a strike on the table's edge: stop.
     edge_strike = (~over_now) & over_full & (h_now < limits.table_clearance_m)
     g0, g_full = drop, h_full - h_floor  # g(s) = h(s) - h_floor; g(0) = drop >= 0
-    scale = xp.where(g_full >= 0.0, 1.0, g0 / xp.maximum(g0 - g_full, 1e-9))
+    # Aim at g = aim > 0, not at the boundary, so the final check is not decided by rounding
+    # (and numpy in float64 agrees with JAX in float32).
+    aim = 0.5 * xp.minimum(g0, TABLE_SCALE_AIM_M)
+    scale = xp.where(g_full >= 0.0, 1.0, (g0 - aim) / xp.maximum(g0 - g_full, 1e-9))
     for _ in range(TABLE_SCALE_ITERS):
         h_s, _ = _lowest_z(limits, q + scale * qd * dt_s, xp)
         g_s = h_s - h_floor
-        scale = xp.where(g_s >= 0.0, scale, scale * g0 / xp.maximum(g0 - g_s, 1e-9))
+        scale = xp.where(g_s >= 0.0, scale, scale * (g0 - aim) / xp.maximum(g0 - g_s, 1e-9))
     h_s, _ = _lowest_z(limits, q + scale * qd * dt_s, xp)
     scale = xp.where(h_s - h_floor >= 0.0, scale, 0.0)
     scale = xp.where(constrained, scale, 1.0)

@@ -1,0 +1,182 @@
+"""The MJCF agrees with robot_limits.yaml and REFERENCE.md, loads in MuJoCo and MJX, has no
+contact pairs, and its forward kinematics puts the flange where the link offsets say."""
+
+import re
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from ttjax import robot
+from ttjax.robot.limits import read_limits_file
+
+REFERENCE_MD = Path(__file__).resolve().parents[2].parent / "shared" / "REFERENCE.md"
+
+
+@pytest.fixture(scope="module")
+def mj():
+    return robot.load_mjmodel()
+
+
+@pytest.fixture(scope="module")
+def limits_file():
+    return read_limits_file()
+
+
+def test_loads_in_mujoco_and_mjx(mj):
+    assert (mj.nq, mj.nv, mj.nu, mj.na) == (8, 8, 8, 8)
+    mx = robot.load_mjx()
+    data = mjx.make_data(mx)
+    assert data.qpos.shape == (8,)
+    # No contact pairs for the JAX backend to evaluate (the ball is analytic).
+    assert np.all(mj.geom_contype == 0) and np.all(mj.geom_conaffinity == 0)
+    d = mujoco.MjData(mj)
+    d.qpos[:] = 0.5
+    mujoco.mj_forward(mj, d)
+    assert d.ncon == 0
+
+
+def test_joint_names_and_ranges_equal_limits_file(mj, limits_file):
+    names = [mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(mj.njnt)]
+    assert tuple(names) == robot.JOINT_NAMES
+    np.testing.assert_allclose(mj.jnt_range[:, 0], limits_file["q_min"], atol=1e-7)
+    np.testing.assert_allclose(mj.jnt_range[:, 1], limits_file["q_max"], atol=1e-7)
+    assert np.all(mj.jnt_limited)
+    assert [mj.jnt_type[i] for i in range(2)] == [mujoco.mjtJoint.mjJNT_SLIDE] * 2
+    assert all(mj.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE for i in range(2, 8))
+    # Actuators: velocity command range = speed limit; integrated target range = joint range.
+    np.testing.assert_allclose(mj.actuator_ctrlrange[:, 1], limits_file["qd_max"], rtol=1e-7)
+    np.testing.assert_allclose(mj.actuator_ctrlrange[:, 0], -limits_file["qd_max"], rtol=1e-7)
+    np.testing.assert_allclose(mj.actuator_actrange, mj.jnt_range)
+    lim = robot.default_limits()
+    np.testing.assert_allclose(lim.q_min, mj.jnt_range[:, 0], atol=1e-6)
+    np.testing.assert_allclose(lim.qd_max, limits_file["qd_max"], rtol=1e-6)
+
+
+def test_ranges_and_speeds_match_reference_md(limits_file):
+    if not REFERENCE_MD.is_file():
+        pytest.skip(f"{REFERENCE_MD} not present")
+    text = REFERENCE_MD.read_text()
+    ranges = re.search(r"Joint ranges \(deg\): (.*?)\.\n", text, re.S).group(1)
+    lo, hi = [], []
+    for m in re.finditer(r"j(\d) (?:\+-(\d+)|(-?\d+)\.\.\+?(-?\d+))", ranges):
+        if m.group(2):
+            lo.append(-float(m.group(2))), hi.append(float(m.group(2)))
+        else:
+            lo.append(float(m.group(3))), hi.append(float(m.group(4)))
+    speeds = re.search(r"Max joint speeds IRB 120T \(deg/s\): ([\d, ]+)", text).group(1)
+    speeds = [float(s) for s in speeds.split(",")]
+    assert len(lo) == 6 and len(speeds) == 6
+    np.testing.assert_allclose(np.rad2deg(limits_file["q_min"][2:]), lo, atol=1e-9)
+    np.testing.assert_allclose(np.rad2deg(limits_file["q_max"][2:]), hi, atol=1e-9)
+    np.testing.assert_allclose(np.rad2deg(limits_file["qd_max"][2:]), speeds, atol=1e-9)
+    masses = re.search(r"URDF masses \(kg\): base ([\d.]+), links ([\d.,\s]+)", text)
+    ref = [float(masses.group(1))] + [float(x) for x in re.findall(r"\d+\.\d+", masses.group(2))]
+    got = [limits_file["masses_kg"][b] for b in ("base_link", "link_1", "link_2", "link_3", "link_4",
+                                                  "link_5", "link_6")]
+    np.testing.assert_allclose(got, ref)
+
+
+def test_masses_and_offsets_equal_limits_file(mj, limits_file):
+    for body, mass in limits_file["masses_kg"].items():
+        assert mj.body(body).mass[0] == pytest.approx(mass, rel=1e-9), body
+    for joint, offset in limits_file["link_offsets_m"].items():
+        np.testing.assert_allclose(mj.body(mj.joint(joint).bodyid[0]).pos, offset, atol=1e-12, err_msg=joint)
+    paddle = limits_file["paddle"]
+    np.testing.assert_allclose(mj.body("paddle").pos, [paddle["extension_m"] + paddle["blade_length_m"] / 2, 0, 0],
+                               atol=1e-9)
+    np.testing.assert_allclose(mj.geom("paddle_blade").size, [paddle["blade_length_m"] / 2,
+                                                              paddle["blade_width_m"] / 2, paddle["thickness_m"] / 2])
+    place = limits_file["placement"]
+    np.testing.assert_allclose(mj.body("gantry_x_carriage").pos, [place["rail_x_m"], place["rail_y_m"],
+                                                                  place["base_z_m"]])
+
+
+def test_timestep_is_policy_step_over_substeps(mj, limits_file):
+    assert mj.opt.timestep == pytest.approx(1 / limits_file["policy_rate_hz"] / limits_file["substeps_per_policy_step"],
+                                            rel=1e-6)
+    assert mj.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
+    assert mj.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+
+
+def _rot_z(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def test_zero_pose_flange_where_link_offsets_say(limits_file):
+    """By hand: base at the placement, arm frame turned +90 deg about z, upright arm with
+    j2..j4 offsets stacked on z and j5, j6 offsets along the arm's x."""
+    off = limits_file["link_offsets_m"]
+    place = limits_file["placement"]
+    arm = np.sum([off[j] for j in ("j1", "j2", "j3", "j4", "j5", "j6")], axis=0)  # (0.374, 0, 0.63)
+    expected = np.array([place["rail_x_m"], place["rail_y_m"], place["base_z_m"]]) + _rot_z(np.pi / 2) @ arm
+    mx = robot.load_mjx()
+    pos, rot = jax.jit(robot.flange_pose)(mx, jnp.zeros(8))
+    np.testing.assert_allclose(np.asarray(pos), expected, atol=1e-3)
+    np.testing.assert_allclose(np.asarray(rot), _rot_z(np.pi / 2), atol=1e-5)
+    # Moving the gantry moves the flange by exactly that much along world x and y.
+    q = jnp.zeros(8).at[0].set(0.4).at[1].set(-0.2)
+    np.testing.assert_allclose(np.asarray(jax.jit(robot.flange_pose)(mx, q)[0]), expected + [0.4, -0.2, 0], atol=1e-3)
+
+
+def test_plain_chain_equals_mjx_kinematics():
+    lim = robot.default_limits()
+    mx = robot.load_mjx()
+    qs = jax.random.uniform(jax.random.PRNGKey(3), (32, 8), minval=lim.q_min, maxval=lim.q_max)
+    pos_mjx, rot_mjx = jax.jit(jax.vmap(lambda q: robot.paddle_pose(mx, q)))(qs)
+    pos_ch, rot_ch = jax.jit(jax.vmap(lambda q: robot.chain_paddle_pose(lim.chain, q)))(qs)
+    np.testing.assert_allclose(np.asarray(pos_ch), np.asarray(pos_mjx), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(rot_ch), np.asarray(rot_mjx), atol=1e-5)
+    # numpy evaluates the same chain (the exporter's port).
+    lim_np = jax.tree.map(np.asarray, lim)
+    p_np, _ = robot.chain_paddle_pose(lim_np.chain, np.asarray(qs[0], np.float64), xp=np)
+    np.testing.assert_allclose(p_np, np.asarray(pos_mjx[0]), atol=1e-5)
+    # The paddle centre is the extension + half a blade out along the flange x axis, and the
+    # blade plane holds that axis (face normal perpendicular to it).
+    paddle = read_limits_file()["paddle"]
+    f_pos, f_rot = jax.vmap(lambda q: robot.chain_flange_pose(lim.chain, q))(qs)
+    arm = np.asarray(pos_ch - f_pos)
+    tool_x = np.asarray(f_rot[:, :, 0])
+    np.testing.assert_allclose(np.einsum("ni,ni->n", arm, tool_x),
+                               paddle["extension_m"] + paddle["blade_length_m"] / 2, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(arm, axis=-1), paddle["extension_m"] + paddle["blade_length_m"] / 2,
+                               atol=1e-5)
+    np.testing.assert_allclose(np.einsum("ni,ni->n", np.asarray(rot_ch[:, :, 2]), tool_x), 0, atol=1e-5)
+
+
+def test_paddle_velocity_matches_finite_difference():
+    lim = robot.default_limits()
+    mx = robot.load_mjx()
+    q = robot.home_q()
+    qd = jnp.asarray([0.5, -0.3, 1.0, -0.8, 0.6, 2.0, -1.5, 3.0])
+    vel, ang = jax.jit(lambda q, qd: robot.paddle_velocity(mx, q, qd))(q, qd)
+    vel_c, ang_c = jax.jit(lambda q, qd: robot.chain_paddle_velocity(lim.chain, q, qd))(q, qd)
+    np.testing.assert_allclose(np.asarray(vel_c), np.asarray(vel), atol=1e-4)
+    np.testing.assert_allclose(np.asarray(ang_c), np.asarray(ang), atol=1e-4)
+    # Central differences in float64 numpy on the same chain.
+    lim_np = jax.tree.map(lambda a: np.asarray(a, np.float64) if np.ndim(a) else a, lim)
+    h = 1e-5
+    q_np, qd_np = np.asarray(q, np.float64), np.asarray(qd, np.float64)
+    p1, r1 = robot.chain_paddle_pose(lim_np.chain, q_np + h * qd_np, xp=np)
+    p0, r0 = robot.chain_paddle_pose(lim_np.chain, q_np - h * qd_np, xp=np)
+    np.testing.assert_allclose(np.asarray(vel), (p1 - p0) / (2 * h), atol=2e-3)
+    skew = r1 @ r0.T  # ~ exp([w]x 2h)
+    w_fd = np.array([skew[2, 1] - skew[1, 2], skew[0, 2] - skew[2, 0], skew[1, 0] - skew[0, 1]]) / 2 / (2 * h)
+    np.testing.assert_allclose(np.asarray(ang), w_fd, atol=2e-3)
+    assert np.linalg.norm(w_fd) > 1.0  # the check is not vacuous
+
+
+def test_home_pose_is_a_forehand_ready_pose():
+    lim = robot.default_limits()
+    q = robot.home_q()
+    assert np.all(np.asarray(q) >= np.asarray(lim.q_min)) and np.all(np.asarray(q) <= np.asarray(lim.q_max))
+    pos, rot = robot.chain_paddle_pose(lim.chain, q)
+    assert float(pos[0]) > 0.1             # on the robot's forehand (+x) side
+    assert float(pos[1]) < -1.37           # behind the end line
+    assert 0.1 < float(pos[2]) < 0.6       # above the table, in the height band of incoming balls
+    assert float(rot[1, 2]) > 0.9          # face toward the opponent
