@@ -1,0 +1,117 @@
+"""The rally env on hand-made cases: a paddle in the ball's path returns it, latency delays the
+observed ball by k physics steps, auto-reset draws fresh throws, non-finite states are faults.
+
+One env and one compiled (auto-reset) step are shared by every test (CPU compile dominates).
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs import rewards
+from envs.rally import RallyConfig, RallyEnv
+from envs.wrappers import AutoReset
+
+B = 8
+
+
+@pytest.fixture(scope="module")
+def rig():
+    env = RallyEnv(RallyConfig(kinematics="chain"))
+    batch = AutoReset(env, max_resets=B)
+    reset = jax.jit(lambda k: batch.reset(k, B))
+    step = jax.jit(batch.step)
+    return env, reset, step
+
+
+def _set(state, i, path, value):
+    """Hand-edit one env `i` of a batched state at dotted `path`."""
+    node = state
+    for p in path.split("."):
+        node = node[p] if isinstance(node, dict) else getattr(node, p)
+    return state.tree_replace({path: node.at[i].set(value)})
+
+
+def test_episodes_end_with_bounded_rewards(rig):
+    env, reset, step = rig
+    s = reset(jax.random.key(0))
+    assert s.obs.shape == (B, 8, 11) and bool(jnp.all(s.metrics["throw_valid"] == 1))
+    ends, totals = 0, np.zeros(B)
+    for _ in range(230):  # > 200 policy steps: every first episode must have ended
+        s = step(s, jnp.zeros((B, 8)))
+        totals += np.asarray(s.reward)
+        ends += int(s.done.sum())
+        assert bool(jnp.all(jnp.isfinite(s.obs)))
+    assert ends >= B
+    # A still robot misses every ball: no hit, and no term leaves its Table 5 range.
+    terms = np.stack([np.asarray(s.metrics[f"r_{t}"]) for t in rewards.TERMS], -1)
+    assert float(s.metrics["hit"].sum()) == 0.0
+    assert np.all(terms[:, :3] >= 0) and np.all(terms[:, 4:8] <= 1) and np.all(terms[:, 8:] <= 0)
+    assert np.all(np.isfinite(totals))
+
+
+def test_paddle_in_the_ball_path_returns_it(rig):
+    env, reset, step = rig
+    s = reset(jax.random.key(1))
+    pos, rot = np.asarray(s.data.paddle_pos[0]), np.asarray(s.data.paddle_rot[0])
+    normal = rot[:, 2] * np.sign(rot[1, 2] or 1.0)   # the face looking toward the opponent
+    ball_pos = pos + 0.05 * normal
+    ball_vel = -4.0 * normal                           # straight at the blade
+    s = _set(s, 0, "data.ball.pos", jnp.asarray(ball_pos, jnp.float32))
+    s = _set(s, 0, "data.ball.vel", jnp.asarray(ball_vel, jnp.float32))
+    s = step(s, jnp.zeros((B, 8)))
+    assert float(s.metrics["hit"][0]) == 1.0
+    assert float(s.metrics["r_state_transition"][0]) == 1.0
+    assert float(s.metrics["sparse_reward"][0]) == 1.0
+    assert float(s.reward[0]) >= 1.0
+    assert float(s.data.ball.vel[0, 1]) > 0.0          # going back toward the opponent
+    assert float(s.metrics["hit"][1:].sum()) == 0.0
+
+
+@pytest.mark.parametrize("k_policy_steps", [1, 2])
+def test_latency_of_k_physics_steps_delays_the_observed_ball(rig, k_policy_steps):
+    env, reset, step = rig
+    k = k_policy_steps * env.n_substeps                # k physics steps
+    s = reset(jax.random.key(2))
+    delays = jnp.zeros((B, 11)).at[:, :3].set(float(k))
+    s = s.tree_replace({"info.obs_delay_steps": delays})
+    true_ball = []
+    for _ in range(6):
+        s = step(s, jnp.zeros((B, 8)))
+        true_ball.append(np.asarray(s.data.ball.pos))
+        s = s.tree_replace({"info.obs_delay_steps": delays})
+    seen = np.asarray(s.obs[:, -1, :3])                # newest frame
+    np.testing.assert_allclose(seen, true_ball[-1 - k_policy_steps], atol=1e-5)
+    assert np.abs(seen - true_ball[-1]).max() > 1e-2   # and it is not the current ball
+
+
+def test_auto_reset_draws_fresh_throws_and_latencies(rig):
+    env, reset, step = rig
+    s = reset(jax.random.key(3))
+    starts = [np.asarray(s.info["throw"].pos_m)]
+    delays = [np.asarray(s.info["delays_s"])]
+    for _ in range(3):
+        s = s.tree_replace({"info.step": jnp.full((B,), env.config.episode_steps - 1, jnp.int32)})
+        s = step(s, jnp.zeros((B, 8)))
+        assert bool(jnp.all(s.done == 1)) and bool(jnp.all(s.info["just_reset"]))
+        starts.append(np.asarray(s.info["throw"].pos_m))
+        delays.append(np.asarray(s.info["delays_s"]))
+        assert bool(jnp.all(s.info["step"] == 0))
+    starts = np.concatenate(starts)
+    delays = np.concatenate(delays)
+    assert len(np.unique(starts.round(6), axis=0)) == len(starts)
+    assert len(np.unique(delays.round(7), axis=0)) == len(delays)
+    s = step(s, jnp.zeros((B, 8)))                     # the new episodes run
+    assert bool(jnp.all(s.done == 0)) and bool(jnp.all(s.info["step"] == 1))
+
+
+def test_non_finite_state_is_a_counted_fault(rig):
+    env, reset, step = rig
+    s = reset(jax.random.key(4))
+    s = _set(s, 2, "data.ball.vel", jnp.full(3, jnp.nan))
+    s = step(s, jnp.zeros((B, 8)))
+    assert float(s.metrics["physics_fault"][2]) == 1.0 and float(s.done[2]) == 1.0
+    assert float(s.reward[2]) == 0.0
+    assert float(s.metrics["physics_fault"].sum()) == 1.0
+    assert bool(jnp.all(jnp.isfinite(s.obs))) and bool(jnp.all(jnp.isfinite(s.data.ball.pos)))
