@@ -337,7 +337,10 @@ def evaluate_policy(cfg, theta, obs_norm, player: str, ecfg: EvalConfig, env=Non
     from ttjax import policies
     from ttjax.trainers import rally
 
-    env = env if env is not None else rally.make_env(cfg, player)
+    if env is None:
+        # The opponent is this evaluation's player, whatever the run trained against.
+        cfg = dataclasses.replace(cfg, player=player, env={**dict(cfg.env), "ball_distribution": player})
+        env = rally.make_env(cfg, player)
     pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
     flat = policies.flat(pol, jax.random.PRNGKey(0))
     es_cfg = cfg.learner.resolved()

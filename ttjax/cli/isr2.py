@@ -1,0 +1,34 @@
+"""`ttjax isr2 --player P`: seed 000 C's iterative sim-to-real procedure with the S2R, S2R+FT and
+S2R-Oracle baselines; per iteration the player model, the checkpoints and the evaluation."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+HELP = "iterative sim-to-real (seed 000 C) for one player, with S2R / S2R+FT / S2R-Oracle baselines"
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "experiments" / "isr2_cpu.yaml"
+
+
+def add_arguments(p):
+    p.add_argument("--player", help="player (seed 000: player1 .. player5); overrides the config's")
+    p.add_argument("--config", default=str(DEFAULT_CONFIG), help="isr2 YAML (default: experiments/isr2_cpu.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--out", required=True, help="output folder (iter1/, iter2/, ..., baselines, isr2.json/.md)")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+
+
+def run(args) -> int:
+    from ttjax import config
+    from ttjax import isr2
+
+    overrides = list(args.set) + ([f"player={args.player}"] if args.player else [])
+    cfg = config.load(isr2.ISR2Config, args.config, overrides)
+    results = isr2.run(cfg, args.out, log=lambda m: print(m, file=sys.stderr, flush=True))
+    if args.json:
+        print(json.dumps(results, indent=2, default=float))
+    else:
+        print(isr2.markdown(results), end="")
+    return 0
