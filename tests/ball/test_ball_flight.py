@@ -15,7 +15,10 @@ F32_EPS = float(np.finfo(np.float32).eps)
 
 @functools.lru_cache(maxsize=None)
 def _rollout(model, n_steps):
-    return jax.jit(jax.vmap(lambda p, s: ball.rollout(model, p, s, n_steps)[0], in_axes=(None, 0)))
+    """One compiled batch rollout per (model, n_steps); params and dt are traced, so tests
+    that differ only in those share it (vacuum = the drag model with Kd = 0)."""
+    return jax.jit(jax.vmap(lambda p, s, dt: ball.rollout(model, p, s, n_steps, dt)[0],
+                            in_axes=(None, 0, None)))
 
 
 def _batch(p0s, v0s):
@@ -23,17 +26,19 @@ def _batch(p0s, v0s):
                                np.zeros((len(p0s), 3), np.float32))
 
 
-# High above everything (no contact in 1.5 s), at several headings.
-P0 = [[0.0, 1.2, 14.0], [0.3, -0.5, 12.0], [-0.4, 0.1, 13.0]]
-V0 = [[1.0, -8.0, 3.0], [-2.0, 6.0, 0.5], [0.5, -15.0, 6.0]]
+# Lobs that stay 1.5-4.3 m above the floor for 1.5 s (no contact), at several headings.
+P0 = [[0.0, 1.2, 1.5], [0.3, -0.5, 1.6], [-0.4, 0.1, 1.7]]
+V0 = [[1.0, -8.0, 7.4], [-2.0, 6.0, 7.5], [0.5, -15.0, 7.6]]
+RK4_DT_S, RK4_STEPS = 0.002, 750
 
 
-@pytest.mark.parametrize("integrator,dt_s", [("isr", 0.005), ("rk4", 0.01)])
-def test_vacuum_flight_is_the_parabola(integrator, dt_s):
-    _, params = ball.isr_model()
-    model = ball.BallModel(flight_terms=("gravity",), integrator=integrator, dt_s=dt_s)
-    n = round(1.5 / dt_s)
-    pos = np.asarray(_rollout(model, n)(params, _batch(P0, V0)).pos, np.float64)
+@pytest.mark.parametrize("integrator", ["isr", "rk4"])
+def test_vacuum_flight_is_the_parabola(integrator):
+    model, params = ball.isr_model()
+    model = model.replace(integrator=integrator, dt_s=RK4_DT_S)
+    dt_s, n = RK4_DT_S, RK4_STEPS
+    vacuum = params.replace(drag_kd_per_m=jnp.float32(0.0))
+    pos = np.asarray(_rollout(model, n)(vacuum, _batch(P0, V0), dt_s).pos, np.float64)
     t = dt_s * np.arange(n + 1)[None, :, None]
     g = np.array([0, 0, -float(params.gravity_mps2)])
     exact = np.asarray(P0)[:, None] + np.asarray(V0)[:, None] * t + 0.5 * g * t ** 2
@@ -56,13 +61,16 @@ def _reference(params, p0, v0, t_eval):
     return sol.y[:3].T
 
 
-@pytest.mark.parametrize("integrator,dt_s", [("isr", None), ("rk4", 0.002)])
-def test_drag_flight_matches_solve_ivp_to_1mm(integrator, dt_s):
+@pytest.mark.parametrize("integrator", ["isr", "rk4"])
+def test_drag_flight_matches_solve_ivp_to_1mm(integrator):
+    """i-S2R update at the preset's step (the CLI default), RK4 at 2 ms."""
     model, params = ball.isr_model()
-    model = model.replace(integrator=integrator, dt_s=dt_s or model.dt_s)
-    n = round(1.5 / model.dt_s)
-    pos = np.asarray(_rollout(model, n)(params, _batch(P0, V0)).pos, np.float64)
-    t = model.dt_s * np.arange(n + 1)
+    if integrator == "rk4":
+        model = model.replace(integrator=integrator, dt_s=RK4_DT_S)
+    dt_s = model.dt_s
+    n = round(1.5 / dt_s)
+    pos = np.asarray(_rollout(model, n)(params, _batch(P0, V0), dt_s).pos, np.float64)
+    t = dt_s * np.arange(n + 1)
     for i in range(len(P0)):
         err = np.abs(pos[i] - _reference(params, np.array(P0[i]), np.array(V0[i]), t)).max()
         assert err < 1e-3, (integrator, i, err)
@@ -70,12 +78,12 @@ def test_drag_flight_matches_solve_ivp_to_1mm(integrator, dt_s):
 
 def test_terminal_speed_is_sqrt_g_over_kd():
     model, params = ball.isr_model()
-    model = model.replace(integrator="rk4", dt_s=0.01)
+    model = model.replace(integrator="rk4", dt_s=RK4_DT_S)
     v_terminal = float(np.sqrt(params.gravity_mps2 / params.drag_kd_per_m))
     # From rest and from twice the terminal speed downward: both converge to v_t with time
-    # constant v_t / g ~ 0.85 s; after 8 s the residual is below 1e-6 relative.
-    states = _rollout(model, 800)(params, _batch([[0, 0, 500.0], [0, 0, 500.0]],
-                                                 [[0, 0, 0.0], [0, 0, -2 * v_terminal]]))
+    # constant v_t / g ~ 0.85 s; after 750 x 10 ms = 7.5 s the residual is ~1e-7 relative.
+    states = _rollout(model, RK4_STEPS)(params, _batch([[0, 0, 500.0], [0, 0, 500.0]],
+                                                       [[0, 0, 0.0], [0, 0, -2 * v_terminal]]), 0.01)
     vz = np.asarray(states.vel[:, -1, 2])
     np.testing.assert_allclose(-vz, v_terminal, rtol=1e-5)
     assert float(params.drag_kd_per_m) == pytest.approx(0.141, abs=5e-4)  # seed 000 C.4

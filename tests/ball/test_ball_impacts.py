@@ -54,18 +54,24 @@ def test_restitution_only_table_keeps_tangential_and_spin():
 
 
 @pytest.fixture(scope="module")
-def drop():
-    """Vacuum drops onto the table, stepped through the bounce with `rollout`."""
-    _, params = ball.isr_model()
-    model = ball.BallModel(flight_terms=("gravity",), dt_s=0.0005)
-    fn = jax.jit(lambda s: ball.rollout(model, params, s, 1200))
+def run():
+    """i-S2R model at 0.5 ms, 0.6 s, a batch of balls; params traced (vacuum = Kd 0)."""
+    model, params = ball.isr_model()
+    model = model.replace(dt_s=0.0005)
+    fn = jax.jit(jax.vmap(lambda p, s: ball.rollout(model, p, s, 1200), in_axes=(None, 0)))
     return model, params, fn
 
 
-def test_vertical_drop_rebounds_with_exactly_e(drop):
-    model, params, fn = drop
+def _one(fn, params, pos, vel):
+    states, events = fn(params, ball.BallState.make(np.asarray([pos], np.float32), np.asarray([vel], np.float32)))
+    return jax.tree.map(lambda a: a[0], states), jax.tree.map(lambda a: a[0], events)
+
+
+def test_vertical_drop_rebounds_with_exactly_e(run):
+    model, params, fn = run
+    params = params.replace(drag_kd_per_m=jnp.float32(0.0))
     h, g, e, dt = 0.3, float(params.gravity_mps2), float(params.table_restitution), model.dt_s
-    states, events = fn(ball.BallState.make((0.2, -0.5, h), (0, 0, 0)))
+    states, events = _one(fn, params, (0.2, -0.5, h), (0, 0, 0))
     k = int(np.flatnonzero(np.asarray(events.table_bounce))[0])
     t_c = float(events.table_bounce_time_s[k])
     v_contact = np.sqrt(2 * g * (h - R))
@@ -77,9 +83,9 @@ def test_vertical_drop_rebounds_with_exactly_e(drop):
     assert np.asarray(states.pos[:, 2]).min() >= R - 1e-6
 
 
-def test_no_table_bounce_outside_the_table(drop):
-    _, _, fn = drop
-    states, events = fn(ball.BallState.make((C.TABLE_HALF_WIDTH_M + 0.05, 0.0, 0.3), (0, 0, 0)))
+def test_no_table_bounce_outside_the_table(run):
+    _, params, fn = run
+    states, events = _one(fn, params, (C.TABLE_HALF_WIDTH_M + 0.05, 0.0, 0.3), (0, 0, 0))
     assert not bool(events.table_bounce.any())
     assert bool(events.floor_hit.any())
     assert np.asarray(states.pos[:, 2]).min() >= C.FLOOR_Z_M + R - 1e-6
@@ -127,18 +133,10 @@ def test_no_impact_adds_energy():
     assert np.all(e1 <= e0 * (1 + 1e-5))
 
 
-@pytest.fixture(scope="module")
-def net_run():
-    model, params = ball.isr_model()
-    model = model.replace(dt_s=0.0005)
-    fn = jax.jit(jax.vmap(lambda s: ball.rollout(model, params, s, 1200)))
-    return model, params, fn
-
-
-def test_net_hit_and_crossing(net_run):
-    model, params, fn = net_run
+def test_net_hit_and_crossing(run):
+    model, params, fn = run
     # Ball 0 flies low into the net; ball 1 clears it.
-    states, events = fn(ball.BallState.make(np.array([[0.0, 1.0, 0.05], [0.0, 1.0, 0.25]], np.float32),
+    states, events = fn(params, ball.BallState.make(np.array([[0.0, 1.0, 0.05], [0.0, 1.0, 0.25]], np.float32),
                                             np.array([[0.0, -6.0, 0.5], [0.0, -6.0, 1.0]], np.float32)))
     assert bool(events.net_hit[0].any()) and not bool(events.net_cross[0].any())
     k = int(np.flatnonzero(np.asarray(events.net_hit[0]))[0])
@@ -156,12 +154,21 @@ def test_net_hit_and_crossing(net_run):
     assert summary["net_crossings"][0]["height_above_net_m"] > 0
 
 
-@pytest.mark.parametrize("dt_s", [0.002, 1 / 75])
-def test_fast_ball_never_tunnels_through_table(dt_s):
-    """30 m/s straight down, at the env substep and at the full policy step."""
+@pytest.fixture(scope="module")
+def one_step():
     model, params = ball.isr_model()
-    fn = jax.jit(lambda s: ball.step(model, params, s, dt_s))
-    for z0 in np.linspace(R + 1e-4, R + 0.95 * 30 * dt_s, 7):
-        out, ev = fn(ball.BallState.make((0.1, -0.6, float(z0)), (2.0, -1.0, -30.0)))
-        assert bool(ev.table_bounce), z0
-        assert float(out.pos[2]) >= R - 1e-6 and float(out.vel[2]) > 0
+    return params, jax.jit(jax.vmap(lambda s, dt: ball.step(model, params, s, dt), in_axes=(0, None)))
+
+
+@pytest.mark.parametrize("dt_s", [0.002, 1 / 75])
+def test_fast_ball_never_tunnels_through_table(one_step, dt_s):
+    """30 m/s straight down, at the env substep and at the full policy step, starting at
+    every height from touching to nearly a full step's travel above the table."""
+    params, fn = one_step
+    z0 = np.linspace(R + 1e-4, R + 0.95 * 30 * dt_s, 16)
+    n = len(z0)
+    start = ball.BallState.make(np.column_stack([np.full(n, 0.1), np.full(n, -0.6), z0]).astype(np.float32),
+                                np.tile([2.0, -1.0, -30.0], (n, 1)).astype(np.float32))
+    out, ev = fn(start, jnp.float32(dt_s))
+    assert bool(ev.table_bounce.all())
+    assert np.all(np.asarray(out.pos[:, 2]) >= R - 1e-6) and np.all(np.asarray(out.vel[:, 2]) > 0)

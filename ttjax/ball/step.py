@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from ttjax import constants as C
 from ttjax.ball.events import StepEvents
-from ttjax.ball.impacts import floor_impact, net_impact, paddle_impact, table_impact
+from ttjax.ball.impacts import collide
 from ttjax.ball.integrators import fly
 from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
 from ttjax.ball.terms import derivatives, safe_norm
@@ -142,22 +142,36 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
     is_net = hit & ~is_table & ~is_floor & (t_net == t_hit)
     is_paddle = hit & ~is_table & ~is_floor & ~is_net
 
-    # Put the ball exactly on the surface before the impact (RK4 departs from the quadratic
-    # path by O(jerk tau^3), ~10 um at 13 ms), so the next search starts from zero gap.
-    on_table = flown.replace(pos=flown.pos.at[2].set(r))
-    on_floor = flown.replace(pos=flown.pos.at[2].set(floor_z))
-    on_net = flown.replace(pos=flown.pos.at[1].set(side_y * r))
-    out = flown
-    out = _select(is_table, table_impact(model, params, on_table), out)
-    out = _select(is_floor, floor_impact(params, on_floor), out)
-    out = _select(is_net, net_impact(params, on_net), out)
+    # One impact per pass: pick the surface's normal, velocity and coefficients, then a
+    # single `collide` (compiles to a third of three separate impacts).
+    # The ball is first put exactly on the surface (RK4 departs from the quadratic path by
+    # O(jerk tau^3), ~10 um at 13 ms), so the next search starts from zero gap.
+    zeros = jnp.zeros_like(x)
+    z_up = zeros.at[2].set(1.0)
+    table_mu = params.table_friction if model.table_impact == "coulomb" else jnp.zeros_like(params.table_friction)
+    normal = jnp.where(is_net, zeros.at[1].set(side_y), z_up)
+    restitution = jnp.where(is_table, params.table_restitution,
+                            jnp.where(is_floor, params.floor_restitution, params.net_restitution))
+    friction = jnp.where(is_table, table_mu, jnp.where(is_floor, params.floor_friction, 0.0))
+    pos = flown.pos
+    pos = jnp.where(is_table, pos.at[2].set(r), pos)
+    pos = jnp.where(is_floor, pos.at[2].set(floor_z), pos)
+    pos = jnp.where(is_net, pos.at[1].set(side_y * r), pos)
+    surface_vel = zeros
     if paddle is not None:
         pad = paddle_at(paddle, t0 + tau)
         n = pad.rot[:, 2]
         d = jnp.dot(n, flown.pos - pad.pos)
-        side = jnp.where(d >= 0, 1.0, -1.0)
-        snapped = flown.pos + (side * (r + pad.half_thickness_m) - d) * n
-        out = _select(is_paddle, paddle_impact(params, flown.replace(pos=snapped), pad), out)
+        face = jnp.where(d >= 0, 1.0, -1.0) * n
+        on_face = flown.pos + (r + pad.half_thickness_m - jnp.abs(d)) * face
+        pos = jnp.where(is_paddle, on_face, pos)
+        normal = jnp.where(is_paddle, face, normal)
+        contact = on_face - r * face
+        surface_vel = jnp.where(is_paddle, pad.vel + jnp.cross(pad.ang_vel, contact - pad.pos), surface_vel)
+        restitution = jnp.where(is_paddle, params.paddle_restitution, restitution)
+        friction = jnp.where(is_paddle, params.paddle_friction, friction)
+    vel, spin = collide(flown.vel, flown.spin, normal, surface_vel, restitution, friction, r)
+    out = BallState(pos=pos, vel=jnp.where(hit, vel, flown.vel), spin=jnp.where(hit, spin, flown.spin))
 
     # Centre crossing y = 0 within [0, tau): over (or around) the net.
     t_cross = first_fall_time(side_y * x[1], side_y * v[1], 0.5 * side_y * a[1], tau, 0.0)
@@ -167,7 +181,7 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
     t_abs = t0 + tau
     ev = ev.replace(
         table_bounce=ev.table_bounce | is_table,
-        table_bounce_pos=jnp.where(is_table, on_table.pos, ev.table_bounce_pos),
+        table_bounce_pos=jnp.where(is_table, out.pos, ev.table_bounce_pos),
         table_bounce_time_s=jnp.where(is_table, t_abs, ev.table_bounce_time_s),
         net_hit=ev.net_hit | is_net,
         net_hit_time_s=jnp.where(is_net, t_abs, ev.net_hit_time_s),
@@ -194,8 +208,10 @@ def step(model: BallModel, params: BallParams, state: BallState, dt_s=None,
     dt = jnp.asarray(model.dt_s if dt_s is None else dt_s, jnp.float32)
     ev = StepEvents.none()
     t = jnp.zeros((), jnp.float32)
-    for _ in range(model.max_impacts_per_step):
-        state, t, ev = _segment(model, params, state, t, dt, paddle, ev)
+    # A loop, not unrolled: one compiled pass body keeps compile time flat in the budget.
+    state, t, ev = jax.lax.fori_loop(
+        0, model.max_impacts_per_step,
+        lambda _, c: _segment(model, params, c[0], c[1], dt, paddle, c[2]), (state, t, ev))
     remaining = dt - t
     unresolved = remaining > 0
     state = fly(model, params, state, remaining)
