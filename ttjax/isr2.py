@@ -259,7 +259,8 @@ def train_sim(cfg: ISR2Config, distribution: str, updates: int, out_dir: Path, i
 
 
 def select_seed(reality: RealityTarget, states, seeds, round_index: int, episodes: int) -> tuple[int, list]:
-    """C.1: each seed's model plays `episodes` episodes on the reality target; highest mean sparse reward wins."""
+    """C.1: each seed's model plays `episodes` episodes on the reality target (with its own
+    observation statistics, so one call per seed); the highest mean sparse reward wins."""
     import jax
 
     scores = []

@@ -172,3 +172,26 @@ def test_numpy_safety_layer_property_and_agreement(exported_cnn, limits):
     same = np.all(np.abs(jax_safe - safe) <= 1e-4 * np.maximum(1.0, lim.qd_max), axis=1)
     assert np.all(same), np.abs(jax_safe - safe).max()
     assert (scale < 1).sum() > 20  # the table rule was exercised
+
+
+def test_reference_runs_without_jax_or_ttjax(exported_cnn):
+    """The copied `reference/` package loads the export and reproduces the golden actions with
+    numpy alone (what a robot runtime without this project would do)."""
+    import subprocess
+    import sys
+
+    _, out, *_ = exported_cnn
+    code = (
+        "import sys, numpy as np\n"
+        f"sys.path.insert(0, {str(out)!r})\n"
+        "import reference\n"
+        f"e = reference.load({str(out)!r})\n"
+        f"g = np.load({str(out / 'golden_observations.npz')!r})\n"
+        "err = np.abs(e.policy(g['observation']) - g['joint_velocity_command']).max()\n"
+        "safe = e.safe_command(np.zeros(8), np.zeros(8), np.full(8, 100.0))\n"
+        "assert err < 1e-5, err\n"
+        "assert np.all(np.abs(safe) <= e.limits.qdd_max * e.dt_s + 1e-12)\n"
+        "assert not any(m == 'jax' or m.startswith(('jax.', 'ttjax')) for m in sys.modules), 'imported jax/ttjax'\n"
+        "print('ok')\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=out, timeout=60)
+    assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr
