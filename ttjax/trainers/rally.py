@@ -82,17 +82,29 @@ def _import_env_class(spec: str, file: str | None):
 
 
 def make_env(cfg: RallyConfig, player: str, file: str | None = None):
-    """The env of `player`. An env module may define `make_env(env_dict, player, file)`;
-    otherwise the class is called with the `env:` mapping as keywords (plus `player` if taken)."""
-    mod, cls = _import_env_class(cfg.env_class, file)
+    """The env of `player`.
+
+    An env class taking `config` (a dataclass, e.g. envs.rally.RallyConfig) gets it built from
+    the `env:` mapping with ttjax.config (errors name `env.<field>`); `player` fills its
+    `ball_distribution` unless `env:` sets one. Other classes get `env:` as keywords (plus
+    `player` if they take it).
+    """
+    _, cls = _import_env_class(cfg.env_class, file)
     env_dict = dict(cfg.env)
-    if hasattr(mod, "make_env"):
-        return mod.make_env(env_dict, player, file)
     params = inspect.signature(cls).parameters
+    cfg_param = params.get("config")
+    if cfg_param is not None and dataclasses.is_dataclass(cfg_param.default):
+        cfg_cls = type(cfg_param.default)
+        names = {f.name for f in dataclasses.fields(cfg_cls)}
+        if "ball_distribution" in names and "ball_distribution" not in env_dict:
+            env_dict["ball_distribution"] = player
+        env_cfg = config.from_dict(cfg_cls, config._Mapping(env_dict, getattr(cfg.env, "lines", {})),
+                                   file=file, prefix="env.")
+        return cls(env_cfg)
     if "player" in params:
         env_dict["player"] = player
-    unknown = [k for k in env_dict if k not in params and not any(
-        p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())]
+    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    unknown = [k for k in env_dict if k not in params and not takes_any]
     if unknown:
         raise InputError(f"unknown key (known: {', '.join(params)})", file=file, field=f"env.{unknown[0]}")
     return cls(**env_dict)

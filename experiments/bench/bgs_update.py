@@ -1,0 +1,96 @@
+"""Wall time of one BGS update on the rally env: ask + N x 2 x m rollouts of `horizon` steps + tell,
+one jit; the paper size (seed 000 Table 3 "Simulation": 200 x 2 x 15 x 200 = 1.2M env steps).
+
+    python experiments/bench/bgs_update.py --mode servo --json          # paper size (GPU)
+    python experiments/bench/bgs_update.py --mode dynamics --json
+    python experiments/bench/bgs_update.py --mode servo --seeds 3 --players 5 --json   # 15 runs
+    python experiments/bench/bgs_update.py --mode servo --directions 4 --repeats 1 --horizon 20  # CPU smoke
+
+Prints the median of `--updates` timed updates after one compile call, and a line
+"N.NNN s per update (<device>, <mode>)" for experiments/bench/RESULTS.md. With --players > 1 the
+players' updates run one after another (one compiled update each) and the time per update is
+the sum over players: the cost of one update of every run of a sweep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+import jax
+import numpy as np
+
+PLAYERS = ("player1_M0", "player2_M0", "player3_M0", "player4_M0", "player5_M0")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mode", choices=("servo", "dynamics"), default="servo")
+    ap.add_argument("--preset", default="bgs_sim", help="es_presets.yaml preset (sizes default to it)")
+    ap.add_argument("--directions", type=int, default=None)
+    ap.add_argument("--repeats", type=int, default=None)
+    ap.add_argument("--horizon", type=int, default=None)
+    ap.add_argument("--policy", choices=("cnn", "mlp"), default="cnn")
+    ap.add_argument("--seeds", type=int, default=1, help="seeds vmapped in one update")
+    ap.add_argument("--players", type=int, default=1, help="players (separate compiled updates)")
+    ap.add_argument("--updates", type=int, default=5, help="timed updates (median reported)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+
+    from ttjax import policies
+    from ttjax.learners import es
+    from ttjax.trainers import rally
+
+    overrides = {k: v for k, v in (("n_directions", args.directions), ("n_repeats", args.repeats),
+                                   ("horizon", args.horizon)) if v is not None}
+    learner = es.ESConfig(preset=args.preset, **overrides)
+    resolved = learner.resolved()
+    seeds = list(range(args.seeds))
+    groups, states = [], []
+    compile_s = []
+    for player in PLAYERS[:args.players]:
+        cfg = rally.RallyConfig(player=player, env={"robot_mode": args.mode, "episode_steps": resolved.horizon},
+                                policy=policies.PolicyConfig(kind=args.policy), learner=learner)
+        g = rally.build_group(cfg, player, learner)
+        st = rally.init_states(g, seeds)
+        keys = rally.seed_keys(seeds)["train"]
+        t0 = time.perf_counter()
+        st, _ = g.update(st, keys)
+        jax.block_until_ready(st.theta)
+        compile_s.append(time.perf_counter() - t0)
+        groups.append((g, keys))
+        states.append(st)
+
+    times, metrics = [], None
+    for _ in range(args.updates):
+        t0 = time.perf_counter()
+        for i, (g, keys) in enumerate(groups):
+            states[i], metrics = g.update(states[i], keys)
+        jax.block_until_ready([s.theta for s in states])
+        times.append(time.perf_counter() - t0)
+    med = statistics.median(times)
+    d = jax.devices()[0]
+    device = getattr(d, "device_kind", d.platform) if d.platform != "cpu" else f"CPU, {jax.local_device_count()} device(s)"
+    steps = resolved.env_steps_per_update * len(seeds) * len(groups)
+    out = {"mode": args.mode, "device": device, "preset": args.preset, "policy": args.policy,
+           "n_params": groups[0][0].flat.dim, "n_directions": resolved.n_directions,
+           "n_repeats": resolved.n_repeats, "horizon": resolved.horizon, "seeds": len(seeds),
+           "players": len(groups), "env_steps_per_update": steps, "compile_s": compile_s,
+           "update_s_median": med, "update_s": times, "env_steps_per_s": steps / med,
+           "episode_steps_mean": float(np.mean(metrics["episode_steps"])),
+           "fault_frac": float(np.mean(metrics["fault_frac"]))}
+    line = f"{med:.3f} s per update ({device}, {args.mode}, {resolved.n_directions}x2x{resolved.n_repeats}x" \
+           f"{resolved.horizon} = {steps} env steps, seeds {len(seeds)}, players {len(groups)})"
+    if args.json:
+        print(json.dumps({**out, "line": line}))
+    else:
+        print(line)
+        print(f"compile {compile_s} s; {steps / med:.3e} env steps/s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,16 @@
+# BGS on the rally task with S2R-Oracle throws (seed 000 Table 9, column S2R-Oracle), the
+# simulation hyperparameters of seed 000 Table 3 (preset bgs_sim in ttjax/data/es_presets.yaml).
+# GPU run: ttjax train experiments/rally_oracle.yaml --out runs/rally_oracle
+task: rally
+player: s2r_oracle
+seed: 0
+updates: 3000
+checkpoint_every: 100
+eval_every: 100
+env_class: envs.rally:RallyEnv
+env:
+  robot_mode: servo
+policy:
+  kind: cnn
+learner:
+  preset: bgs_sim
