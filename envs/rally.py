@@ -181,8 +181,13 @@ class RallyEnv(Env):
 
     # -------------------------------------------------------------- reset
     def reset(self, key: jax.Array) -> State:
-        k_throw, k_lat, k_obs, k_next = jax.random.split(key, 4)
-        throw = self.sample_throw(k_throw)
+        """A fresh episode: a new throw (solved now), new latencies, the robot at home."""
+        k_throw, k_rest = jax.random.split(key)
+        return self.reset_with_throw(k_rest, self.sample_throw(k_throw))
+
+    def reset_with_throw(self, key: jax.Array, throw: samplers.Throw) -> State:
+        """`reset` with the throw given (auto-reset draws throws in bulk, once each)."""
+        k_lat, k_obs, k_next = jax.random.split(key, 3)
         delays = latency.sample_delays_s(k_lat, self.latency_params, self.config.latency)
         q = self.q_home
         qd = jnp.zeros_like(q)
@@ -257,7 +262,8 @@ class RallyEnv(Env):
                "net_hit": f, "floor_hit": f, "bad": f}
         carry = (data.q, data.qd, data.mjx_data, data.ball, data.paddle_pos, data.paddle_rot,
                  data.obs_line, ev0)
-        (q, qd, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S))
+        # Unrolled: the substeps fuse into one kernel sequence on an accelerator (no device loop).
+        (q, qd, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S), unroll=True)
         return data.replace(q=q, qd=qd, mjx_data=mjd, ball=b, paddle_pos=ppos, paddle_rot=prot,
                             obs_line=obs_line), ev
 

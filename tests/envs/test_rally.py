@@ -25,21 +25,27 @@ def rig():
     return env, reset, step
 
 
-def _set(state, i, path, value):
-    """Hand-edit one env `i` of a batched state at dotted `path`."""
-    node = state
+def _set(ws, i, path, value):
+    """Hand-edit one env `i` of a batched auto-reset state at dotted `path` of its env state."""
+    node = ws.env
     for p in path.split("."):
         node = node[p] if isinstance(node, dict) else getattr(node, p)
-    return state.tree_replace({path: node.at[i].set(value)})
+    return ws.replace(env=ws.env.tree_replace({path: node.at[i].set(value)}))
+
+
+def _put(ws, path, value):
+    return ws.replace(env=ws.env.tree_replace({path: value}))
 
 
 def test_episodes_end_with_bounded_rewards(rig):
     env, reset, step = rig
-    s = reset(jax.random.key(0))
+    ws = reset(jax.random.key(0))
+    s = ws.env
     assert s.obs.shape == (B, 8, 11) and bool(jnp.all(s.metrics["throw_valid"] == 1))
     ends, totals = 0, np.zeros(B)
     for _ in range(230):  # > 200 policy steps: every first episode must have ended
-        s = step(s, jnp.zeros((B, 8)))
+        ws = step(ws, jnp.zeros((B, 8)))
+        s = ws.env
         totals += np.asarray(s.reward)
         ends += int(s.done.sum())
         assert bool(jnp.all(jnp.isfinite(s.obs)))
@@ -53,14 +59,14 @@ def test_episodes_end_with_bounded_rewards(rig):
 
 def test_paddle_in_the_ball_path_returns_it(rig):
     env, reset, step = rig
-    s = reset(jax.random.key(1))
-    pos, rot = np.asarray(s.data.paddle_pos[0]), np.asarray(s.data.paddle_rot[0])
+    ws = reset(jax.random.key(1))
+    pos, rot = np.asarray(ws.env.data.paddle_pos[0]), np.asarray(ws.env.data.paddle_rot[0])
     normal = rot[:, 2] * np.sign(rot[1, 2] or 1.0)   # the face looking toward the opponent
     ball_pos = pos + 0.05 * normal
     ball_vel = -4.0 * normal                           # straight at the blade
-    s = _set(s, 0, "data.ball.pos", jnp.asarray(ball_pos, jnp.float32))
-    s = _set(s, 0, "data.ball.vel", jnp.asarray(ball_vel, jnp.float32))
-    s = step(s, jnp.zeros((B, 8)))
+    ws = _set(ws, 0, "data.ball.pos", jnp.asarray(ball_pos, jnp.float32))
+    ws = _set(ws, 0, "data.ball.vel", jnp.asarray(ball_vel, jnp.float32))
+    s = step(ws, jnp.zeros((B, 8))).env
     assert float(s.metrics["hit"][0]) == 1.0
     assert float(s.metrics["r_state_transition"][0]) == 1.0
     assert float(s.metrics["sparse_reward"][0]) == 1.0
@@ -73,27 +79,30 @@ def test_paddle_in_the_ball_path_returns_it(rig):
 def test_latency_of_k_physics_steps_delays_the_observed_ball(rig, k_policy_steps):
     env, reset, step = rig
     k = k_policy_steps * env.n_substeps                # k physics steps
-    s = reset(jax.random.key(2))
+    ws = reset(jax.random.key(2))
     delays = jnp.zeros((B, 11)).at[:, :3].set(float(k))
-    s = s.tree_replace({"info.obs_delay_steps": delays})
+    ws = _put(ws, "info.obs_delay_steps", delays)
     true_ball = []
     for _ in range(6):
-        s = step(s, jnp.zeros((B, 8)))
-        true_ball.append(np.asarray(s.data.ball.pos))
-        s = s.tree_replace({"info.obs_delay_steps": delays})
-    seen = np.asarray(s.obs[:, -1, :3])                # newest frame
+        ws = step(ws, jnp.zeros((B, 8)))
+        true_ball.append(np.asarray(ws.env.data.ball.pos))
+        ws = _put(ws, "info.obs_delay_steps", delays)
+    assert float(ws.env.done.sum()) == 0.0
+    seen = np.asarray(ws.env.obs[:, -1, :3])                # newest frame
     np.testing.assert_allclose(seen, true_ball[-1 - k_policy_steps], atol=1e-5)
     assert np.abs(seen - true_ball[-1]).max() > 1e-2   # and it is not the current ball
 
 
 def test_auto_reset_draws_fresh_throws_and_latencies(rig):
     env, reset, step = rig
-    s = reset(jax.random.key(3))
+    ws = reset(jax.random.key(3))
+    s = ws.env
     starts = [np.asarray(s.info["throw"].pos_m)]
     delays = [np.asarray(s.info["delays_s"])]
     for _ in range(3):
-        s = s.tree_replace({"info.step": jnp.full((B,), env.config.episode_steps - 1, jnp.int32)})
-        s = step(s, jnp.zeros((B, 8)))
+        ws = _put(ws, "info.step", jnp.full((B,), env.config.episode_steps - 1, jnp.int32))
+        ws = step(ws, jnp.zeros((B, 8)))
+        s = ws.env
         assert bool(jnp.all(s.done == 1)) and bool(jnp.all(s.info["just_reset"]))
         starts.append(np.asarray(s.info["throw"].pos_m))
         delays.append(np.asarray(s.info["delays_s"]))
@@ -102,15 +111,16 @@ def test_auto_reset_draws_fresh_throws_and_latencies(rig):
     delays = np.concatenate(delays)
     assert len(np.unique(starts.round(6), axis=0)) == len(starts)
     assert len(np.unique(delays.round(7), axis=0)) == len(delays)
-    s = step(s, jnp.zeros((B, 8)))                     # the new episodes run
+    assert int(ws.cursor) == 3 * B                     # each pooled throw used once
+    s = step(ws, jnp.zeros((B, 8))).env                # the new episodes run
     assert bool(jnp.all(s.done == 0)) and bool(jnp.all(s.info["step"] == 1))
 
 
 def test_non_finite_state_is_a_counted_fault(rig):
     env, reset, step = rig
-    s = reset(jax.random.key(4))
-    s = _set(s, 2, "data.ball.vel", jnp.full(3, jnp.nan))
-    s = step(s, jnp.zeros((B, 8)))
+    ws = reset(jax.random.key(4))
+    ws = _set(ws, 2, "data.ball.vel", jnp.full(3, jnp.nan))
+    s = step(ws, jnp.zeros((B, 8))).env
     assert float(s.metrics["physics_fault"][2]) == 1.0 and float(s.done[2]) == 1.0
     assert float(s.reward[2]) == 0.0
     assert float(s.metrics["physics_fault"].sum()) == 1.0

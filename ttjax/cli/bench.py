@@ -1,0 +1,98 @@
+"""`ttjax bench env`: policy steps per second of the rally env, everything on, on this device.
+
+Latency lines, ball with impacts, safety layer, rewards, observation history and auto-reset are
+all in the measured step; the rollout is one `lax.scan` over K steps of B envs, timed after compile.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+HELP = "measure env throughput: policy and physics steps per second (JSON with the device)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("target", choices=["env"], help="what to measure")
+    parser.add_argument("--batch", type=int, default=1024, help="parallel envs (default 1024)")
+    parser.add_argument("--steps", type=int, default=100, help="policy steps per timed rollout (default 100)")
+    parser.add_argument("--mode", choices=["servo", "dynamics"], default="servo", help="robot model")
+    parser.add_argument("--kinematics", choices=["mjx", "chain"], default="mjx",
+                        help="paddle pose by mjx.kinematics (default) or the plain-array chain")
+    parser.add_argument("--substeps", type=int, default=None, help="physics steps per policy step")
+    parser.add_argument("--no-latency", action="store_true", help="turn the Table 4 delays off")
+    parser.add_argument("--repeats", type=int, default=2, help="timed rollouts; the best is reported")
+    parser.add_argument("--json", action="store_true", help="print one JSON object only")
+
+
+def device_name() -> str:
+    import jax
+
+    d = jax.devices()[0]
+    if d.platform == "cpu":
+        return f"CPU, {os.cpu_count()} cores"
+    return f"{d.platform.upper()} {getattr(d, 'device_kind', '')}".strip()
+
+
+def measure_env(batch: int, steps: int, mode: str = "servo", kinematics: str = "mjx",
+                substeps: int | None = None, latency: bool = True, repeats: int = 2) -> dict:
+    """Throughput of `steps` auto-reset policy steps of `batch` rally envs, compile excluded."""
+    import jax
+    import jax.numpy as jnp
+
+    from envs.rally import RallyConfig, RallyEnv
+    from envs.wrappers import AutoReset
+    from ttjax.errors import InputError
+
+    if batch < 1 or steps < 1 or repeats < 1:
+        raise InputError("batch, steps and repeats must be >= 1", field="--batch/--steps/--repeats")
+    kw = {} if substeps is None else {"substeps": substeps}
+    env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, **kw))
+    envs = AutoReset(env)
+    scale = env.action_scale
+    # A smooth, joint-varying command (not a policy: the env alone is measured).
+    freqs = jnp.linspace(0.5, 2.0, env.action_size)
+
+    @jax.jit
+    def rollout(state):
+        def body(s, t):
+            phase = t.astype(jnp.float32) * env.dt * freqs * 2 * jnp.pi
+            action = jnp.broadcast_to(0.3 * scale * jnp.sin(phase), (batch, env.action_size))
+            s = envs.step(s, action)
+            e = s.env
+            return s, (e.reward.sum(), e.done.sum(), e.metrics["physics_fault"].sum(), e.metrics["hit"].sum(),
+                       e.metrics["reset_backlog"][0])
+
+        return jax.lax.scan(body, state, jnp.arange(steps))
+
+    reset = jax.jit(lambda k: envs.reset(k, batch))
+    t0 = time.perf_counter()
+    state = jax.block_until_ready(reset(jax.random.key(0)))
+    state, out = jax.block_until_ready(rollout(state))
+    compile_s = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        state, out = jax.block_until_ready(rollout(state))
+        best = min(best, time.perf_counter() - t0)
+    policy_sps = batch * steps / best
+    return {"policy_steps_per_s": policy_sps, "physics_steps_per_s": policy_sps * env.n_substeps,
+            "batch": batch, "steps": steps, "mode": mode, "kinematics": kinematics,
+            "substeps": env.n_substeps, "latency": latency, "device": device_name(),
+            "wall_s": best, "compile_and_first_run_s": compile_s,
+            "episodes_ended": float(out[1].sum()), "physics_faults": float(out[2].sum()),
+            "hits": float(out[3].sum()), "mean_reset_backlog": float(out[4].mean()),
+            "pool_refills": int(state.refills)}
+
+
+def run(args) -> int:
+    res = measure_env(args.batch, args.steps, args.mode, args.kinematics, args.substeps,
+                      not args.no_latency, args.repeats)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"{res['policy_steps_per_s'] / 1e6:.3f}M policy steps/s, {res['physics_steps_per_s'] / 1e6:.3f}M "
+              f"physics steps/s ({args.mode}, {args.kinematics}, batch {args.batch}, {res['device']})")
+    return 0
