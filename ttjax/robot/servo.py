@@ -70,13 +70,17 @@ def servo_step(params: ServoParams, limits, q, qd, qd_cmd, dt_s):
 
 def make_dynamics_data(mjx_model, q, qd=None):
     """`mjx.Data` at joint position q (and velocity qd) with the actuators' integrated
-    position targets set to q, so the robot holds its pose instead of snapping to zero."""
+    position targets set to q, so the robot holds its pose instead of snapping to zero.
+
+    Derived quantities (xpos, site_xpos, ...) are filled by the first `mjx.step`; read the
+    paddle from q with `paddle_pose` until then (running `mjx.forward` here would cost a
+    second compile of the whole pipeline)."""
     from mujoco import mjx
 
     data = mjx.make_data(mjx_model)
     q = jnp.asarray(q, data.qpos.dtype)
     qd = jnp.zeros_like(q) if qd is None else jnp.asarray(qd, data.qvel.dtype)
-    return mjx.forward(mjx_model, data.replace(qpos=q, qvel=qd, act=q))
+    return data.replace(qpos=q, qvel=qd, act=q)
 
 
 def dynamics_step(mjx_model, mjx_data, qd_cmd, n_substeps: int):
