@@ -21,9 +21,9 @@ class StepEvents:
     net_cross / net_cross_height_m / net_cross_time_s: the ball centre crossed y = 0 without
       striking the net; height of the centre above the net top at the crossing.
     floor_hit / floor_hit_time_s, paddle_hit / paddle_hit_pos (3,) / paddle_hit_time_s.
-    unresolved_contact: more contacts than `BallModel.max_impacts_per_step` (a ball resting
-      on a surface); the rest of the step was flown contact-free and the ball pushed back
-      out of the table or floor.
+    unresolved_contact: the step held more contacts than `BallModel.max_impacts_per_step`
+      (a ball resting or rattling on a surface) and the contact-free rest of the step went
+      into the table, floor, net or paddle; a ball in the table or floor is pushed back out.
     nonfinite: the state became NaN/inf (blown-up physics): count it, never train on it.
     """
 

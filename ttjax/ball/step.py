@@ -213,14 +213,27 @@ def step(model: BallModel, params: BallParams, state: BallState, dt_s=None,
         0, model.max_impacts_per_step,
         lambda _, c: _segment(model, params, c[0], c[1], dt, paddle, c[2]), (state, t, ev))
     remaining = dt - t
-    unresolved = remaining > 0
+    before = state
     state = fly(model, params, state, remaining)
-    # Contact budget spent (a ball resting or rattling on a surface): keep it out of the
-    # table and floor rather than let it sink through; the flag makes it countable.
+    # Contact budget spent (a ball resting or rattling on a surface): the rest of the step
+    # was flown contact-free. Flag it only if that flight went into something, and keep
+    # the ball out of the table and floor rather than let it sink through.
     r = params.radius_m
     over_table = (jnp.abs(state.pos[0]) <= C.TABLE_HALF_WIDTH_M) & (jnp.abs(state.pos[1]) <= C.TABLE_HALF_LENGTH_M)
-    sunk_table = unresolved & over_table & (state.pos[2] < r) & (state.pos[2] > 0)
-    sunk_floor = unresolved & (state.pos[2] < C.FLOOR_Z_M + r)
+    sunk_table = over_table & (state.pos[2] < r) & (state.pos[2] > 0)
+    sunk_floor = state.pos[2] < C.FLOOR_Z_M + r
+    through_net = ((before.pos[1] >= 0) != (state.pos[1] >= 0)) & (jnp.abs(state.pos[0]) <= C.NET_HALF_SPAN_M) & (
+        state.pos[2] <= C.NET_HEIGHT_M) & (state.pos[2] > -r)
+    into_paddle = jnp.bool_(False)
+    if paddle is not None:
+        pad0, pad1 = paddle_at(paddle, t), paddle_at(paddle, dt)
+        d0 = jnp.dot(pad0.rot[:, 2], before.pos - pad0.pos)
+        rel = state.pos - pad1.pos
+        d1 = jnp.dot(pad1.rot[:, 2], rel)
+        in_disc = jnp.dot(rel, rel) - d1 * d1 <= pad1.radius_m ** 2
+        into_paddle = in_disc & ((jnp.abs(d1) < r + pad1.half_thickness_m) | ((d0 >= 0) != (d1 >= 0)))
+    unresolved = (remaining > 0) & (sunk_table | sunk_floor | through_net | into_paddle)
+    sunk_table, sunk_floor = unresolved & sunk_table, unresolved & sunk_floor
     z_out = jnp.where(sunk_table, r, jnp.where(sunk_floor, C.FLOOR_Z_M + r, state.pos[2]))
     vz_out = jnp.where(sunk_table | sunk_floor, jnp.maximum(state.vel[2], 0.0), state.vel[2])
     state = state.replace(pos=state.pos.at[2].set(z_out), vel=state.vel.at[2].set(vz_out))
