@@ -30,12 +30,15 @@ def _batch(p0s, v0s):
 P0 = [[0.0, 1.2, 1.5], [0.3, -0.5, 1.6], [-0.4, 0.1, 1.7]]
 V0 = [[1.0, -8.0, 7.4], [-2.0, 6.0, 7.5], [0.5, -15.0, 7.6]]
 RK4_DT_S, RK4_STEPS = 0.002, 750
+ALL_TERMS = ("gravity", "drag", "magnus", "spin_decay")  # zeroed coefficients switch terms off
 
 
 @pytest.mark.parametrize("integrator", ["isr", "rk4"])
 def test_vacuum_flight_is_the_parabola(integrator):
     model, params = ball.isr_model()
     model = model.replace(integrator=integrator, dt_s=RK4_DT_S)
+    if integrator == "rk4":
+        model = model.replace(flight_terms=ALL_TERMS)
     dt_s, n = RK4_DT_S, RK4_STEPS
     vacuum = params.replace(drag_kd_per_m=jnp.float32(0.0))
     pos = np.asarray(_rollout(model, n)(vacuum, _batch(P0, V0), dt_s).pos, np.float64)
@@ -66,7 +69,7 @@ def test_drag_flight_matches_solve_ivp_to_1mm(integrator):
     """i-S2R update at the preset's step (the CLI default), RK4 at 2 ms."""
     model, params = ball.isr_model()
     if integrator == "rk4":
-        model = model.replace(integrator=integrator, dt_s=RK4_DT_S)
+        model = model.replace(integrator=integrator, dt_s=RK4_DT_S, flight_terms=ALL_TERMS)
     dt_s = model.dt_s
     n = round(1.5 / dt_s)
     pos = np.asarray(_rollout(model, n)(params, _batch(P0, V0), dt_s).pos, np.float64)
@@ -78,7 +81,7 @@ def test_drag_flight_matches_solve_ivp_to_1mm(integrator):
 
 def test_terminal_speed_is_sqrt_g_over_kd():
     model, params = ball.isr_model()
-    model = model.replace(integrator="rk4", dt_s=RK4_DT_S)
+    model = model.replace(integrator="rk4", dt_s=RK4_DT_S, flight_terms=ALL_TERMS)
     v_terminal = float(np.sqrt(params.gravity_mps2 / params.drag_kd_per_m))
     # From rest and from twice the terminal speed downward: both converge to v_t with time
     # constant v_t / g ~ 0.85 s; after 750 x 10 ms = 7.5 s the residual is ~1e-7 relative.
@@ -87,3 +90,31 @@ def test_terminal_speed_is_sqrt_g_over_kd():
     vz = np.asarray(states.vel[:, -1, 2])
     np.testing.assert_allclose(-vz, v_terminal, rtol=1e-5)
     assert float(params.drag_kd_per_m) == pytest.approx(0.141, abs=5e-4)  # seed 000 C.4
+
+
+def test_magnus_and_spin_decay_flight_matches_solve_ivp():
+    """Gao's Magnus (seed 001 Eq. 3) with spin decay, RK4 at 2 ms, against solve_ivp."""
+    model, _ = ball.isr_model()
+    model = model.replace(integrator="rk4", dt_s=RK4_DT_S, flight_terms=ALL_TERMS)
+    _, params = ball.gao_model()
+    params = params.replace(spin_decay_per_s=jnp.float32(0.3))
+    kd, km, c = (float(params.drag_kd_per_m), float(params.magnus_km), float(params.spin_decay_per_s))
+    g = float(params.gravity_mps2)
+    spins = np.array([[0, 150.0, 0], [-200.0, 0, 50.0], [80.0, -120.0, 30.0]], np.float32)
+    p0 = np.asarray(P0) + [0, 0, 2.0]  # Magnus pulls some of these down: keep them off the floor
+    states = _rollout(model, RK4_STEPS)(params, ball.BallState.make(np.asarray(p0, np.float32),
+                                                                     np.asarray(V0, np.float32), spins), RK4_DT_S)
+
+    def f(_, y):
+        v, w = y[3:6], y[6:]
+        return np.concatenate([v, [0, 0, -g] - kd * np.linalg.norm(v) * v + km * np.cross(w, v), -c * w])
+
+    t = RK4_DT_S * np.arange(RK4_STEPS + 1)
+    for i in range(len(P0)):
+        sol = solve_ivp(f, (0, t[-1]), np.concatenate([p0[i], V0[i], spins[i]]), t_eval=t, method="DOP853",
+                        rtol=1e-10, atol=1e-12)
+        assert np.abs(np.asarray(states.pos[i], np.float64) - sol.y[:3].T).max() < 1e-3
+        np.testing.assert_allclose(states.spin[i], sol.y[6:].T, rtol=1e-5, atol=1e-3)
+    # and the Magnus term did bend the flight (it is not switched off)
+    no_spin = _rollout(model, RK4_STEPS)(params, _batch(p0, V0), RK4_DT_S)
+    assert np.abs(np.asarray(no_spin.pos[:, -1] - states.pos[:, -1])).max() > 0.05
