@@ -4,12 +4,13 @@ one jit; the paper size (seed 000 Table 3 "Simulation": 200 x 2 x 15 x 200 = 1.2
     python experiments/bench/bgs_update.py --mode servo --json          # paper size (GPU)
     python experiments/bench/bgs_update.py --mode dynamics --json
     python experiments/bench/bgs_update.py --mode servo --seeds 3 --players 5 --json   # 15 runs
+    python experiments/bench/bgs_update.py --mode servo --kinematics chain --json
     python experiments/bench/bgs_update.py --mode servo --directions 4 --repeats 1 --horizon 20  # CPU smoke
 
 Prints the median of `--updates` timed updates after one compile call, and a line
 "N.NNN s per update (<device>, <mode>)" for experiments/bench/RESULTS.md. With --players > 1 the
-players' updates run one after another (one compiled update each) and the time per update is
-the sum over players: the cost of one update of every run of a sweep.
+time is that of one update of every run of a sweep (players x seeds in one vmapped update, or
+with --loop-players one compiled update per player, run one after another).
 """
 
 from __future__ import annotations
@@ -35,7 +36,12 @@ def main(argv=None) -> int:
     ap.add_argument("--horizon", type=int, default=None)
     ap.add_argument("--policy", choices=("cnn", "mlp"), default="cnn")
     ap.add_argument("--seeds", type=int, default=1, help="seeds vmapped in one update")
-    ap.add_argument("--players", type=int, default=1, help="players (separate compiled updates)")
+    ap.add_argument("--players", type=int, default=1, help="players (Table 1 M_0 of players 1..5)")
+    ap.add_argument("--loop-players", action="store_true",
+                    help="one compiled update per player, run one after another (default: players x "
+                         "seeds vmapped in one update, as `ttjax sweep` does)")
+    ap.add_argument("--kinematics", choices=("mjx", "chain"), default="mjx",
+                    help="paddle pose by mjx.kinematics or by the plain-array chain (envs.rally)")
     ap.add_argument("--updates", type=int, default=5, help="timed updates (median reported)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
@@ -49,14 +55,19 @@ def main(argv=None) -> int:
     learner = es.ESConfig(preset=args.preset, **overrides)
     resolved = learner.resolved()
     seeds = list(range(args.seeds))
-    groups, states = [], []
-    compile_s = []
-    for player in PLAYERS[:args.players]:
-        cfg = rally.RallyConfig(player=player, env={"robot_mode": args.mode, "episode_steps": resolved.horizon},
-                                policy=policies.PolicyConfig(kind=args.policy), learner=learner)
-        g = rally.build_group(cfg, player, learner)
-        st = rally.init_states(g, seeds)
-        keys = rally.seed_keys(seeds)["train"]
+    env = {"robot_mode": args.mode, "episode_steps": resolved.horizon, "kinematics": args.kinematics}
+    players = list(PLAYERS[:args.players])
+    cfg = rally.RallyConfig(player=players[0], env=env, policy=policies.PolicyConfig(kind=args.policy),
+                            learner=learner)
+    batch = None if args.loop_players else rally.build_player_batch(cfg, players, len(seeds), learner)
+    if batch is not None:
+        built = [(batch, [s for _ in players for s in seeds])]
+    else:
+        built = [(rally.build_group(cfg, p, learner), seeds) for p in players]
+    groups, states, compile_s = [], [], []
+    for g, lanes in built:
+        st = rally.init_states(g, lanes)
+        keys = rally.seed_keys(lanes)["train"]
         t0 = time.perf_counter()
         st, _ = g.update(st, keys)
         jax.block_until_ready(st.theta)
@@ -74,16 +85,19 @@ def main(argv=None) -> int:
     med = statistics.median(times)
     d = jax.devices()[0]
     device = getattr(d, "device_kind", d.platform) if d.platform != "cpu" else f"CPU, {jax.local_device_count()} device(s)"
-    steps = resolved.env_steps_per_update * len(seeds) * len(groups)
+    steps = resolved.env_steps_per_update * len(seeds) * len(players)
     out = {"mode": args.mode, "device": device, "preset": args.preset, "policy": args.policy,
            "n_params": groups[0][0].flat.dim, "n_directions": resolved.n_directions,
            "n_repeats": resolved.n_repeats, "horizon": resolved.horizon, "seeds": len(seeds),
-           "players": len(groups), "env_steps_per_update": steps, "compile_s": compile_s,
+           "players": len(players), "players_vmapped": batch is not None,
+           "kinematics": args.kinematics, "env_steps_per_update": steps, "compile_s": compile_s,
            "update_s_median": med, "update_s": times, "env_steps_per_s": steps / med,
            "episode_steps_mean": float(np.mean(metrics["episode_steps"])),
-           "fault_frac": float(np.mean(metrics["fault_frac"]))}
+           "fault_frac": float(np.mean(metrics["fault_frac"])),
+           "peak_device_bytes": (d.memory_stats() or {}).get("peak_bytes_in_use") if hasattr(d, "memory_stats") else None}
     line = f"{med:.3f} s per update ({device}, {args.mode}, {resolved.n_directions}x2x{resolved.n_repeats}x" \
-           f"{resolved.horizon} = {steps} env steps, seeds {len(seeds)}, players {len(groups)})"
+           f"{resolved.horizon} = {steps} env steps, seeds {len(seeds)}, players {len(players)}, "
+           f"kinematics {args.kinematics})"
     if args.json:
         print(json.dumps({**out, "line": line}))
     else:

@@ -7,6 +7,7 @@ of seeds of one (player, learner) as `jit(vmap(update))`; `train` is a group of 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import importlib
 import inspect
@@ -58,6 +59,7 @@ class SweepConfig(RallyConfig):
     players: tuple[str, ...] = ("player1_M0", "player2_M0", "player3_M0", "player4_M0", "player5_M0")
     presets: tuple[str, ...] = ("bgs_sim",)
     seeds: tuple[int, ...] | None = None   # None: 0 .. C.1's count - 1
+    vmap_players: bool = True              # all players in one compiled update where the env allows
 
 
 CONFIG = RallyConfig
@@ -147,6 +149,65 @@ def build_group(cfg: RallyConfig, player: str, learner: es.ESConfig, file: str |
     return Group(env, pol, fp, es_cfg, jax.jit(jax.vmap(update)), jax.jit(jax.vmap(evaluate)), n_eval)
 
 
+def _throw_hook(env):
+    """`boxes -> sample_throw(key)` for an env that draws its throws like envs.rally.RallyEnv
+    (attributes sample_throw, ball_model, ball_params, config.throw_candidates), else None."""
+    if not all(hasattr(env, n) for n in ("sample_throw", "ball_model", "ball_params")) \
+            or not hasattr(getattr(env, "config", None), "throw_candidates"):
+        return None
+    from ttjax import samplers
+
+    def hook(boxes):
+        return lambda key: samplers.sample_throw(key, boxes, env.ball_model, env.ball_params,
+                                                 env.config.throw_candidates)
+    return hook
+
+
+def build_player_batch(cfg: RallyConfig, players, n_seeds: int, learner: es.ESConfig,
+                       file: str | None = None) -> Group | None:
+    """One compiled update for players x seeds (lanes player-major), or None if not possible.
+
+    Players differ only in their throw boxes (seed 000 Table 1/9 rows), which become a batched
+    input instead of a constant: one compile and one kernel for every run of a sweep. Needs
+    table distributions with equal component counts and an env whose throws `_throw_hook` knows.
+    """
+    if len(players) < 2 or any(":" in p for p in players) or "ball_distribution" in cfg.env:
+        return None
+    from ttjax import samplers
+
+    boxes = [samplers.distribution(p) for p in players]
+    if len({b.n_components for b in boxes}) != 1:
+        return None
+    env = make_env(cfg, players[0], file)
+    hook = _throw_hook(env)
+    if hook is None:
+        return None
+    lanes = [b for b in boxes for _ in range(n_seeds)]
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *lanes)
+    pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
+    fp = policies.flat(pol, jax.random.PRNGKey(0))
+    es_cfg = learner.resolved()
+    scale = action_scale(env)
+    keys = es.EnvKeys(cfg.fault_metric, cfg.sparse_metric)
+    n_eval = cfg.eval_episodes or int(es.evaluation_protocol()["episodes"])
+
+    def env_with(b):
+        e = copy.copy(env)
+        e.sample_throw = hook(b)
+        return e
+
+    def update(b, state, key):
+        return es.make_update(env_with(b), fp, es_cfg, scale, cfg.policy.obs_clip, keys)(state, key)
+
+    def evaluate(b, theta, norm, key):
+        return es.make_evaluate(env_with(b), fp, es_cfg.horizon, scale, n_eval, cfg.policy.obs_clip,
+                                es_cfg.obs_norm, keys)(theta, norm, key)
+
+    upd, ev = jax.jit(jax.vmap(update)), jax.jit(jax.vmap(evaluate))
+    return Group(env, pol, fp, es_cfg, lambda st, k: upd(stacked, st, k),
+                 lambda th, n, k: ev(stacked, th, n, k), n_eval)
+
+
 def seed_keys(seeds) -> dict[str, jax.Array]:
     """Per seed: the policy-init, training and evaluation keys (fixed by the seed alone)."""
     ks = jnp.stack([jax.random.split(jax.random.PRNGKey(int(s)), 3) for s in seeds])
@@ -171,15 +232,28 @@ def _device() -> str:
 
 
 # ------------------------------------------------------------------ the training loop
+class RunLog:
+    """Where the rows of some lanes of a batched training go: one RunDir per run."""
+
+    def __init__(self, run: RunDir, lanes, seeds):
+        self.run, self.lanes, self.seeds = run, np.asarray(lanes), list(seeds)
+
+
 def _train_group(cfg: RallyConfig, group: Group, seeds: list[int], run: RunDir, ckpt,
                  state: es.ESState, meta: dict, label: str = "") -> tuple[es.ESState, dict]:
     """Run updates state.update .. cfg.updates for a batch of seeds; log, checkpoint, evaluate."""
+    return _train_batch(cfg, group, seeds, [RunLog(run, range(len(seeds)), seeds)], ckpt, state, meta, label)
+
+
+def _train_batch(cfg: RallyConfig, group: Group, seeds: list[int], logs: list[RunLog], ckpt,
+                 state: es.ESState, meta: dict, label: str = "") -> tuple[es.ESState, dict]:
+    """The loop over updates of one compiled batch (lanes = seeds, or players x seeds); each
+    RunLog gets the rows of its lanes. Progress reports env steps/s of the whole batch."""
     keys = seed_keys(seeds)
     steps_per_update = group.es_cfg.env_steps_per_update
     start = int(np.asarray(state.update)[0])
     wall0 = float(meta.get("wall_s", 0.0))
-    progress = Progress(cfg.updates, stream=None, every_s=cfg.progress_every_s)
-    progress.total = cfg.updates
+    progress = Progress(cfg.updates, every_s=cfg.progress_every_s)
     t0 = time.perf_counter()
     t_last, u_last = t0, start
     for u in range(start, cfg.updates):
@@ -188,20 +262,22 @@ def _train_group(cfg: RallyConfig, group: Group, seeds: list[int], run: RunDir, 
         done = u + 1
         now = time.perf_counter()
         wall = wall0 + now - t0
-        row = {"update": done, "env_steps": done * steps_per_update, "wall_s": wall}
-        for k, v in m.items():
-            row[k] = float(np.mean(v))
-        if len(seeds) > 1:
-            for i, s in enumerate(seeds):
-                row[f"return_mean_seed{s}"] = float(m["return_mean"][i])
+        ev = None
         if cfg.eval_every and done % cfg.eval_every == 0 and done < cfg.updates:
             ev = jax.device_get(group.evaluate(state.theta, state.obs_norm, keys["eval"]))
-            row.update({f"eval_{k}": float(np.mean(v)) for k, v in ev.items()})
-        run.log(row)
+        for log in logs:
+            row = {"update": done, "env_steps": done * steps_per_update, "wall_s": wall}
+            row.update({k: float(np.mean(v[log.lanes])) for k, v in m.items()})
+            if len(log.lanes) > 1:
+                row.update({f"return_mean_seed{s}": float(m["return_mean"][i]) for i, s in zip(log.lanes, log.seeds)})
+            if ev is not None:
+                row.update({f"eval_{k}": float(np.mean(v[log.lanes])) for k, v in ev.items()})
+            log.run.log(row)
         if now - t_last >= cfg.progress_every_s or done == cfg.updates:
             rate = (done - u_last) / max(now - t_last, 1e-9)
             progress.update(done, force=True, **{"env_steps/s": rate * steps_per_update * len(seeds),
-                                                 "return": row["return_mean"], **({"run": label} if label else {})})
+                                                 "return": float(np.mean(m["return_mean"])),
+                                                 **({"run": label} if label else {})})
             t_last, u_last = now, done
         if done % cfg.checkpoint_every == 0 or done == cfg.updates:
             ckpt.save(done, state, {**meta, "update": done, "wall_s": wall})
@@ -324,39 +400,55 @@ def sweep(config_path, overrides, out_dir) -> dict:
     seeds = list(cfg.seeds) if cfg.seeds is not None else list(range(int(es.evaluation_protocol()["seeds"])))
     if len(set(seeds)) != len(seeds):
         raise InputError("seeds must be distinct", file=file, field="seeds")
+    if len(set(cfg.players)) != len(cfg.players):
+        raise InputError("players must be distinct", file=file, field="players")
     out_dir = Path(out_dir)
-    pairs = [(p, pr) for pr in cfg.presets for p in cfg.players]
-    groups = {}
-    for player, preset_name in pairs:  # every config error surfaces before training starts
+    # Every config error surfaces before training starts. A batch is (preset, players, Group):
+    # all players in one compiled update when possible, else one batch per player.
+    batches = []
+    for preset_name in cfg.presets:
         learner = dataclasses.replace(cfg.learner, preset=preset_name)
-        groups[(player, preset_name)] = build_group(cfg, player, learner, file)
+        group = build_player_batch(cfg, cfg.players, len(seeds), learner, file) if cfg.vmap_players else None
+        if group is not None:
+            batches.append((preset_name, list(cfg.players), group))
+        else:
+            batches += [(preset_name, [p], build_group(cfg, p, learner, file)) for p in cfg.players]
     results = []
     t_sweep = time.perf_counter()
-    for (player, preset_name), group in groups.items():
-        run_cfg = dataclasses.replace(cfg, player=player, learner=dataclasses.replace(cfg.learner, preset=preset_name))
-        sub = out_dir / preset_name / player
-        run = RunDir(sub)
-        ckpt = Checkpointer(sub)
-        cfg_dict = _config_dict(run_cfg)
-        write_json(sub / "config.json", {**cfg_dict, "seeds": seeds})
-        state = init_states(group, seeds)
+    for preset_name, players, group in batches:
+        lanes_seeds = [s for _ in players for s in seeds]
+        logs, cfg_dicts = [], {}
+        for i, player in enumerate(players):
+            run_cfg = dataclasses.replace(cfg, player=player, learner=dataclasses.replace(cfg.learner, preset=preset_name))
+            sub = out_dir / preset_name / player
+            cfg_dicts[player] = _config_dict(run_cfg)
+            write_json(sub / "config.json", {**cfg_dicts[player], "seeds": seeds})
+            logs.append(RunLog(RunDir(sub), range(i * len(seeds), (i + 1) * len(seeds)), seeds))
+        ckpt_dir = out_dir / preset_name / (players[0] if len(players) == 1 else "")
+        ckpt = Checkpointer(ckpt_dir)
+        state = init_states(group, lanes_seeds)
+        label = f"{preset_name}/{players[0] if len(players) == 1 else f'{len(players)} players'}"
         t0 = time.perf_counter()
-        state, meta = _train_group(run_cfg, group, seeds, run, ckpt,
-                                   state, {"config": cfg_dict, "seeds": seeds, "update": 0, "wall_s": 0.0},
-                                   label=f"{preset_name}/{player}")
+        meta = {"config": cfg_dicts[players[0]], "players": players, "seeds": lanes_seeds, "update": 0, "wall_s": 0.0}
+        state, meta = _train_batch(cfg, group, lanes_seeds, logs, ckpt, state, meta, label=label)
         wall = time.perf_counter() - t0
-        evals = _evaluate(group, state, seeds)
-        best = int(np.argmax([e["mean_sparse_reward"] for e in evals]))  # C.1: highest average return
-        run.learning_curve("update", ["return_mean"] + [f"return_mean_seed{s}" for s in seeds],
-                           title=f"{preset_name} on {player}, seeds {seeds}")
-        results.append({"preset": preset_name, "algo": algo_of(preset_name), "player": player, "seeds": seeds,
-                        "eval": evals, "best_seed": seeds[best], "best": evals[best], "wall_s": wall,
-                        "updates": cfg.updates, "env_steps_per_seed": cfg.updates * group.es_cfg.env_steps_per_update,
-                        "curve": [r["return_mean"] for r in run.rows],
-                        "curves": {s: [r.get(f"return_mean_seed{s}", r["return_mean"]) for r in run.rows]
-                                   for s in seeds}})
-        run.summary({k: v for k, v in results[-1].items() if k not in ("curve", "curves")})
-        run.close()
+        evals_all = _evaluate(group, state, lanes_seeds)
+        for log, player in zip(logs, players):
+            evals = [evals_all[i] for i in log.lanes]
+            best = int(np.argmax([e["mean_sparse_reward"] for e in evals]))  # C.1: highest average return
+            run = log.run
+            run.learning_curve("update", ["return_mean"] + [f"return_mean_seed{s}" for s in seeds],
+                               title=f"{preset_name} on {player}, seeds {seeds}")
+            results.append({"preset": preset_name, "algo": algo_of(preset_name), "player": player, "seeds": seeds,
+                            "eval": evals, "best_seed": seeds[best], "best": evals[best],
+                            "wall_s": wall, "batched_players": len(players),
+                            "updates": cfg.updates, "env_steps_per_seed": cfg.updates * group.es_cfg.env_steps_per_update,
+                            "checkpoints": str(ckpt.dir),
+                            "curve": [r["return_mean"] for r in run.rows],
+                            "curves": {s: [r.get(f"return_mean_seed{s}", r["return_mean"]) for r in run.rows]
+                                       for s in seeds}})
+            run.summary({k: v for k, v in results[-1].items() if k not in ("curve", "curves")})
+            run.close()
         ckpt.close()
     table = {"seeds": seeds, "updates": cfg.updates, "device": _device(),
              "wall_s": time.perf_counter() - t_sweep, "runs": results}
@@ -372,13 +464,15 @@ def sweep_markdown(table: dict) -> str:
     lines = [f"Sweep: seeds {table['seeds']}, {table['updates']} updates each; {table['device']}; "
              f"total wall {table['wall_s']:.1f} s. Best seed per C.1 (highest mean sparse reward over the "
              "evaluation episodes).", "",
-             "| learner | player | best seed | hit rate | return rate | mean sparse reward | per-seed mean sparse reward | wall (s) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| learner | player | best seed | hit rate | return rate | mean sparse reward | per-seed mean sparse reward "
+             "| players in its compiled batch | batch wall (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in table["runs"]:
         b = r["best"]
         per = ", ".join(f"{e['mean_sparse_reward']:.3f}" for e in r["eval"])
         lines.append(f"| {r['preset']} | {r['player']} | {r['best_seed']} | {b['hit_rate']:.3f} | "
-                     f"{b['return_rate']:.3f} | {b['mean_sparse_reward']:.3f} | {per} | {r['wall_s']:.1f} |")
+                     f"{b['return_rate']:.3f} | {b['mean_sparse_reward']:.3f} | {per} | {r['batched_players']} | "
+                     f"{r['wall_s']:.1f} |")
     return "\n".join(lines) + "\n"
 
 
