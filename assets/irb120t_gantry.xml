@@ -117,7 +117,9 @@
   </worldbody>
 
   <actuator>
-    <!-- ctrlrange = joint speed limits (robot_limits.yaml), in m/s and rad/s. -->
+    <!-- ctrlrange = joint speed limits (robot_limits.yaml), in m/s and rad/s.
+         kp = I w^2, kv = 2 I w: critically damped at w = 60 rad/s for the joint-space inertia
+         diagonal I at the zero pose (README "Actuation"). -->
     <intvelocity name="gantry_x" class="gantry" joint="gantry_x" kp="109000" kv="3640" ctrlrange="-2.0 2.0"/>
     <intvelocity name="gantry_y" class="gantry" joint="gantry_y" kp="80300" kv="2680" ctrlrange="-2.0 2.0"/>
     <intvelocity name="j1" class="axis_main" joint="j1" kp="1080" kv="36" ctrlrange="-4.36332313 4.36332313"/>
