@@ -1,0 +1,102 @@
+"""The stroke env (seed 001 Sec. 3.2, 4.1): frame conversion, the noisy-observation predictor,
+Eq. 11-20 rewards and metrics, real strokes through ttjax.ball, and save/reload of an agent."""
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs import stroke as S
+from ttjax import constants as C
+
+N = 64
+
+
+@pytest.fixture(scope="module")
+def env():
+    return S.StrokeEnv(S.StrokeConfig(ranges="evaluation"))
+
+
+@pytest.fixture(scope="module")
+def batch(env):
+    reset = jax.jit(jax.vmap(env.reset))
+    step = jax.jit(jax.vmap(env.step))
+    states = reset(jax.random.split(jax.random.PRNGKey(0), N))
+    return reset, step, states
+
+
+def test_seed_frame_maps_table_geometry():
+    target = np.asarray(S.seed_to_world_pos(jnp.asarray([2.55, 0.0, 0.0])))
+    assert 0 < target[1] < C.TABLE_HALF_LENGTH_M and abs(target[0]) < 1e-6   # opponent's half
+    assert S.hitting_plane_world_y() < -C.TABLE_HALF_LENGTH_M                 # behind our end line
+    p = jnp.asarray([0.675, 0.3, 0.1])
+    np.testing.assert_allclose(np.asarray(S.world_to_seed_pos(S.seed_to_world_pos(p))), p, atol=1e-6)
+    # seed +y (across) is world -x, seed +x (toward the opponent) is world +y
+    np.testing.assert_allclose(np.asarray(S.seed_to_world_vec(jnp.asarray([1.0, 2.0, 3.0]))), [-2, 1, 3], atol=1e-6)
+
+
+def test_observation_is_a_prediction_from_noisy_frames(env, batch):
+    _, _, states = batch
+    err = np.linalg.norm(np.asarray(states.info["predicted"].pos - states.data.pos), axis=-1)
+    verr = np.linalg.norm(np.asarray(states.info["predicted"].vel - states.data.vel), axis=-1)
+    assert 1e-4 < np.median(err) < 0.02 and np.median(verr) < 0.5      # noisy, but a good fit
+    quiet = S.StrokeEnv(S.StrokeConfig(ranges="evaluation", position_noise_std_m=0.0))
+    s = jax.jit(jax.vmap(quiet.reset))(jax.random.split(jax.random.PRNGKey(0), 16))
+    perr = np.linalg.norm(np.asarray(s.info["predicted"].pos - s.data.pos), axis=-1)
+    assert np.max(perr) < 2e-3                                          # the model-based fit is exact-ish
+    # the policy sees the prediction, normalised; the true state is kept out of obs
+    pred_seed = np.asarray(states.info["predicted_seed"])
+    np.testing.assert_allclose(np.asarray(states.obs), np.asarray(jax.vmap(env.normalize)(pred_seed)), atol=1e-6)
+    true_lo, true_hi = np.asarray(S.state_ranges("evaluation")).T
+    ts = np.asarray(states.info["true_seed"])
+    assert np.all(ts >= true_lo - 1e-6) and np.all(ts <= true_hi + 1e-6)
+
+
+def test_rewards_eq11_to_20():
+    land, h = jnp.asarray([2.25, 0.4]), jnp.asarray(0.273)
+    vec, r_d, scalar, dist, h_err = S.rewards(land, h, jnp.bool_(True))
+    np.testing.assert_allclose(np.asarray(vec), np.exp(-np.array([0.3, 0.4, 0.1])), rtol=1e-5)
+    np.testing.assert_allclose(float(r_d), math.exp(-0.5), rtol=1e-5)
+    np.testing.assert_allclose(float(scalar), math.exp(-0.5 * (0.5 + 0.1)), rtol=1e-5)
+    vec, r_d, scalar, _, _ = S.rewards(land, h, jnp.bool_(False))
+    assert np.all(np.asarray(vec) == 0) and float(r_d) == 0 and float(scalar) == 0
+    m = S.summary_metrics(math.exp(-0.25), math.exp(-0.2), 0.9)
+    assert abs(m["eps_d_cm"] - 25.0) < 1e-6 and abs(m["eps_h_cm"] - 20.0) < 1e-6 and m["success_rate"] == 0.9
+
+
+def test_strokes_fly_through_ttjax_ball(env, batch):
+    _, step, states = batch
+    g = jnp.linspace(-1, 1, 5)
+    grid = jnp.stack(jnp.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    out = jax.jit(jax.vmap(lambda a: step(states, jnp.broadcast_to(a, (N, 3)))))(grid)
+    m = {k: np.asarray(v) for k, v in out.metrics.items()}
+    succ = m["success"].astype(bool)
+    assert 0.005 < succ.mean() < 0.5                      # a real aiming problem
+    assert succ.any(axis=0).mean() > 0.25                  # a coarse 5^3 grid returns many balls
+    rew = np.asarray(out.reward)
+    assert np.all(rew[~succ] == 0) and np.all(rew[succ] > 0)   # Eq. 14
+    # every failure has a named cause, and nothing blew up
+    cause = m["miss"] + m["net_hit"] + m["own_side"] + m["long_or_wide"]
+    assert np.all(cause[~succ] >= 1) and m["physics_fault"].sum() == 0
+    # success landings are on the opponent's half, with the net crossed above the net
+    assert np.all(m["height_error_m"][succ] >= 0) and np.all(m["distance_m"][succ] < 2.0)
+
+
+def test_saved_agent_evaluates_identically(tmp_path, env):
+    from ttjax.learners import td3
+    from ttjax.trainers import stroke as trainer
+
+    cfg = trainer.StrokeTrainConfig(algo=td3.TD3Config(hidden=(32, 32), eval_episodes=N))
+    agent = td3.init(jax.random.PRNGKey(3), cfg.algo, env.observation_size, env.action_size)
+    batched = jax.tree.map(lambda x: x[None], agent)
+    trainer.save_agent(tmp_path, 7, batched, cfg)
+    loaded, meta = trainer.load_agent(tmp_path, cfg, env, seeds=1)
+    assert meta["epoch"] == 7
+    a = trainer.evaluate_agent(agent, cfg, env)
+    b = trainer.evaluate_agent(jax.tree.map(lambda x: x[0], loaded), cfg, env)
+    assert a == b
+    for x, y in zip(jax.tree.leaves(batched), jax.tree.leaves(loaded)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

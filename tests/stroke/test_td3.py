@@ -1,0 +1,98 @@
+"""The DDPG/TD3 family's mechanics (seed 001 Sec. 3.2, Algorithm 1) on small real networks:
+the critic regresses onto the reward vector, argmax exploration keeps the highest-||Q||
+candidate, the twin critics are read per Eq. 15."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ttjax.learners import td3
+
+OBS, ACT = 11, 3
+
+
+@pytest.fixture(scope="module")
+def small():
+    cfg = td3.TD3Config(hidden=(32, 32), batch_size=64, buffer_size=256, learning_rate=3e-3,
+                        argmax_samples=8)
+    return cfg, td3.networks(cfg, ACT)
+
+
+def test_twin_select_takes_smaller_norm_per_sample():
+    rng = np.random.default_rng(0)
+    q1, q2 = rng.normal(size=(2, 50, 3)).astype(np.float32)
+    got = np.asarray(td3.twin_select(jnp.stack([q1, q2]), vector_q=True))
+    for i in range(50):
+        want = q1[i] if np.linalg.norm(q1[i]) < np.linalg.norm(q2[i]) else q2[i]
+        np.testing.assert_array_equal(got[i], want)
+    # 1-D Q: the smaller value (TD3's clipped double Q)
+    s1, s2 = rng.normal(size=(2, 50, 1)).astype(np.float32)
+    np.testing.assert_array_equal(np.asarray(td3.twin_select(jnp.stack([s1, s2]), False)), np.minimum(s1, s2))
+
+
+def test_argmax_exploration_keeps_largest_norm_candidate(small):
+    cfg, (actor, critic) = small
+    state = td3.init(jax.random.PRNGKey(1), cfg, OBS, ACT)
+    obs = jax.random.uniform(jax.random.PRNGKey(2), (OBS,), minval=-1, maxval=1)
+    for k in range(5):
+        a, cands, scores = td3.explore(actor, critic, state.actor_params, state.critic_params, obs,
+                                       jax.random.PRNGKey(10 + k), cfg)
+        assert cands.shape == (cfg.argmax_samples, ACT)
+        # recompute ||Q|| of each candidate from the raw critics and Eq. 15 by hand
+        norms = []
+        for c in np.asarray(cands):
+            qs = [np.asarray(critic.apply(jax.tree.map(lambda x: x[i], state.critic_params),
+                                          jnp.concatenate([obs, jnp.asarray(c)]))) for i in range(2)]
+            q = qs[0] if np.linalg.norm(qs[0]) < np.linalg.norm(qs[1]) else qs[1]
+            norms.append(np.linalg.norm(q))
+        np.testing.assert_allclose(np.asarray(scores), norms, rtol=1e-5)
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(cands)[int(np.argmax(norms))])
+        mu = np.asarray(actor.apply(state.actor_params, obs))
+        assert np.all(np.abs(np.asarray(cands) - mu) > 0)  # every candidate is a noisy draw
+    plain = dataclasses.replace(cfg, argmax=False)
+    _, cands, _ = td3.explore(actor, critic, state.actor_params, state.critic_params, obs,
+                              jax.random.PRNGKey(3), plain)
+    assert cands.shape == (1, ACT)
+
+
+def test_critic_target_is_the_reward_vector(small):
+    """A bandit has no next state: after updates on a buffer the critics fit r(s, a) itself."""
+    cfg, (actor, critic) = small
+    state = td3.init(jax.random.PRNGKey(0), cfg, OBS, ACT)
+    k1, k2 = jax.random.split(jax.random.PRNGKey(4))
+    obs = jax.random.uniform(k1, (256, OBS), minval=-1, maxval=1)
+    act = jax.random.uniform(k2, (256, ACT), minval=-1, maxval=1)
+    # a reward vector that depends on both state and action, like Eq. 11-13
+    rew = jnp.exp(-jnp.abs(act - 0.5 * obs[:, :3]))
+    state = state.replace(buffer=state.buffer.add(obs, act, rew))
+    loss0 = float(td3.critic_loss(critic, state.critic_params, obs, act, rew))
+    step = jax.jit(lambda s, k: td3.update(s, k, cfg, ACT))
+    for i in range(500):
+        state, logs = step(state, jax.random.PRNGKey(100 + i))
+    qs = np.asarray(td3.critic_q(critic, state.critic_params, obs, act))
+    assert qs.shape == (2, 256, 3)
+    err = np.mean((qs - np.asarray(rew)[None]) ** 2, axis=(1, 2))
+    var = float(np.var(np.asarray(rew)))
+    assert np.all(err < 0.25 * var), (err, var)    # both critics explain most of r
+    assert float(td3.critic_loss(critic, state.critic_params, obs, act, rew)) < 0.25 * loss0
+    # the loss is Eq. 8 summed over the two critics
+    by_hand = np.sum(np.mean(np.sum((qs - np.asarray(rew)[None]) ** 2, axis=-1), axis=-1))
+    np.testing.assert_allclose(float(td3.critic_loss(critic, state.critic_params, obs, act, rew)),
+                               by_hand, rtol=1e-4)
+    # every call is one critic update (the actor moves on every policy_delay-th)
+    assert int(state.updates) == 500
+
+
+def test_actor_ascends_q_norm(small):
+    """Eq. 9: an actor step raises ||Q(s, mu(s))|| of the Eq. 15 critic."""
+    cfg, (actor, critic) = small
+    state = td3.init(jax.random.PRNGKey(5), cfg, OBS, ACT)
+    obs = jax.random.uniform(jax.random.PRNGKey(6), (64, OBS), minval=-1, maxval=1)
+    loss = lambda p: td3.actor_loss(actor, critic, p, state.critic_params, obs, True)  # noqa: E731
+    before = float(loss(state.actor_params))
+    g = jax.grad(loss)(state.actor_params)
+    after = float(loss(jax.tree.map(lambda p, d: p - 1e-2 * d, state.actor_params, g)))
+    assert after < before
