@@ -2,7 +2,7 @@
 # The seed's budgets are in experiments/isr2_seed.yaml (GPU).
 player: player3
 seed: 0
-env: {episode_steps: 60, throw_candidates: 8}
+env: {episode_steps: 60, throw_candidates: 8, kinematics: chain}
 policy: {kind: cnn}
 sim_learner: {preset: bgs_sim, n_directions: 4, n_repeats: 1, horizon: 60}
 real_learner: {preset: bgs_real, n_directions: 2, n_repeats: 1, horizon: 60}

@@ -330,6 +330,9 @@ def load_run(run_dir):
     return cfg, theta, norm, cfg_dict
 
 
+_RUNNERS: dict = {}   # holds the env too, so its id is not reused while cached
+
+
 def evaluate_policy(cfg, theta, obs_norm, player: str, ecfg: EvalConfig, env=None) -> tuple[dict, Rallies]:
     """Rallies of one policy (rally trainer config `cfg`) against `player`'s throw distribution."""
     import jax
@@ -341,11 +344,16 @@ def evaluate_policy(cfg, theta, obs_norm, player: str, ecfg: EvalConfig, env=Non
         # The opponent is this evaluation's player, whatever the run trained against.
         cfg = dataclasses.replace(cfg, player=player, env={**dict(cfg.env), "ball_distribution": player})
         env = rally.make_env(cfg, player)
-    pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
-    flat = policies.flat(pol, jax.random.PRNGKey(0))
     es_cfg = cfg.learner.resolved()
-    runner = make_turn_runner(env, flat, es_cfg.horizon, rally.action_scale(env), cfg.policy.obs_clip,
-                              es_cfg.obs_norm, cfg.fault_metric, cfg.sparse_metric)
+    # One compiled runner per (env, policy, horizon): repeated evaluations reuse it.
+    cache_key = (id(env), cfg.policy, es_cfg.horizon, es_cfg.obs_norm, cfg.fault_metric, cfg.sparse_metric)
+    if cache_key not in _RUNNERS:
+        pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
+        flat = policies.flat(pol, jax.random.PRNGKey(0))
+        _RUNNERS[cache_key] = (env, make_turn_runner(env, flat, es_cfg.horizon, rally.action_scale(env),
+                                                     cfg.policy.obs_clip, es_cfg.obs_norm, cfg.fault_metric,
+                                                     cfg.sparse_metric))
+    runner = _RUNNERS[cache_key][1]
     rallies = play_rallies(runner, theta, obs_norm, jax.random.PRNGKey(ecfg.seed), n_rallies=ecfg.rallies,
                            miss_prob=miss_probability(player, ecfg.human_miss_probability),
                            max_robot_turns=ecfg.max_robot_turns, batch=ecfg.batch)

@@ -130,10 +130,14 @@ def landing_points(pos_m, vel_mps, spin_radps, ball_model=None, horizon_s: float
             return jnp.where(hit, events.table_bounce_pos[idx, :2], jnp.nan)
         return jax.vmap(one)(pos, vel, spin)
 
-    pos = jnp.asarray(pos_m, jnp.float32)
-    vel = jnp.asarray(vel_mps, jnp.float32)
-    spin = jnp.asarray(spin_radps, jnp.float32)
-    return np.asarray(first_robot_bounce(pos, vel, spin), np.float64)
+    # Pad to a power of two so batches of varying size reuse a few compiled shapes.
+    n = len(pos_m)
+    size = max(64, 1 << max(n - 1, 0).bit_length())
+    pad = lambda a: jnp.asarray(np.concatenate([np.asarray(a, np.float32),  # noqa: E731
+                                                np.tile(np.asarray(a, np.float32)[:1], (size - n, 1))]))
+    if n == 0:
+        return np.zeros((0, 2))
+    return np.asarray(first_robot_bounce(pad(pos_m), pad(vel_mps), pad(spin_radps)), np.float64)[:n]
 
 
 def throws_from_ball_states(path: str | Path, ball_model=None, source: str | None = None) -> Throws:

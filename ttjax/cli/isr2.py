@@ -26,7 +26,11 @@ def run(args) -> int:
 
     overrides = list(args.set) + ([f"player={args.player}"] if args.player else [])
     cfg = config.load(isr2.ISR2Config, args.config, overrides)
-    results = isr2.run(cfg, args.out, log=lambda m: print(m, file=sys.stderr, flush=True))
+    import time
+
+    t0 = time.perf_counter()
+    results = isr2.run(cfg, args.out, log=lambda m: print(f"{time.perf_counter() - t0:8.1f}s {m}",
+                                                         file=sys.stderr, flush=True))
     if args.json:
         print(json.dumps(results, indent=2, default=float))
     else:
