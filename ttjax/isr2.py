@@ -369,6 +369,16 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
     for it in range(b.iterations):
         d = out / f"iter{it + 1}"
         d.mkdir(exist_ok=True)
+        done = _finished_iteration(d)
+        if done is not None:  # resume: a rerun on the same folder skips finished stages
+            entry, (rcfg_ft, theta, norm), rounds_done, s2r_saved = done
+            log(f"[isr2] iteration {it + 1}: already done, loaded from {d}")
+            rounds = rounds_done or rounds
+            if it == 0:
+                s2r = s2r_saved
+            results["iterations"].append(entry)
+            init = (theta, norm)
+            continue
         model_path = hm.write_player_model(d / "player_model.yaml", cfg.player, rounds,
                                            [f"D_{it} = D_0 + ... + dD_{it} (seed 000 C.3, Fig. 13)"])
         dist = f"file:{model_path.resolve()}"
@@ -394,27 +404,34 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
                  "throws_seen": n_seen, "human_model_rounds": len(rounds), "player_model": str(model_path),
                  "eval_sim": _strip(sim_eval), "eval_finetuned": _strip(ft_eval),
                  "reality_player": getattr(reality, "player", lambda i: "")(it)}
-        write_json(d / "iteration.json", entry)
+        write_json(d / "iteration.json", entry)  # written last: marks the iteration finished
         results["iterations"].append(entry)
         init = (theta, norm)
 
     total_ft = int(sum(b.finetune_updates[:b.iterations]))
     last = b.iterations - 1
-    if "s2r" in cfg.baselines or "s2r_ft" in cfg.baselines:
+    bdir = out / "baselines"
+    for name in ("s2r", "s2r_ft", "s2r_oracle", "s2r_oracle_ft"):
+        if (bdir / f"{name}.json").is_file():
+            results["baselines"][name] = __import__("json").loads((bdir / f"{name}.json").read_text())
+    if "s2r" in cfg.baselines and "s2r" not in results["baselines"]:
         rcfg, theta, norm, _ = s2r
         results["baselines"]["s2r"] = _strip(reality.evaluate(theta, norm, last, 2, cfg.evaluation))
-        if "s2r_ft" in cfg.baselines:
-            log(f"[isr2] S2R+FT: fine-tuning the S2R model for {total_ft} updates")
-            th, nm = theta, norm
-            # S2R+FT sees the same humans in the same order, without going back to sim.
-            done = 0
-            for it in range(b.iterations):
-                th, nm, _ = fine_tune(cfg, reality, th, nm, b.finetune_updates[it], it, out / "s2r_ft" / f"ft{it + 1}", rcfg)
-                done += b.finetune_updates[it]
-            save_policy(out / "s2r_ft" / "final", rcfg, th, nm, done)
-            results["baselines"]["s2r_ft"] = _strip(reality.evaluate(th, nm, last, 3, cfg.evaluation,
-                                                                     out / "s2r_ft" / "eval_heatmaps.png"))
-    if "s2r_oracle" in cfg.baselines:
+        write_json(bdir / "s2r.json", results["baselines"]["s2r"])
+    if "s2r_ft" in cfg.baselines and "s2r_ft" not in results["baselines"]:
+        rcfg, theta, norm, _ = s2r
+        log(f"[isr2] S2R+FT: fine-tuning the S2R model for {total_ft} updates")
+        th, nm = theta, norm
+        # S2R+FT sees the same humans in the same order, without going back to sim.
+        done = 0
+        for it in range(b.iterations):
+            th, nm, _ = fine_tune(cfg, reality, th, nm, b.finetune_updates[it], it, out / "s2r_ft" / f"ft{it + 1}", rcfg)
+            done += b.finetune_updates[it]
+        save_policy(out / "s2r_ft" / "final", rcfg, th, nm, done)
+        results["baselines"]["s2r_ft"] = _strip(reality.evaluate(th, nm, last, 3, cfg.evaluation,
+                                                                 out / "s2r_ft" / "eval_heatmaps.png"))
+        write_json(bdir / "s2r_ft.json", results["baselines"]["s2r_ft"])
+    if "s2r_oracle" in cfg.baselines and "s2r_oracle_ft" not in results["baselines"]:
         log(f"[isr2] S2R-Oracle: sim training on {cfg.oracle_distribution}")
         group, rcfg, states, seeds = train_sim(cfg, cfg.oracle_distribution, b.sim_updates_first,
                                                out / "s2r_oracle" / "sim", None, label="S2R-Oracle sim")
@@ -425,12 +442,34 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
         th, nm, _ = fine_tune(cfg, reality, theta, norm, ft_updates, last, out / "s2r_oracle" / "finetune", rcfg)
         results["baselines"]["s2r_oracle_ft"] = _strip(reality.evaluate(th, nm, last, 5, cfg.evaluation,
                                                                          out / "s2r_oracle" / "eval_heatmaps.png"))
+        save_policy(out / "s2r_oracle" / "final", rcfg, th, nm, ft_updates)
+        for name in ("s2r_oracle", "s2r_oracle_ft"):
+            write_json(bdir / f"{name}.json", results["baselines"][name])
     results["final"] = results["iterations"][-1]["eval_finetuned"]
     results["wall_s"] = time.perf_counter() - t_start
     results["device"] = _device()
     write_json(out / "isr2.json", results)
     atomic_write_text(out / "isr2.md", markdown(results))
     return results
+
+
+def _finished_iteration(d: Path):
+    """(entry, fine-tuned (cfg, theta, obs_norm), human-model rounds, S2R policy) of a finished
+    iteration folder, or None if it is not finished."""
+    import json
+
+    from ttjax import eval as ev
+    from ttjax import human_models as hm
+
+    if not (d / "iteration.json").is_file() or not (d / "finetune" / "config.json").is_file():
+        return None
+    entry = json.loads((d / "iteration.json").read_text())
+    cfg_ft, theta, norm, _ = ev.load_run(d / "finetune")
+    rounds = None
+    if (d / "player_model_next.yaml").is_file():
+        rounds = list(hm.read_player_model(d / "player_model_next.yaml").values())
+    cfg_sim, th_sim, nm_sim, _ = ev.load_run(d / "sim_selected")
+    return entry, (cfg_ft, theta, norm), rounds, (cfg_sim, th_sim, nm_sim, None)
 
 
 def _device() -> str:

@@ -73,3 +73,14 @@ def test_eval_and_export_read_the_finetuned_checkpoint(isr_run, tmp_path):
     agree = export.agreement(tmp_path / "exp", jax_apply, obs)
     assert agree["onnx_vs_jax"] < 1e-5 and agree["numpy_vs_jax"] < 1e-5
     assert manifest["observation"]["frames"] == 8 and len(manifest["observation"]["channels"]) == 11
+
+
+def test_rerun_on_the_same_folder_resumes_finished_stages(isr_run):
+    out, res = isr_run
+    cfg = config.load(isr2.ISR2Config, out / "cfg.yaml")
+    logs = []
+    again = isr2.run(cfg, out / "run", log=logs.append)
+    assert any("already done" in m for m in logs)
+    assert not any("fine-tuning" in m for m in logs)
+    assert again["iterations"][0]["selected_seed"] == res["iterations"][0]["selected_seed"]
+    assert again["baselines"]["s2r_ft"]["table8"] == res["baselines"]["s2r_ft"]["table8"]
