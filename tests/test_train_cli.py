@@ -45,6 +45,7 @@ def test_outputs(uninterrupted):
     summary = json.loads((uninterrupted / "summary.json").read_text())
     assert {"algo", "player", "seed", "updates", "env_steps", "wall_s", "eval"} <= set(summary)
     assert set(summary["eval"]) >= {"hit_rate", "return_rate", "mean_sparse_reward"}
+    assert summary["eval_initial"]["mean_return"] != summary["eval"]["mean_return"]
     assert summary["updates"] == 4 and summary["env_steps"] == 4 * 6 * 2 * 2 * 20 and summary["n_params"] == 976
     lines = (uninterrupted / "metrics.csv").read_text().splitlines()
     assert len(lines) == 5 and lines[0].startswith("update,env_steps,wall_s")

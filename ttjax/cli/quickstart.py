@@ -43,9 +43,12 @@ def run(args) -> int:
     print(f"return (mean over the rollouts of an update): first {n} updates {first:.3f} -> last {n} "
           f"updates {last:.3f} ({summary['updates']} updates, {summary['env_steps']} env steps, "
           f"{summary['wall_s']:.0f} s wall, {summary['device']})")
-    print(f"final evaluation ({ev['episodes']} episodes, seed 000 C.1 sparse reward): hit rate "
-          f"{ev['hit_rate']:.2f}, return rate {ev['return_rate']:.2f}, mean sparse reward "
-          f"{ev['mean_sparse_reward']:.2f}, mean training return {ev['mean_return']:.3f}")
+    ev0 = summary["eval_initial"]
+    print(f"evaluation of the unperturbed policy on the same {ev['episodes']} throws, before -> after: "
+          f"training return {ev0['mean_return']:.3f} -> {ev['mean_return']:.3f}; seed 000 C.1 sparse "
+          f"reward {ev0['mean_sparse_reward']:.2f} -> {ev['mean_sparse_reward']:.2f} (hit rate "
+          f"{ev0['hit_rate']:.2f} -> {ev['hit_rate']:.2f}, return rate {ev0['return_rate']:.2f} -> "
+          f"{ev['return_rate']:.2f})")
     print(f"outputs in {out}/: learning_curve.png, metrics.csv, tb/ (TensorBoard), checkpoints/, "
           "summary.json, theta.npy")
     return 0

@@ -2,7 +2,7 @@
 orthogonal or i.i.d. perturbations, repeat-averaged rollouts, elite ranking, fault filtering.
 
 Pure and jit-able. `Strategy(cfg)` has evosax-style `init/ask/tell`; `make_update` fuses ask,
-all N x 2 x m rollouts (vmapped, `lax.scan` over the horizon) and tell into one function;
+all N x 2 x m rollouts (vmapped, a `lax.while_loop` over at most the horizon) and tell into one function;
 `make_train` scans updates and is vmapped over seeds. Numbers live in ttjax/data/es_presets.yaml.
 """
 
@@ -143,7 +143,9 @@ def es_step(deltas, r_plus, r_minus, valid, *, step_size, n_elites, ranking):
     """theta change alpha / (k sigma_R) sum_elites (R+ - R-) delta (seed 000 Eq. 3, ARS V2-t).
 
     Invalid directions (faulted or non-finite) are never elites; if fewer than k are valid, the
-    valid ones are used and k counts only them. sigma_R is the std of the elites' R+ and R-.
+    valid ones are used and k counts only them. sigma_R is the std of the elites' R+ and R-:
+    dividing by it is the reward normalization of ARS (seed 000 App. B cites it as [68]), so the
+    step is invariant to the scale of the reward.
     """
     valid = valid & jnp.isfinite(r_plus) & jnp.isfinite(r_minus)
     r_plus = jnp.where(valid, r_plus, 0.0)
@@ -225,8 +227,9 @@ def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: 
                  use_obs_norm: bool, keys: EnvKeys = EnvKeys()) -> Callable:
     """rollout(theta, obs_norm, key) -> Rollout: one episode of at most `horizon` steps.
 
-    The env keeps stepping after `done` (a vmap cannot stop one lane); `alive` masks what a
-    finished episode would add, so returns, faults and statistics count the episode only.
+    Under vmap the loop runs until the last episode of the batch is done (or the horizon); a
+    lane that is done is frozen and `alive` masks it, so returns, faults and statistics count
+    its episode only.
     """
     action_scale = jnp.asarray(action_scale, jnp.float32)
     channels = policy.obs_shape[-1]
@@ -255,7 +258,12 @@ def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: 
 
         z = jnp.zeros((), jnp.float32)
         init = (state, z, z, jnp.ones((), jnp.float32), jnp.zeros((), bool), z, ObsMoments.zeros(channels))
-        (_, ret, sparse, _, faulted, steps, moments), _ = jax.lax.scan(body, init, None, length=horizon)
+        # A while loop stops once every episode of the (vmapped) batch is done, instead of
+        # stepping finished episodes to the horizon; what it returns equals the masked scan's.
+        _, (_, ret, sparse, _, faulted, steps, moments) = jax.lax.while_loop(
+            lambda c: (c[0] < horizon) & (c[1][3] > 0),
+            lambda c: (c[0] + 1, body(c[1], None)[0]),
+            (jnp.zeros((), jnp.int32), init))
         return Rollout(ret, sparse, faulted, steps, moments)
 
     return rollout

@@ -357,6 +357,8 @@ def train(config_path, overrides, out_dir, resume=None) -> dict:
         run.truncate("update", int(meta["update"]))
     ckpt = Checkpointer(out_dir)
     write_json(out_dir / "config.json", cfg_dict)
+    if "eval_initial" not in meta:  # the same 50 episodes before and after: the run's effect
+        meta["eval_initial"] = _evaluate(group, state, seeds)[0]
     state, meta = _train_group(cfg, group, seeds, run, ckpt, state, meta)
     ev = _evaluate(group, state, seeds)[0]
     np.save(out_dir / "theta.npy", np.asarray(state.theta[0]))
@@ -368,6 +370,7 @@ def train(config_path, overrides, out_dir, resume=None) -> dict:
                "eval": {"hit_rate": ev["hit_rate"], "return_rate": ev["return_rate"],
                         "mean_sparse_reward": ev["mean_sparse_reward"], "episodes": group.eval_episodes,
                         "mean_return": ev["mean_return"], "fault_rate": ev["fault_rate"]},
+               "eval_initial": meta["eval_initial"],
                "preset": cfg.learner.preset, "policy": cfg.policy.kind, "n_params": group.flat.dim,
                "device": _device()}
     run.summary(summary)
