@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ttjax import ball
+from ttjax.constants import TABLE_HALF_LENGTH_M, TABLE_HALF_WIDTH_M
 from ttjax.runs import write_json
 
 HERE = Path(__file__).resolve().parent
@@ -100,10 +101,10 @@ def _reference_with_bounce(params, p0, v0, t_eval):
     touch.terminal, touch.direction = True, -1
 
     out = np.zeros((len(t_eval), 3))
-    y, t = np.concatenate([p0, v0]).astype(float), 0.0
+    y, t, events = np.concatenate([p0, v0]).astype(float), 0.0, touch
     while True:
         mask = t_eval >= t
-        sol = solve_ivp(f, (t, t_eval[-1]), y, t_eval=t_eval[mask], events=touch, method="DOP853",
+        sol = solve_ivp(f, (t, t_eval[-1]), y, t_eval=t_eval[mask], events=events, method="DOP853",
                         rtol=1e-10, atol=1e-12)
         idx = np.flatnonzero(mask)[: sol.y.shape[1]]
         out[idx] = sol.y[:3].T
@@ -111,9 +112,10 @@ def _reference_with_bounce(params, p0, v0, t_eval):
             return out
         y = sol.y_events[0][0].copy()
         t = float(sol.t_events[0][0])
-        if abs(y[0]) > 0.7625 or abs(y[1]) > 1.37:
-            raise ValueError("reference throw left the table; pick throws that bounce on it")
-        y[5] = -e * y[5]
+        if abs(y[0]) <= TABLE_HALF_WIDTH_M and abs(y[1]) <= TABLE_HALF_LENGTH_M:
+            y[5] = -e * y[5]
+        else:
+            events = None  # past the table edge: it falls on to the floor
 
 
 def dt_scan(duration_s: float = 1.5) -> dict:
@@ -151,6 +153,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     on_cpu = jax.devices()[0].platform == "cpu"
+    load0 = os.getloadavg()[0]
     out = Path(args.out) if args.out else HERE / ("ball_cpu.json" if on_cpu else "ball_gpu.json")
     isr_model, isr_params = ball.isr_model()
     gao_model, gao_params = ball.gao_model()
@@ -162,7 +165,9 @@ def main(argv=None) -> int:
         print(f"[ball bench] {n} balls: " + ", ".join(
             f"{r['integrator']}{'+paddle' if r['paddle'] else ''} {r['ball_steps_per_s']:.3g}" for r in runs[-3:]),
             file=sys.stderr)
-    result = {"device": device_string(), "command": " ".join(["python", "experiments/bench/ball_cpu.py"] + (argv or sys.argv[1:])),
+    result = {"device": device_string(),
+              "load_average_1min_at_start": load0, "load_average_1min_at_end": os.getloadavg()[0],
+              "note": "CPU timings on a 2-core machine shared with other jobs: the load average says how shared", "command": " ".join(["python", "experiments/bench/ball_cpu.py"] + (argv or sys.argv[1:])),
               "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "throughput": runs}
     if not args.no_dt_scan:
         result["dt_scan"] = dt_scan()

@@ -23,10 +23,10 @@ from ttjax.ball.terms import derivatives, safe_norm
 _TINY = 1e-12
 _INF = jnp.inf
 # Paddle contact search: samples bracket the first crossing (a ball that passes the whole
-# blade within the step still flips the gap's sign, so it is always bracketed); bisection
-# then narrows the bracket to dt / (4 * 2^18), under 0.1 um at 30 m/s for dt = 13 ms.
+# blade within the step still flips the gap's sign, so it is always bracketed); safeguarded
+# Newton steps then find the root inside the bracket.
 _PADDLE_SAMPLES = 4
-_PADDLE_BISECTIONS = 18
+_PADDLE_NEWTON_STEPS = 3
 
 
 def first_fall_time(g0, g1, g2, t_max, max_depth):
@@ -89,20 +89,26 @@ def _paddle_contact_time(params, paddle, t0, x, v, a, t_max):
     first = jnp.argmax(below)
     bracketed = (g0 > 0) & jnp.any(below)
     lo = jnp.where(first == 0, 0.0, taus[jnp.maximum(first - 1, 0)])
-    hi = taus[first]
+    g_lo = jnp.where(first == 0, g0, g_samples[jnp.maximum(first - 1, 0)])
+    hi, g_hi = taus[first], g_samples[first]
 
-    def bisect(_, bounds):
-        lo, hi = bounds
-        mid = 0.5 * (lo + hi)
-        above = gap(mid)[0] > 0
-        return jnp.where(above, mid, lo), jnp.where(above, hi, mid)
+    def gap_and_slope(t):
+        return jax.jvp(lambda t: gap(t)[0], (t,), (jnp.ones_like(t),))
 
-    lo, hi = jax.lax.fori_loop(0, _PADDLE_BISECTIONS, bisect, (lo, hi))
-    lo, hi = jax.lax.stop_gradient(lo), jax.lax.stop_gradient(hi)
-    # One Newton step from the bracket: same value to float precision, but it carries the
-    # implicit-function derivative dt/dtheta = -dg/dtheta / g' into jax.grad.
-    g_hi, dg_hi = jax.jvp(lambda t: gap(t)[0], (hi,), (jnp.ones_like(hi),))
-    t_hit = jnp.clip(hi - g_hi / jnp.where(jnp.abs(dg_hi) > _TINY, dg_hi, -_TINY), lo, hi)
+    # The gap is nearly linear over a step (the relative motion is), so a secant start and
+    # Newton steps kept inside the bracket (bisection when one would leave it) converge in
+    # a few iterations where plain bisection needs ~20.
+    t = lo + (hi - lo) * g_lo / jnp.maximum(g_lo - g_hi, _TINY)
+    for _ in range(_PADDLE_NEWTON_STEPS):
+        g, dg = gap_and_slope(t)
+        lo, hi = jnp.where(g > 0, t, lo), jnp.where(g > 0, hi, t)
+        t_newton = t - g / jnp.where(jnp.abs(dg) > _TINY, dg, -_TINY)
+        t = jnp.where((t_newton > lo) & (t_newton < hi), t_newton, 0.5 * (lo + hi))
+    t, lo, hi = (jax.lax.stop_gradient(a) for a in (t, lo, hi))
+    # One more Newton step outside stop_gradient: it carries the implicit-function
+    # derivative dt/dtheta = -dg/dtheta / g' into jax.grad.
+    g, dg = gap_and_slope(t)
+    t_hit = jnp.clip(t - g / jnp.where(jnp.abs(dg) > _TINY, dg, -_TINY), lo, hi)
     in_disc = gap(t_hit)[1] <= paddle.radius_m ** 2
     t_hit = jnp.where(bracketed & in_disc, t_hit, _INF)
     return jnp.where(immediate, jnp.zeros_like(t_hit), t_hit)
@@ -195,10 +201,6 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
         paddle_hit_time_s=jnp.where(is_paddle, t_abs, ev.paddle_hit_time_s),
     )
     return out, t_abs, ev
-
-
-def _select(cond, a, b):
-    return jax.tree.map(lambda x, y: jnp.where(cond, x, y), a, b)
 
 
 def step(model: BallModel, params: BallParams, state: BallState, dt_s=None,

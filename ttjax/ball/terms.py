@@ -1,5 +1,19 @@
 """Named flight terms of the ball (gravity, drag, Magnus, spin decay) and their registry.
-A model sums the terms it names; `register_flight_term` adds candidate effects for sysid."""
+A model sums the terms it names; `register_flight_term` adds candidate effects for sysid.
+
+Adding a term, e.g. a linear drag with coefficient `linear_drag_per_s`:
+
+    def linear_drag(params, state):
+        return -params.extra["linear_drag_per_s"] * (state.vel - params.wind_mps), jnp.zeros_like(state.spin)
+
+    register_flight_term("linear_drag", linear_drag)       # once, at import of your module
+    model = model.replace(flight_terms=model.flight_terms + ("linear_drag",))
+    params = params.replace(extra={**params.extra, "linear_drag_per_s": jnp.float32(0.05)})
+
+`extra` is a pytree node, so the new coefficient is traced, vmapped and differentiated like
+the named fields, validated (finite) by `validate`, and saved/loaded by `save_model`/`load_model`
+(a file naming the term loads once the registering module is imported).
+"""
 
 from __future__ import annotations
 
