@@ -172,3 +172,24 @@ def test_fast_ball_never_tunnels_through_table(one_step, dt_s):
     out, ev = fn(start, jnp.float32(dt_s))
     assert bool(ev.table_bounce.all())
     assert np.all(np.asarray(out.pos[:, 2]) >= R - 1e-6) and np.all(np.asarray(out.vel[:, 2]) > 0)
+
+
+def test_impact_in_any_frame_and_on_a_moving_surface():
+    """`collide` (used for the paddle) is Nakashima's table model in the surface's frame:
+    rotating the whole case rotates the answer, and a surface moving at u gives the same
+    relative outcome as a resting one."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    collide = jax.jit(ball.collide)
+    for _ in range(4):
+        v = np.array([rng.normal(0, 3), rng.normal(0, 3), -abs(rng.normal(0, 4)) - 0.5])
+        w = rng.normal(0, 100, 3)
+        e, mu = rng.uniform(0.5, 1.0), rng.uniform(0.05, 1.0)
+        v_ref, w_ref, _ = _nakashima(v, w, e, mu, R)
+        rot = Rotation.random(random_state=rng).as_matrix()
+        u = rng.normal(0, 5, 3)  # surface velocity
+        v1, w1 = collide(jnp.asarray(rot @ v + u, jnp.float32), jnp.asarray(rot @ w, jnp.float32),
+                         jnp.asarray(rot[:, 2], jnp.float32), jnp.asarray(u, jnp.float32), e, mu, R)
+        np.testing.assert_allclose(np.asarray(v1) - u, rot @ v_ref, atol=2e-5 * (1 + np.abs(u).max()))
+        np.testing.assert_allclose(np.asarray(w1), rot @ w_ref, atol=2e-3 * (1 + np.abs(u).max()))
