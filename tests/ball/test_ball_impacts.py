@@ -193,3 +193,16 @@ def test_impact_in_any_frame_and_on_a_moving_surface():
                          jnp.asarray(rot[:, 2], jnp.float32), jnp.asarray(u, jnp.float32), e, mu, R)
         np.testing.assert_allclose(np.asarray(v1) - u, rot @ v_ref, atol=2e-5 * (1 + np.abs(u).max()))
         np.testing.assert_allclose(np.asarray(w1), rot @ w_ref, atol=2e-3 * (1 + np.abs(u).max()))
+
+
+@pytest.mark.parametrize("dt_s", [0.002, 1 / 75])
+def test_fast_ball_never_tunnels_through_net(one_step, dt_s):
+    """30 m/s at the net from every distance within one step (same compiled step as above)."""
+    params, fn = one_step
+    y0 = np.linspace(R + 1e-4, R + 0.95 * 30 * dt_s, 16)
+    n = len(y0)
+    start = ball.BallState.make(np.column_stack([np.linspace(-0.9, 0.9, n), y0, np.full(n, 0.08)]).astype(np.float32),
+                                np.tile([0.0, -30.0, 0.0], (n, 1)).astype(np.float32))
+    out, ev = fn(start, jnp.float32(dt_s))
+    assert bool(ev.net_hit.all()) and not bool(ev.net_cross.any())
+    assert np.all(np.asarray(out.pos[:, 1]) >= R - 1e-6) and np.all(np.asarray(out.vel[:, 1]) > 0)
