@@ -262,8 +262,9 @@ class RallyEnv(Env):
                "net_hit": f, "floor_hit": f, "bad": f}
         carry = (data.q, data.qd, data.mjx_data, data.ball, data.paddle_pos, data.paddle_rot,
                  data.obs_line, ev0)
-        # Unrolled: the substeps fuse into one kernel sequence on an accelerator (no device loop).
-        (q, qd, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S), unroll=True)
+        # Servo substeps are unrolled: they fuse into one kernel sequence on an accelerator (no device
+        # loop); mjx.step is big enough that a loop costs little and unrolling triples its compile.
+        (q, qd, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S), unroll=not dynamics)
         return data.replace(q=q, qd=qd, mjx_data=mjd, ball=b, paddle_pos=ppos, paddle_rot=prot,
                             obs_line=obs_line), ev
 
