@@ -10,13 +10,16 @@ one jit; the paper size (seed 000 Table 3 "Simulation": 200 x 2 x 15 x 200 = 1.2
 Prints the median of `--updates` timed updates after one compile call, and a line
 "N.NNN s per update (<device>, <mode>)" for experiments/bench/RESULTS.md. With --players > 1 the
 time is that of one update of every run of a sweep (players x seeds in one vmapped update, or
-with --loop-players one compiled update per player, run one after another).
+with --loop-players one compiled update per player, run one after another). env steps count the
+budget N x 2 x m x horizon as Table 3 does; rollouts stop early once every episode of the batch
+is done, so `episode_steps_mean` (the mean episode length) says how much of it was played.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -84,7 +87,7 @@ def main(argv=None) -> int:
         times.append(time.perf_counter() - t0)
     med = statistics.median(times)
     d = jax.devices()[0]
-    device = getattr(d, "device_kind", d.platform) if d.platform != "cpu" else f"CPU, {jax.local_device_count()} device(s)"
+    device = getattr(d, "device_kind", d.platform) if d.platform != "cpu" else f"CPU, {os.cpu_count()} cores"
     steps = resolved.env_steps_per_update * len(seeds) * len(players)
     out = {"mode": args.mode, "device": device, "preset": args.preset, "policy": args.policy,
            "n_params": groups[0][0].flat.dim, "n_directions": resolved.n_directions,
@@ -95,9 +98,9 @@ def main(argv=None) -> int:
            "episode_steps_mean": float(np.mean(metrics["episode_steps"])),
            "fault_frac": float(np.mean(metrics["fault_frac"])),
            "peak_device_bytes": (d.memory_stats() or {}).get("peak_bytes_in_use") if hasattr(d, "memory_stats") else None}
-    line = f"{med:.3f} s per update ({device}, {args.mode}, {resolved.n_directions}x2x{resolved.n_repeats}x" \
-           f"{resolved.horizon} = {steps} env steps, seeds {len(seeds)}, players {len(players)}, "
-           f"kinematics {args.kinematics})"
+    line = (f"{med:.3f} s per update ({device}, {args.mode}, {resolved.n_directions}x2x{resolved.n_repeats}x"
+            f"{resolved.horizon} = {steps} env steps, seeds {len(seeds)}, players {len(players)}, "
+            f"kinematics {args.kinematics})")
     if args.json:
         print(json.dumps({**out, "line": line}))
     else:
