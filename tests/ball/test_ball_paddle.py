@@ -115,3 +115,34 @@ def test_paddle_restitution_in_the_paddle_frame(hit_fn):
     vn0, vn1 = np.dot(v - surf, n), np.dot(np.asarray(out.vel) - surf, n)
     assert vn0 < 0
     assert vn1 == pytest.approx(-float(params.paddle_restitution) * vn0, rel=1e-5)
+
+
+def test_grad_through_a_paddle_hit_matches_closed_form():
+    """Head-on hit on a blade approaching at u: contact time t_c = (y0 - p0 - reach)/(v + u),
+    outgoing v' = u + e (v + u). jax.grad through `step` (bracket + Newton contact search)
+    must give the derivatives of the closed form with respect to u."""
+    _, params = ball.isr_model()
+    model = ball.BallModel(flight_terms=("gravity",), integrator="isr")
+    e = float(params.paddle_restitution)
+    radius_p, half_p = ball.paddle_dimensions()
+    reach = float(params.radius_m) + half_p
+    y0, v, p0, dt = -1.1, 8.0, -1.2, 1 / 75  # contact at ~7 ms, inside the step
+    rot = jnp.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])  # face normal +y
+
+    def end_y_vy(u):
+        pad = ball.Paddle.make((0.0, p0, 0.5), rot, jnp.stack([0.0, u, 0.0]))
+        s, ev = ball.step(model, params, ball.BallState.make((0.0, y0, 0.5), (0.0, -v, 0.0)), dt, pad)
+        return jnp.stack([s.pos[1], s.vel[1]]), ev.paddle_hit
+
+    def closed_form(u):
+        t_c = (y0 - p0 - reach) / (v + u)
+        v_out = u + e * (v + u)
+        return np.array([p0 + u * t_c + reach + v_out * (dt - t_c), v_out])
+
+    u = 3.0
+    jac = jax.jit(jax.jacfwd(lambda u: end_y_vy(u)[0]))(jnp.float32(u))
+    assert bool(jax.jit(end_y_vy)(jnp.float32(u))[1])
+    h = 1e-4
+    expected = (closed_form(u + h) - closed_form(u - h)) / (2 * h)
+    np.testing.assert_allclose(jac, expected, rtol=1e-3)
+    np.testing.assert_allclose(jax.jit(end_y_vy)(jnp.float32(u))[0], closed_form(u), rtol=1e-5)
