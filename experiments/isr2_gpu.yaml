@@ -10,7 +10,7 @@ sim_learner: {preset: bgs_sim}
 real_learner: {preset: bgs_real}
 budgets:
   iterations: 3
-  sim_updates_first: 150
+  sim_updates_first: 150   # rerun the same command to continue (checkpoints every 10 updates)
   sim_updates_adapt: 40
   finetune_updates: [60, 70, 70]
   seeds: 3

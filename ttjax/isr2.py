@@ -124,7 +124,7 @@ def _rally_cfg(cfg: ISR2Config, distribution: str, learner: dict, updates: int, 
     if env_over:
         env.update(env_over)
     data = {"task": "rally", "player": distribution, "seed": cfg.seed if seed is None else seed,
-            "updates": int(updates), "checkpoint_every": max(1, int(updates)),
+            "updates": int(updates), "checkpoint_every": max(1, min(int(updates), 10)),
             "env": env, "policy": dict(cfg.policy), "learner": dict(learner), "progress_every_s": 5.0}
     return config.from_dict(rally.RallyConfig, data, file="isr2 config")
 
@@ -246,12 +246,17 @@ def train_sim(cfg: ISR2Config, distribution: str, updates: int, out_dir: Path, i
         n = len(seeds)
         states = states.replace(theta=jnp.broadcast_to(jnp.asarray(theta), states.theta.shape),
                                 obs_norm=jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), norm))
-    run = RunDir(out_dir)
     ckpt = Checkpointer(out_dir)
     cfg_dict = rally._config_dict(rcfg)
+    meta = {"config": cfg_dict, "seeds": seeds, "update": 0, "wall_s": 0.0}
+    resumed = ckpt.latest() is not None
+    if resumed:  # a rerun continues the round from its last checkpoint (same seeds, same keys)
+        states, meta = ckpt.restore(states)
+    run = RunDir(out_dir, resume=resumed)
+    if resumed:
+        run.truncate("update", int(meta["update"]))
     write_json(out_dir / "config.json", {**cfg_dict, "seeds": seeds})
-    states, _ = rally._train_group(rcfg, group, seeds, run, ckpt, states,
-                                   {"config": cfg_dict, "seeds": seeds, "update": 0, "wall_s": 0.0}, label=label)
+    states, _ = rally._train_group(rcfg, group, seeds, run, ckpt, states, meta, label=label)
     run.learning_curve("update", ["return_mean"] + [f"return_mean_seed{s}" for s in seeds], title=label)
     run.close()
     ckpt.close()
