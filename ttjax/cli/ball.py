@@ -86,7 +86,10 @@ def run(args) -> int:
     buf = io.StringIO()
     buf.write("t,x,y,z,vx,vy,vz\n")
     np.savetxt(buf, table, delimiter=",", fmt="%.7g")
-    atomic_write_text(args.out, buf.getvalue())
+    try:
+        atomic_write_text(args.out, buf.getvalue())
+    except OSError as err:
+        raise InputError(f"cannot write {args.out}: {err.strerror}", field="--out") from None
 
     if args.json:
         summary.update({"csv": args.out, "dt_s": dt, "integrator": model.integrator,
