@@ -137,14 +137,16 @@ def run(cfg: StrokeTrainConfig, out_dir, *, resume=None, progress=True, init_sta
     bar = Progress(cfg.algo.epochs, unit="epochs") if progress else None
     t0 = time.perf_counter()
     compile_s = 0.0
+    compiled = {}
     e = first_epoch
     all_rows = None
     while e < cfg.algo.epochs:
         n = min(cfg.epochs_per_checkpoint, cfg.algo.epochs - e)
-        tb = time.perf_counter()
-        compiled = block.lower(state, eval_states, epoch_keys[:, e:e + n]).compile()
-        compile_s += time.perf_counter() - tb
-        state, rows = compiled(state, eval_states, epoch_keys[:, e:e + n])
+        if n not in compiled:  # one executable per block length (usually one in all)
+            tb = time.perf_counter()
+            compiled[n] = block.lower(state, eval_states, epoch_keys[:, e:e + n]).compile()
+            compile_s += time.perf_counter() - tb
+        state, rows = compiled[n](state, eval_states, epoch_keys[:, e:e + n])
         rows = jax.tree.map(np.asarray, jax.block_until_ready(rows))
         for i in range(n):
             row = _row(rows, i)

@@ -1,0 +1,71 @@
+"""Timing of seed 001's full training protocol (Table 3: 100 epochs x 100 episodes, batch 512,
+plus the 1000-ball evaluation after every epoch) for one seed and for seeds vmapped.
+
+    python experiments/bench/stroke_protocol.py --json [--seeds 1,3,8] [--epochs 100] [--racket-mode ideal]
+
+Prints (and with --json writes experiments/bench/stroke_protocol.json) compile and train
+seconds per seed count with the device, and the final Eq. 18/19 metrics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", default="1,3")
+    p.add_argument("--epochs", type=int, default=None)
+    p.add_argument("--racket-mode", choices=("ideal", "robot"), default="ideal")
+    p.add_argument("--algo", default="td3,1,1", help="backbone,argmax,vector_q")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+
+    from envs.stroke import summary_metrics
+    from ttjax.learners import td3
+    from ttjax.trainers.stroke import StrokeTrainConfig, envs_for
+
+    bb, am, vq = args.algo.split(",")
+    algo = td3.TD3Config(backbone=bb, argmax=am == "1", vector_q=vq == "1")
+    if args.epochs:
+        algo = dataclasses.replace(algo, epochs=args.epochs)
+    dev = jax.devices()[0]
+    results = []
+    for n in [int(s) for s in args.seeds.split(",")]:
+        cfg = StrokeTrainConfig(seeds=n, algo=algo)
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, racket_mode=args.racket_mode))
+        env, eval_env = envs_for(cfg)
+        train = jax.jit(jax.vmap(td3.make_train(cfg.algo, env, eval_env, eval_key=jax.random.PRNGKey(cfg.eval_seed))))
+        keys = jax.numpy.stack([jax.random.PRNGKey(i) for i in range(n)])
+        t = time.perf_counter()
+        compiled = train.lower(keys).compile()
+        compile_s = time.perf_counter() - t
+        t = time.perf_counter()
+        state, rows = compiled(keys)
+        jax.block_until_ready(rows)
+        train_s = time.perf_counter() - t
+        final = [summary_metrics(rows["eval_r_d"][s, -1], rows["eval_r_h"][s, -1], rows["eval_success"][s, -1])
+                 for s in range(n)]
+        res = {"seeds": n, "compile_s": compile_s, "train_s": train_s, "train_s_per_seed": train_s / n,
+               "episodes_per_seed": int(np.asarray(state.episodes)[0]), "updates_per_seed": int(np.asarray(state.updates)[0]),
+               "eval_balls_per_epoch": cfg.algo.eval_episodes, "epochs": cfg.algo.epochs, "final": final}
+        print(json.dumps(res), flush=True)
+        results.append(res)
+    out = {"device": f"{dev.platform}: {dev.device_kind}", "algo": algo.name, "racket_mode": args.racket_mode,
+           "results": results}
+    if args.json:
+        path = Path(__file__).with_suffix(".json")
+        path.write_text(json.dumps(out, indent=2) + "\n")
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
