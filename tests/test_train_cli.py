@@ -106,3 +106,22 @@ def test_sweep_vmaps_seeds_and_selects_best(tmp_path):
         assert len(r["curves"]) == 2
     assert "| bgs_sim | reacher |" in (out / "sweep.md").read_text()
     assert (out / "sweep.png").stat().st_size > 1000
+
+
+def test_sweep_splits_a_players_batch_into_runs(tmp_path, monkeypatch):
+    # The reacher has no throw boxes, so stand in one compiled batch of its lanes for two
+    # "players": the sweep must split lanes player-major into per-player runs and tables.
+    from ttjax.trainers import rally
+
+    monkeypatch.setattr(rally, "build_player_batch",
+                        lambda cfg, players, n, learner, file=None: rally.build_group(cfg, players[0], learner, file))
+    p = tmp_path / "sweep.yaml"
+    p.write_text(CONFIG.replace("updates: 4", "updates: 2") + "players: [a, b]\npresets: [bgs_sim]\nseeds: [0, 1]\n")
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(p), "--out", str(out)]) == 0
+    table = json.loads((out / "sweep.json").read_text())
+    assert [r["player"] for r in table["runs"]] == ["a", "b"] and all(r["batched_players"] == 2 for r in table["runs"])
+    a, b = (json.loads((out / "bgs_sim" / q / "summary.json").read_text()) for q in "ab")
+    # Same seeds and same env: lanes (a, s) and (b, s) are the same run, so their evals agree.
+    assert a["eval"] == b["eval"] and (out / "bgs_sim" / "checkpoints").is_dir()
+    assert len((out / "bgs_sim" / "a" / "metrics.csv").read_text().splitlines()) == 3
