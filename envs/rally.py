@@ -133,6 +133,10 @@ class RallyEnv(Env):
         self.cmd_rows = latency.line_length(max_delay, self._sim_dt, hold=config.substeps)
         self.sample_throw = _sampler(config.ball_distribution, self.ball_model, self.ball_params,
                                      config.throw_candidates)
+        # Every episode starts at home: its paddle pose (and MJX data) are computed once, here.
+        self.home_paddle = jax.tree_util.tree_map(np.asarray, jax.jit(self._paddle_pose)(self.q_home))
+        self.home_mjx_data = (jax.jit(robot.make_dynamics_data)(self.mjx_model, self.q_home)
+                              if config.robot_mode == "dynamics" else None)
 
     # -------------------------------------------------------------- sizes
     @property
@@ -191,8 +195,8 @@ class RallyEnv(Env):
         delays = latency.sample_delays_s(k_lat, self.latency_params, self.config.latency)
         q = self.q_home
         qd = jnp.zeros_like(q)
-        mjx_data = robot.make_dynamics_data(self.mjx_model, q) if self.config.robot_mode == "dynamics" else None
-        pos, rot = self._paddle_pose(q)
+        mjx_data = self.home_mjx_data
+        pos, rot = (jnp.asarray(a) for a in self.home_paddle)
         b = ball.BallState(pos=throw.pos_m, vel=throw.vel_mps, spin=throw.spin_radps)
         zeros8 = jnp.zeros(8, jnp.float32)
         data = RallyData(q=q, qd=qd, mjx_data=mjx_data, ball=b, paddle_pos=pos, paddle_rot=rot,
@@ -317,7 +321,8 @@ class RallyEnv(Env):
         terms = jnp.where(fault, 0.0, terms)
         new = jax.tree_util.tree_map(lambda a, o: jnp.where(fault, o, a), new, data)
 
-        key, k_obs = jax.random.split(info["key"])
+        noisy = self.config.obs_noise_ball_m > 0 or self.config.obs_noise_joint > 0
+        key, k_obs = jax.random.split(info["key"]) if noisy else (info["key"], info["key"])
         frame = self._frame(new, info, k_obs)
         obs = jnp.concatenate([state.obs[1:], frame[None]], axis=0)
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
