@@ -66,11 +66,12 @@ def throughput(model, params, n_balls: int, n_steps: int, dt_s: float, with_padd
     states, events = fn(*args)
     jax.block_until_ready(states)
     compile_s = time.perf_counter() - t0
-    times = []
+    times, cpu_times = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         jax.block_until_ready(fn(*args))
         times.append(time.perf_counter() - t0)
+        cpu_times.append(time.process_time() - c0)
     best = min(times)
     ev = jax.tree.map(np.asarray, events)
     return {
@@ -78,6 +79,8 @@ def throughput(model, params, n_balls: int, n_steps: int, dt_s: float, with_padd
         "integrator": model.integrator, "flight_terms": list(model.flight_terms),
         "table_impact": model.table_impact,
         "ball_steps_per_s": n_balls * n_steps / best, "best_s": best, "median_s": float(np.median(times)),
+        # CPU seconds of this process (all its threads): robust to other jobs on a shared host.
+        "ball_steps_per_cpu_s": n_balls * n_steps / min(cpu_times), "cpu_s": min(cpu_times),
         "first_call_s_incl_compile": compile_s,
         "events": {"table_bounces": int(ev.table_bounce.sum()), "net_hits": int(ev.net_hit.sum()),
                    "paddle_hits": int(ev.paddle_hit.sum()), "floor_hits": int(ev.floor_hit.sum()),
