@@ -82,6 +82,8 @@ def _plot(out: Path, curves: dict, best: str) -> Path:
             ax.set_title(key)
             ax.set_xlabel("epoch")
             ax.grid(alpha=0.3)
+            if key != "success_rate":
+                ax.set_yscale("log")   # a run with no success has eps = -ln(0) -> huge
     axes[0, 0].legend(fontsize=7)
     c = curves[best]
     for key, lab in (("eval_r_x", "r_x"), ("eval_r_y", "r_y"), ("eval_r_h", "r_h")):
@@ -103,7 +105,7 @@ def _plot(out: Path, curves: dict, best: str) -> Path:
     return path
 
 
-def _markdown(rows, paper, device, seeds) -> str:
+def _markdown(rows, paper, device, seeds, eval_balls=1000) -> str:
     lines = [f"# Seed 001 Table 4 on ttjax (device: {device}; {seeds} seed(s) per row, mean +- std)", "",
              "| algorithm | eps_d (cm) | eps_h (cm) | success | paper eps_d | paper eps_h | paper success | wall s (compile s) |",
              "|---|---|---|---|---|---|---|---|"]
@@ -113,7 +115,7 @@ def _markdown(rows, paper, device, seeds) -> str:
                      f"{r['eps_h_cm']:.1f} +- {r['eps_h_cm_std']:.1f} | {100 * r['success_rate']:.1f} % | "
                      f"{p.get('eps_d_cm', float('nan')):.1f} | {p.get('eps_h_cm', float('nan')):.1f} | "
                      f"{100 * p.get('success_rate', float('nan')):.1f} % | {r['wall_s']:.0f} ({r['compile_s']:.0f}) |")
-    lines += ["", "eps_d, eps_h: Eq. 18, 19 on the fixed 1000-ball evaluation set (Table 2 right column) "
+    lines += ["", f"eps_d, eps_h: Eq. 18, 19 on the fixed {eval_balls}-ball evaluation set (Table 2 right column) "
               "after the last epoch; success: the share of those balls returned onto the opponent's half. "
               "wall s: the whole row (its seeds vmapped), compile included.", ""]
     return "\n".join(lines)
@@ -157,10 +159,11 @@ def run(args) -> int:
         write_json(out / "table4.json", {"device": device, "racket_mode": args.racket_mode, "rows": rows})
     best = "TD3+argmax+3D Q-value" if "TD3+argmax+3D Q-value" in curves else rows[-1]["algo"]
     _plot(out, curves, best)
-    atomic_write_text(out / "table4.md", _markdown(rows, paper, device, args.seeds))
+    md = _markdown(rows, paper, device, args.seeds, configs[0].algo.eval_episodes)
+    atomic_write_text(out / "table4.md", md)
     if args.retrain:
         _retrain_study(args, out, configs, device)
-    print(_markdown(rows, paper, device, args.seeds))
+    print(md)
     return 0
 
 
