@@ -24,7 +24,7 @@ def main(argv=None) -> int:
     p.add_argument("--batches", default="1024,4096,16384,65536")
     p.add_argument("--modes", default="servo,dynamics")
     p.add_argument("--kinematics", default="mjx,chain")
-    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--steps", type=int, default=100)
     p.add_argument("--dynamics-max-batch", type=int, default=65536)
     p.add_argument("--out", default=None, help="JSON file (default experiments/bench/env_bench_<device>.json)")
     p.add_argument("--json", action="store_true", help="print the JSON to stdout")

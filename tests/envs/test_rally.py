@@ -125,3 +125,19 @@ def test_non_finite_state_is_a_counted_fault(rig):
     assert float(s.reward[2]) == 0.0
     assert float(s.metrics["physics_fault"].sum()) == 1.0
     assert bool(jnp.all(jnp.isfinite(s.obs))) and bool(jnp.all(jnp.isfinite(s.data.ball.pos)))
+
+
+def test_bad_env_config_is_one_line_input_error(tmp_path):
+    from ttjax import config
+    from ttjax.errors import InputError
+
+    f = tmp_path / "env.yaml"
+    f.write_text("robot_mode: servo\nsubsteps: 3\nrobot_mode_typo: 1\n")
+    with pytest.raises(InputError, match=r"env.yaml:3.*robot_mode_typo"):
+        config.load(RallyConfig, f)
+    f.write_text("robot_mode: torque\n")
+    with pytest.raises(InputError, match=r"env.yaml:1.*robot_mode.*servo"):
+        config.load(RallyConfig, f)
+    f.write_text("ball_distribution: player7_M0\n")
+    with pytest.raises(InputError, match="unknown ball distribution"):
+        RallyEnv(config.load(RallyConfig, f))
