@@ -11,7 +11,6 @@ import copy
 import dataclasses
 import importlib
 import inspect
-import math
 import platform
 import shutil
 import time
