@@ -129,10 +129,10 @@ def test_grad_through_a_paddle_hit_matches_closed_form():
     y0, v, p0, dt = -1.1, 8.0, -1.2, 1 / 75  # contact at ~7 ms, inside the step
     rot = jnp.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])  # face normal +y
 
-    def end_y_vy(u):
+    def end_y_vy_hit(u):
         pad = ball.Paddle.make((0.0, p0, 0.5), rot, jnp.stack([0.0, u, 0.0]))
         s, ev = ball.step(model, params, ball.BallState.make((0.0, y0, 0.5), (0.0, -v, 0.0)), dt, pad)
-        return jnp.stack([s.pos[1], s.vel[1]]), ev.paddle_hit
+        return jnp.stack([s.pos[1], s.vel[1], ev.paddle_hit.astype(jnp.float32)])
 
     def closed_form(u):
         t_c = (y0 - p0 - reach) / (v + u)
@@ -140,9 +140,10 @@ def test_grad_through_a_paddle_hit_matches_closed_form():
         return np.array([p0 + u * t_c + reach + v_out * (dt - t_c), v_out])
 
     u = 3.0
-    jac = jax.jit(jax.jacfwd(lambda u: end_y_vy(u)[0]))(jnp.float32(u))
-    assert bool(jax.jit(end_y_vy)(jnp.float32(u))[1])
+    # Forward mode: value and derivative from one compile.
+    value, deriv = jax.jit(lambda u: jax.jvp(end_y_vy_hit, (u,), (jnp.ones_like(u),)))(jnp.float32(u))
+    assert float(value[2]) == 1.0  # the hit happened inside the step
     h = 1e-4
     expected = (closed_form(u + h) - closed_form(u - h)) / (2 * h)
-    np.testing.assert_allclose(jac, expected, rtol=1e-3)
-    np.testing.assert_allclose(jax.jit(end_y_vy)(jnp.float32(u))[0], closed_form(u), rtol=1e-5)
+    np.testing.assert_allclose(deriv[:2], expected, rtol=1e-3)
+    np.testing.assert_allclose(value[:2], closed_form(u), rtol=1e-5)
