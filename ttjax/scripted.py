@@ -20,8 +20,10 @@ from ttjax import ball, robot
 
 HIT_PLANE_Y_M = -1.45        # 8 cm behind the robot's end line: after the bounce, near the home paddle
 RETURN_TARGET_M = (0.0, 0.6)   # where the return should land (opponent half, x, y)
-RETURN_SPEED_Y_MPS = 5.5       # forward speed of the return
-GAIN_PER_S = 10.0            # joint-space P gain; with the 71 ms action latency, 12/s already rings
+RETURN_SPEED_Y_MPS = 4.0       # forward speed of the arc the face is aimed along (a higher arc than the
+#                                ball gets: the paddle returns it slower than aimed)
+BRAKE_SHARE = 0.6           # of qdd_max used by the braking-curve approach (margin for the servo lag)
+GAIN_PER_S = 15.0            # 1/s, joint-space P gain at the end of the approach (latency-predicted error)
 PREDICT_STEPS = 400          # 1.8 s at 225 Hz: longer than any Table 9 throw's flight to the plane
 SWING_S = 0.18              # the gantry's forward swing accelerates this long before the hit...
 GANTRY_Y = 1                 # ...on the gantry's y axis (along the table, toward the opponent)
@@ -79,7 +81,12 @@ def action(env, state, p: Plan) -> jax.Array:
     done_with_ball = state.info["accum"].out_of_play | (tau > 0.1)
     target = jnp.where(done_with_ball, env.q_home, target)
     feed = jnp.where(done_with_ball, 0.0, feed)
-    return jnp.clip(feed + GAIN_PER_S * (target - state.data.q), -env.limits.qd_max, env.limits.qd_max)
+    # Error predicted one action latency ahead (the joints keep their speed meanwhile), then a
+    # braking-curve speed law: full speed far away, sqrt(2 a |e|) when closing in, P gain at the end.
+    err = target - (state.data.q + state.data.qd * lead)
+    speed = jnp.minimum(jnp.minimum(env.limits.qd_max, jnp.sqrt(2 * BRAKE_SHARE * env.limits.qdd_max * jnp.abs(err))),
+                        GAIN_PER_S * jnp.abs(err))
+    return jnp.clip(feed + jnp.sign(err) * speed, -env.limits.qd_max, env.limits.qd_max)
 
 
 def evaluate(env, key, n_episodes: int) -> dict:
