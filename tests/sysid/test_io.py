@@ -1,0 +1,69 @@
+"""Bad detection files are refused with one InputError naming file, line and problem; nothing written."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ttjax.cli import main
+from ttjax.errors import InputError
+from ttjax.sysid import io
+
+HEADER = "traj_id,t,x,y,z\n"
+
+
+def _good_rows(traj=0, n=20, t0=0.0, scale=1.0):
+    t = t0 + np.arange(n) / 125.0
+    y = 1.0 - 5.0 * (t - t0)
+    z = 0.3 + 1.0 * (t - t0) - 4.9 * (t - t0) ** 2
+    return "".join(f"{traj},{ti:.6f},{0.01 * scale:.5f},{yi * scale:.5f},{zi * scale:.5f}\n"
+                   for ti, yi, zi in zip(t, y, z))
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "d.csv"
+    p.write_text(text)
+    return p
+
+
+def test_good_file_loads(tmp_path):
+    tr = io.load_csv(_write(tmp_path, HEADER + _good_rows(0) + _good_rows(1, n=15, t0=3.0)))
+    assert tr.n_trajectories == 2 and tr.n_points == 35
+    assert tr.t_s[1, 0] == 0.0 and tr.valid[1].sum() == 15 and not tr.valid[1, 15:].any()
+    assert tr.line[1, 0] == 22
+
+
+@pytest.mark.parametrize("mutate, line, words", [
+    (lambda rows: rows.replace("traj_id,t,x,y,z", "traj_id,t,x,y"), 1, "missing column"),
+    (lambda rows: rows.replace(",0.01000,", ",abc,", 1), 2, "not a number"),
+    (lambda rows: rows.replace(",0.01000,", ",nan,", 1), 2, "NaN"),
+    (lambda rows: rows.replace("0,0.040000,", "0,0.010000,", 1), 7, "time not increasing"),
+])
+def test_bad_files_name_line_and_problem(tmp_path, mutate, line, words):
+    text = mutate(HEADER + _good_rows(0))
+    path = _write(tmp_path, text)
+    with pytest.raises(InputError) as err:
+        io.load_csv(path)
+    msg = str(err.value)
+    assert f"{path}:{line}" in msg and words in msg and "\n" not in msg
+
+
+def test_too_few_points(tmp_path):
+    path = _write(tmp_path, HEADER + _good_rows(0) + _good_rows(7, n=5, t0=2.0))
+    with pytest.raises(InputError, match=r"d.csv:22.*trajectory 7 has 5 points"):
+        io.load_csv(path)
+
+
+def test_millimetres_refused(tmp_path):
+    path = _write(tmp_path, HEADER + _good_rows(0, scale=1000.0))
+    with pytest.raises(InputError, match="millimetres"):
+        io.load_csv(path)
+
+
+def test_cli_bad_file_exit_2_and_nothing_written(tmp_path, capsys):
+    path = _write(tmp_path, HEADER + _good_rows(0).replace(",0.01000,", ",x1,", 1))
+    out = tmp_path / "out"
+    assert main(["sysid", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "not a number" in err and f"{path}:2" in err
+    assert not out.exists() and not any(p.name.startswith(".out") for p in tmp_path.iterdir())

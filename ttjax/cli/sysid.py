@@ -1,0 +1,92 @@
+"""`ttjax sysid DATA.csv --out DIR`: fit the ball model to recorded trajectories, trace the residual
+to missing effects, add them, and write report.json, residual PNGs and ball_model.json."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+
+import numpy as np
+
+from ttjax.errors import InputError
+
+HELP = "fit the ball model to recorded trajectories (CSV traj_id,t,x,y,z), find missing effects, report"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from ttjax.sysid.loop import LoopConfig
+
+    d = LoopConfig()
+    parser.add_argument("data", help="CSV with header traj_id,t,x,y,z (seconds, metres)")
+    parser.add_argument("--out", required=True, help="output folder (written only when the fit succeeds)")
+    parser.add_argument("--frame", choices=("world", "auto"), default="world",
+                        help="data frame: 'world' (origin at the table centre, z up, robot at y < 0) or "
+                             "'auto' (find the table plane from the bounces and the flight direction)")
+    parser.add_argument("--transform", default=None, metavar="TX,TY,TZ,YAW_DEG",
+                        help="rigid data->world transform applied before the fit: rotate by YAW_DEG about z, "
+                             "then translate (m)")
+    parser.add_argument("--folds", type=int, default=d.folds, help="cross-validation folds over trajectories")
+    parser.add_argument("--search-trajectories", type=int, default=d.search_trajectories,
+                        help="trajectories the effect search runs on (final numbers use all)")
+    parser.add_argument("--max-rounds", type=int, default=d.max_rounds, help="most effects to add")
+    parser.add_argument("--seed", type=int, default=d.seed)
+
+
+def _parse_transform(text: str):
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"must be four numbers TX,TY,TZ,YAW_DEG, got {text!r}", field="--transform") from None
+    if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
+        raise InputError(f"must be four finite numbers TX,TY,TZ,YAW_DEG, got {text!r}", field="--transform")
+    tx, ty, tz, yaw = vals
+    c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rot, np.array([tx, ty, tz])
+
+
+def run(args) -> int:
+    import os
+
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    from ttjax.sysid import frame, io, loop, report, segment
+
+    if args.folds < 2:
+        raise InputError(f"must be >= 2, got {args.folds}", field="--folds")
+    if args.search_trajectories < 2 * args.folds:
+        raise InputError(f"must be >= 2 x folds ({2 * args.folds}), got {args.search_trajectories}",
+                         field="--search-trajectories")
+    t0 = time.perf_counter()
+    traj = io.load_csv(args.data)
+    if traj.n_trajectories < args.folds:
+        raise InputError(f"{traj.n_trajectories} trajectories, need at least --folds = {args.folds}", file=args.data)
+    applied = {"frame": args.frame}
+    if args.transform:
+        rot, off = _parse_transform(args.transform)
+        traj = traj.transformed(rot, off)
+        applied["transform"] = {"rotation": rot.tolist(), "offset_m": off.tolist()}
+    seg = segment.segment(traj)
+    if args.frame == "auto":
+        traj, seg, info = frame.to_world(traj, seg)
+        applied["auto_frame"] = info
+    frame.check_world(traj, seg, args.data)
+    print(f"[sysid] {traj.n_trajectories} trajectories, {traj.n_points} points; {seg.outliers_rejected} false "
+          f"detections rejected; noise floor {seg.noise_floor_m * 1e3:.2f} mm "
+          f"(per axis {np.round(seg.noise_sigma_m * 1e3, 2).tolist()} mm)", file=sys.stderr)
+    config = loop.LoopConfig(folds=args.folds, search_trajectories=args.search_trajectories,
+                             max_rounds=args.max_rounds, seed=args.seed)
+    problem = loop.prepare(traj, seg, config)
+    result = loop.search(problem, config, log=lambda m: print(m, file=sys.stderr, flush=True))
+    elapsed = time.perf_counter() - t0
+    applied["wall_time_s"] = elapsed
+    applied["cpu_time_s"] = time.process_time()
+    out = report.write(args.out, problem, result, config, applied)
+    b, f = out["baseline"], out["final"]
+    print(f"[sysid] baseline held-out {b['holdout_rmse_m'] * 1e3:.2f} mm forecast {b['forecast_rmse_m'] * 1e3:.2f} mm"
+          f" -> final {f['terms']['effects']} held-out {f['holdout_rmse_m'] * 1e3:.2f} mm forecast "
+          f"{f['forecast_rmse_m'] * 1e3:.2f} mm; noise floor {out['noise_floor_m'] * 1e3:.2f} mm; "
+          f"unexplained: {out['unexplained']}; {elapsed:.0f} s", file=sys.stderr)
+    print(f"{args.out}/report.json")
+    return 0

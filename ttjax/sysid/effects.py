@@ -1,0 +1,269 @@
+"""The candidate library: effects of flight, contact and sensing the loop may add to the model,
+and the one differentiable measurement model (ttjax.ball flight + impacts, then the sensor) they plug into.
+
+Every candidate lives in one superset model whose extra terms sit at neutral values
+(no wind, no spin, no frame error, ...), so choosing effects is choosing which
+parameters are free: masks, not recompiles. Starting values come from the
+ttjax.ball presets, never from literals here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ttjax import ball
+
+# ------------------------------------------------------------------ parameters
+
+SHARED, LOCAL = "shared", "local"
+
+
+@dataclasses.dataclass(frozen=True)
+class Slot:
+    """A block of fitted numbers: `size` values, shared by all trajectories or one set per
+    trajectory; [lo, hi] physical bounds; `doc` names the unit."""
+
+    name: str
+    size: int
+    scope: str
+    lo: float = -math.inf
+    hi: float = math.inf
+    doc: str = ""
+
+
+SHARED_SLOTS = (
+    Slot("drag_kd_per_m", 1, SHARED, 0.0, 2.0, "quadratic drag a = -Kd |v_rel| v_rel, 1/m"),
+    Slot("gravity_mps2", 1, SHARED, 5.0, 15.0, "gravity magnitude, m/s^2"),
+    Slot("wind_mps", 3, SHARED, -10.0, 10.0, "air velocity in the world frame, m/s"),
+    Slot("linear_drag_per_s", 1, SHARED, -5.0, 5.0, "linear drag a = -c v_rel, 1/s"),
+    Slot("spin_decay_per_s", 1, SHARED, 0.0, 50.0, "dw/dt = -c w, 1/s"),
+    Slot("table_restitution", 1, SHARED, 0.0, 1.0, "normal restitution of the table"),
+    Slot("table_friction", 1, SHARED, 0.0, 2.0, "Coulomb friction of the table"),
+    Slot("sensor_height_m", 1, SHARED, -0.5, 0.5, "sensor frame z offset (table plane height error), m"),
+    Slot("sensor_tilt_rad", 2, SHARED, -0.2, 0.2, "sensor frame rotation about x and y (table tilt), rad"),
+    Slot("sensor_scale", 1, SHARED, 0.8, 1.25, "sensor length scale (calibration error), 1"),
+    Slot("clock_rate_error", 1, SHARED, -0.05, 0.05,
+         "timestamps run slow/fast: true time = t (1 + c), s per s"),
+)
+LOCAL_SLOTS = (
+    Slot("pos0_m", 3, LOCAL, doc="ball centre at the first detection, m"),
+    Slot("vel0_mps", 3, LOCAL, doc="velocity at the first detection, m/s"),
+    Slot("spin0_radps", 3, LOCAL, -1500.0, 1500.0, "angular velocity at the first detection, rad/s"),
+)
+
+
+def _offsets(slots):
+    out, k = {}, 0
+    for s in slots:
+        out[s.name] = slice(k, k + s.size)
+        k += s.size
+    return out, k
+
+
+SHARED_INDEX, N_SHARED = _offsets(SHARED_SLOTS)
+LOCAL_INDEX, N_LOCAL = _offsets(LOCAL_SLOTS)
+BALL_SHARED = ("drag_kd_per_m", "gravity_mps2", "wind_mps", "spin_decay_per_s", "table_restitution",
+               "table_friction")
+
+
+# ------------------------------------------------------------------ effects
+
+@dataclasses.dataclass(frozen=True)
+class Effect:
+    """A candidate: the slots it frees, what it needs accepted first, what it models."""
+
+    name: str
+    kind: str                       # "flight" | "contact" | "sensing"
+    slots: tuple[str, ...]
+    requires: tuple[str, ...] = ()
+    doc: str = ""
+
+
+LIBRARY: tuple[Effect, ...] = (
+    Effect("drag_coefficient", "flight", ("drag_kd_per_m",), doc="free quadratic drag Kd (shared)"),
+    Effect("wind", "flight", ("wind_mps",), doc="constant wind, drag on v - wind (shared 3-vector)"),
+    Effect("linear_drag", "flight", ("linear_drag_per_s",), doc="linear (viscous) drag term (shared)"),
+    Effect("gravity", "flight", ("gravity_mps2",), doc="free gravity magnitude (shared)"),
+    Effect("magnus_spin", "flight", ("spin0_radps",),
+           doc="Magnus lift k_M w x v (k_M of the Gao preset) with a free spin per trajectory"),
+    Effect("spin_decay", "flight", ("spin_decay_per_s",), requires=("magnus_spin",),
+           doc="exponential spin decay in flight (shared)"),
+    Effect("table_restitution", "contact", ("table_restitution",), doc="free normal restitution (shared)"),
+    Effect("table_friction", "contact", ("table_friction",),
+           doc="Coulomb table friction coupling spin and tangential speed (shared)"),
+    Effect("table_height", "sensing", ("sensor_height_m",),
+           doc="sensor frame offset along z: the table plane is not where the data say"),
+    Effect("table_tilt", "sensing", ("sensor_tilt_rad",), doc="sensor frame tilted about x/y"),
+    Effect("sensor_scale", "sensing", ("sensor_scale",), doc="sensor length scale error"),
+    Effect("clock_rate", "sensing", ("clock_rate_error",),
+           doc="timestamps run fast/slow (latency growing along the flight)"),
+)
+EFFECTS = {e.name: e for e in LIBRARY}
+
+
+def register_terms() -> None:
+    """The flight terms this library adds to ttjax.ball (idempotent)."""
+    if ball.FLIGHT_TERMS.get("linear_drag") is not linear_drag:
+        ball.register_flight_term("linear_drag", linear_drag, replace=True)
+
+
+def linear_drag(params, state):
+    """Viscous drag a = -c (v - wind), c = params.extra['linear_drag_per_s'] in 1/s."""
+    c = params.extra.get("linear_drag_per_s", jnp.zeros((), state.vel.dtype))
+    return -c * (state.vel - params.wind_mps), jnp.zeros_like(state.spin)
+
+
+# ------------------------------------------------------------------ the model
+
+@dataclasses.dataclass(frozen=True)
+class ModelSpec:
+    """Static description of the superset measurement model (hashable, one compile)."""
+
+    model: ball.BallModel
+    n_steps: int
+    dt_s: float
+
+
+def superset_model(base_model: ball.BallModel, dt_s: float, duration_s: float) -> ModelSpec:
+    register_terms()
+    terms = tuple(dict.fromkeys(base_model.flight_terms + ("gravity", "drag", "magnus", "spin_decay",
+                                                          "linear_drag")))
+    # A Coulomb bounce with zero friction is the restitution-only bounce, so one model serves both.
+    # One contact per step is all a fit step of a few ms can hold (a bounce lasts one step).
+    model = base_model.replace(flight_terms=terms, table_impact="coulomb", integrator="rk4", dt_s=dt_s,
+                               max_impacts_per_step=1)
+    return ModelSpec(model, int(math.ceil(duration_s / dt_s)) + 2, dt_s)
+
+
+def base_vectors(base_params: ball.BallParams, magnus_km: float):
+    """(shared0 (N_SHARED,), fixed physical params) for the starting model."""
+    shared = np.zeros(N_SHARED, np.float32)
+    for name in BALL_SHARED:
+        shared[SHARED_INDEX[name]] = np.asarray(getattr(base_params, name), np.float32).reshape(-1)
+    # The starting bounce is restitution-only: its friction is the neutral zero of the superset.
+    shared[SHARED_INDEX["table_friction"]] = 0.0
+    shared[SHARED_INDEX["sensor_scale"]] = 1.0
+    fixed = base_params.replace(magnus_km=jnp.float32(magnus_km))
+    return shared, fixed
+
+
+def bounds():
+    lo = np.concatenate([np.full(s.size, s.lo) for s in SHARED_SLOTS]).astype(np.float32)
+    hi = np.concatenate([np.full(s.size, s.hi) for s in SHARED_SLOTS]).astype(np.float32)
+    llo = np.concatenate([np.full(s.size, s.lo) for s in LOCAL_SLOTS]).astype(np.float32)
+    lhi = np.concatenate([np.full(s.size, s.hi) for s in LOCAL_SLOTS]).astype(np.float32)
+    return lo, hi, llo, lhi
+
+
+def ball_params(fixed: ball.BallParams, shared) -> ball.BallParams:
+    values = {name: shared[SHARED_INDEX[name]].reshape(()) if SHARED_INDEX[name].stop - SHARED_INDEX[name].start == 1
+              else shared[SHARED_INDEX[name]] for name in BALL_SHARED}
+    extra = dict(fixed.extra)
+    extra["linear_drag_per_s"] = shared[SHARED_INDEX["linear_drag_per_s"]].reshape(())
+    return fixed.replace(**values, extra=extra)
+
+
+def _rotation(tilt):
+    """Small-angle-exact rotation about x then y (Rodrigues on the rotation vector)."""
+    rv = jnp.array([tilt[0], tilt[1], 0.0])
+    theta = jnp.sqrt(jnp.sum(rv ** 2) + 1e-20)
+    k = rv / theta
+    kx = jnp.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return jnp.eye(3) + jnp.sin(theta) * kx + (1.0 - jnp.cos(theta)) * kx @ kx
+
+
+def make_predict(spec: ModelSpec, fixed: ball.BallParams):
+    """predict(shared, local, t_s (L,)) -> (positions (L, 3) in the sensor frame, time of the
+    first table bounce (inf if none), any non-finite state) through ttjax.ball.rollout."""
+    model, n_steps, dt = spec.model, spec.n_steps, spec.dt_s
+
+    def predict(shared, local, t_s):
+        params = ball_params(fixed, shared)
+        state0 = ball.BallState(pos=local[LOCAL_INDEX["pos0_m"]], vel=local[LOCAL_INDEX["vel0_mps"]],
+                                spin=local[LOCAL_INDEX["spin0_radps"]])
+        states, events = ball.rollout(model, params, state0, n_steps, dt)
+        # Timestamps of a clock running at rate (1 + c) put the ball at t (1 + c).
+        t_true = t_s * (1.0 + shared[SHARED_INDEX["clock_rate_error"]][0])
+        k = jnp.clip(jnp.floor(t_true / dt).astype(jnp.int32), 0, n_steps - 1)
+        tau = t_true - k.astype(t_true.dtype) * dt
+        # Sample between grid states by a second-order Taylor step from the nearer one, never
+        # across a bounce: within a 4 ms step that is exact to ~1 um (jerk dt^3 / 6).
+        bounced = events.table_bounce[k] | events.floor_hit[k] | events.net_hit[k]
+        t_event = jnp.where(events.table_bounce[k], events.table_bounce_time_s[k],
+                            jnp.where(events.floor_hit[k], events.floor_hit_time_s[k], events.net_hit_time_s[k]))
+        use_next = jnp.where(bounced, tau > t_event, tau > 0.5 * dt)
+        j = k + use_next.astype(jnp.int32)
+        h = jnp.where(use_next, tau - dt, tau)
+        acc = jax.vmap(lambda s: ball.derivatives(model, params, s)[0])(states)
+        pos = states.pos[j] + states.vel[j] * h[:, None] + 0.5 * acc[j] * (h * h)[:, None]
+        rot = _rotation(shared[SHARED_INDEX["sensor_tilt_rad"]])
+        scale = shared[SHARED_INDEX["sensor_scale"]][0]
+        offset = jnp.zeros(3).at[2].set(shared[SHARED_INDEX["sensor_height_m"]][0])
+        sensed = scale * pos @ rot.T + offset
+        step_start = jnp.arange(n_steps, dtype=t_s.dtype) * dt
+        bounce_at = jnp.where(events.table_bounce, step_start + events.table_bounce_time_s, jnp.inf)
+        first_bounce_s = jnp.min(bounce_at) / (1.0 + shared[SHARED_INDEX["clock_rate_error"]][0])
+        return sensed, first_bounce_s, jnp.any(events.nonfinite)
+
+    return predict
+
+
+def make_residual(spec: ModelSpec, fixed: ball.BallParams):
+    predict = make_predict(spec, fixed)
+
+    def residual(shared, local, data_i):
+        sensed, _, blew_up = predict(shared, local, data_i["t_s"])
+        # Blown-up physics must never look like a good fit: NaN residuals are counted and rejected.
+        return jnp.where(blew_up, jnp.nan, sensed - data_i["pos_m"])
+
+    return residual
+
+
+def free_masks(effects: tuple[str, ...]):
+    """(free_shared (N_SHARED,), free_local (N_LOCAL,)) bool for a set of accepted effects."""
+    fs = np.zeros(N_SHARED, bool)
+    fl = np.zeros(N_LOCAL, bool)
+    fl[LOCAL_INDEX["pos0_m"]] = True
+    fl[LOCAL_INDEX["vel0_mps"]] = True
+    for name in effects:
+        for slot in EFFECTS[name].slots:
+            if slot in SHARED_INDEX:
+                fs[SHARED_INDEX[slot]] = True
+            else:
+                fl[LOCAL_INDEX[slot]] = True
+    return fs, fl
+
+
+def n_parameters(effects: tuple[str, ...], n_trajectories: int) -> int:
+    fs, fl = free_masks(effects)
+    return int(fs.sum() + n_trajectories * fl.sum())
+
+
+def final_ball_model(spec: ModelSpec, base_model: ball.BallModel, effects: tuple[str, ...]) -> ball.BallModel:
+    """The ball model the envs load: only the terms the accepted effects need."""
+    terms = list(base_model.flight_terms)
+    if "magnus_spin" in effects:
+        terms.append("magnus")
+    if "spin_decay" in effects:
+        terms.append("spin_decay")
+    if "linear_drag" in effects:
+        terms.append("linear_drag")
+    impact = "coulomb" if "table_friction" in effects else base_model.table_impact
+    return base_model.replace(flight_terms=tuple(dict.fromkeys(terms)), table_impact=impact)
+
+
+def final_ball_params(base_params: ball.BallParams, fixed: ball.BallParams, shared,
+                      effects: tuple[str, ...]) -> ball.BallParams:
+    """Fitted physical values in BallParams; terms not accepted keep the starting model's values."""
+    params = ball_params(fixed, jnp.asarray(shared))
+    extra = {} if "linear_drag" not in effects else {"linear_drag_per_s": params.extra["linear_drag_per_s"]}
+    if "magnus_spin" not in effects:
+        params = params.replace(magnus_km=base_params.magnus_km)
+    if "table_friction" not in effects:
+        params = params.replace(table_friction=base_params.table_friction)
+    return params.replace(extra=extra)

@@ -1,0 +1,255 @@
+"""Robust Levenberg-Marquardt for many trajectories that share a few physical parameters.
+
+Each trajectory i has its own quantities phi_i (initial state, latents) and all
+share theta. Given theta the trajectories are independent, so the normal
+equations are solved by the Schur complement on theta with every per-trajectory
+block vmapped; Huber weights make it robust, and masks (not recompiles) choose
+which parameters are free, which trajectories inform theta (cross-validation
+folds) and which points are seen (forecast: early part only).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+HUBER_SCALE = 2.0       # Huber threshold in units of the noise floor (3-D distance)
+LAMBDA_INIT = 1e-3
+LAMBDA_UP, LAMBDA_DOWN = 10.0, 0.3
+LAMBDA_MAX = 1e7
+TANGENT_BLOCK = 6       # free-parameter counts are rounded up to this: few distinct compiles
+CHUNK_ROWS = 64         # rows per compiled call
+
+
+@dataclasses.dataclass
+class FitResult:
+    """shared (N, q) (the same row for all trajectories when theta was fitted jointly),
+    local (N, p); cost (N,) robust cost per trajectory; shared_cov (q, q) and local_sd
+    (N, p) from the Gauss-Newton Hessian scaled by the residual variance; iterations;
+    n_nonfinite: trajectories whose physics went NaN at the optimum (excluded, counted)."""
+
+    shared: np.ndarray
+    local: np.ndarray
+    cost: np.ndarray
+    shared_cov: np.ndarray
+    local_sd: np.ndarray
+    iterations: int
+    n_nonfinite: int
+
+
+def _huber(dist, scale):
+    c = HUBER_SCALE * scale
+    cost = jnp.where(dist <= c, 0.5 * dist ** 2, c * dist - 0.5 * c ** 2)
+    weight = jnp.where(dist <= c, 1.0, c / jnp.maximum(dist, 1e-12))
+    return cost, weight
+
+
+class Fitter:
+    """Compiled linearisation and cost of one residual function, and the LM driver over them.
+
+    residual_fn(shared (q,), local (p,), data_i) -> (L, 3) predicted minus measured
+    positions (m) of one trajectory; `data` is a pytree with a leading trajectory axis.
+    """
+
+    def __init__(self, residual_fn: Callable, n_shared: int, n_local: int):
+        self.q, self.p = n_shared, n_local
+
+        def per_traj(shared, local, data_i, w_i, basis, scale):
+            z = jnp.concatenate([shared, local])
+            q = shared.shape[0]
+
+            def flat(zz):
+                return residual_fn(zz[:q], zz[q:], data_i)
+
+            r, jac_red = jax.vmap(lambda e: jax.jvp(flat, (z,), (e,)), out_axes=(None, -1))(basis)
+            dist = jnp.sqrt(jnp.sum(r ** 2, -1) + 1e-18)
+            cost, hw = _huber(dist, scale)
+            good = jnp.isfinite(dist)
+            wt = jnp.where(good, w_i * hw, 0.0)
+            r = jnp.where(good[:, None], r, 0.0)
+            jac_red = jnp.where(good[:, None, None], jac_red, 0.0)
+            jw = jac_red * wt[:, None, None]
+            h_red = jnp.einsum("lka,lkb->ab", jw, jac_red)
+            g_red = jnp.einsum("lka,lk->a", jw, r)
+            # Back to the full parameter vector: frozen parameters get zero rows/columns.
+            hess = basis.T @ h_red @ basis
+            grad = basis.T @ g_red
+            bad = jnp.any((~good) & (w_i > 0))
+            return hess, grad, jnp.where(bad, jnp.inf, jnp.sum(jnp.where(good, w_i * cost, 0.0)))
+
+        def residuals(shared, local, data_i):
+            return residual_fn(shared, local, data_i)
+
+        self._linearize_chunk = jax.jit(jax.vmap(per_traj, in_axes=(0, 0, 0, 0, 0, None)))
+        self._residuals_chunk = jax.jit(jax.vmap(residuals, in_axes=(0, 0, 0)))
+        self._solve = _solve
+
+    # Rows go through in fixed-size chunks: one compiled shape serves every batch of problems.
+    def _chunked(self, fn, *args, static=()):
+        rows = args[0].shape[0]
+        pad = (-rows) % CHUNK_ROWS
+        def padded(x):
+            x = jnp.asarray(x)
+            return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
+        args = [jax.tree.map(padded, a) for a in args]
+        outs = []
+        for start in range(0, rows + pad, CHUNK_ROWS):
+            part = [jax.tree.map(lambda x: x[start:start + CHUNK_ROWS], a) for a in args]
+            outs.append(fn(*part, *static))
+        return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:rows], *outs)
+
+    def _linearize(self, shared, local, data, w, basis, scale):
+        return self._chunked(self._linearize_chunk, shared, local, data, w, basis, static=(scale,))
+
+    def _cost(self, shared, local, data, w, scale):
+        """Robust cost per row from the residuals (inf where a counted point went NaN)."""
+        r = np.asarray(self._residuals(shared, local, data), np.float64)
+        w = np.asarray(w)
+        dist = np.sqrt(np.sum(r ** 2, -1) + 1e-18)
+        c = HUBER_SCALE * float(scale)
+        with np.errstate(invalid="ignore"):
+            cost = np.where(dist <= c, 0.5 * dist ** 2, c * dist - 0.5 * c ** 2)
+        bad = np.any(~np.isfinite(dist) & (w > 0), axis=1)
+        return np.where(bad, np.inf, np.sum(np.where(np.isfinite(dist), w * cost, 0.0), axis=1))
+
+    def _residuals(self, shared, local, data):
+        return self._chunked(self._residuals_chunk, shared, local, data)
+
+    def residuals(self, shared, local, data) -> np.ndarray:
+        """(N, L, 3) residuals; `shared` (q,) or (N, q)."""
+        shared = np.broadcast_to(np.asarray(shared, np.float32), (local.shape[0], self.q))
+        return np.asarray(self._residuals(jnp.asarray(shared), jnp.asarray(local, jnp.float32), data))
+
+    def fit(self, shared0, local0, data, free_shared, free_local, informs_shared, point_weight,
+            noise_floor_m: float, *, group=None, lo=None, hi=None, local_lo=None, local_hi=None,
+            max_iterations: int = 30, tolerance: float = 1e-5) -> FitResult:
+        """Robust LM for G independent problems at once, each over its rows (trajectories).
+
+        shared0 (G, q) or (q,); local0 (R, p); data: pytree with a leading row axis R;
+        group (R,) int: the problem of each row (default all 0); free_shared (G, q) / (q,),
+        free_local (G, p) / (p,): which parameters move in each problem. informs_shared (R,):
+        1 for rows whose points estimate their problem's theta, 0 for rows held out (fitted
+        given theta). A problem with no free theta fits each row on its own. point_weight
+        (R, L): 0 for points the fit must not see. lo/hi bound theta, local_lo/hi phi.
+        """
+        rows = local0.shape[0]
+        group = np.zeros(rows, np.int32) if group is None else np.asarray(group, np.int32)
+        n_groups = int(group.max()) + 1
+        free_shared = np.broadcast_to(np.asarray(free_shared, bool), (n_groups, self.q))
+        free_local = np.broadcast_to(np.asarray(free_local, bool), (n_groups, self.p))
+        coupled = free_shared.any(axis=1)                       # (G,)
+        shared = np.broadcast_to(np.asarray(shared0, np.float32), (n_groups, self.q)).copy()
+        local = np.asarray(local0, np.float32).copy()
+        informs = np.asarray(informs_shared, np.float32) * coupled[group]
+        w = jnp.asarray(point_weight, jnp.float32)
+        free_rows = np.concatenate([free_shared[group], free_local[group]], axis=1)
+        basis = self._basis(free_rows)
+        # Huber scale: the noise floor, or the fit's current residual level if that is larger, so a
+        # far-off starting model is still fitted by (fast) least squares while false detections
+        # decimetres away stay down-weighted.
+        r0 = np.linalg.norm(np.asarray(self._residuals(jnp.asarray(shared[group]), jnp.asarray(local), data)), axis=-1)
+        typical = np.nanmedian(np.where(np.asarray(point_weight) > 0, r0, np.nan))
+        scale = jnp.float32(max(noise_floor_m, 1.5 * float(typical) if np.isfinite(typical) else noise_floor_m))
+        fs_rows = jnp.asarray(free_shared[group], jnp.float32)
+        fl_rows = jnp.asarray(free_local[group], jnp.float32)
+        g_idx = jnp.asarray(group)
+        lam_s = np.full(n_groups, LAMBDA_INIT, np.float32)
+        lam_l = np.full(rows, LAMBDA_INIT, np.float32)
+        clip = lambda x, a, b: x if a is None else np.clip(x, a, b)
+        cost = np.asarray(self._cost(jnp.asarray(shared[group]), jnp.asarray(local), data, w, scale))
+        it = 0
+        for it in range(1, max_iterations + 1):
+            hess, grad, _ = self._linearize(jnp.asarray(shared[group]), jnp.asarray(local), data, w, basis, scale)
+            d_s, d_l, _ = self._solve(hess, grad, jnp.asarray(informs), fs_rows, fl_rows, g_idx, n_groups,
+                                      jnp.asarray(lam_s), jnp.asarray(lam_l))
+            d_s, d_l = np.asarray(d_s), np.asarray(d_l)
+            new_shared = np.where(coupled[:, None], clip(shared + d_s, lo, hi), shared)
+            new_local = clip(local + d_l, local_lo, local_hi)
+            new_cost = np.asarray(self._cost(jnp.asarray(new_shared[group]), jnp.asarray(new_local), data, w, scale))
+            own_ok = np.isfinite(new_cost) & (new_cost <= cost)
+            # A problem with free theta moves as one (judged on the rows that inform theta);
+            # rows of a problem without free theta move on their own.
+            old_total = np.bincount(group, informs * np.where(np.isfinite(cost), cost, 1e30), n_groups)
+            new_total = np.bincount(group, informs * np.where(np.isfinite(new_cost), new_cost, 1e30), n_groups)
+            group_ok = new_total <= old_total
+            row_group_ok = group_ok[group]
+            accept_l = np.where(coupled[group], row_group_ok & (own_ok | (informs > 0)), own_ok)
+            shared = np.where((coupled & group_ok)[:, None], new_shared, shared)
+            local = np.where(accept_l[:, None], new_local, local)
+            lam_s = np.clip(np.where(group_ok, lam_s * LAMBDA_DOWN, lam_s * LAMBDA_UP), 1e-9, LAMBDA_MAX).astype(np.float32)
+            lam_l = np.clip(np.where(accept_l, lam_l * LAMBDA_DOWN, lam_l * LAMBDA_UP), 1e-9, LAMBDA_MAX).astype(np.float32)
+            new_cost = np.where(accept_l, new_cost, cost)
+            old_sum = np.bincount(group, np.where(np.isfinite(cost), cost, 0.0), n_groups)
+            new_sum = np.bincount(group, np.where(np.isfinite(new_cost), new_cost, 0.0), n_groups)
+            rel = np.abs(old_sum - new_sum) / (old_sum + 1e-12)
+            cost = new_cost
+            stalled = np.all(lam_l >= LAMBDA_MAX)
+            if (it > 1 and rel.max() < tolerance) or stalled:
+                break
+
+        hess, grad, _ = self._linearize(jnp.asarray(shared[group]), jnp.asarray(local), data, w, basis, scale)
+        _, _, (schur, a) = self._solve(hess, grad, jnp.asarray(informs), fs_rows, fl_rows, g_idx, n_groups,
+                                       jnp.zeros(n_groups, jnp.float32), jnp.zeros(rows, jnp.float32))
+        good = np.isfinite(cost)
+        pw = np.asarray(point_weight)
+        # Residual variance per problem: weighted squared residuals over the degrees of freedom.
+        n_obs = np.bincount(group, 3.0 * pw.sum(1) * good, n_groups)
+        n_par = free_shared.sum(1) + np.bincount(group, good * free_local[group].sum(1), n_groups)
+        sq = np.bincount(group, 2.0 * np.where(good, cost, 0.0), n_groups)
+        sigma2 = sq / np.maximum(n_obs - n_par, 1.0)
+        schur = np.asarray(schur, np.float64)
+        shared_cov = np.zeros((n_groups, self.q, self.q))
+        for g in np.flatnonzero(coupled):      # a handful of tiny q x q inverses
+            sub = np.ix_(free_shared[g], free_shared[g])
+            shared_cov[g][sub] = np.linalg.pinv(schur[g][sub]) * sigma2[g]
+        a = np.asarray(a, np.float64)
+        fl_mask = free_local[group]
+        a_reg = a + np.eye(self.p) * (~fl_mask)[:, None, :]
+        local_var = np.abs(np.diagonal(np.linalg.pinv(a_reg), axis1=1, axis2=2)) * sigma2[group][:, None]
+        local_sd = np.sqrt(local_var) * fl_mask
+        return FitResult(shared, local, cost, shared_cov, local_sd, it, int((~good).sum()))
+
+    def _basis(self, free_rows: np.ndarray) -> jnp.ndarray:
+        """(R, k, q + p) one-hot tangents of each row's free parameters (zero rows pad to k)."""
+        counts = free_rows.sum(1)
+        k = max(TANGENT_BLOCK, int(np.ceil(counts.max() / TANGENT_BLOCK)) * TANGENT_BLOCK)
+        basis = np.zeros((free_rows.shape[0], k, free_rows.shape[1]), np.float32)
+        r, c = np.nonzero(free_rows)
+        slot = np.cumsum(free_rows, axis=1)[r, c] - 1
+        basis[r, slot, c] = 1.0
+        return jnp.asarray(basis)
+
+
+def _solve_impl(hess, grad, informs, free_shared, free_local, group, n_groups, lam_shared, lam_local):
+    """Damped Gauss-Newton steps by the Schur complement on each problem's theta; the
+    per-row blocks are batched and summed into their problem with segment_sum."""
+    q = free_shared.shape[1]
+    a = hess[:, q:, q:]
+    b = hess[:, q:, :q]
+    c = hess[:, :q, :q]
+    g_local, g_shared = grad[:, q:], grad[:, :q]
+    eye_p, eye_q = jnp.eye(a.shape[-1]), jnp.eye(q)
+    # Marquardt scaling: damping proportional to each parameter's own curvature.
+    diag_a = jnp.diagonal(a, axis1=1, axis2=2)
+    a_damped = a + lam_local[:, None, None] * (diag_a[:, :, None] * eye_p) + 1e-12 * eye_p
+    a_damped = a_damped + eye_p * (1.0 - free_local)[:, None, :]    # frozen -> identity rows
+    a_inv_b = jnp.linalg.solve(a_damped, b)
+    a_inv_g = jnp.linalg.solve(a_damped, g_local[..., None])[..., 0]
+    schur_rows = informs[:, None, None] * (c - jnp.einsum("npq,npr->nqr", b, a_inv_b))
+    rhs_rows = informs[:, None] * (g_shared - jnp.einsum("npq,np->nq", b, a_inv_g))
+    schur = jax.ops.segment_sum(schur_rows, group, n_groups)
+    rhs = jax.ops.segment_sum(rhs_rows, group, n_groups)
+    free_g = jax.ops.segment_max(free_shared, group, n_groups)
+    free_g = jnp.maximum(free_g, 0.0)
+    schur_damped = (schur + lam_shared[:, None, None] * jax.vmap(jnp.diag)(jnp.diagonal(schur, axis1=1, axis2=2))
+                    + 1e-12 * eye_q + eye_q * (1.0 - free_g)[:, None, :])
+    d_shared = -jnp.linalg.solve(schur_damped, rhs[..., None])[..., 0] * free_g
+    d_local = -(a_inv_g + jnp.einsum("npq,nq->np", a_inv_b, d_shared[group])) * free_local
+    return d_shared, d_local, (schur, a)
+
+
+_solve = jax.jit(_solve_impl, static_argnums=(6,))

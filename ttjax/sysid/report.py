@@ -1,0 +1,267 @@
+"""What the loop found, written down: report.json (the issue's schema), residual PNGs before and
+after, and ball_model.json for the envs; all into a temporary folder first, moved into place whole.
+
+The residual diagnostics here also decide whether structure is left that no candidate explains.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ttjax import ball
+from ttjax.runs import plt, save_figure, write_json
+from ttjax.sysid import effects as E
+from ttjax.sysid.loop import Evaluation, LoopConfig, Problem
+
+AUTOCORR_WHITE = 0.25        # lag-1 residual autocorrelation above this is structure, not noise
+IMPACT_WINDOW = 3            # samples either side of an impact counted as "at the impact"
+
+
+def residuals(problem: Problem, ev: Evaluation, idx=None) -> np.ndarray:
+    idx = np.arange(problem.traj.n_trajectories) if idx is None else idx
+    data = {k: v[idx] for k, v in problem.data.items()}
+    return problem.fitter.residuals(ev.shared, ev.local, data)
+
+
+def residual_structure(problem: Problem, ev: Evaluation) -> dict:
+    """How the residual of a fit looks: by phase around impacts, its correlation with time,
+    speed and height, lag-1 autocorrelation, dominant period, per-axis bias."""
+    r = residuals(problem, ev)
+    m = problem.seg.inlier
+    d = np.linalg.norm(r, axis=-1)
+    t = problem.traj.t_s
+    pos = problem.traj.pos_m
+    speed = np.zeros_like(t)
+    dt = np.diff(t, axis=1)
+    step = np.linalg.norm(np.diff(pos, axis=1), axis=-1) / np.where(dt > 0, dt, 1)
+    speed[:, 1:] = step
+    speed[:, 0] = step[:, 0]
+    t_imp = problem.seg.impact_t_s
+    near = np.zeros_like(m)
+    median_dt = float(np.median(dt[problem.traj.valid[:, 1:]]))
+    for k in range(t_imp.shape[1]):
+        near |= np.abs(t - np.nan_to_num(t_imp[:, k:k + 1], nan=-1e9)) <= IMPACT_WINDOW * median_dt
+    after = problem.late
+
+    def rms(mask):
+        mask = mask & m
+        return float(np.sqrt(np.mean(d[mask] ** 2))) if mask.any() else None
+
+    def corr(x):
+        x, y = x[m], d[m]
+        if x.std() == 0:
+            return 0.0
+        return float(np.corrcoef(x, y)[0, 1])
+
+    # Lag-1 autocorrelation of the residual along each trajectory (white noise ~ 0).
+    pair = m[:, 1:] & m[:, :-1]
+    a, b = r[:, 1:][pair], r[:, :-1][pair]
+    a, b = a - a.mean(0), b - b.mean(0)
+    lag1 = float(np.sum(a * b) / np.sqrt(np.sum(a * a) * np.sum(b * b)))
+    # Dominant period: power of the residual (pooled over trajectories and axes) by frequency.
+    n_fft = 64
+    seg = np.where(m[..., None], r, 0.0)[:, :n_fft]
+    spec = (np.abs(np.fft.rfft(seg, axis=1)) ** 2).sum((0, 2))
+    freqs = np.fft.rfftfreq(seg.shape[1], d=median_dt)
+    peak = int(np.argmax(spec[1:]) + 1) if len(spec) > 1 else 0
+    bias = r[m].mean(0)
+    return {
+        "rmse_m": float(np.sqrt(np.mean(d[m] ** 2))),
+        "rmse_before_first_bounce_m": rms(problem.early > 0),
+        "rmse_within_3_samples_of_impacts_m": rms(near),
+        "rmse_after_first_bounce_m": rms(after),
+        "corr_abs_residual_with_time": corr(t),
+        "corr_abs_residual_with_speed": corr(speed),
+        "corr_abs_residual_with_height": corr(pos[..., 2]),
+        "lag1_autocorrelation": lag1,
+        "dominant_frequency_hz": float(freqs[peak]) if peak else 0.0,
+        "dominant_power_fraction": float(spec[peak] / spec.sum()) if peak else 0.0,
+        "mean_residual_m": bias.tolist(),
+    }
+
+
+def _describe(struct: dict, floor: float) -> str:
+    parts = [f"residual RMS {struct['rmse_m'] * 1e3:.1f} mm vs noise floor {floor * 1e3:.1f} mm"]
+    for key, label in (("rmse_before_first_bounce_m", "before the first bounce"),
+                       ("rmse_within_3_samples_of_impacts_m", "at impacts"),
+                       ("rmse_after_first_bounce_m", "after the first bounce")):
+        if struct[key] is not None:
+            parts.append(f"{label} {struct[key] * 1e3:.1f} mm")
+    parts.append(f"lag-1 autocorrelation {struct['lag1_autocorrelation']:.2f}")
+    for key in ("time", "speed", "height"):
+        c = struct[f"corr_abs_residual_with_{key}"]
+        if abs(c) > 0.3:
+            parts.append(f"|residual| grows with {key} (r = {c:.2f})")
+    if struct["dominant_power_fraction"] > 0.3:
+        parts.append(f"periodic at {struct['dominant_frequency_hz']:.1f} Hz")
+    return "; ".join(parts)
+
+
+def _params_table(ev: Evaluation) -> dict:
+    """Shared values with 1-sigma uncertainties (free ones) and per-trajectory latent summaries."""
+    fs, fl = E.free_masks(ev.effects)
+    sd = np.sqrt(np.clip(np.diag(ev.shared_cov), 0, None))
+    out = {}
+    for slot in E.SHARED_SLOTS:
+        sl = E.SHARED_INDEX[slot.name]
+        val = ev.shared[sl]
+        entry = {"value": val.tolist() if slot.size > 1 else float(val[0]), "free": bool(fs[sl].any()),
+                 "doc": slot.doc}
+        if fs[sl].any():
+            entry["sd"] = sd[sl].tolist() if slot.size > 1 else float(sd[sl][0])
+        out[slot.name] = entry
+    if fl[E.LOCAL_INDEX["spin0_radps"]].any():
+        spin = ev.local[:, E.LOCAL_INDEX["spin0_radps"]]
+        out["spin0_radps_per_trajectory"] = {"mean": spin.mean(0).tolist(), "std": spin.std(0).tolist(),
+                                             "median_sd": np.median(ev.local_sd[:, E.LOCAL_INDEX["spin0_radps"]], 0).tolist()}
+    return out
+
+
+def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> dict:
+    base, final = result["baseline"], result["final"]
+    floor = problem.seg.noise_floor_m
+    struct_before = residual_structure(problem, base)
+    struct_after = residual_structure(problem, final)
+    holdout_ratio = final.holdout_rmse / floor
+    structured = (struct_after["lag1_autocorrelation"] > AUTOCORR_WHITE and
+                  final.holdout_rmse > config.floor_stop * floor)
+    unexplained = bool(holdout_ratio > config.unexplained_ratio or structured)
+    accepted = [s["effect"] for s in result["steps"] if s["accepted"]]
+    runner_up = sorted([s for s in result["steps"] if not s["accepted"] and s.get("holdout_rmse_m") is not None],
+                       key=lambda s: (s["round"], -(s.get("relative_gain") or -1)))
+    if unexplained:
+        summary = ("structure is left that no candidate explains: " + _describe(struct_after, floor))
+    elif accepted:
+        summary = (f"added {', '.join(accepted)}: held-out RMSE {base.holdout_rmse * 1e3:.1f} -> "
+                   f"{final.holdout_rmse * 1e3:.1f} mm ({holdout_ratio:.2f}x the noise floor), forecast "
+                   f"{base.forecast_rmse * 1e3:.1f} -> {final.forecast_rmse * 1e3:.1f} mm")
+    else:
+        summary = (f"the starting model is at the noise floor (held-out {final.holdout_rmse * 1e3:.1f} mm, "
+                   f"{holdout_ratio:.2f}x): nothing added")
+    terms = lambda ev: {"flight_terms": list(E.final_ball_model(problem.spec, problem.base_model, ev.effects).flight_terms),
+                        "table_impact": E.final_ball_model(problem.spec, problem.base_model, ev.effects).table_impact,
+                        "effects": list(ev.effects)}
+    return {
+        "n_trajectories": int(problem.traj.n_trajectories),
+        "n_points": int(problem.traj.n_points),
+        "outliers_rejected": int(problem.seg.outliers_rejected + base.nonfinite * 0),
+        "noise_floor_m": floor,
+        "baseline": {"terms": terms(base), "rmse_m": base.rmse, "holdout_rmse_m": base.holdout_rmse,
+                     "forecast_rmse_m": base.forecast_rmse},
+        "steps": result["steps"],
+        "final": {"terms": terms(final), "rmse_m": final.rmse, "holdout_rmse_m": final.holdout_rmse,
+                  "forecast_rmse_m": final.forecast_rmse, "params": _params_table(final)},
+        "unexplained": unexplained,
+        "diagnosis": {
+            "summary": summary,
+            "residual_before": struct_before,
+            "residual_after": struct_after,
+            "holdout_over_noise_floor": holdout_ratio,
+            "forecast_reduction": (1.0 - final.forecast_rmse / base.forecast_rmse) if base.forecast_rmse else None,
+            "runner_up": [{k: s.get(k) for k in ("round", "effect", "holdout_rmse_m", "forecast_rmse_m",
+                                                  "relative_gain", "paired_z", "delta_bic")} for s in runner_up[:5]],
+            "noise_sigma_m_per_axis": problem.seg.noise_sigma_m.tolist(),
+            "search_trajectories": int(len(result["search_idx"])),
+            "nonfinite_fits": int(final.nonfinite),
+            **extra,
+        },
+    }
+
+
+def _plots(problem: Problem, result: dict, out: Path) -> list[str]:
+    pyplot = plt()
+    base, final = result["baseline"], result["final"]
+    m = problem.seg.inlier
+    t = problem.traj.t_s
+    pos = problem.traj.pos_m
+    rb = np.linalg.norm(residuals(problem, base), axis=-1)
+    ra = np.linalg.norm(residuals(problem, final), axis=-1)
+    floor = problem.seg.noise_floor_m
+    names = []
+
+    fig, ax = pyplot.subplots(1, 1, figsize=(8, 4))
+    ax.scatter(t[m], rb[m] * 1e3, s=1, alpha=0.3, label=f"baseline ({base.rmse * 1e3:.1f} mm RMS)")
+    ax.scatter(t[m], ra[m] * 1e3, s=1, alpha=0.3, label=f"final ({final.rmse * 1e3:.1f} mm RMS)")
+    ax.axhline(floor * 1e3, color="k", lw=1, ls="--", label=f"noise floor {floor * 1e3:.1f} mm")
+    ax.set_yscale("log")
+    ax.set_xlabel("time since first detection (s)")
+    ax.set_ylabel("|measured - predicted| (mm)")
+    ax.legend(markerscale=8, fontsize=8)
+    ax.set_title("residuals over time, before and after")
+    save_figure(fig, out / "residuals_time.png")
+    names.append("residuals_time.png")
+
+    fig, axes = pyplot.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for ax, (k, label) in zip(axes, ((1, "y (m)"), (2, "z (m)"))):
+        ax.scatter(pos[..., k][m], rb[m] * 1e3, s=1, alpha=0.3, label="baseline")
+        ax.scatter(pos[..., k][m], ra[m] * 1e3, s=1, alpha=0.3, label="final")
+        ax.axhline(floor * 1e3, color="k", lw=1, ls="--")
+        ax.set_xlabel(label)
+        ax.set_yscale("log")
+    axes[0].set_ylabel("|residual| (mm)")
+    axes[0].legend(markerscale=8, fontsize=8)
+    fig.suptitle("residuals vs position")
+    save_figure(fig, out / "residuals_position.png")
+    names.append("residuals_position.png")
+
+    t_imp = problem.seg.first_table_impact_t_s()
+    has = np.isfinite(t_imp)
+    rel = (t - np.nan_to_num(t_imp)[:, None])
+    sel = m & has[:, None]
+    edges = np.linspace(-0.25, 0.25, 41)
+    fig, ax = pyplot.subplots(1, 1, figsize=(8, 4))
+    for r, label in ((rb, "baseline"), (ra, "final")):
+        idx = np.digitize(rel[sel], edges)
+        vals = r[sel]
+        centres, rms = [], []
+        for b in range(1, len(edges)):
+            v = vals[idx == b]
+            if len(v) >= 5:
+                centres.append(0.5 * (edges[b - 1] + edges[b]))
+                rms.append(np.sqrt(np.mean(v ** 2)) * 1e3)
+        ax.plot(centres, rms, marker="o", ms=3, label=label)
+    ax.axvline(0, color="grey", lw=1)
+    ax.axhline(floor * 1e3, color="k", lw=1, ls="--", label="noise floor")
+    ax.set_xlabel("time from the first table bounce (s)")
+    ax.set_ylabel("RMS residual (mm)")
+    ax.set_yscale("log")
+    ax.legend(fontsize=8)
+    ax.set_title("residuals around the bounce")
+    save_figure(fig, out / "residuals_impact.png")
+    names.append("residuals_impact.png")
+    return names
+
+
+def write(out_dir: str | Path, problem: Problem, result: dict, config: LoopConfig, extra: dict) -> dict:
+    """Write report.json, the PNGs and ball_model.json; the folder appears complete or not at all."""
+    out_dir = Path(out_dir)
+    report = build(problem, result, config, extra)
+    final = result["final"]
+    model = E.final_ball_model(problem.spec, problem.base_model, final.effects)
+    gao_model, _ = ball.gao_model()
+    # The fit ran RK4; the file keeps RK4 at the ball module's own RK4 step (gao preset).
+    model = model.replace(integrator="rk4", dt_s=gao_model.dt_s)
+    params = E.final_ball_params(problem.base_params, problem.fixed, final.shared, final.effects)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        report["diagnosis"]["plots"] = _plots(problem, result, tmp)
+        ball.save_model(tmp / "ball_model.json", model, params,
+                        source=f"ttjax sysid on {problem.traj.source}: effects {list(final.effects)}")
+        write_json(tmp / "report.json", report)
+        if out_dir.exists():
+            for f in tmp.iterdir():
+                os.replace(f, out_dir / f.name)
+            tmp.rmdir()
+        else:
+            os.replace(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return report

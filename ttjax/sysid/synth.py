@@ -1,0 +1,77 @@
+"""Recorded-looking trajectories from the project's own simulator (ttjax.ball): throws toward the
+robot half, sampled like a stereo rig (noise, false detections, missing frames), optionally seen
+through a wrong sensor frame. The tests hide an effect in these and ask the loop to find it."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ttjax import ball
+from ttjax.sysid.io import Trajectories
+
+
+@dataclasses.dataclass(frozen=True)
+class Rig:
+    rate_hz: float = 125.0
+    duration_s: float = 0.64
+    noise_m: float = 0.002
+    outlier_fraction: float = 0.02
+    outlier_size_m: float = 0.15
+    missing_fraction: float = 0.05
+    substeps: int = 4               # simulator steps per camera frame
+    sensor_height_m: float = 0.0    # sensing error: data z = true z + this
+
+
+def throws(n: int, seed: int, spin_radps: float = 0.0) -> ball.BallState:
+    """Throws from the opponent half that bounce on the robot half (world frame)."""
+    rng = np.random.default_rng(seed)
+    pos = np.stack([rng.uniform(-0.3, 0.3, n), rng.uniform(1.0, 1.3, n), rng.uniform(0.3, 0.5, n)], 1)
+    vel = np.stack([rng.uniform(-0.6, 0.6, n), rng.uniform(-5.0, -4.0, n), rng.uniform(0.5, 1.2, n)], 1)
+    spin = np.zeros((n, 3))
+    if spin_radps:
+        spin[:, 0] = rng.choice([-1.0, 1.0], n) * rng.uniform(0.5, 1.0, n) * spin_radps
+        spin[:, 2] = rng.uniform(-0.3, 0.3, n) * spin_radps
+    return ball.BallState(pos=jnp.asarray(pos, jnp.float32), vel=jnp.asarray(vel, jnp.float32),
+                          spin=jnp.asarray(spin, jnp.float32))
+
+
+def record(model: ball.BallModel, params: ball.BallParams, state0: ball.BallState, rig: Rig,
+           seed: int, source: str = "synthetic") -> Trajectories:
+    """Simulate each throw with ttjax.ball and sample it the way a detector reports it."""
+    dt = 1.0 / (rig.rate_hz * rig.substeps)
+    n_frames = int(round(rig.duration_s * rig.rate_hz))
+    steps = n_frames * rig.substeps
+    states, _ = jax.vmap(lambda s: ball.rollout(model, params, s, steps, dt))(state0)
+    pos = np.asarray(states.pos[:, ::rig.substeps][:, :n_frames], np.float64)
+    n = pos.shape[0]
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_frames) / rig.rate_hz
+    pos = pos + rng.normal(0.0, rig.noise_m, pos.shape)
+    pos[..., 2] += rig.sensor_height_m
+    false = rng.random((n, n_frames)) < rig.outlier_fraction
+    pos[false] += rng.normal(0.0, rig.outlier_size_m, (false.sum(), 3))
+    keep = rng.random((n, n_frames)) >= rig.missing_fraction
+    keep[:, 0] = True                      # the first detection defines t = 0
+    length = keep.sum(1).max()
+    t_out = np.zeros((n, length))
+    p_out = np.zeros((n, length, 3))
+    valid = np.zeros((n, length), bool)
+    for i in range(n):                     # host-side packing of a handful of test trajectories
+        k = keep[i].sum()
+        t_out[i, :k], p_out[i, :k], valid[i, :k] = t[keep[i]], pos[i, keep[i]], True
+    lines = np.where(valid, 2 + np.cumsum(valid.ravel()).reshape(valid.shape) - 1, 0)
+    return Trajectories(source, tuple(str(i) for i in range(n)), t_out, p_out, valid, lines, np.zeros(n))
+
+
+def write_csv(traj: Trajectories, path) -> None:
+    rows = ["traj_id,t,x,y,z"]
+    for i, tid in enumerate(traj.traj_id):
+        for t, p in zip(traj.t_s[i][traj.valid[i]], traj.pos_m[i][traj.valid[i]]):
+            rows.append(f"{tid},{t:.6f},{p[0]:.5f},{p[1]:.5f},{p[2]:.5f}")
+    from pathlib import Path
+
+    Path(path).write_text("\n".join(rows) + "\n")
