@@ -55,8 +55,9 @@ class Fitter:
     positions (m) of one trajectory; `data` is a pytree with a leading trajectory axis.
     """
 
-    def __init__(self, residual_fn: Callable, n_shared: int, n_local: int):
+    def __init__(self, residual_fn: Callable, n_shared: int, n_local: int, chunk_rows: int = CHUNK_ROWS):
         self.q, self.p = n_shared, n_local
+        self.chunk_rows = chunk_rows
 
         def per_traj(shared, local, data_i, w_i, basis, scale):
             z = jnp.concatenate([shared, local])
@@ -91,14 +92,14 @@ class Fitter:
     # Rows go through in fixed-size chunks: one compiled shape serves every batch of problems.
     def _chunked(self, fn, *args, static=()):
         rows = args[0].shape[0]
-        pad = (-rows) % CHUNK_ROWS
+        pad = (-rows) % self.chunk_rows
         def padded(x):
             x = jnp.asarray(x)
             return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
         args = [jax.tree.map(padded, a) for a in args]
         outs = []
-        for start in range(0, rows + pad, CHUNK_ROWS):
-            part = [jax.tree.map(lambda x: x[start:start + CHUNK_ROWS], a) for a in args]
+        for start in range(0, rows + pad, self.chunk_rows):
+            part = [jax.tree.map(lambda x: x[start:start + self.chunk_rows], a) for a in args]
             outs.append(fn(*part, *static))
         return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:rows], *outs)
 

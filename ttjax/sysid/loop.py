@@ -71,11 +71,13 @@ class Problem:
 _FITTERS: dict = {}
 
 
-def _fitter(spec: E.ModelSpec, fixed: ball.BallParams) -> Fitter:
+def _fitter(spec: E.ModelSpec, fixed: ball.BallParams, n_trajectories: int) -> Fitter:
     """One compiled fitter per model structure and fixed constants (shared by every run in a process)."""
-    key = (spec, tuple(np.asarray(x).tobytes() for x in jax.tree.leaves(fixed)))
+    # Small sets (tests, a few throws) run in small chunks: padding a 9-row fit to 64 rows wastes 7x.
+    chunk = 16 if n_trajectories <= 24 else 64
+    key = (spec, chunk, tuple(np.asarray(x).tobytes() for x in jax.tree.leaves(fixed)))
     if key not in _FITTERS:
-        _FITTERS[key] = Fitter(E.make_residual(spec, fixed), E.N_SHARED, E.N_LOCAL)
+        _FITTERS[key] = Fitter(E.make_residual(spec, fixed), E.N_SHARED, E.N_LOCAL, chunk_rows=chunk)
     return _FITTERS[key]
 
 
@@ -100,7 +102,7 @@ def prepare(traj: Trajectories, seg: Segmentation, config: LoopConfig) -> Proble
     spec = E.superset_model(base_model, config.fit_dt_s, float(traj.t_s.max()) + config.fit_dt_s)
     # Magnus strength is fixed at the Gao preset: with a free spin only k_M w is identifiable.
     shared0, fixed = E.base_vectors(base_params, float(gao_params.magnus_km))
-    fitter = _fitter(spec, fixed)
+    fitter = _fitter(spec, fixed, traj.n_trajectories)
     inlier = seg.inlier.astype(np.float32)
     t_cut = seg.first_table_impact_t_s()
     duration = np.where(traj.valid, traj.t_s, 0).max(1)

@@ -1,0 +1,44 @@
+"""Segmentation on ttjax.ball trajectories with known noise and false detections, and on the
+recorded sets: noise floor, outliers and the bounce are recovered from the data alone."""
+
+import numpy as np
+import pytest
+
+from ttjax import ball
+from ttjax.sysid import io, segment, synth
+
+
+@pytest.fixture(scope="module")
+def simulated():
+    model, params = ball.isr_model()
+    rig = synth.Rig(noise_m=0.002, outlier_fraction=0.03, missing_fraction=0.1)
+    state0 = synth.throws(24, seed=3)
+    return synth.record(model.replace(integrator="rk4", dt_s=0.002), params, state0, rig, seed=3), rig
+
+
+def test_noise_floor_outliers_and_bounce_recovered(simulated):
+    traj, rig = simulated
+    seg = segment.segment(traj)
+    # Per-axis sigma within 15 % of the simulated detector noise, from the data alone.
+    assert np.allclose(seg.noise_sigma_m, rig.noise_m, rtol=0.15), seg.noise_sigma_m
+    assert np.isclose(seg.noise_floor_m, rig.noise_m * np.sqrt(3), rtol=0.15)
+    # One table bounce per throw, with the ball centre one radius above the table.
+    assert (seg.impact_is_table.sum(1) == 1).mean() >= 0.9
+    z = seg.impact_pos_m[seg.impact_is_table][:, 2]
+    assert abs(np.median(z) - params_radius()) < 0.005
+    # Injected false detections are 15 cm off: nearly all found, few good points lost.
+    assert seg.outliers_rejected >= 0.8 * 0.03 * traj.n_points
+    assert seg.outliers_rejected <= 0.03 * traj.n_points * 1.5
+
+
+def params_radius():
+    return float(ball.isr_model()[1].radius_m)
+
+
+def test_recorded_sets_segment(shared_data):
+    rig_a = io.load_csv(shared_data / "rig_a.csv")
+    seg = segment.segment(rig_a)
+    assert rig_a.n_trajectories == 300
+    assert 0.001 < seg.noise_floor_m < 0.01
+    assert (seg.impact_is_table.sum(1) >= 1).mean() > 0.95
+    assert seg.outliers_rejected > 0
