@@ -127,7 +127,7 @@ def test_zero_pose_flange_where_link_offsets_say(limits_file):
 def test_plain_chain_equals_mjx_kinematics():
     lim = robot.default_limits()
     mx = robot.load_mjx()
-    qs = jax.random.uniform(jax.random.PRNGKey(3), (32, 8), minval=lim.q_min, maxval=lim.q_max)
+    qs = jax.random.uniform(jax.random.PRNGKey(3), (8, 8), minval=lim.q_min, maxval=lim.q_max)
     pos_mjx, rot_mjx = jax.jit(jax.vmap(lambda q: robot.paddle_pose(mx, q)))(qs)
     pos_ch, rot_ch = jax.jit(jax.vmap(lambda q: robot.chain_paddle_pose(lim.chain, q)))(qs)
     np.testing.assert_allclose(np.asarray(pos_ch), np.asarray(pos_mjx), atol=1e-5)

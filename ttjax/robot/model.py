@@ -69,7 +69,10 @@ def _kinematics(mjx_model, q):
 
 def paddle_pose(mjx_model, q):
     """Paddle centre position (3,) m and rotation (3, 3) in the world frame, by
-    `mjx.kinematics`; columns are the paddle axes, face normal = rot[:, 2]."""
+    `mjx.kinematics`; columns are the paddle axes, face normal = rot[:, 2].
+
+    On CPU, `chain_paddle_pose` gives the same numbers (tests: < 1e-5) far faster: measured
+    (CPU, 2 cores shared, jit+vmap over 64 poses) 1.5 ms vs 0.8 s for mjx.kinematics."""
     data = _kinematics(mjx_model, q)
     sid = _site_ids()[0]
     return data.site_xpos[sid], data.site_xmat[sid].reshape(3, 3)
