@@ -218,14 +218,18 @@ def landing(states: ball.BallState, events, dt_s):
     contact = events.table_bounce | events.net_hit | events.floor_hit
     first_contact = jnp.where(jnp.any(contact), jnp.argmax(contact), n)
     faults = jnp.any(events.nonfinite & before) | jnp.any(events.unresolved_contact & (idx < first_contact))
-    return dict(landed=landed, pos=pos, crossed=jnp.any(crossed), net_height_m=net_height,
+    # Where a ball that missed the table left it: below the surface outside the side lines = wide.
+    below = (states.pos[1:, 2] < 0.0) & (idx >= 0)
+    i_below = jnp.argmax(below)
+    wide = ~landed & jnp.any(below) & (jnp.abs(states.pos[1:, 0][i_below]) > C.TABLE_HALF_WIDTH_M)
+    return dict(landed=landed, pos=pos, crossed=jnp.any(crossed), net_height_m=net_height, wide=wide,
                 net_hit=jnp.any(events.net_hit & before), floor_hit=jnp.any(events.floor_hit & before),
                 fault=faults | ~jnp.all(jnp.isfinite(pos)), flight_s=(i_land + 1) * dt_s)
 
 
 # ------------------------------------------------------------------ the env
 METRIC_KEYS = ("success", "r_x", "r_y", "r_h", "r_d", "reward_1d", "distance_m", "height_error_m",
-               "miss", "net_hit", "own_side", "long_or_wide", "no_landing", "physics_fault",
+               "miss", "net_hit", "own_side", "long_or_wide", "wide", "no_landing", "physics_fault",
                "infeasible", "prediction_error_m")
 
 
@@ -373,6 +377,7 @@ class StrokeEnv(Env):
             "net_hit": f32(land["net_hit"] & ~miss),
             "own_side": f32(land["landed"] & (land["pos"][1] <= 0)),
             "long_or_wide": f32(~land["landed"] & ~land["net_hit"]),
+            "wide": f32(land["wide"] & ~land["net_hit"]),
             "no_landing": f32(~land["landed"]), "physics_fault": f32(fault), "infeasible": f32(infeasible),
             "prediction_error_m": jnp.linalg.norm(state.info["predicted"].pos - true.pos),
         }
