@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import resource
 import time
 from pathlib import Path
 
@@ -25,6 +26,9 @@ def main(argv=None) -> int:
     p.add_argument("--epochs", type=int, default=None)
     p.add_argument("--racket-mode", choices=("ideal", "robot"), default="ideal")
     p.add_argument("--algo", default="td3,1,1", help="backbone,argmax,vector_q")
+    p.add_argument("--update-after", type=int, default=None,
+                   help="episodes before the first update (default Spinning Up's 1000); 0 makes a "
+                        "short run a proportional slice of the full protocol")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
 
@@ -36,6 +40,8 @@ def main(argv=None) -> int:
     algo = td3.TD3Config(backbone=bb, argmax=am == "1", vector_q=vq == "1")
     if args.epochs:
         algo = dataclasses.replace(algo, epochs=args.epochs)
+    if args.update_after is not None:
+        algo = dataclasses.replace(algo, update_after=args.update_after)
     dev = jax.devices()[0]
     results = []
     for n in [int(s) for s in args.seeds.split(",")]:
@@ -47,13 +53,17 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         compiled = train.lower(keys).compile()
         compile_s = time.perf_counter() - t
-        t = time.perf_counter()
+        t, cpu0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
         state, rows = compiled(keys)
         jax.block_until_ready(rows)
         train_s = time.perf_counter() - t
+        cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+        # CPU seconds of this process: on a shared machine the wall time also counts others' load
+        cpu_s = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
         final = [summary_metrics(rows["eval_r_d"][s, -1], rows["eval_r_h"][s, -1], rows["eval_success"][s, -1])
                  for s in range(n)]
-        res = {"seeds": n, "compile_s": compile_s, "train_s": train_s, "train_s_per_seed": train_s / n,
+        res = {"seeds": n, "compile_s": compile_s, "train_s": train_s, "train_cpu_s": cpu_s,
+               "train_s_per_seed": train_s / n,
                "episodes_per_seed": int(np.asarray(state.episodes)[0]), "updates_per_seed": int(np.asarray(state.updates)[0]),
                "eval_balls_per_epoch": cfg.algo.eval_episodes, "epochs": cfg.algo.epochs, "final": final}
         print(json.dumps(res), flush=True)
