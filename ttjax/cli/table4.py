@@ -195,6 +195,8 @@ def _retrain_study(args, out: Path, configs, device) -> None:
             ax.set_title(key)
             ax.set_xlabel("retraining epoch (20 episodes each)")
             ax.grid(alpha=0.3)
+            if key != "success_rate":
+                ax.set_yscale("log")
     axes[0].legend()
     fig.suptitle(f"Sec. 4.3 retraining, racket e={racket['restitution']}, mu={racket['friction']} ({device})")
     save_figure(fig, out / "retrain.png")
