@@ -27,6 +27,30 @@ def limits_file():
     return read_limits_file()
 
 
+HOME_QD = jnp.asarray([0.5, -0.3, 1.0, -0.8, 0.6, 2.0, -1.5, 3.0])
+GANTRY_SHIFT_M = (0.4, -0.2)
+
+
+@pytest.fixture(scope="module")
+def mjx_kin():
+    """Every MJX kinematics result the tests need, from ONE compiled function (MJX compiles
+    slowly on CPU): flange at the zero pose and with the gantry moved, paddle poses at
+    random q, paddle velocity at home."""
+    lim = robot.default_limits()
+    mx = robot.load_mjx()
+    qs = jax.random.uniform(jax.random.PRNGKey(3), (8, 8), minval=lim.q_min, maxval=lim.q_max)
+    q_flange = jnp.stack([jnp.zeros(8), jnp.zeros(8).at[0].set(GANTRY_SHIFT_M[0]).at[1].set(GANTRY_SHIFT_M[1])])
+
+    @jax.jit
+    def run(qs, q_flange, q_home, qd):
+        return (jax.vmap(lambda q: robot.flange_pose(mx, q))(q_flange),
+                jax.vmap(lambda q: robot.paddle_pose(mx, q))(qs),
+                robot.paddle_velocity(mx, q_home, qd))
+
+    flange, paddle, velocity = run(qs, q_flange, robot.home_q(), HOME_QD)
+    return {"qs": qs, "flange": flange, "paddle": paddle, "velocity": velocity}
+
+
 def test_loads_in_mujoco_and_mjx(mj):
     assert (mj.nq, mj.nv, mj.nu, mj.na) == (8, 8, 8, 8)
     mx = robot.load_mjx()
@@ -108,27 +132,24 @@ def _rot_z(angle):
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def test_zero_pose_flange_where_link_offsets_say(limits_file):
+def test_zero_pose_flange_where_link_offsets_say(limits_file, mjx_kin):
     """By hand: base at the placement, arm frame turned +90 deg about z, upright arm with
     j2..j4 offsets stacked on z and j5, j6 offsets along the arm's x."""
     off = limits_file["link_offsets_m"]
     place = limits_file["placement"]
     arm = np.sum([off[j] for j in ("j1", "j2", "j3", "j4", "j5", "j6")], axis=0)  # (0.374, 0, 0.63)
     expected = np.array([place["rail_x_m"], place["rail_y_m"], place["base_z_m"]]) + _rot_z(np.pi / 2) @ arm
-    mx = robot.load_mjx()
-    pos, rot = jax.jit(robot.flange_pose)(mx, jnp.zeros(8))
-    np.testing.assert_allclose(np.asarray(pos), expected, atol=1e-3)
-    np.testing.assert_allclose(np.asarray(rot), _rot_z(np.pi / 2), atol=1e-5)
+    pos, rot = (np.asarray(x) for x in mjx_kin["flange"])
+    np.testing.assert_allclose(pos[0], expected, atol=1e-3)
+    np.testing.assert_allclose(rot[0], _rot_z(np.pi / 2), atol=1e-5)
     # Moving the gantry moves the flange by exactly that much along world x and y.
-    q = jnp.zeros(8).at[0].set(0.4).at[1].set(-0.2)
-    np.testing.assert_allclose(np.asarray(jax.jit(robot.flange_pose)(mx, q)[0]), expected + [0.4, -0.2, 0], atol=1e-3)
+    np.testing.assert_allclose(pos[1], expected + [*GANTRY_SHIFT_M, 0], atol=1e-3)
 
 
-def test_plain_chain_equals_mjx_kinematics():
+def test_plain_chain_equals_mjx_kinematics(mjx_kin):
     lim = robot.default_limits()
-    mx = robot.load_mjx()
-    qs = jax.random.uniform(jax.random.PRNGKey(3), (8, 8), minval=lim.q_min, maxval=lim.q_max)
-    pos_mjx, rot_mjx = jax.jit(jax.vmap(lambda q: robot.paddle_pose(mx, q)))(qs)
+    qs = mjx_kin["qs"]
+    pos_mjx, rot_mjx = mjx_kin["paddle"]
     pos_ch, rot_ch = jax.jit(jax.vmap(lambda q: robot.chain_paddle_pose(lim.chain, q)))(qs)
     np.testing.assert_allclose(np.asarray(pos_ch), np.asarray(pos_mjx), atol=1e-5)
     np.testing.assert_allclose(np.asarray(rot_ch), np.asarray(rot_mjx), atol=1e-5)
@@ -149,12 +170,10 @@ def test_plain_chain_equals_mjx_kinematics():
     np.testing.assert_allclose(np.einsum("ni,ni->n", np.asarray(rot_ch[:, :, 2]), tool_x), 0, atol=1e-5)
 
 
-def test_paddle_velocity_matches_finite_difference():
+def test_paddle_velocity_matches_finite_difference(mjx_kin):
     lim = robot.default_limits()
-    mx = robot.load_mjx()
-    q = robot.home_q()
-    qd = jnp.asarray([0.5, -0.3, 1.0, -0.8, 0.6, 2.0, -1.5, 3.0])
-    vel, ang = jax.jit(lambda q, qd: robot.paddle_velocity(mx, q, qd))(q, qd)
+    q, qd = robot.home_q(), HOME_QD
+    vel, ang = mjx_kin["velocity"]
     vel_c, ang_c = jax.jit(lambda q, qd: robot.chain_paddle_velocity(lim.chain, q, qd))(q, qd)
     np.testing.assert_allclose(np.asarray(vel_c), np.asarray(vel), atol=1e-4)
     np.testing.assert_allclose(np.asarray(ang_c), np.asarray(ang), atol=1e-4)
