@@ -47,7 +47,9 @@ def run(args) -> int:
         write_json(Path(args.out) / "eval.json", result)
         atomic_write_text(Path(args.out) / "eval.md", ev.markdown(result))
     if args.json:
-        print(json.dumps(result, indent=2))
+        from ttjax.runs import _jsonable
+
+        print(json.dumps(_jsonable(result), indent=2))
     else:
         print(ev.markdown(result), end="")
     return 0

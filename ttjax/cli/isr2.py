@@ -32,7 +32,9 @@ def run(args) -> int:
     results = isr2.run(cfg, args.out, log=lambda m: print(f"{time.perf_counter() - t0:8.1f}s {m}",
                                                          file=sys.stderr, flush=True))
     if args.json:
-        print(json.dumps(results, indent=2, default=float))
+        from ttjax.runs import _jsonable
+
+        print(json.dumps(_jsonable(results), indent=2))
     else:
         print(isr2.markdown(results), end="")
     return 0
