@@ -189,8 +189,11 @@ def make_predict(spec: ModelSpec, fixed: ball.BallParams):
         states, events = ball.rollout(model, params, state0, n_steps, dt)
         # Timestamps of a clock running at rate (1 + c) put the ball at t (1 + c).
         t_true = t_s * (1.0 + shared[SHARED_INDEX["clock_rate_error"]][0])
-        k = jnp.clip(jnp.floor(t_true / dt).astype(jnp.int32), 0, n_steps - 1)
-        tau = t_true - k.astype(t_true.dtype) * dt
+        # The step index and the offset into it come from one grid array: computing floor(t / dt)
+        # and t - k dt separately lets XLA's fast math disagree on k at t = (k + 1/2) dt.
+        grid = jnp.arange(n_steps, dtype=t_true.dtype) * dt
+        k = jnp.clip(jnp.searchsorted(grid, t_true, side="right") - 1, 0, n_steps - 1)
+        tau = t_true - grid[k]
         # Sample between grid states by a second-order Taylor step from the nearer one, never
         # across a bounce: within a 4 ms step that is exact to ~1 um (jerk dt^3 / 6).
         bounced = events.table_bounce[k] | events.floor_hit[k] | events.net_hit[k]

@@ -189,7 +189,9 @@ class Fitter:
             rel = np.abs(old_sum - new_sum) / (old_sum + 1e-12)
             cost = new_cost
             stalled = np.all(lam_l >= LAMBDA_MAX)
-            if (it > 1 and rel.max() < tolerance) or stalled:
+            # Converged only on accepted steps that no longer lower the cost: an iteration whose
+            # steps were all rejected changes nothing and only raises the damping.
+            if (it > 1 and accept_l.any() and rel.max() < tolerance) or stalled:
                 break
 
         hess, grad, _ = self._linearize(jnp.asarray(shared[group]), jnp.asarray(local), data, w, basis, scale)
@@ -225,32 +227,41 @@ class Fitter:
         return jnp.asarray(basis)
 
 
-def _solve_impl(hess, grad, informs, free_shared, free_local, group, n_groups, lam_shared, lam_local):
-    """Damped Gauss-Newton steps by the Schur complement on each problem's theta; the
-    per-row blocks are batched and summed into their problem with segment_sum."""
+def _solve(hess, grad, informs, free_shared, free_local, group, n_groups, lam_shared, lam_local):
+    """Damped Gauss-Newton steps by the Schur complement on each problem's theta, in float64
+    on the host (theta is nearly collinear with the initial states over a short flight: the
+    complement is a small difference that float32 would lose); per-row blocks are batched."""
+    hess = np.asarray(hess, np.float64)
+    grad = np.asarray(grad, np.float64)
+    informs = np.asarray(informs, np.float64)
+    free_shared = np.asarray(free_shared, np.float64)
+    free_local = np.asarray(free_local, np.float64)
+    group = np.asarray(group)
+    lam_shared = np.asarray(lam_shared, np.float64)
+    lam_local = np.asarray(lam_local, np.float64)
     q = free_shared.shape[1]
     a = hess[:, q:, q:]
     b = hess[:, q:, :q]
     c = hess[:, :q, :q]
     g_local, g_shared = grad[:, q:], grad[:, :q]
-    eye_p, eye_q = jnp.eye(a.shape[-1]), jnp.eye(q)
+    eye_p, eye_q = np.eye(a.shape[-1]), np.eye(q)
     # Marquardt scaling: damping proportional to each parameter's own curvature.
-    diag_a = jnp.diagonal(a, axis1=1, axis2=2)
+    diag_a = np.diagonal(a, axis1=1, axis2=2)
     a_damped = a + lam_local[:, None, None] * (diag_a[:, :, None] * eye_p) + 1e-12 * eye_p
     a_damped = a_damped + eye_p * (1.0 - free_local)[:, None, :]    # frozen -> identity rows
-    a_inv_b = jnp.linalg.solve(a_damped, b)
-    a_inv_g = jnp.linalg.solve(a_damped, g_local[..., None])[..., 0]
-    schur_rows = informs[:, None, None] * (c - jnp.einsum("npq,npr->nqr", b, a_inv_b))
-    rhs_rows = informs[:, None] * (g_shared - jnp.einsum("npq,np->nq", b, a_inv_g))
-    schur = jax.ops.segment_sum(schur_rows, group, n_groups)
-    rhs = jax.ops.segment_sum(rhs_rows, group, n_groups)
-    free_g = jax.ops.segment_max(free_shared, group, n_groups)
-    free_g = jnp.maximum(free_g, 0.0)
-    schur_damped = (schur + lam_shared[:, None, None] * jax.vmap(jnp.diag)(jnp.diagonal(schur, axis1=1, axis2=2))
+    a_inv_b = np.linalg.solve(a_damped, b)
+    a_inv_g = np.linalg.solve(a_damped, g_local[..., None])[..., 0]
+    schur_rows = informs[:, None, None] * (c - np.einsum("npq,npr->nqr", b, a_inv_b))
+    rhs_rows = informs[:, None] * (g_shared - np.einsum("npq,np->nq", b, a_inv_g))
+    schur = np.zeros((n_groups, q, q))
+    rhs = np.zeros((n_groups, q))
+    np.add.at(schur, group, schur_rows)
+    np.add.at(rhs, group, rhs_rows)
+    free_g = np.zeros((n_groups, q))
+    np.maximum.at(free_g, group, free_shared)
+    diag_s = np.diagonal(schur, axis1=1, axis2=2)
+    schur_damped = (schur + lam_shared[:, None, None] * (diag_s[:, :, None] * eye_q)
                     + 1e-12 * eye_q + eye_q * (1.0 - free_g)[:, None, :])
-    d_shared = -jnp.linalg.solve(schur_damped, rhs[..., None])[..., 0] * free_g
-    d_local = -(a_inv_g + jnp.einsum("npq,nq->np", a_inv_b, d_shared[group])) * free_local
+    d_shared = -np.linalg.solve(schur_damped, rhs[..., None])[..., 0] * free_g
+    d_local = -(a_inv_g + np.einsum("npq,nq->np", a_inv_b, d_shared[group])) * free_local
     return d_shared, d_local, (schur, a)
-
-
-_solve = jax.jit(_solve_impl, static_argnums=(6,))

@@ -1,0 +1,47 @@
+"""Time `ttjax sysid`'s loop on a recorded set (default: the 300 rig_a throws): load, segment,
+search, final evaluation; prints wall and CPU seconds (JSON with --json). Runs on CPU or GPU."""
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=str(REPO.parent / "shared" / "data" / "rig_a.csv"))
+    ap.add_argument("--frame", default="world", choices=("world", "auto"))
+    ap.add_argument("--search-trajectories", type=int, default=32)
+    ap.add_argument("--max-rounds", type=int, default=3)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    import jax
+
+    from ttjax.sysid import frame, io, loop, segment
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    traj = io.load_csv(args.data)
+    seg = segment.segment(traj)
+    if args.frame == "auto":
+        traj, seg, _ = frame.to_world(traj, seg)
+    config = loop.LoopConfig(search_trajectories=args.search_trajectories, max_rounds=args.max_rounds)
+    problem = loop.prepare(traj, seg, config)
+    res = loop.search(problem, config, log=lambda m: print(m, file=sys.stderr, flush=True))
+    out = {
+        "device": f"{jax.devices()[0].platform}: {jax.devices()[0].device_kind}, {os.cpu_count()} CPU cores visible",
+        "data": args.data, "n_trajectories": traj.n_trajectories, "n_points": traj.n_points,
+        "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+        "effects": list(res["final"].effects), "noise_floor_m": seg.noise_floor_m,
+        "baseline_holdout_rmse_m": res["baseline"].holdout_rmse, "final_holdout_rmse_m": res["final"].holdout_rmse,
+        "baseline_forecast_rmse_m": res["baseline"].forecast_rmse, "final_forecast_rmse_m": res["final"].forecast_rmse,
+    }
+    print(json.dumps(out, indent=2) if args.json else out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
