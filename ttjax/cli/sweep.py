@@ -17,9 +17,9 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from ttjax import trainers
+    from ttjax import distributed, trainers
 
-    trainers.sweep(args.config, args.overrides, args.out)
+    trainers.sweep(args.config, args.overrides, distributed.process_out_dir(args.out))
     print(f"outputs: {args.out}/sweep.md, sweep.json, sweep.png and one folder per learner/player")
     print((__import__("pathlib").Path(args.out) / "sweep.md").read_text())
     return 0

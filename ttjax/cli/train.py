@@ -21,9 +21,10 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     import json
 
-    from ttjax import trainers
+    from ttjax import distributed, trainers
 
-    summary = trainers.train(args.config, args.overrides, args.out, args.resume)
+    out = distributed.process_out_dir(args.out)   # multi-host: process 0 writes the run folder
+    summary = trainers.train(args.config, args.overrides, out, args.resume)
     print(json.dumps(summary, indent=2, default=float))
     print(f"outputs: {args.out} (metrics.csv, tb/, learning_curve.png, checkpoints/, summary.json)")
     return 0

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from ttjax import config
+from ttjax import config, distributed
 from ttjax.errors import InputError
 from ttjax.policies import FlatPolicy, ObsMoments, ObsNorm, merge_moments
 
@@ -276,14 +276,18 @@ def _sum_moments(m: ObsMoments, weight) -> ObsMoments:
 
 
 def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: float = 5.0,
-                keys: EnvKeys = EnvKeys()) -> Callable:
+                keys: EnvKeys = EnvKeys(), mesh=None) -> Callable:
     """update(state, seed_key) -> (state, metrics): ask, N x 2 x m rollouts, tell, obs stats.
 
     The update's randomness is fold_in(seed_key, state.update), so a resumed run draws the same
     directions and throws as an uninterrupted one. The observation statistics are merged after
     tell: every rollout of one update (both signs) saw the same normalization.
+
+    `mesh` (ttjax.distributed): the N directions' rollouts are split over its devices and their
+    results all-gathered before ranking and tell, so the update is the single-device one.
     """
     cfg = cfg.resolved()
+    distributed.check_divisible(cfg.n_directions, mesh, "learner.n_directions")
     strategy = Strategy(cfg)
     rollout = make_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys)
     n, m = cfg.n_directions, cfg.n_repeats
@@ -303,7 +307,9 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
 
         over_repeats = jax.vmap(per_candidate, in_axes=(None, None, 0))
         over_signs = jax.vmap(over_repeats, in_axes=(None, 0, 0))
-        res = jax.vmap(over_signs, in_axes=(0, None, 0))(pert, signs, env_keys)  # (N, 2, m)
+        pert_s, env_keys = distributed.shard_leading((pert, env_keys), mesh)
+        res = jax.vmap(over_signs, in_axes=(0, None, 0))(pert_s, signs, env_keys)  # (N, 2, m)
+        res = distributed.replicate(res, mesh)
         direction_faulted = res.faulted.any(axis=(1, 2))
         mean_ret = res.ret.mean(axis=2)
         new_state, info = strategy.tell_info(state, mean_ret[:, 0], mean_ret[:, 1], ~direction_faulted)
@@ -348,12 +354,12 @@ def make_evaluate(env, policy: FlatPolicy, horizon: int, action_scale, n_episode
 
 
 def make_train(env, policy: FlatPolicy, cfg: ESConfig, n_updates: int, action_scale,
-               obs_clip: float = 5.0, keys: EnvKeys = EnvKeys()) -> Callable:
+               obs_clip: float = 5.0, keys: EnvKeys = EnvKeys(), mesh=None) -> Callable:
     """train(seed_key, state=None) -> (state, metrics (n_updates,)): `lax.scan` of updates.
 
     `jax.jit(train)` compiles the whole run; `jax.vmap(train)` trains many seeds at once.
     """
-    update = make_update(env, policy, cfg, action_scale, obs_clip, keys)
+    update = make_update(env, policy, cfg, action_scale, obs_clip, keys, mesh)
     strategy = Strategy(cfg)
 
     def train(seed_key, state: Any = None):

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from ttjax import config, policies
+from ttjax import config, distributed, policies
 from ttjax.errors import InputError
 from ttjax.learners import es
 from ttjax.runs import Progress, RunDir, write_json
@@ -142,7 +142,8 @@ def build_group(cfg: RallyConfig, player: str, learner: es.ESConfig, file: str |
     scale = action_scale(env)
     keys = es.EnvKeys(cfg.fault_metric, cfg.sparse_metric)
     n_eval = cfg.eval_episodes or int(es.evaluation_protocol()["episodes"])
-    update = es.make_update(env, fp, es_cfg, scale, cfg.policy.obs_clip, keys)
+    update = es.make_update(env, fp, es_cfg, scale, cfg.policy.obs_clip, keys,
+                            distributed.mesh_for(es_cfg.n_directions))
     evaluate = es.make_evaluate(env, fp, es_cfg.horizon, scale, n_eval, cfg.policy.obs_clip,
                                 es_cfg.obs_norm, keys)
     return Group(env, pol, fp, es_cfg, jax.jit(jax.vmap(update)), jax.jit(jax.vmap(evaluate)), n_eval)
@@ -195,8 +196,10 @@ def build_player_batch(cfg: RallyConfig, players, n_seeds: int, learner: es.ESCo
         e.sample_throw = hook(b)
         return e
 
+    mesh = distributed.mesh_for(es_cfg.n_directions)
+
     def update(b, state, key):
-        return es.make_update(env_with(b), fp, es_cfg, scale, cfg.policy.obs_clip, keys)(state, key)
+        return es.make_update(env_with(b), fp, es_cfg, scale, cfg.policy.obs_clip, keys, mesh)(state, key)
 
     def evaluate(b, theta, norm, key):
         return es.make_evaluate(env_with(b), fp, es_cfg.horizon, scale, n_eval, cfg.policy.obs_clip,
