@@ -24,7 +24,9 @@ def _subcommands():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="ttjax", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="ttjax", description="ttjax: train table-tennis robot policies (ABB IRB 120T on a Festo "
+        "gantry) in JAX/MJX; every subcommand has --help")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, modname in _subcommands():
