@@ -65,3 +65,29 @@ def test_control_adds_nothing():
     problem, res = _run("control", seed=7)
     assert res["final"].effects == ()
     assert res["final"].holdout_rmse <= 1.2 * problem.seg.noise_floor_m
+
+
+def test_cli_end_to_end_writes_report_and_loadable_model(tmp_path):
+    """Control data through `ttjax sysid`: report.json has the issue's schema, the PNGs exist,
+    and ball_model.json loads in ttjax.ball and `ttjax ball --model`."""
+    traj = _data("control", seed=11)
+    csv = tmp_path / "throws.csv"
+    synth.write_csv(traj, csv)
+    out = tmp_path / "fit"
+    assert main(["sysid", str(csv), "--out", str(out), "--folds", "3", "--search-trajectories", str(N_TRAJ),
+                 "--max-rounds", "1"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    for key in ("n_trajectories", "n_points", "outliers_rejected", "noise_floor_m", "baseline", "steps",
+                "final", "unexplained", "diagnosis"):
+        assert key in rep
+    for key in ("terms", "rmse_m", "holdout_rmse_m", "forecast_rmse_m"):
+        assert key in rep["baseline"] and key in rep["final"]
+    assert "params" in rep["final"] and rep["n_trajectories"] == N_TRAJ
+    assert all(set(s) >= {"effect", "holdout_rmse_m", "forecast_rmse_m", "accepted"} for s in rep["steps"])
+    assert rep["outliers_rejected"] > 0
+    for png in rep["diagnosis"]["plots"]:
+        assert (out / png).stat().st_size > 1000
+    model, params = ball.load_model(out / "ball_model.json")
+    assert model.table_impact in ("restitution", "coulomb")
+    assert main(["ball", "--model", str(out / "ball_model.json"), "--p0", "0", "1.2", "0.4", "--v0", "0", "-4.5", "1",
+                 "--duration", "0.5", "--out", str(tmp_path / "traj.csv")]) == 0

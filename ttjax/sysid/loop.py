@@ -38,10 +38,10 @@ class LoopConfig:
     unexplained_ratio: float = 1.3      # held-out above this x floor at the end: say so
     max_rounds: int = 6
     fit_dt_s: float = 0.016             # RK4 step of the fit (the bounce is found inside it)
-    iterations_full: int = 20
+    iterations_full: int = 40
     iterations_screen: int = 8          # warm-started from the current optimum
     iterations_cv: int = 5              # warm-started from the full fit
-    iterations_forecast: int = 12
+    iterations_forecast: int = 20
     seed: int = 0
 
 
@@ -179,7 +179,14 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     fs = np.stack([m[0] for m in masks])
     fl = np.stack([m[1] for m in masks])
     if warm is None:
-        warm = [(problem.shared0, problem.local_init[idx]) for _ in effect_sets]
+        # Cold start in two stages: each trajectory's own state from its flight before the first
+        # bounce (an easy, bounce-free problem), then everything; a guess that puts the simulated
+        # bounce in the wrong place otherwise costs many damped iterations.
+        early = problem.fitter.fit(problem.shared0, problem.local_init[idx], {k: v[idx] for k, v in problem.data.items()},
+                                   np.zeros(E.N_SHARED, bool), E.free_masks(())[1], np.zeros(len(idx)),
+                                   problem.early[idx], problem.seg.noise_floor_m, max_iterations=config.iterations_forecast,
+                                   local_lo=problem.local_lo, local_hi=problem.local_hi)
+        warm = [(problem.shared0, early.local) for _ in effect_sets]
     rows_traj = np.tile(idx, c_sets)
     group = np.repeat(np.arange(c_sets), n)
     data = {k: v[rows_traj] for k, v in problem.data.items()}

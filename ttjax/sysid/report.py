@@ -150,7 +150,7 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
     return {
         "n_trajectories": int(problem.traj.n_trajectories),
         "n_points": int(problem.traj.n_points),
-        "outliers_rejected": int(problem.seg.outliers_rejected + base.nonfinite * 0),
+        "outliers_rejected": int(problem.seg.outliers_rejected),
         "noise_floor_m": floor,
         "baseline": {"terms": terms(base), "rmse_m": base.rmse, "holdout_rmse_m": base.holdout_rmse,
                      "forecast_rmse_m": base.forecast_rmse},
