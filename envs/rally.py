@@ -257,13 +257,14 @@ class RallyEnv(Env):
                 "net_hit": ev["net_hit"] | e.net_hit,
                 "floor_hit": ev["floor_hit"] | e.floor_hit,
                 "bad": ev["bad"] | bad | e.nonfinite,
+                "min_dist": jnp.minimum(ev["min_dist"], jnp.linalg.norm(b2.pos - ppos2)),
             }
             return (q2, qd2, mjd, b2, ppos2, prot2, obs_line, ev), None
 
         f = jnp.zeros((), bool)
         ev0 = {"hit": f, "cross_out": f, "cross_h": jnp.zeros((), jnp.float32), "bounce": f,
                "bounce_pos": jnp.zeros(3, jnp.float32), "n_bounces": jnp.zeros((), jnp.int32),
-               "net_hit": f, "floor_hit": f, "bad": f}
+               "net_hit": f, "floor_hit": f, "bad": f, "min_dist": jnp.full((), jnp.inf, jnp.float32)}
         carry = (data.q, data.qd, data.mjx_data, data.ball, data.paddle_pos, data.paddle_rot,
                  data.obs_line, ev0)
         # Servo substeps are unrolled: they fuse into one kernel sequence on an accelerator (no device
@@ -301,7 +302,7 @@ class RallyEnv(Env):
             paddle_hit=ev["hit"], net_cross_out=ev["cross_out"], net_cross_height_m=ev["cross_h"],
             bounce_opponent=ev["bounce"] & (ev["bounce_pos"][1] > 0), bounce_pos_m=ev["bounce_pos"],
             ball_past_robot=missed, paddle_into_table=lowest < 0.0, paddle_over_table=over_table,
-            paddle_height_m=new.paddle_pos[2], fault=fault, q=new.q, qd_cmd=cmd,
+            paddle_height_m=new.paddle_pos[2], paddle_ball_dist_m=ev["min_dist"], fault=fault, q=new.q, qd_cmd=cmd,
             qd_cmd_prev=data.cmd_prev, qd_cmd_prev2=data.cmd_prev2)
 
         t = info["step"] + 1

@@ -1,21 +1,29 @@
 """Rewards of the i-S2R rally task: the 11 terms of seed 000 Table 5 and the sparse reward of C.1.
 
 Table 5 names the terms and their ranges only; each term's exact definition is ours and is
-written next to its code. Weights (sim and real sets) and shape parameters: ttjax/data/rewards.yaml.
+written here and next to its code. Weights (sim and real sets) and shape parameters:
+ttjax/data/rewards.yaml (the weights and ranges are Table 5's; the shape parameters are ours).
 
 Ball phases, reached in order within an episode: 0 incoming, 1 hit by the paddle, 2 crossed the
 net toward the opponent above it, 3 landed on the opponent half. Terms are paid as increments when
-they happen, so an episode's sum of each term lies in the Table 5 range:
- (1) state_transition [0, 5]: +1 for each phase reached (3 in all) plus, on landing, a bonus
-     2 * max(0, 1 - d / R) with d the distance of the landing point to the target (centre of the
-     opponent half) and R `landing_bonus_radius_m`.
+they happen, so an episode's sum of each term lies in the Table 5 range.
+
+The approach score a in [0, 1]: before the hit, a = max(0, 1 - d_min / R_a), d_min the closest
+paddle-centre to ball-centre distance so far in the episode (checked at every physics substep),
+R_a `approach_radius_m`; a = 1 from the hit on. It is a running best, so it never decreases.
+ (1) state_transition [0, 5]: the increments of a (the "hit" unit of the phase ladder paid as the
+     paddle closes in on the ball, and its remainder at the hit), +1 for crossing the net, +1 for
+     landing plus a bonus 2 * max(0, 1 - d / R) with d the distance of the landing point to the
+     target (centre of the opponent half) and R `landing_bonus_radius_m`.
  (2) net_clearance [0, 1]: at the crossing of a hit ball, max(0, 1 - |h - h*| / h*), h the height
      above the net top, h* `net_target_height_m`.
  (3) hit_and_land [0, 1]: +1 when a hit ball lands on the opponent half.
  (4) real_fault {-2, 0}: -2 once if the episode faults (physics fault, or the paddle strikes the
      table); only the real weight set uses it (the real robot's fault signal).
- (5)-(8) episodic, paid once at the episode's end, each 1 - mean over its policy steps of a
-     per-step cost in [0, 1] (so in [0, 1]):
+ (5)-(8) episodic, paid once at the episode's end, each a * (1 - mean over its policy steps of a
+     per-step cost in [0, 1]) (so in [0, 1]): the smoothness of the stroke, worth as much as the
+     stroke got to the ball (a stroke that hits earns the full value; standing still earns only
+     the approach its idle paddle happens to get):
      (5) jerk: max_j min(1, |jerk_j| / (qdd_max_j / jerk_ref_s)), jerk from commanded velocities;
      (6) acceleration: max_j min(1, relu(|qdd_j| / qdd_max_j - f) / (1 - f)), f soft_limit_fraction;
      (7) velocity: the same with |qd_j| / qd_max_j;
@@ -25,9 +33,17 @@ they happen, so an episode's sum of each term lies in the Table 5 range:
      the table (the only collision pair the env models: robot geoms collide with nothing in MJX).
  (10) paddle_height [-T, 0]: -min(1, (z_min - z) / z_min) per step over the table when the paddle
      centre is below z_min = `paddle_min_height_m`.
- (11) style [-T, 0]: once the ball is out of play for the robot (hit, or past it), -min(1,
-     ||q - q_home|| / home_scale) per step: go back toward the home pose, as the real robot does
-     between balls (seed 000 D.1).
+ (11) style [-T, 0]: once the ball has been out of play for the robot (hit, or past it) for more than
+     `home_return_s`, -min(1, ||q - q_home|| / home_scale) per step: be back at the home pose before
+     the next ball, as the real robot is between balls (seed 000 D.1), but follow through freely.
+
+Changed (after experiments/bench/reward_sanity.py, CPU 2 cores shared, 64 S2R-Oracle throws, sim
+weights: idle +2.02, random smooth +0.66, the scripted hitter of ttjax/scripted.py -10.10 although it
+hits 77 %): (1) paid nothing before a hit, so learning saw no signal toward hitting; now the hit unit is
+paid by the approach score. (5)-(8) paid 1 each to a robot that does nothing (2.0 weighted: what BGS
+found); now they are scaled by a. (11) charged every step from the hit on (-12.9 for the hitter:
+the follow-through and the way home); now only after the return time. The landing bonus, the
+ranges and the weights are as before.
 Sparse (C.1): +1 at the hit, +1 more when it lands on the opponent half; a fault sets the
 episode's total to -2 (the step pays -2 minus what was already paid).
 """
@@ -65,6 +81,8 @@ class RewardSpec:
     joint_margin_fraction: float = struct.field(pytree_node=False, default=0.9)
     paddle_min_height_m: float = struct.field(pytree_node=False, default=0.15)
     home_scale_rad: float = struct.field(pytree_node=False, default=1.0)
+    approach_radius_m: float = struct.field(pytree_node=False, default=0.5)
+    home_return_s: float = struct.field(pytree_node=False, default=0.6)
     sparse_hit: float = struct.field(pytree_node=False, default=1.0)
     sparse_land: float = struct.field(pytree_node=False, default=1.0)
     sparse_fault: float = struct.field(pytree_node=False, default=-2.0)
@@ -101,6 +119,8 @@ class RewardAccum:
     faulted: jax.Array        # bool
     sparse_paid: jax.Array    # float32
     steps: jax.Array          # float32 policy steps so far
+    approach: jax.Array       # float32 approach score a in [0, 1] (running best; 1 after the hit)
+    out_of_play_s: jax.Array  # float32 time since the ball went out of play for the robot
     cost_jerk: jax.Array
     cost_accel: jax.Array
     cost_velocity: jax.Array
@@ -109,7 +129,7 @@ class RewardAccum:
     @classmethod
     def zeros(cls) -> "RewardAccum":
         z = jnp.zeros((), jnp.float32)
-        return cls(jnp.zeros((), jnp.int32), jnp.zeros((), bool), jnp.zeros((), bool), z, z, z, z, z, z)
+        return cls(jnp.zeros((), jnp.int32), jnp.zeros((), bool), jnp.zeros((), bool), z, z, z, z, z, z, z, z)
 
 
 @struct.dataclass
@@ -125,6 +145,7 @@ class StepFacts:
     paddle_into_table: jax.Array
     paddle_over_table: jax.Array
     paddle_height_m: jax.Array
+    paddle_ball_dist_m: jax.Array  # closest paddle-centre to ball-centre distance over the step's substeps
     fault: jax.Array               # physics fault this step
     q: jax.Array                   # (8,) joint positions after the step
     qd_cmd: jax.Array              # (8,) safe command of this step
@@ -150,9 +171,14 @@ def step_rewards(spec: RewardSpec, acc: RewardAccum, facts: StepFacts, done: jax
     landed = (phase == CROSSED) & facts.bounce_opponent
     phase = jnp.where(landed, LANDED, phase)
 
+    # The approach score: the hit unit of the phase ladder, paid as the paddle closes in.
+    d_ball = jnp.where(jnp.isfinite(facts.paddle_ball_dist_m), facts.paddle_ball_dist_m, jnp.inf)
+    closeness = jnp.maximum(0.0, 1.0 - d_ball / spec.approach_radius_m)
+    approach = jnp.where(phase >= HIT, 1.0,
+                         jnp.where(acc.phase == INCOMING, jnp.maximum(acc.approach, closeness), acc.approach))
     dist = jnp.linalg.norm(facts.bounce_pos_m[:2] - spec.landing_target_m)
     bonus = 2.0 * jnp.maximum(0.0, 1.0 - dist / spec.landing_bonus_radius_m)
-    r_transition = f32(hit) + f32(crossed) + f32(landed) * (1.0 + bonus)
+    r_transition = (approach - acc.approach) + f32(crossed) + f32(landed) * (1.0 + bonus)
     h_err = jnp.abs(facts.net_cross_height_m - spec.net_target_height_m) / spec.net_target_height_m
     r_net = f32(crossed) * jnp.maximum(0.0, 1.0 - h_err)
     r_hit_land = f32(landed)
@@ -171,14 +197,16 @@ def step_rewards(spec: RewardSpec, acc: RewardAccum, facts: StepFacts, done: jax
     steps = acc.steps + 1.0
     sums = (acc.cost_jerk + c_jerk, acc.cost_accel + c_acc, acc.cost_velocity + c_vel,
             acc.cost_joint_angle + c_ang)
-    episodic = [f32(done) * (1.0 - s / steps) for s in sums]
+    episodic = [f32(done) * approach * (1.0 - s / steps) for s in sums]
 
     r_collision = -f32(collision)
     low = jnp.minimum(1.0, jax.nn.relu(spec.paddle_min_height_m - facts.paddle_height_m)
                       / spec.paddle_min_height_m)
     r_height = -f32(facts.paddle_over_table) * low
     out_of_play = acc.out_of_play | hit | facts.ball_past_robot
-    r_style = -f32(out_of_play) * jnp.minimum(1.0, jnp.linalg.norm(facts.q - q_home) / spec.home_scale_rad)
+    out_s = jnp.where(out_of_play, acc.out_of_play_s + dt_s, 0.0)
+    r_style = -f32(out_s > spec.home_return_s) * jnp.minimum(1.0, jnp.linalg.norm(facts.q - q_home)
+                                                               / spec.home_scale_rad)
 
     terms = jnp.stack([r_transition, r_net, r_hit_land, r_fault, *episodic, r_collision, r_height, r_style])
     reward = jnp.dot(spec.weights, terms)
@@ -189,5 +217,6 @@ def step_rewards(spec: RewardSpec, acc: RewardAccum, facts: StepFacts, done: jax
                        jnp.where(faulted, 0.0, sparse_normal))
     new = RewardAccum(phase=phase, out_of_play=out_of_play, faulted=faulted,
                       sparse_paid=acc.sparse_paid + sparse, steps=steps, cost_jerk=sums[0],
-                      cost_accel=sums[1], cost_velocity=sums[2], cost_joint_angle=sums[3])
+                      cost_accel=sums[1], cost_velocity=sums[2], cost_joint_angle=sums[3],
+                      approach=approach, out_of_play_s=out_s)
     return reward, terms, sparse, new
