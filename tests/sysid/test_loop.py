@@ -11,6 +11,7 @@ from ttjax.cli import main
 from ttjax.sysid import loop, segment, synth
 
 N_TRAJ = 12
+SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
@@ -53,7 +54,7 @@ def results():
     ("restitution", {"table_restitution"}),
 ])
 def test_finds_the_hidden_effect(kind, expected):
-    problem, res = _run(kind, seed=hash(kind) % 1000)
+    problem, res = _run(kind, seed=SEEDS[kind])
     accepted = set(res["final"].effects)
     floor = problem.seg.noise_floor_m
     assert accepted & expected, (kind, accepted, [(s["effect"], s["holdout_rmse_m"]) for s in res["steps"]])
