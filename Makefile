@@ -18,8 +18,10 @@ install: $(BIN)/ttjax
 run: install
 	$(BIN)/ttjax quickstart --out $(OUT)
 
+# Two workers, one test file each (module-scoped compiled fixtures stay within a worker):
+# XLA compiles are mostly single-threaded, so this halves the wall time on 2 cores.
 test: install
-	JAX_PLATFORMS=cpu $(BIN)/python -m pytest tests
+	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -n 2 --dist loadfile --durations=15 tests
 
 clean:
 	rm -rf $(VENV) runs .cache
