@@ -6,7 +6,7 @@ policy's mean total shaped reward, each term's mean episode sum (State.metrics `
 and weighted), mean C.1 sparse reward, hit and return rates.
 
 Usage: python experiments/bench/reward_sanity.py --json [--envs 96] [--weights sim|real]
-   [--distribution s2r_oracle] [--kinematics chain|mjx] [--seed 0] [--out FILE]
+   [--distribution s2r_oracle] [--kinematics chain|mjx] [--gains 0.25,0.5,0.75] [--seed 0] [--out FILE]
 """
 
 from __future__ import annotations
@@ -40,11 +40,14 @@ def _smooth_params(key):
     return freq, phase, amp
 
 
-def rollout(env, policy: str, keys):
-    """Per-env episode sums of reward, sparse reward, each term, hit and land flags."""
+def rollout(env, policy: str, keys, gain=1.0):
+    """Per-env episode sums of reward, sparse reward, each term, hit and land flags.
+
+    `gain` scales the scripted command (0: idle, 1: the scripted hitter): the reward along that line
+    shows whether a learner starting still finds an uphill path toward hitting."""
     T = env.config.episode_steps
 
-    def episode(k):
+    def episode(k, gain):
         k_env, k_pol = jax.random.split(k)
         s = env.reset(k_env)
         plan = scripted.plan(env, s.info["throw"])
@@ -56,7 +59,7 @@ def rollout(env, policy: str, keys):
             if policy == "smooth":
                 t = s.info["step"].astype(jnp.float32) * env.dt
                 return SMOOTH_SPEED_SHARE * env.limits.qd_max * amp * jnp.sin(2 * jnp.pi * freq * t + phase)
-            return scripted.action(env, s, plan)
+            return gain * scripted.action(env, s, plan)
 
         def body(carry, _):
             s, tot = carry
@@ -69,7 +72,16 @@ def rollout(env, policy: str, keys):
         (s, tot), _ = jax.lax.scan(body, (s, jnp.zeros(5 + len(rewards.TERMS))), None, length=T)
         return tot, s.info["throw"].valid
 
-    return jax.jit(jax.vmap(episode))(keys)
+    return _compiled(env, policy, episode)(keys, jnp.asarray(gain, jnp.float32))
+
+
+_CACHE = {}
+
+
+def _compiled(env, policy, episode):
+    if (id(env), policy) not in _CACHE:
+        _CACHE[(id(env), policy)] = jax.jit(jax.vmap(episode, in_axes=(0, None)))
+    return _CACHE[(id(env), policy)]
 
 
 def summarize(env, tot, valid) -> dict:
@@ -91,6 +103,7 @@ def main(argv=None) -> int:
     p.add_argument("--distribution", default="s2r_oracle")
     p.add_argument("--kinematics", default="chain", choices=["chain", "mjx"])
     p.add_argument("--policies", default="zero,smooth,scripted")
+    p.add_argument("--gains", default="", help="also the scripted command scaled by each gain, e.g. 0.25,0.5,0.75")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None)
     p.add_argument("--json", action="store_true")
@@ -103,6 +116,9 @@ def main(argv=None) -> int:
     for name in a.policies.split(","):
         tot, valid = rollout(env, name, keys)
         res["policies"][name] = summarize(env, tot, valid)
+    for g in [float(x) for x in a.gains.split(",") if x]:
+        tot, valid = rollout(env, "scripted", keys, g)
+        res["policies"][f"scripted_x{g:g}"] = summarize(env, tot, valid)
     res.update({"envs": a.envs, "weights": a.weights, "distribution": a.distribution, "kinematics": a.kinematics,
                 "seed": a.seed, "episode_steps": env.config.episode_steps, "device": device_name(),
                 "wall_s": time.perf_counter() - t0})
