@@ -11,9 +11,11 @@ stroke_tables.yaml `seed_frame` says why). The hitting plane is then the world p
 y = -1.47 m, the target (2.55, 0) is world (0, 0.405), 40.5 cm past the net. Observations,
 actions, rewards and metrics are all in the seed's frame and units, so they read like the paper.
 
-Episode. The true hitting state is drawn uniformly from Table 2 (training or evaluation column).
-Its incoming arc is flown BACKWARD from the plane with the ball model (free flight: the observed
-window is taken as contact-free) and seen at the camera rate (Sec. 3.1.2, 150 Hz) with a random
+Episode. The true hitting state is one of a pool of physically launched balls (envs/
+stroke_serve.py: played from the opponent's side, one bounce on the robot's half, kept if the
+hitting state lies in the Table 2 column; `incoming: uniform` draws the box per coordinate
+instead). Its incoming arc is flown BACKWARD from the plane with the ball model (the launch
+filter makes the camera window after the bounce, so this is the ball's own free flight) and seen at the camera rate (Sec. 3.1.2, 150 Hz) with a random
 frame phase and Gaussian position noise (Sec. 4.1); the hitting state is then PREDICTED from
 those frames by a least-squares fit of position and velocity under the model's own
 acceleration (gravity + drag + Magnus at the fitted state, spin from the spin detector), and
@@ -92,6 +94,13 @@ class StrokeConfig:
     # `flight_time_s` is a failure (the slowest Table 2 returns land in about 1 s).
     flight_dt_s: float = bounded(0.01, lo=1e-4, hi=0.02)
     flight_time_s: float = bounded(1.2, lo=0.1, hi=5.0)
+    # Incoming balls (envs/stroke_serve.py): a pool of physically launched balls whose hitting
+    # states lie in the Table 2 column, drawn once per config; 0 = the column's `episodes`
+    # (seed 001: 10,000 training and 1000 evaluation balls). "uniform" = the box drawn
+    # independently per coordinate (the earlier, unphysical sampler; kept for comparison).
+    incoming: str = choice("launched", "launched", "uniform")
+    pool_size: int = bounded(0, lo=0)
+    pool_seed: int = 0
 
 
 # ------------------------------------------------------------------ frames
@@ -253,6 +262,7 @@ class StrokeEnv(Env):
         self.ranges = state_ranges(config.ranges)
         self.norm_ranges = state_ranges("training")
         self.plane_y = hitting_plane_world_y()
+        self.pool = _launched_pool(self, config) if config.incoming == "launched" else None
         self.n_flight = int(math.ceil(config.flight_time_s / config.flight_dt_s))
         self.robot = None
         if config.racket_mode == "robot":
@@ -324,7 +334,11 @@ class StrokeEnv(Env):
         cfg = self.config
         k_state, k_obs, k_spin = jax.random.split(key, 3)
         lo, hi = self.ranges.T
-        true_seed = lo + (hi - lo) * jax.random.uniform(k_state, lo.shape)
+        if self.pool is None:
+            true_seed = lo + (hi - lo) * jax.random.uniform(k_state, lo.shape)
+        else:
+            ball_seed = self.pool[jax.random.randint(k_state, (), 0, self.pool.shape[0])]
+            true_seed = jnp.concatenate([ball_seed, lo[9:]])
         true_world = ball.BallState(pos=seed_to_world_pos(true_seed[0:3]),
                                     vel=seed_to_world_vec(true_seed[3:6]),
                                     spin=seed_to_world_vec(true_seed[6:9]))
@@ -382,6 +396,51 @@ class StrokeEnv(Env):
             "prediction_error_m": jnp.linalg.norm(state.info["predicted"].pos - true.pos),
         }
         return state.replace(reward=reward, done=jnp.bool_(True), metrics=metrics)
+
+
+_POOLS: dict = {}
+
+
+def _launched_pool(env: "StrokeEnv", config: StrokeConfig) -> jnp.ndarray:
+    """The (pool, 9) seed-frame hitting states of launched balls, cached per incoming-ball config
+    (the racket does not change them, so retraining and every Table 4 row share one pool)."""
+    from envs.stroke_serve import draw_pool
+
+    size = config.pool_size or int(_t("table2_state_ranges", config.ranges, "episodes"))
+    key = (config.ranges, config.ball_model, config.table_restitution, config.table_friction,
+           config.observed_frames, config.camera_rate_hz, size, config.pool_seed)
+    if key not in _POOLS:
+        _POOLS[key] = _disk_cached(key, lambda: draw_pool(env, _t("incoming_launch"), size,
+                                                          jax.random.PRNGKey(config.pool_seed))[0])
+    return _POOLS[key]
+
+
+def _disk_cached(key, draw):
+    """A pool is a pure function of its key, the launch ranges and the ball model: kept in
+    .cache/stroke_pools/ (next to the JAX compile cache) so each run does not redraw it."""
+    import hashlib
+    import os
+    from pathlib import Path
+
+    import numpy as np
+
+    from envs import stroke_serve
+
+    src = Path(stroke_serve.__file__).read_text()
+    text = repr((key, _t("incoming_launch"), _t("table2_state_ranges", key[0]), src))
+    folder = Path(os.environ.get("TTJAX_CACHE", Path(__file__).resolve().parents[1] / ".cache")) / "stroke_pools"
+    path = folder / (hashlib.sha1(text.encode()).hexdigest()[:16] + ".npy")
+    if path.exists():
+        return jnp.asarray(np.load(path))
+    pool = draw()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")
+        np.save(tmp, np.asarray(pool))
+        os.replace(tmp, path)
+    except OSError:
+        pass  # a read-only tree only costs the redraw
+    return pool
 
 
 def make_env(config: StrokeConfig | None = None, **overrides) -> StrokeEnv:

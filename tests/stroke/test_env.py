@@ -13,11 +13,12 @@ from envs import stroke as S
 from ttjax import constants as C
 
 N = 64
+POOL = 256   # launched balls per test env (the default is Table 2's 10,000 / 1000)
 
 
 @pytest.fixture(scope="module")
 def env():
-    return S.StrokeEnv(S.StrokeConfig(ranges="evaluation"))
+    return S.StrokeEnv(S.StrokeConfig(ranges="evaluation", pool_size=POOL))
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +44,7 @@ def test_observation_is_a_prediction_from_noisy_frames(env, batch):
     err = np.linalg.norm(np.asarray(states.info["predicted"].pos - states.data.pos), axis=-1)
     verr = np.linalg.norm(np.asarray(states.info["predicted"].vel - states.data.vel), axis=-1)
     assert 1e-4 < np.median(err) < 0.02 and np.median(verr) < 0.5      # noisy, but a good fit
-    quiet = S.StrokeEnv(S.StrokeConfig(ranges="evaluation", position_noise_std_m=0.0))
+    quiet = S.StrokeEnv(S.StrokeConfig(ranges="evaluation", position_noise_std_m=0.0, pool_size=POOL))
     s = jax.jit(jax.vmap(quiet.reset))(jax.random.split(jax.random.PRNGKey(0), 16))
     perr = np.linalg.norm(np.asarray(s.info["predicted"].pos - s.data.pos), axis=-1)
     assert np.max(perr) < 2e-3                                          # the model-based fit is exact-ish
@@ -53,6 +54,23 @@ def test_observation_is_a_prediction_from_noisy_frames(env, batch):
     true_lo, true_hi = np.asarray(S.state_ranges("evaluation")).T
     ts = np.asarray(states.info["true_seed"])
     assert np.all(ts >= true_lo - 1e-6) and np.all(ts <= true_hi + 1e-6)
+
+
+def test_incoming_balls_are_launched_and_in_table2(env):
+    """Each pooled hitting state is a ball flown from the opponent's side with one bounce on the
+    robot's half, inside the evaluation column, and the pool spans most of each range."""
+    from envs import stroke_serve as V
+
+    pool = np.asarray(env.pool)
+    assert pool.shape == (POOL, 9) and np.all(np.isfinite(pool))
+    lo, hi = np.asarray(S.state_ranges("evaluation")[:9]).T
+    assert np.all(pool >= lo - 1e-6) and np.all(pool <= hi + 1e-6)
+    span = (pool.max(0) - pool.min(0))[1:] / (hi - lo)[1:]
+    assert np.all(span > 0.5), span
+    # the filter rejects: a launch straight into the net is not a hitting state
+    cand = jax.jit(V.make_candidates(env, S.tables()["incoming_launch"], 120, 0.01))
+    ok = np.asarray(jax.vmap(cand)(jax.random.split(jax.random.PRNGKey(9), 256))[1])
+    assert 0.02 < ok.mean() < 0.9
 
 
 def test_rewards_eq11_to_20():
@@ -89,7 +107,8 @@ def test_saved_agent_evaluates_identically(tmp_path, env):
     from ttjax.learners import td3
     from ttjax.trainers import stroke as trainer
 
-    cfg = trainer.StrokeTrainConfig(algo=td3.TD3Config(hidden=(32, 32), eval_episodes=N))
+    cfg = trainer.StrokeTrainConfig(algo=td3.TD3Config(hidden=(32, 32), eval_episodes=N),
+                                    env=S.StrokeConfig(pool_size=POOL))
     agent = td3.init(jax.random.PRNGKey(3), cfg.algo, env.observation_size, env.action_size)
     batched = jax.tree.map(lambda x: x[None], agent)
     trainer.save_agent(tmp_path, 7, batched, cfg)

@@ -96,3 +96,17 @@ observation_noise:
 retraining_racket:           # Sec. 4.3 changes kappa_R^r and mu^r but gives no values: an
   restitution: 0.75          # inverted-rubber racket (REFERENCE.md: measured 0.69-0.77)
   friction: 0.5              # and half the Table 1 friction
+incoming_launch:             # not in the seed: where the opponent's balls start (seed frame), see
+  # envs/stroke_serve.py. Seed 001's balls were real serves and Table 2 gives only the ranges
+  # of their hitting states, so balls are launched from around the opponent's end line
+  # (seed x = 3.515 m), flown with ttjax.ball, and kept if they bounce once on the robot's half
+  # and cross the hitting plane inside the Table 2 column. Ranges wide enough to cover Table 2.
+  pos_x_m: [3.2, 3.9]
+  pos_y_m: [-0.8, 0.8]
+  pos_z_m: [0.10, 0.50]
+  bounce_x_m: [0.80, 1.60]    # aimed bounce on the robot's half (end line 0.775, net 2.145)
+  bounce_y_m: [-0.60, 0.60]
+  flight_time_s: [0.25, 0.65] # launch to aimed bounce
+  spin_x_radps: [-150.0, 150.0]
+  spin_y_radps: [-350.0, 350.0]
+  spin_z_radps: [-220.0, 220.0]
