@@ -17,7 +17,7 @@ OBS, ACT = 11, 3
 @pytest.fixture(scope="module")
 def small():
     cfg = td3.TD3Config(hidden=(32, 32), batch_size=64, buffer_size=256, learning_rate=3e-3,
-                        argmax_samples=8)
+                        argmax_samples=8, nonnegative_score=False)
     return cfg, td3.networks(cfg, ACT)
 
 
@@ -28,6 +28,13 @@ def test_twin_select_takes_smaller_norm_per_sample():
     for i in range(50):
         want = q1[i] if np.linalg.norm(q1[i]) < np.linalg.norm(q2[i]) else q2[i]
         np.testing.assert_array_equal(got[i], want)
+    # nonnegative score: ||max(Q, 0)||, so a large negative estimate does not win
+    got = np.asarray(td3.twin_select(jnp.stack([q1, q2]), True, nonnegative=True))
+    for i in range(50):
+        n1, n2 = np.linalg.norm(np.maximum(q1[i], 0)), np.linalg.norm(np.maximum(q2[i], 0))
+        np.testing.assert_array_equal(got[i], q1[i] if n1 < n2 else q2[i])
+    assert float(td3.q_score(jnp.asarray([-5.0, 0.0, 0.0]), True, True)) < float(
+        td3.q_score(jnp.asarray([0.5, 0.0, 0.0]), True, True))
     # 1-D Q: the smaller value (TD3's clipped double Q)
     s1, s2 = rng.normal(size=(2, 50, 1)).astype(np.float32)
     np.testing.assert_array_equal(np.asarray(td3.twin_select(jnp.stack([s1, s2]), False)), np.minimum(s1, s2))

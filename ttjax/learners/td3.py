@@ -71,6 +71,12 @@ class TD3Config:
     update_after: int = bounded(1000, lo=0, doc="Spinning Up default: episodes before the first update")
     updates_per_episode: float = bounded(1.0, lo=0.0, lo_open=True, doc="gradient updates per played episode")
     policy_delay: int = bounded(2, lo=1, doc="TD3: critic updates per actor update (DDPG: always 1)")
+    # Eq. 9/10/15 score a 3-D Q by ||Q||. Every reward component is >= 0 (Eq. 11-13: exp(-err),
+    # 0 on failure), but a linear critic extrapolates below 0, and ||Q|| then rewards a large
+    # NEGATIVE estimate as much as a large positive one: the actor ran to the action box's edges
+    # (all long) in the first epochs. Scoring ||max(Q, 0)|| keeps the paper's norm on the
+    # reachable values and removes that. False: the plain norm as printed.
+    nonnegative_score: bool = True
     protocol: str = choice("training", "training", "retraining",
                            doc="retraining: batch, epochs, episodes/epoch, lr from Table 3's right column")
 
@@ -121,16 +127,21 @@ def networks(config: TD3Config, action_size: int) -> tuple[MLP, MLP]:
 
 
 # ------------------------------------------------------------------ Q arithmetic (Eq. 9, 10, 15)
-def q_score(q: jnp.ndarray, vector_q: bool) -> jnp.ndarray:
-    """How good a Q is: ||Q|| for the 3-D Q (Eq. 9), Q itself for a 1-D Q. q: (..., q_dim)."""
-    return jnp.linalg.norm(q, axis=-1) if vector_q else q[..., 0]
+def q_score(q: jnp.ndarray, vector_q: bool, nonnegative: bool = False) -> jnp.ndarray:
+    """How good a Q is: ||Q|| for the 3-D Q (Eq. 9; ||max(Q, 0)|| if `nonnegative`), Q itself
+    for a 1-D Q. q: (..., q_dim)."""
+    if not vector_q:
+        return q[..., 0]
+    q = jnp.maximum(q, 0.0) if nonnegative else q
+    # the norm's gradient at Q = 0 (every component clipped) would be NaN
+    return jnp.sqrt(jnp.sum(q * q, axis=-1) + 1e-12)
 
 
-def twin_select(qs: jnp.ndarray, vector_q: bool) -> jnp.ndarray:
+def twin_select(qs: jnp.ndarray, vector_q: bool, nonnegative: bool = False) -> jnp.ndarray:
     """Eq. 15: per sample, the critic whose Q scores lower. qs: (n_critics, ..., q_dim)."""
     if qs.shape[0] == 1:
         return qs[0]
-    take_first = q_score(qs[0], vector_q) < q_score(qs[1], vector_q)
+    take_first = q_score(qs[0], vector_q, nonnegative) < q_score(qs[1], vector_q, nonnegative)
     return jnp.where(take_first[..., None], qs[0], qs[1])
 
 
@@ -146,11 +157,12 @@ def critic_loss(critic: MLP, critic_params, obs, act, reward) -> jnp.ndarray:
     return jnp.sum(jnp.mean(jnp.sum((qs - reward[None]) ** 2, axis=-1), axis=-1))
 
 
-def actor_loss(actor: MLP, critic: MLP, actor_params, critic_params, obs, vector_q: bool):
+def actor_loss(actor: MLP, critic: MLP, actor_params, critic_params, obs, vector_q: bool,
+               nonnegative: bool = False):
     """Eq. 9 / Algorithm 1 l. 15: minus the score of the Eq. 15 Q at the actor's action."""
     act = actor.apply(actor_params, obs)
-    q = twin_select(critic_q(critic, critic_params, obs, act), vector_q)
-    return -jnp.mean(q_score(q, vector_q))
+    q = twin_select(critic_q(critic, critic_params, obs, act), vector_q, nonnegative)
+    return -jnp.mean(q_score(q, vector_q, nonnegative))
 
 
 def explore(actor: MLP, critic: MLP, actor_params, critic_params, obs, key, config: TD3Config):
@@ -165,8 +177,8 @@ def explore(actor: MLP, critic: MLP, actor_params, critic_params, obs, key, conf
     noise = config.noise_std * jax.random.normal(key, (n,) + mu.shape)
     cands = jnp.clip(mu[None] + noise, -1.0, 1.0)
     q = twin_select(critic_q(critic, critic_params, jnp.broadcast_to(obs, (n,) + obs.shape), cands),
-                    config.vector_q)
-    scores = q_score(q, config.vector_q)
+                    config.vector_q, config.nonnegative_score)
+    scores = q_score(q, config.vector_q, config.nonnegative_score)
     return cands[jnp.argmax(scores)], cands, scores
 
 
@@ -241,7 +253,8 @@ def update(state: AgentState, key, config: TD3Config, action_size: int) -> tuple
 
     def actor_step(_):
         aloss, agrad = jax.value_and_grad(
-            lambda p: actor_loss(actor, critic, p, critic_params, obs, config.vector_q))(state.actor_params)
+            lambda p: actor_loss(actor, critic, p, critic_params, obs, config.vector_q,
+                                 config.nonnegative_score))(state.actor_params)
         aupd, aopt_state = aopt.update(agrad, state.actor_opt, state.actor_params)
         return optax.apply_updates(state.actor_params, aupd), aopt_state, aloss
 
@@ -263,7 +276,8 @@ def act(state: AgentState, obs, config: TD3Config, action_size: int):
 def q_values(state: AgentState, obs, action, config: TD3Config, action_size: int):
     """The Eq. 15 Q of (obs, action) (Fig. 8's Q curves)."""
     _, critic = networks(config, action_size)
-    return twin_select(critic_q(critic, state.critic_params, obs, action), config.vector_q)
+    return twin_select(critic_q(critic, state.critic_params, obs, action), config.vector_q,
+                       config.nonnegative_score)
 
 
 # ------------------------------------------------------------------ whole training
