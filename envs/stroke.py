@@ -360,7 +360,13 @@ class StrokeEnv(Env):
         alpha = alpha_eq16(state.info["predicted_seed"][1], self.config.alpha_weight_k_rad)
         rot_seed = racket_rotation_seed(alpha, beta, gamma)
         vel = seed_to_world_vec(jnp.stack([speed, 0.0 * speed, 0.0 * speed]))
-        return ball.Paddle.make(pos=pred.pos, rot=paddle_rotation_world(rot_seed), vel=vel)
+        rot = paddle_rotation_world(rot_seed)
+        # At contact the ball's centre is one radius (+ half the blade) in front of the face.
+        # With the blade centre AT the predicted ball centre, a tilted face put the true ball
+        # behind it by the prediction error (~1 mm) half of the time: no impact, the ball flew
+        # on and counted as long (52 % of balls for a 0.4/0.3 tilt).
+        pad = ball.Paddle.make(pos=pred.pos, rot=rot, vel=vel)
+        return pad.replace(pos=pred.pos - (self.ball_params.radius_m + pad.half_thickness_m) * rot[:, 2])
 
     def step(self, state: State, action) -> State:
         cfg = self.config

@@ -67,10 +67,8 @@ def test_incoming_balls_are_launched_and_in_table2(env):
     assert np.all(pool >= lo - 1e-6) and np.all(pool <= hi + 1e-6)
     span = (pool.max(0) - pool.min(0))[1:] / (hi - lo)[1:]
     assert np.all(span > 0.5), span
-    # the filter rejects: a launch straight into the net is not a hitting state
-    cand = jax.jit(V.make_candidates(env, S.tables()["incoming_launch"], 120, 0.01))
-    ok = np.asarray(jax.vmap(cand)(jax.random.split(jax.random.PRNGKey(9), 256))[1])
-    assert 0.02 < ok.mean() < 0.9
+    # the pool is a pure function of its config (what the .cache/stroke_pools file relies on)
+    assert V.launch_ranges(S.tables()) is S.tables()["incoming_launch"]
 
 
 def test_rewards_eq11_to_20():

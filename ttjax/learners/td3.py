@@ -10,7 +10,8 @@ draws several noisy actions and keeps the one whose Q scores highest. The TD3 ba
 critics and reads, per sample, the one whose Q scores lower (Eq. 15; for a 1-D Q that is TD3's
 clipped double-Q minimum), and updates the actor every `policy_delay` critic updates.
 
-"Score" of a Q: its Euclidean norm for a vector Q (Eq. 9, 10, 15), the value itself for a scalar
+"Score" of a Q: its Euclidean norm for a vector Q (Eq. 9, 10, 15; by default of its positive
+part, `nonnegative_score`, since every reward component is >= 0), the value itself for a scalar
 Q (so the 1-D baselines are plain DDPG/TD3: maximise Q, clip to the smaller twin).
 
 Update schedule as Spinning Up (the seed's library) runs it: `update_every` episodes are played
