@@ -21,7 +21,8 @@ those frames by a least-squares fit of position and velocity under the model's o
 acceleration (gravity + drag + Magnus at the fitted state, spin from the spin detector), and
 extrapolated to the plane. The policy sees only the prediction (normalised by the Table 2
 training ranges), and the racket is placed at the predicted hitting point (Sec. 4.1: "the
-predicted hitting position is the one to which the simulated racket should actually move").
+predicted hitting position is the one to which the simulated racket should actually move"),
+its face one ball radius (+ half the blade) behind the predicted ball centre, as at contact.
 
 Stroke (`ideal` racket mode, seed 001): action in [-1, 1]^3 scaled to the racket speed along the
 seed's x axis in [0, 2] m/s and the angles beta (about y), gamma (about z) in [-50, 50] deg; the
