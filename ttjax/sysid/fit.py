@@ -127,7 +127,7 @@ class Fitter:
 
     def fit(self, shared0, local0, data, free_shared, free_local, informs_shared, point_weight,
             noise_floor_m: float, *, group=None, lo=None, hi=None, local_lo=None, local_hi=None,
-            max_iterations: int = 30, tolerance: float = 1e-5) -> FitResult:
+            max_iterations: int = 30, tolerance: float = 1e-5, local_prior=None) -> FitResult:
         """Robust LM for G independent problems at once, each over its rows (trajectories).
 
         shared0 (G, q) or (q,); local0 (R, p); data: pytree with a leading row axis R;
@@ -136,6 +136,9 @@ class Fitter:
         1 for rows whose points estimate their problem's theta, 0 for rows held out (fitted
         given theta). A problem with no free theta fits each row on its own. point_weight
         (R, L): 0 for points the fit must not see. lo/hi bound theta, local_lo/hi phi.
+        local_prior: optional (mean (R, p), precision (R, p, p)) Gaussian prior on each row's own
+        quantities, in units of the robust cost (1/m^2 per unit^2): it pins directions the seen
+        points cannot (spin about the velocity axis before any bounce).
         """
         rows = local0.shape[0]
         group = np.zeros(rows, np.int32) if group is None else np.asarray(group, np.int32)
@@ -161,16 +164,40 @@ class Fitter:
         lam_s = np.full(n_groups, LAMBDA_INIT, np.float32)
         lam_l = np.full(rows, LAMBDA_INIT, np.float32)
         clip = lambda x, a, b: x if a is None else np.clip(x, a, b)
-        cost = np.asarray(self._cost(jnp.asarray(shared[group]), jnp.asarray(local), data, w, scale))
+        if local_prior is None:
+            prior_mean, prior_prec = np.zeros((rows, self.p)), np.zeros((rows, self.p, self.p))
+        else:
+            fl2 = free_local[group].astype(np.float64)
+            prior_mean = np.asarray(local_prior[0], np.float64)
+            prior_prec = np.asarray(local_prior[1], np.float64) * fl2[:, :, None] * fl2[:, None, :]
+
+        def prior_cost(loc):
+            d = np.asarray(loc, np.float64) - prior_mean
+            return 0.5 * np.einsum("np,npq,nq->n", d, prior_prec, d)
+
+        def total_cost(sh, loc):
+            return np.asarray(self._cost(jnp.asarray(sh[group]), jnp.asarray(loc), data, w, scale)) + prior_cost(loc)
+
+        def linearize(sh, loc):
+            hess, grad, _ = self._linearize(jnp.asarray(sh[group]), jnp.asarray(loc), data, w, basis, scale)
+            if local_prior is None:
+                return hess, grad
+            hess = np.array(hess, np.float64)
+            grad = np.array(grad, np.float64)
+            hess[:, self.q:, self.q:] += prior_prec
+            grad[:, self.q:] += np.einsum("npq,nq->np", prior_prec, np.asarray(loc, np.float64) - prior_mean)
+            return hess, grad
+
+        cost = total_cost(shared, local)
         it = 0
         for it in range(1, max_iterations + 1):
-            hess, grad, _ = self._linearize(jnp.asarray(shared[group]), jnp.asarray(local), data, w, basis, scale)
+            hess, grad = linearize(shared, local)
             d_s, d_l, _ = self._solve(hess, grad, jnp.asarray(informs), fs_rows, fl_rows, g_idx, n_groups,
                                       jnp.asarray(lam_s), jnp.asarray(lam_l))
             d_s, d_l = np.asarray(d_s), np.asarray(d_l)
             new_shared = np.where(coupled[:, None], clip(shared + d_s, lo, hi), shared)
             new_local = clip(local + d_l, local_lo, local_hi)
-            new_cost = np.asarray(self._cost(jnp.asarray(new_shared[group]), jnp.asarray(new_local), data, w, scale))
+            new_cost = total_cost(new_shared, new_local)
             own_ok = np.isfinite(new_cost) & (new_cost <= cost)
             # A problem with free theta moves as one (judged on the rows that inform theta);
             # rows of a problem without free theta move on their own.
@@ -194,7 +221,7 @@ class Fitter:
             if (it > 1 and accept_l.any() and rel.max() < tolerance) or stalled:
                 break
 
-        hess, grad, _ = self._linearize(jnp.asarray(shared[group]), jnp.asarray(local), data, w, basis, scale)
+        hess, grad = linearize(shared, local)
         _, _, (schur, a) = self._solve(hess, grad, jnp.asarray(informs), fs_rows, fl_rows, g_idx, n_groups,
                                        jnp.zeros(n_groups, jnp.float32), jnp.zeros(rows, jnp.float32))
         good = np.isfinite(cost)

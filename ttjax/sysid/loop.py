@@ -232,7 +232,8 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     fc = f.fit(cv.shared, problem.local_init[rows_traj], data, np.zeros((len(cv.shared), E.N_SHARED), bool),
                np.repeat(fl, k_folds, 0), np.zeros(len(rows_traj)),
                problem.early[rows_traj], problem.seg.noise_floor_m, group=group_fc,
-               max_iterations=config.iterations_forecast, **kw)
+               max_iterations=config.iterations_forecast,
+               local_prior=_spin_axis_prior(problem, full.local, rows_traj, group, fold), **kw)
     late = (problem.late[rows_traj] & problem.forecast_ok[rows_traj][:, None]).astype(np.float32)
     sse_fc, cnt_fc = _sse(problem, rows_traj, theta_fc, fc.local, late)
     # Held-out rows come out of the CV batch in (fold, set, trajectory) order: put them back.
@@ -243,6 +244,36 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
         ev.holdout_sse = sse_cv[sl]
         ev.forecast_sse, ev.forecast_count = sse_fc[sl], cnt_fc[sl]
     return out
+
+
+def _spin_axis_prior(problem: Problem, fitted_local: np.ndarray, rows_traj: np.ndarray, group: np.ndarray,
+                     fold: np.ndarray):
+    """Prior for the forecast fits: spin about the flight direction bends no flight (w x v = 0)
+    yet sets the sideways kick of a bounce with friction, so a fit on the points before the
+    bounce cannot see it; it gets the spread of that component over the trajectories of the
+    other folds (their fits saw the bounce). Observable components stay free."""
+    spin = E.LOCAL_INDEX["spin0_radps"]
+    vel = E.LOCAL_INDEX["vel0_mps"]
+    unit = lambda v: v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-6)
+    axis_own = unit(problem.local_init[rows_traj][:, vel])                   # (R, 3) before any fit
+    along_fit = np.sum(fitted_local[:, spin] * unit(fitted_local[:, vel]), -1)  # (R,)
+    rows = len(rows_traj)
+    mean = np.zeros((rows, E.N_LOCAL))
+    prec = np.zeros((rows, E.N_LOCAL, E.N_LOCAL))
+    per_axis_noise2 = problem.seg.noise_floor_m ** 2 / 3.0
+    for g in np.unique(group):
+        for k in np.unique(fold):
+            train = (group == g) & (np.tile(fold, len(np.unique(group))) != k)
+            held = (group == g) & (np.tile(fold, len(np.unique(group))) == k)
+            if not train.any() or not held.any():
+                continue
+            m = float(along_fit[train].mean())
+            var = float(along_fit[train].var()) + 1.0           # (1 rad/s)^2: never a hard pin
+            mean[held, spin] = m * axis_own[held]
+            # In the fit's cost units (m^2): the per-axis noise variance over the prior variance.
+            prec[np.ix_(np.flatnonzero(held), np.arange(spin.start, spin.stop), np.arange(spin.start, spin.stop))] = \
+                (per_axis_noise2 / var) * np.einsum("ni,nj->nij", axis_own[held], axis_own[held])
+    return mean, prec
 
 
 def _candidates(current: tuple[str, ...]) -> list[str]:
@@ -329,8 +360,17 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         baseline, final = baseline_search, current
     else:
         log(f"[sysid] final evaluation of baseline and {list(selected) or 'baseline'} on all {n_all} trajectories")
-        sets = [()] if not selected else [(), selected]
-        evs = evaluate(problem, sets, all_idx, config)
-        baseline, final = evs[0], evs[-1]
+        baseline = evaluate(problem, [()], all_idx, config)[0]
+        final = baseline
+        if selected:
+            # Warm start where the search ended (its shared values, each trajectory's baseline state,
+            # latents at neutral): a cold joint start with free spins stalls far from the optimum.
+            # Each trajectory's own quantities first, given those shared values (independent small
+            # problems that converge fast), then everything jointly.
+            own = problem.fitter.fit(current.shared, baseline.local, problem.data, np.zeros(E.N_SHARED, bool),
+                                     E.free_masks(selected)[1], np.zeros(n_all), problem.inlier, floor,
+                                     max_iterations=config.iterations_forecast,
+                                     local_lo=problem.local_lo, local_hi=problem.local_hi)
+            final = evaluate(problem, [selected], all_idx, config, warm=[(current.shared, own.local)])[0]
     log(f"[sysid] search + final took {time.perf_counter() - t0:.0f} s")
     return {"baseline": baseline, "final": final, "steps": steps, "search_idx": idx}
