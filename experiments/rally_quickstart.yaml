@@ -1,11 +1,12 @@
 # The README's main job (`make run` -> `ttjax quickstart`): a few minutes of BGS on 2 CPU cores.
-# Small: 16 directions x 2 signs x 2 repeats x 100 steps per update (Table 3 uses 200 x 2 x 15 x
-# 200), chain kinematics (same numbers as MJX, cheaper on CPU), a larger step than Table 3's so
-# the return moves within 80 updates.
+# Small: 24 directions x 2 signs x 3 repeats x 100 steps per update (Table 3 uses 200 x 2 x 15 x
+# 200), chain kinematics (same numbers as MJX, cheaper on CPU), Table 3's sigma with a slightly
+# larger step. Measured on an idle 2-core CPU: 100 updates in 75 s, mean return of the first 5
+# updates 0.70 -> last 5 0.78 (a larger step, 0.01 with sigma 0.05, made it fall).
 task: rally
 player: s2r_oracle
 seed: 0
-updates: 80
+updates: 100
 checkpoint_every: 20
 eval_every: 0
 eval_episodes: 50
@@ -18,9 +19,9 @@ policy:
   kind: cnn
 learner:
   preset: bgs_sim
-  n_directions: 16
-  n_repeats: 2
+  n_directions: 24
+  n_repeats: 3
   horizon: 100
-  step_size: 0.01
-  sigma: 0.05
+  step_size: 0.005
+  sigma: 0.025
 progress_every_s: 5
