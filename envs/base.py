@@ -74,9 +74,10 @@ class Env(abc.ABC):
 
     @property
     def sim_dt(self) -> float:
-        """Physics step in s."""
-        raise NotImplementedError
+        """Physics step in s (optional: a one-step env such as the stroke bandit has none)."""
+        raise AttributeError(f"{type(self).__name__} has no physics step")
 
     @property
     def n_substeps(self) -> int:
-        raise NotImplementedError
+        """Physics steps per policy step (optional, as sim_dt)."""
+        raise AttributeError(f"{type(self).__name__} has no physics substeps")

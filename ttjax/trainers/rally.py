@@ -134,14 +134,20 @@ class Group:
     eval_episodes: int
 
 
-def build_group(cfg: RallyConfig, player: str, learner: es.ESConfig, file: str | None = None) -> Group:
-    env = make_env(cfg, player, file)
+def _learner_parts(cfg: RallyConfig, env, learner: es.ESConfig):
+    """Policy, its flat view, resolved ES config, action scale, metric names, eval episodes."""
     pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
     fp = policies.flat(pol, jax.random.PRNGKey(0))
     es_cfg = learner.resolved()
     scale = action_scale(env)
     keys = es.EnvKeys(cfg.fault_metric, cfg.sparse_metric)
     n_eval = cfg.eval_episodes or int(es.evaluation_protocol()["episodes"])
+    return pol, fp, es_cfg, scale, keys, n_eval
+
+
+def build_group(cfg: RallyConfig, player: str, learner: es.ESConfig, file: str | None = None) -> Group:
+    env = make_env(cfg, player, file)
+    pol, fp, es_cfg, scale, keys, n_eval = _learner_parts(cfg, env, learner)
     update = es.make_update(env, fp, es_cfg, scale, cfg.policy.obs_clip, keys,
                             distributed.mesh_for(es_cfg.n_directions))
     evaluate = es.make_evaluate(env, fp, es_cfg.horizon, scale, n_eval, cfg.policy.obs_clip,
@@ -184,12 +190,7 @@ def build_player_batch(cfg: RallyConfig, players, n_seeds: int, learner: es.ESCo
         return None
     lanes = [b for b in boxes for _ in range(n_seeds)]
     stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *lanes)
-    pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
-    fp = policies.flat(pol, jax.random.PRNGKey(0))
-    es_cfg = learner.resolved()
-    scale = action_scale(env)
-    keys = es.EnvKeys(cfg.fault_metric, cfg.sparse_metric)
-    n_eval = cfg.eval_episodes or int(es.evaluation_protocol()["episodes"])
+    pol, fp, es_cfg, scale, keys, n_eval = _learner_parts(cfg, env, learner)
 
     def env_with(b):
         e = copy.copy(env)
