@@ -325,21 +325,9 @@ def fine_tune(cfg: ISR2Config, reality: RealityTarget, theta, obs_norm, updates:
 
 def save_policy(out_dir: Path, rcfg, theta, obs_norm, update: int) -> Path:
     """A rally run folder (config.json + checkpoint) holding one policy."""
-    import jax
-
-    from ttjax.checkpoint import Checkpointer
-    from ttjax.learners import es
-    from ttjax.runs import write_json
     from ttjax.trainers import rally
 
-    state = es.Strategy(rcfg.learner.resolved()).init(jax.random.PRNGKey(0), theta, int(obs_norm.mean.shape[-1]))
-    state = state.replace(obs_norm=obs_norm)
-    ckpt = Checkpointer(out_dir)
-    ckpt.save(update, jax.tree_util.tree_map(lambda x: x[None], state),
-              {"config": rally._config_dict(rcfg), "seeds": [rcfg.seed], "update": update, "wall_s": 0.0})
-    ckpt.close()
-    write_json(out_dir / "config.json", rally._config_dict(rcfg))
-    return out_dir
+    return rally.save_policy(out_dir, rcfg, theta, obs_norm, update)
 
 
 # ------------------------------------------------------------------ the whole procedure

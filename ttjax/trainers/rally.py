@@ -23,12 +23,13 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from ttjax import config, distributed, policies
+from ttjax import pretrain as pretrain_mod
 from ttjax.errors import InputError
 from ttjax.learners import es
 from ttjax.runs import Progress, RunDir, write_json
 
 # Config sections that fix what a checkpoint contains: a resumed run must not change them.
-_RESUME_FIXED = ("player", "seed", "env_class", "env", "policy", "learner")
+_RESUME_FIXED = ("player", "seed", "env_class", "env", "policy", "learner", "init_from")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,6 +50,10 @@ class RallyConfig:
     fault_metric: str = "physics_fault"
     sparse_metric: str = "sparse_reward"
     progress_every_s: float = config.bounded(2.0, lo=0.0)
+    init_from: str = dataclasses.field(default="", metadata={
+        "doc": "a rally run folder (ttjax train, ttjax pretrain): every seed starts from its policy "
+               "and observation statistics; empty = the policy's own random init (seed 000)"})
+    pretrain: pretrain_mod.PretrainConfig = config.nested(pretrain_mod.PretrainConfig)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,11 +222,35 @@ def seed_keys(seeds) -> dict[str, jax.Array]:
     return {"init": ks[:, 0], "train": ks[:, 1], "eval": ks[:, 2]}
 
 
-def init_states(group: Group, seeds) -> es.ESState:
+def init_states(group: Group, seeds, init_from: str = "", file: str | None = None) -> es.ESState:
+    """Per seed: the policy's random init, or (init_from) the policy of that run folder."""
     keys = seed_keys(seeds)
     strategy = es.Strategy(group.es_cfg)
     theta0 = jax.vmap(lambda k: ravel_pytree(group.policy.init(k))[0])(keys["init"])
-    return jax.vmap(lambda k, th: strategy.init(k, th, group.flat.obs_shape[-1]))(keys["init"], theta0)
+    states = jax.vmap(lambda k, th: strategy.init(k, th, group.flat.obs_shape[-1]))(keys["init"], theta0)
+    if not init_from:
+        return states
+    theta, norm = warm_start(init_from, group, file)
+    n = len(seeds)
+    return states.replace(theta=jnp.broadcast_to(theta, states.theta.shape),
+                          obs_norm=jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), norm))
+
+
+def warm_start(run_dir: str, group: Group, file: str | None = None):
+    """(theta (d,), ObsNorm) of the policy in a rally run folder, checked against this group's policy."""
+    d = Path(run_dir)
+    if not (d / "config.json").is_file() or not (d / "checkpoints").is_dir():
+        raise InputError(f"{run_dir!r} is not a rally run folder (config.json + checkpoints/)", file=file,
+                         field="init_from")
+    params, saved_cfg, norm = load_policy(d)
+    theta = ravel_pytree(params)[0]
+    want = jax.eval_shape(group.policy.init, jax.random.PRNGKey(0))
+    same = jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(want) and all(
+        a.shape == b.shape for a, b in zip(jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(want)))
+    if not same:
+        raise InputError(f"its policy ({saved_cfg.get('policy', {}).get('kind')}, {theta.shape[0]} parameters) "
+                         f"is not this config's ({group.flat.dim} parameters)", file=file, field="init_from")
+    return theta, norm
 
 
 def _device() -> str:
@@ -348,7 +377,7 @@ def train(config_path, overrides, out_dir, resume=None) -> dict:
         raise InputError("no checkpoints to resume from", file=str(resume / "checkpoints"))
     cfg_dict = _config_dict(cfg)
     seeds = [cfg.seed]
-    state = init_states(group, seeds)
+    state = init_states(group, seeds, cfg.init_from, file)
     meta = {"config": cfg_dict, "seeds": seeds, "update": 0, "wall_s": 0.0}
     if resume is not None:
         saved_state, saved_meta = Checkpointer(resume, must_exist=True).restore(state)
@@ -375,6 +404,7 @@ def train(config_path, overrides, out_dir, resume=None) -> dict:
                         "mean_return": ev["mean_return"], "fault_rate": ev["fault_rate"]},
                "eval_initial": meta["eval_initial"],
                "preset": cfg.learner.preset, "policy": cfg.policy.kind, "n_params": group.flat.dim,
+               "init_from": cfg.init_from or None,
                "device": _device()}
     run.summary(summary)
     run.close()
@@ -395,6 +425,61 @@ def load_policy(run_dir) -> tuple[dict, dict, policies.ObsNorm]:
     theta = state.theta[0]
     norm = jax.tree_util.tree_map(lambda x: x[0], state.obs_norm)
     return group.flat.unravel(theta), cfg_dict, norm
+
+
+def save_policy(out_dir: Path, cfg: RallyConfig, theta, obs_norm, update: int, wall_s: float = 0.0) -> Path:
+    """A rally run folder (config.json + one checkpoint) holding one policy: what `load_policy`,
+    `init_from`, `ttjax eval` and `ttjax export` read."""
+    from ttjax.checkpoint import Checkpointer
+
+    state = es.Strategy(cfg.learner.resolved()).init(jax.random.PRNGKey(0), theta, int(obs_norm.mean.shape[-1]))
+    state = state.replace(obs_norm=obs_norm)
+    cfg_dict = _config_dict(cfg)
+    ckpt = Checkpointer(out_dir)
+    ckpt.save(update, jax.tree_util.tree_map(lambda x: x[None], state),
+              {"config": cfg_dict, "seeds": [cfg.seed], "update": update, "wall_s": wall_s})
+    ckpt.close()
+    write_json(Path(out_dir) / "config.json", cfg_dict)
+    return Path(out_dir)
+
+
+def pretrain(config_path, overrides, out_dir) -> dict:
+    """`ttjax pretrain`: imitate the scripted hitter (ttjax/pretrain.py) with the config's policy,
+    env and `pretrain:` section; writes a rally run folder that `init_from:` starts BGS from, plus
+    metrics.csv (one row per DAgger round), a PNG and summary.json."""
+    file = str(config_path)
+    cfg = config.load(RallyConfig, config_path, overrides)
+    group = build_group(cfg, cfg.player, cfg.learner, file)
+    out_dir = Path(out_dir)
+    run = RunDir(out_dir)
+    keys = seed_keys([cfg.seed])
+    theta0 = init_states(group, [cfg.seed]).theta[0]
+
+    def evaluate(theta, norm, key):
+        del key  # the trainer's own evaluation throws, as `ttjax train` uses for this seed
+        out = group.evaluate(theta[None], jax.tree_util.tree_map(lambda x: x[None], norm), keys["eval"])
+        return {k: v[0] for k, v in out.items()}
+
+    t0 = time.perf_counter()
+    theta, norm, history = pretrain_mod.run(cfg.pretrain, group.env, group.flat, theta0, group.es_cfg.horizon,
+                                            action_scale(group.env), cfg.policy.obs_clip, evaluate,
+                                            log=lambda row: run.log(row, step_key="round"))
+    wall = time.perf_counter() - t0
+    save_policy(out_dir, cfg, theta, norm, 0, wall)
+    np.save(out_dir / "theta.npy", np.asarray(theta))
+    run.learning_curve("round", ["eval_hit_rate", "eval_return_rate", "fit_mse"],
+                       title=f"imitation of the scripted hitter on {cfg.player} (DAgger rounds)")
+    last = history[-1]
+    summary = {"algo": "dagger_scripted", "player": cfg.player, "seed": cfg.seed, "updates": 0,
+               "rounds": cfg.pretrain.rounds, "samples": last["samples"],
+               "env_steps": int(sum(cfg.pretrain.episodes * group.es_cfg.horizon for _ in history)),
+               "wall_s": wall, "eval": {"hit_rate": last["eval_hit_rate"], "return_rate": last["eval_return_rate"],
+                                        "mean_sparse_reward": last["eval_mean_sparse_reward"],
+                                        "mean_return": last["eval_mean_return"], "episodes": group.eval_episodes},
+               "policy": cfg.policy.kind, "n_params": group.flat.dim, "device": _device()}
+    run.summary(summary)
+    run.close()
+    return summary
 
 
 # ------------------------------------------------------------------ sweeps
@@ -432,7 +517,7 @@ def sweep(config_path, overrides, out_dir) -> dict:
             logs.append(RunLog(RunDir(sub), range(i * len(seeds), (i + 1) * len(seeds)), seeds))
         ckpt_dir = out_dir / preset_name / (players[0] if len(players) == 1 else "")
         ckpt = Checkpointer(ckpt_dir)
-        state = init_states(group, lanes_seeds)
+        state = init_states(group, lanes_seeds, cfg.init_from, file)
         label = f"{preset_name}/{players[0] if len(players) == 1 else f'{len(players)} players'}"
         t0 = time.perf_counter()
         meta = {"config": cfg_dicts[players[0]], "players": players, "seeds": lanes_seeds, "update": 0, "wall_s": 0.0}

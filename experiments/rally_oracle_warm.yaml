@@ -1,0 +1,20 @@
+# BGS (seed 000 Table 3 "Simulation") on S2R-Oracle throws, started from the imitation warm start
+# of experiments/rally_pretrain.yaml instead of a random init (the seed trains 30k-45k updates from
+# scratch; this is the budget-limited path). GPU run:
+#   ttjax train experiments/rally_oracle_warm.yaml --set init_from=runs/pretrain --out runs/warm
+task: rally
+player: s2r_oracle
+seed: 0
+updates: 2000
+checkpoint_every: 100
+eval_every: 100
+eval_episodes: 200
+env_class: envs.rally:RallyEnv
+env:
+  robot_mode: servo
+  kinematics: chain
+policy:
+  kind: cnn
+learner:
+  preset: bgs_sim
+init_from: experiments/results/pretrain_scripted
