@@ -29,7 +29,7 @@ seed's x axis in [0, 2] m/s and the angles beta (about y), gamma (about z) in [-
 roll alpha about x is Eq. 16 (no effect on a disc's impact). The impact is
 `ttjax.ball.paddle_impact` on the true ball with the racket's restitution and friction
 (Table 1), a ball passing farther from the blade centre than its radius is a miss; the return
-is flown with drag and Magnus (`ttjax.ball.rollout`) to its first table bounce.
+is flown with drag and Magnus (`ttjax.ball.step`, `fly_to_landing`) to its first table bounce.
 `robot` mode: the 8-DOF robot must reach the hitting pose; see `envs/stroke_robot.py`.
 
 Success: the first bounce after the stroke is on the opponent's half, the ball crossed the net
@@ -237,6 +237,49 @@ def landing(states: ball.BallState, events, dt_s):
                 fault=faults | ~jnp.all(jnp.isfinite(pos)), flight_s=(i_land + 1) * dt_s)
 
 
+def fly_to_landing(model, params, state: ball.BallState, n_steps: int, dt_s):
+    """`landing(*ball.rollout(...))` without the steps after the flight ended: a `while_loop`
+    that stops at the first table bounce, a floor hit (a ball on the floor is not returned;
+    `landing` would still have counted a table bounce after it), a ball past the far end line
+    flying away (it cannot land), or a non-finite state, else after `n_steps`. Under `vmap` the loop runs until the last ball of the batch ends, the
+    others held; a return lands in ~0.3-0.8 s, so evaluations fly about half the steps."""
+    z, z3 = jnp.float32(0.0), jnp.zeros(3, jnp.float32)
+    f = jnp.bool_(False)
+    acc0 = dict(landed=f, pos=z3, crossed=f, net_height_m=z, net_hit=f, floor_hit=f, fault=f,
+                contact=f, below=f, below_abs_x=z, steps=jnp.int32(0), ended=f)
+
+    def body(c):
+        s, a = c
+        s2, ev = ball.step(model, params, s, dt_s)
+        first_cross = ev.net_cross & ~a["crossed"]
+        contact = ev.table_bounce | ev.net_hit | ev.floor_hit
+        below = s2.pos[2] < 0.0
+        first_below = below & ~a["below"]
+        finite = jnp.all(jnp.isfinite(s2.pos)) & jnp.all(jnp.isfinite(s2.vel))
+        # Past the far end line and still flying away from the table: it cannot land any more.
+        gone = (s2.pos[1] > C.TABLE_HALF_LENGTH_M + params.radius_m) & (s2.vel[1] > 0.0)
+        a = dict(landed=ev.table_bounce, pos=jnp.where(ev.table_bounce, ev.table_bounce_pos, a["pos"]),
+                 crossed=a["crossed"] | ev.net_cross,
+                 net_height_m=jnp.where(first_cross, ev.net_cross_height_m + C.NET_HEIGHT_M, a["net_height_m"]),
+                 net_hit=a["net_hit"] | ev.net_hit, floor_hit=a["floor_hit"] | ev.floor_hit,
+                 # `landing`: non-finite up to the landing; unresolved before the first contact
+                 fault=a["fault"] | ev.nonfinite | (ev.unresolved_contact & ~(a["contact"] | contact)),
+                 contact=a["contact"] | contact, below=a["below"] | below,
+                 below_abs_x=jnp.where(first_below | (gone & ~a["below"]), jnp.abs(s2.pos[0]), a["below_abs_x"]),
+                 steps=a["steps"] + 1, ended=ev.table_bounce | ev.floor_hit | ~finite | gone)
+        return s2, a
+
+    def cond(c):
+        return ~c[1]["ended"] & (c[1]["steps"] < n_steps)
+
+    s, a = jax.lax.while_loop(cond, body, (state, acc0))
+    # wide: outside a side line where it fell below the table top (or left past the end line)
+    wide = ~a["landed"] & (a["below"] | (s.pos[1] > C.TABLE_HALF_LENGTH_M)) & (a["below_abs_x"] > C.TABLE_HALF_WIDTH_M)
+    return dict(landed=a["landed"], pos=a["pos"], crossed=a["crossed"], net_height_m=a["net_height_m"],
+                wide=wide, net_hit=a["net_hit"], floor_hit=a["floor_hit"],
+                fault=a["fault"] | ~jnp.all(jnp.isfinite(a["pos"])), flight_s=a["steps"] * dt_s)
+
+
 # ------------------------------------------------------------------ the env
 METRIC_KEYS = ("success", "r_x", "r_y", "r_h", "r_d", "reward_1d", "distance_m", "height_error_m",
                "miss", "net_hit", "own_side", "long_or_wide", "wide", "no_landing", "physics_fault",
@@ -382,8 +425,7 @@ class StrokeEnv(Env):
         radial = jnp.linalg.norm(offset - jnp.dot(offset, normal) * normal)
         miss = radial > paddle.radius_m
         hit = ball.paddle_impact(self.ball_params, true, paddle)
-        states, events = ball.rollout(self.ball_model, self.ball_params, hit, self.n_flight, cfg.flight_dt_s)
-        land = landing(states, events, cfg.flight_dt_s)
+        land = fly_to_landing(self.ball_model, self.ball_params, hit, self.n_flight, cfg.flight_dt_s)
         land_seed = world_to_seed_pos(land["pos"])
         on_opponent = land["landed"] & (land["pos"][1] > 0)
         fault = land["fault"] | ~jnp.all(jnp.isfinite(hit.vel))

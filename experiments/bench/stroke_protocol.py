@@ -29,6 +29,9 @@ def main(argv=None) -> int:
     p.add_argument("--update-after", type=int, default=None,
                    help="episodes before the first update (default Spinning Up's 1000); 0 makes a "
                         "short run a proportional slice of the full protocol")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a TD3Config field for every run (e.g. start_episodes=1000)")
+    p.add_argument("--out", default=None, help="JSON path (default: next to this script with --json)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
 
@@ -40,6 +43,10 @@ def main(argv=None) -> int:
     algo = td3.TD3Config(backbone=bb, argmax=am == "1", vector_q=vq == "1")
     if args.epochs:
         algo = dataclasses.replace(algo, epochs=args.epochs)
+    for item in args.set:
+        k, v = item.split("=", 1)
+        old = getattr(algo, k)
+        algo = dataclasses.replace(algo, **{k: type(old)(float(v)) if isinstance(old, (int, float)) and not isinstance(old, bool) else v})
     if args.update_after is not None:
         algo = dataclasses.replace(algo, update_after=args.update_after)
     dev = jax.devices()[0]
@@ -50,6 +57,7 @@ def main(argv=None) -> int:
         env, eval_env = envs_for(cfg)
         train = jax.jit(jax.vmap(td3.make_train(cfg.algo, env, eval_env, eval_key=jax.random.PRNGKey(cfg.eval_seed))))
         keys = jax.numpy.stack([jax.random.PRNGKey(i) for i in range(n)])
+        load0 = list(__import__("os").getloadavg())
         t = time.perf_counter()
         compiled = train.lower(keys).compile()
         compile_s = time.perf_counter() - t
@@ -62,16 +70,16 @@ def main(argv=None) -> int:
         cpu_s = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
         final = [summary_metrics(rows["eval_r_d"][s, -1], rows["eval_r_h"][s, -1], rows["eval_success"][s, -1])
                  for s in range(n)]
-        res = {"seeds": n, "compile_s": compile_s, "train_s": train_s, "train_cpu_s": cpu_s,
+        res = {"seeds": n, "load_average_before": load0, "compile_s": compile_s, "train_s": train_s, "train_cpu_s": cpu_s,
                "train_s_per_seed": train_s / n,
                "episodes_per_seed": int(np.asarray(state.episodes)[0]), "updates_per_seed": int(np.asarray(state.updates)[0]),
                "eval_balls_per_epoch": cfg.algo.eval_episodes, "epochs": cfg.algo.epochs, "final": final}
         print(json.dumps(res), flush=True)
         results.append(res)
     out = {"device": f"{dev.platform}: {dev.device_kind}", "algo": algo.name, "racket_mode": args.racket_mode,
-           "results": results}
-    if args.json:
-        path = Path(__file__).with_suffix(".json")
+           "set": args.set, "load_average_at_end": list(__import__("os").getloadavg()), "results": results}
+    if args.json or args.out:
+        path = Path(args.out) if args.out else Path(__file__).with_suffix(".json")
         path.write_text(json.dumps(out, indent=2) + "\n")
         print(f"wrote {path}")
     return 0

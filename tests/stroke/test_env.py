@@ -117,3 +117,23 @@ def test_saved_agent_evaluates_identically(tmp_path, env):
     assert a == b
     for x, y in zip(jax.tree.leaves(batched), jax.tree.leaves(loaded)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_fly_to_landing_is_landing_of_the_rollout(env, batch):
+    """The early-stopping flight gives `landing` of the whole `ttjax.ball.rollout` for every
+    ball that does not reach the floor (a floor ball is a failure either way)."""
+    from ttjax import ball
+
+    _, _, states = batch
+    act = jax.random.uniform(jax.random.PRNGKey(5), (N, 3), minval=-1, maxval=1) * 0.5 + jnp.asarray([0.2, 0.2, 0.0])
+    hit = jax.jit(jax.vmap(lambda s, a: ball.paddle_impact(env.ball_params, s.data, env.racket(s, a))))(states, act)
+    old = jax.jit(jax.vmap(lambda h: S.landing(*ball.rollout(env.ball_model, env.ball_params, h, env.n_flight, 0.01), 0.01)))(hit)
+    new = jax.jit(jax.vmap(lambda h: S.fly_to_landing(env.ball_model, env.ball_params, h, env.n_flight, 0.01)))(hit)
+    keep = ~np.asarray(old["floor_hit"])
+    landed = keep & np.asarray(old["landed"])
+    assert landed.mean() > 0.3
+    for k in ("landed", "pos", "crossed", "net_hit", "fault"):
+        np.testing.assert_array_equal(np.asarray(old[k])[keep], np.asarray(new[k])[keep], err_msg=k)
+    np.testing.assert_array_equal(np.asarray(old["flight_s"])[landed], np.asarray(new["flight_s"])[landed])
+    crossed = keep & np.asarray(old["crossed"])
+    np.testing.assert_array_equal(np.asarray(old["net_height_m"])[crossed], np.asarray(new["net_height_m"])[crossed])

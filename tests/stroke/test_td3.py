@@ -103,3 +103,67 @@ def test_actor_ascends_q_norm(small):
     g = jax.grad(loss)(state.actor_params)
     after = float(loss(jax.tree.map(lambda p, d: p - 1e-2 * d, state.actor_params, g)))
     assert after < before
+
+
+def test_update_group_is_delay_updates_in_order(small):
+    """Training scans `update_group` (no batched `cond` under vmap): the same arithmetic, keys
+    and order as `policy_delay` calls of `update`, bit for bit."""
+    cfg, _ = small
+    state = td3.init(jax.random.PRNGKey(7), cfg, OBS, ACT)
+    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(8), 3)
+    obs = jax.random.uniform(k1, (256, OBS), minval=-1, maxval=1)
+    act = jax.random.uniform(k2, (256, ACT), minval=-1, maxval=1)
+    state = state.replace(buffer=state.buffer.add(obs, act, jnp.exp(-jnp.abs(act))))
+    keys = jax.random.split(k3, 6)
+    one = state
+    for k in keys:
+        one, _ = jax.jit(lambda s, k: td3.update(s, k, cfg, ACT))(one, k)
+    grp = state
+    for k in keys.reshape(3, 2, 2):
+        grp, logs = jax.jit(lambda s, k: td3.update_group(s, k, cfg, ACT))(grp, k)
+    assert int(one.updates) == int(grp.updates) == 6
+    for x, y in zip(jax.tree.leaves((one.actor_params, one.critic_params)),
+                    jax.tree.leaves((grp.actor_params, grp.critic_params))):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+class _Bandit:
+    """A cheap one-step env: reward exp(-|a - 0.3 s|) per component, obs uniform."""
+    observation_size, action_size = OBS, ACT
+
+    def reset(self, key):
+        from envs.base import State
+        obs = jax.random.uniform(key, (OBS,), minval=-1, maxval=1)
+        return State(data=obs, obs=obs, reward=jnp.zeros(3), done=jnp.bool_(False),
+                     metrics={"success": jnp.float32(0)}, info={})
+
+    def step(self, state, action):
+        r = jnp.exp(-jnp.abs(action - 0.3 * state.obs[:3]))
+        return state.replace(reward=r, done=jnp.bool_(True), metrics={"success": jnp.float32(1)})
+
+
+def test_schedule_counts_from_run_start_under_vmap():
+    """Seeds vmapped: no updates before `update_after`, random actions before `start_episodes`,
+    one actor step per `policy_delay` critic steps, and epochs run in blocks (with their
+    first epoch) give the run all at once."""
+    cfg = td3.TD3Config(hidden=(16,), batch_size=16, buffer_size=64, epochs=4, episodes_per_epoch=8,
+                        update_every=4, update_after=10, start_episodes=8, eval_episodes=8,
+                        argmax_samples=4)
+    env = _Bandit()
+    start, run_epochs = td3.make_parts(cfg, env)
+    keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
+    state, ev, ek = jax.vmap(start)(keys)
+    run = jax.jit(jax.vmap(run_epochs, in_axes=(0, 0, 0, None)))
+    whole, rows = run(state, ev, ek, 0)
+    # chunks of 4 episodes; those ending at 12, 16, ..., 32 are past update_after = 10
+    assert np.asarray(rows["updates"]).tolist() == [[0, 8, 16, 24]] * 2
+    assert np.asarray(rows["episodes"]).tolist() == [[8, 16, 24, 32]] * 2
+    s1, _ = run(state, ev, ek[:, :1], 0)
+    s2, _ = run(s1, ev, ek[:, 1:], 1)
+    for x, y in zip(jax.tree.leaves(whole), jax.tree.leaves(s2)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    # the first 8 buffer entries are uniform random actions, not mu(s) + 0.1 noise; later
+    # ones are argmax draws around mu (buffer of 64 holds all 32)
+    mu = np.asarray(jax.vmap(lambda s, o: td3.act(s, o, cfg, ACT))(state, whole.buffer.obs))
+    dev = np.abs(np.asarray(whole.buffer.act) - mu)
+    assert np.max(dev[:, :8]) > 0.5 and np.max(dev[:, 8:12]) < 0.6

@@ -72,6 +72,7 @@ class TD3Config:
     update_after: int = bounded(1000, lo=0, doc="Spinning Up default: episodes before the first update")
     updates_per_episode: float = bounded(1.0, lo=0.0, lo_open=True, doc="gradient updates per played episode")
     policy_delay: int = bounded(2, lo=1, doc="TD3: critic updates per actor update (DDPG: always 1)")
+    start_episodes: int = bounded(0, lo=0, doc="Spinning Up start_steps: uniform random actions for the first episodes")
     # Eq. 9/10/15 score a 3-D Q by ||Q||. Every reward component is >= 0 (Eq. 11-13: exp(-err),
     # 0 on failure), but a linear critic extrapolates below 0, and ||Q|| then rewards a large
     # NEGATIVE estimate as much as a large positive one: the actor ran to the action box's edges
@@ -240,32 +241,59 @@ def init(key, config: TD3Config, obs_size: int, action_size: int) -> AgentState:
                       jnp.int32(0), jnp.int32(0))
 
 
-def update(state: AgentState, key, config: TD3Config, action_size: int) -> tuple[AgentState, dict]:
-    """One critic update (all critics) and, every `policy_delay` (TD3) updates, one actor update."""
-    actor, critic = networks(config, action_size)
-    aopt, copt = _optimizers(config)
+def _critic_step(state: AgentState, key, config: TD3Config, action_size: int):
+    """One critic update (all critics) on a fresh minibatch; returns (state, obs of the batch, loss)."""
+    _, critic = networks(config, action_size)
+    _, copt = _optimizers(config)
     obs, act, rew = state.buffer.sample(key, config.batch_size)
     closs, cgrad = jax.value_and_grad(functools.partial(critic_loss, critic))(
         state.critic_params, obs, act, rew)
     cupd, copt_state = copt.update(cgrad, state.critic_opt, state.critic_params)
     critic_params = optax.apply_updates(state.critic_params, cupd)
+    return state.replace(critic_params=critic_params, critic_opt=copt_state, updates=state.updates + 1), obs, closs
 
-    delay = config.policy_delay if config.backbone == "td3" else 1
 
-    def actor_step(_):
-        aloss, agrad = jax.value_and_grad(
-            lambda p: actor_loss(actor, critic, p, critic_params, obs, config.vector_q,
-                                 config.nonnegative_score))(state.actor_params)
-        aupd, aopt_state = aopt.update(agrad, state.actor_opt, state.actor_params)
-        return optax.apply_updates(state.actor_params, aupd), aopt_state, aloss
+def _actor_step(state: AgentState, obs, config: TD3Config, action_size: int):
+    """One actor update (Eq. 9 with the Eq. 15 Q of the current critics) on `obs`."""
+    actor, critic = networks(config, action_size)
+    aopt, _ = _optimizers(config)
+    aloss, agrad = jax.value_and_grad(
+        lambda p: actor_loss(actor, critic, p, state.critic_params, obs, config.vector_q,
+                             config.nonnegative_score))(state.actor_params)
+    aupd, aopt_state = aopt.update(agrad, state.actor_opt, state.actor_params)
+    return state.replace(actor_params=optax.apply_updates(state.actor_params, aupd), actor_opt=aopt_state), aloss
 
-    def skip(_):
-        return state.actor_params, state.actor_opt, jnp.float32(jnp.nan)
 
-    actor_params, aopt_state, aloss = jax.lax.cond(state.updates % delay == 0, actor_step, skip, None)
-    new = state.replace(actor_params=actor_params, critic_params=critic_params, actor_opt=aopt_state,
-                        critic_opt=copt_state, updates=state.updates + 1)
+def policy_delay(config: TD3Config) -> int:
+    return config.policy_delay if config.backbone == "td3" else 1
+
+
+def update(state: AgentState, key, config: TD3Config, action_size: int) -> tuple[AgentState, dict]:
+    """One critic update (all critics) and, every `policy_delay` (TD3) updates, one actor update
+    on the same minibatch, after the critic step. (Under `vmap` this `cond` has a batched
+    predicate and runs both branches; `update_group` is what training scans.)"""
+    new, obs, closs = _critic_step(state, key, config, action_size)
+
+    def skip(s):
+        return s, jnp.float32(jnp.nan)
+
+    new, aloss = jax.lax.cond(state.updates % policy_delay(config) == 0,
+                              lambda s: _actor_step(s, obs, config, action_size), skip, new)
     return new, {"critic_loss": closs, "actor_loss": aloss}
+
+
+def update_group(state: AgentState, keys, config: TD3Config, action_size: int) -> tuple[AgentState, dict]:
+    """`policy_delay` calls of `update` from an update count divisible by it, without a `cond`:
+    critic, actor, critic, ... (the same arithmetic and keys as `update` one by one; `keys`:
+    (policy_delay, 2)). The actor runs once per group, also under `vmap`."""
+    closses = []
+    aloss = jnp.float32(jnp.nan)
+    for i in range(keys.shape[0]):
+        state, obs, closs = _critic_step(state, keys[i], config, action_size)
+        closses.append(closs)
+        if i == 0:
+            state, aloss = _actor_step(state, obs, config, action_size)
+    return state, {"critic_loss": jnp.mean(jnp.stack(closses)), "actor_loss": aloss}
 
 
 def act(state: AgentState, obs, config: TD3Config, action_size: int):
@@ -302,8 +330,11 @@ def make_parts(config: TD3Config, env, eval_env=None, *, eval_key=None):
     """The pieces of `make_train`, for runs that checkpoint between blocks of epochs.
 
     Returns (start(key) -> (state, eval_states, epoch_keys), run_epochs(state, eval_states,
-    epoch_keys) -> (state, per-epoch metrics)); `train` is `run_epochs(*start(key))`, and
-    running the epoch keys in slices gives the same result as running them all at once.
+    epoch_keys, first_epoch=0) -> (state, per-epoch metrics)); `train` is
+    `run_epochs(*start(key))`, and running the epoch keys in slices (each with its
+    `first_epoch`) gives the same result as running them all at once. The schedule (updates
+    from `update_after`, random actions before `start_episodes`) counts episodes from the
+    start of the run, as `state.episodes` does from `init` and `for_retraining`.
     """
     eval_env = eval_env or env
     eval_key = jax.random.PRNGKey(0) if eval_key is None else eval_key
@@ -313,34 +344,52 @@ def make_parts(config: TD3Config, env, eval_env=None, *, eval_key=None):
     updates_per_chunk = max(1, int(round(chunk * config.updates_per_episode)))
     actor, critic = networks(config, A)
 
-    def play_chunk(state, key):
+    delay = policy_delay(config)
+    grouped = updates_per_chunk % delay == 0
+
+    def play_chunk(state, xs):
+        # `index`: the chunk's number in the whole run, a counter that is NOT batched when
+        # seeds are vmapped, so the `cond`s on it stay real branches (a predicate on the
+        # per-seed `state.episodes` would run every update and then throw it away).
+        key, index = xs
         k_reset, k_act, k_upd = jax.random.split(key, 3)
         env_states = jax.vmap(env.reset)(jax.random.split(k_reset, chunk))
         action, _, _ = jax.vmap(lambda o, k: explore(actor, critic, state.actor_params,
                                                      state.critic_params, o, k, config))(
             env_states.obs, jax.random.split(k_act, chunk))
+        if config.start_episodes:
+            # Spinning Up's start_steps: uniform random actions before the policy acts
+            uniform = jax.random.uniform(jax.random.fold_in(k_act, 1), action.shape, minval=-1.0, maxval=1.0)
+            action = jnp.where(index * chunk < config.start_episodes, uniform, action)
         out = jax.vmap(env.step)(env_states, action)
         rew = _as_reward(out.reward, q_dim)
         state = state.replace(buffer=state.buffer.add(env_states.obs, action, rew),
                               episodes=state.episodes + chunk)
 
         def do_updates(s):
-            s, logs = jax.lax.scan(lambda s, k: update(s, k, config, A), s,
-                                   jax.random.split(k_upd, updates_per_chunk))
+            keys = jax.random.split(k_upd, updates_per_chunk)
+            if grouped:
+                s, logs = jax.lax.scan(lambda s, k: update_group(s, k, config, A), s,
+                                       keys.reshape((updates_per_chunk // delay, delay) + keys.shape[1:]))
+            else:
+                s, logs = jax.lax.scan(lambda s, k: update(s, k, config, A), s, keys)
             return s, {"critic_loss": jnp.mean(logs["critic_loss"]),
                        "actor_loss": jnp.nanmean(logs["actor_loss"])}
 
         def no_updates(s):
             return s, {"critic_loss": jnp.float32(jnp.nan), "actor_loss": jnp.float32(jnp.nan)}
 
-        state, logs = jax.lax.cond(state.episodes > config.update_after, do_updates, no_updates, state)
+        played = (index + 1) * chunk   # episodes played after this chunk (runs start at 0)
+        state, logs = jax.lax.cond(played > config.update_after, do_updates, no_updates, state)
         logs["train_reward"] = jnp.mean(jnp.sum(rew, axis=-1))
         logs["train_success"] = jnp.mean(out.metrics["success"]) if "success" in out.metrics else jnp.nan
         return state, logs
 
-    def epoch(carry, key):
+    def epoch(carry, xs):
         state, eval_states = carry
-        state, logs = jax.lax.scan(play_chunk, state, jax.random.split(key, chunks_per_epoch))
+        key, index = xs
+        chunk_index = index * chunks_per_epoch + jnp.arange(chunks_per_epoch, dtype=jnp.int32)
+        state, logs = jax.lax.scan(play_chunk, state, (jax.random.split(key, chunks_per_epoch), chunk_index))
         row = {k: jnp.nanmean(v) for k, v in logs.items()}
         row.update({f"eval_{k}": v for k, v in evaluate(state, eval_states, eval_env, config).items()})
         row["episodes"], row["updates"] = state.episodes, state.updates
@@ -352,8 +401,11 @@ def make_parts(config: TD3Config, env, eval_env=None, *, eval_key=None):
         eval_states = jax.vmap(eval_env.reset)(jax.random.split(eval_key, config.eval_episodes))
         return state, eval_states, jax.random.split(k_run, config.epochs)
 
-    def run_epochs(state, eval_states, epoch_keys):
-        (state, _), rows = jax.lax.scan(epoch, (state, eval_states), epoch_keys)
+    def run_epochs(state, eval_states, epoch_keys, first_epoch=0):
+        """`first_epoch`: the number of the first of these epochs in the run (a block after
+        a checkpoint); keep it unbatched under `vmap` (in_axes None)."""
+        index = jnp.asarray(first_epoch, jnp.int32) + jnp.arange(epoch_keys.shape[0], dtype=jnp.int32)
+        (state, _), rows = jax.lax.scan(epoch, (state, eval_states), (epoch_keys, index))
         return state, rows
 
     return start, run_epochs

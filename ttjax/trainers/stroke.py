@@ -133,7 +133,7 @@ def run(cfg: StrokeTrainConfig, out_dir, *, resume=None, progress=True, init_sta
         state, meta = load_agent(resume, cfg, env)
         first_epoch = int(meta["epoch"])
         rundir.truncate("epoch", first_epoch)
-    block = jax.jit(jax.vmap(run_epochs))
+    block = jax.jit(jax.vmap(run_epochs, in_axes=(0, 0, 0, None)))  # first epoch unbatched
     bar = Progress(cfg.algo.epochs, unit="epochs") if progress else None
     t0 = time.perf_counter()
     compile_s = 0.0
@@ -144,9 +144,9 @@ def run(cfg: StrokeTrainConfig, out_dir, *, resume=None, progress=True, init_sta
         n = min(cfg.epochs_per_checkpoint, cfg.algo.epochs - e)
         if n not in compiled:  # one executable per block length (usually one in all)
             tb = time.perf_counter()
-            compiled[n] = block.lower(state, eval_states, epoch_keys[:, e:e + n]).compile()
+            compiled[n] = block.lower(state, eval_states, epoch_keys[:, e:e + n], jnp.int32(e)).compile()
             compile_s += time.perf_counter() - tb
-        state, rows = compiled[n](state, eval_states, epoch_keys[:, e:e + n])
+        state, rows = compiled[n](state, eval_states, epoch_keys[:, e:e + n], jnp.int32(e))
         rows = jax.tree.map(np.asarray, jax.block_until_ready(rows))
         for i in range(n):
             row = _row(rows, i)
