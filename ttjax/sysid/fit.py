@@ -127,7 +127,8 @@ class Fitter:
 
     def fit(self, shared0, local0, data, free_shared, free_local, informs_shared, point_weight,
             noise_floor_m: float, *, group=None, lo=None, hi=None, local_lo=None, local_hi=None,
-            max_iterations: int = 30, tolerance: float = 1e-5, local_prior=None) -> FitResult:
+            max_iterations: int = 30, tolerance: float = 1e-5, local_prior=None,
+            uncertainties: bool = True) -> FitResult:
         """Robust LM for G independent problems at once, each over its rows (trajectories).
 
         shared0 (G, q) or (q,); local0 (R, p); data: pytree with a leading row axis R;
@@ -136,6 +137,7 @@ class Fitter:
         1 for rows whose points estimate their problem's theta, 0 for rows held out (fitted
         given theta). A problem with no free theta fits each row on its own. point_weight
         (R, L): 0 for points the fit must not see. lo/hi bound theta, local_lo/hi phi.
+        uncertainties: False skips the final linearisation (shared_cov, local_sd come back zero).
         local_prior: optional (mean (R, p), precision (R, p, p)) Gaussian prior on each row's own
         quantities, in units of the robust cost (1/m^2 per unit^2): it pins directions the seen
         points cannot (spin about the velocity axis before any bounce).
@@ -155,9 +157,7 @@ class Fitter:
         # Huber scale: the noise floor, or the fit's current residual level if that is larger, so a
         # far-off starting model is still fitted by (fast) least squares while false detections
         # decimetres away stay down-weighted.
-        r0 = np.linalg.norm(np.asarray(self._residuals(jnp.asarray(shared[group]), jnp.asarray(local), data)), axis=-1)
-        typical = np.nanmedian(np.where(np.asarray(point_weight) > 0, r0, np.nan))
-        scale = jnp.float32(max(noise_floor_m, 1.5 * float(typical) if np.isfinite(typical) else noise_floor_m))
+        scale = self._scale(shared[group], local, data, point_weight, noise_floor_m)
         fs_rows = jnp.asarray(free_shared[group], jnp.float32)
         fl_rows = jnp.asarray(free_local[group], jnp.float32)
         g_idx = jnp.asarray(group)
@@ -178,51 +178,104 @@ class Fitter:
         def total_cost(sh, loc):
             return np.asarray(self._cost(jnp.asarray(sh[group]), jnp.asarray(loc), data, w, scale)) + prior_cost(loc)
 
-        def linearize(sh, loc):
-            hess, grad, _ = self._linearize(jnp.asarray(sh[group]), jnp.asarray(loc), data, w, basis, scale)
-            if local_prior is None:
-                return hess, grad
-            hess = np.array(hess, np.float64)
-            grad = np.array(grad, np.float64)
-            hess[:, self.q:, self.q:] += prior_prec
-            grad[:, self.q:] += np.einsum("npq,nq->np", prior_prec, np.asarray(loc, np.float64) - prior_mean)
+        def total_cost_rows(sh, loc, rows_sel):
+            """total_cost of the rows `rows_sel` (bool (R,)) only."""
+            sel = np.flatnonzero(rows_sel)
+            sub = jax.tree.map(lambda x: x[sel], data)
+            c = np.asarray(self._cost(jnp.asarray(sh[group][sel]), jnp.asarray(loc[sel]), sub, w[sel], scale))
+            d = np.asarray(loc[sel], np.float64) - prior_mean[sel]
+            return c + 0.5 * np.einsum("np,npq,nq->n", d, prior_prec[sel], d)
+
+        def linearize(sh, loc, rows_sel=None):
+            """(R, q+p, q+p), (R, q+p) in float64; rows outside `rows_sel` get zeros (no step)."""
+            sel = np.arange(rows) if rows_sel is None else np.flatnonzero(rows_sel)
+            hess = np.zeros((rows, self.q + self.p, self.q + self.p))
+            grad = np.zeros((rows, self.q + self.p))
+            if len(sel):
+                sub = jax.tree.map(lambda x: x[sel], data)
+                h, g, _ = self._linearize(jnp.asarray(sh[group][sel]), jnp.asarray(loc[sel]), sub, w[sel],
+                                          basis[sel], scale)
+                hess[sel], grad[sel] = np.asarray(h, np.float64), np.asarray(g, np.float64)
+                hess[sel, self.q:, self.q:] += prior_prec[sel]
+                grad[sel, self.q:] += np.einsum("npq,nq->np", prior_prec[sel],
+                                                np.asarray(loc[sel], np.float64) - prior_mean[sel])
             return hess, grad
 
         cost = total_cost(shared, local)
+        coupled_rows = coupled[group]
+        finite = lambda c: np.where(np.isfinite(c), c, np.inf)
+        # Convergence is tracked per row (rows of problems without free theta) and per problem
+        # (with free theta: its rows move together); finished rows leave the batch, so the few
+        # slow ones get every iteration without the cost of relinearising the rest.
+        row_done = np.zeros(rows, bool)
+        group_done = ~np.bincount(group, minlength=n_groups).astype(bool)
         it = 0
         for it in range(1, max_iterations + 1):
-            hess, grad = linearize(shared, local)
-            d_s, d_l, _ = self._solve(hess, grad, jnp.asarray(informs), fs_rows, fl_rows, g_idx, n_groups,
-                                      jnp.asarray(lam_s), jnp.asarray(lam_l))
-            d_s, d_l = np.asarray(d_s), np.asarray(d_l)
-            new_shared = np.where(coupled[:, None], clip(shared + d_s, lo, hi), shared)
-            new_local = clip(local + d_l, local_lo, local_hi)
-            new_cost = total_cost(new_shared, new_local)
-            own_ok = np.isfinite(new_cost) & (new_cost <= cost)
-            # A problem with free theta moves as one (judged on the rows that inform theta);
-            # rows of a problem without free theta move on their own.
-            old_total = np.bincount(group, informs * np.where(np.isfinite(cost), cost, 1e30), n_groups)
-            new_total = np.bincount(group, informs * np.where(np.isfinite(new_cost), new_cost, 1e30), n_groups)
-            group_ok = new_total <= old_total
-            row_group_ok = group_ok[group]
-            accept_l = np.where(coupled[group], row_group_ok & (own_ok | (informs > 0)), own_ok)
-            shared = np.where((coupled & group_ok)[:, None], new_shared, shared)
-            local = np.where(accept_l[:, None], new_local, local)
-            lam_s = np.clip(np.where(group_ok, lam_s * LAMBDA_DOWN, lam_s * LAMBDA_UP), 1e-9, LAMBDA_MAX).astype(np.float32)
-            lam_l = np.clip(np.where(accept_l, lam_l * LAMBDA_DOWN, lam_l * LAMBDA_UP), 1e-9, LAMBDA_MAX).astype(np.float32)
-            new_cost = np.where(accept_l, new_cost, cost)
-            old_sum = np.bincount(group, np.where(np.isfinite(cost), cost, 0.0), n_groups)
-            new_sum = np.bincount(group, np.where(np.isfinite(new_cost), new_cost, 0.0), n_groups)
-            rel = np.abs(old_sum - new_sum) / (old_sum + 1e-12)
-            cost = new_cost
-            stalled = np.all(lam_l >= LAMBDA_MAX)
-            # Converged only on accepted steps that no longer lower the cost: an iteration whose
-            # steps were all rejected changes nothing and only raises the damping.
-            if (it > 1 and accept_l.any() and rel.max() < tolerance) or stalled:
+            act = np.where(coupled_rows, ~group_done[group], ~row_done)
+            if not act.any():
                 break
+            hess, grad = linearize(shared, local, act)
+            d_s, d_l, (_, _, own_step) = self._solve(hess, grad, jnp.asarray(informs), fs_rows, fl_rows, g_idx,
+                                                     n_groups, jnp.asarray(lam_s), jnp.asarray(lam_l))
+            d_s, d_l = np.asarray(d_s), np.asarray(d_l)
+            g_act = np.bincount(group, act, n_groups) > 0
+            new_shared = np.where((coupled & g_act)[:, None], clip(shared + d_s, lo, hi), shared)
+            new_local = np.where(act[:, None], clip(local + d_l, local_lo, local_hi), local)
+            joint = np.full(rows, np.inf)
+            joint[act] = finite(total_cost_rows(new_shared, new_local, act))   # both stepped
+            # Steps are judged per row: one trajectory whose linearisation is poor (a bounce that
+            # moved to another step, a spin far off) must not block the steps of all the others.
+            # A problem with free theta takes its theta step when its informing rows, each with
+            # the better of its joint step and its old quantities under the new theta, lower
+            # their total; otherwise theta stays and each row tries its own step given theta.
+            keep_old = np.full(rows, np.inf)
+            worse = act & coupled_rows & ~(joint <= cost)
+            if worse.any():
+                keep_old[worse] = finite(total_cost_rows(new_shared, local, worse))
+            best_new = np.where(act, np.minimum(joint, keep_old), cost)
+            old_total = np.bincount(group, informs * np.where(np.isfinite(cost), cost, 1e30), n_groups)
+            new_total = np.bincount(group, informs * np.where(np.isfinite(best_new), best_new, 1e30), n_groups)
+            group_ok = coupled & g_act & (new_total <= old_total)
+            row_group_ok = group_ok[group]
+            own_local = clip(local + own_step, local_lo, local_hi)
+            # Rows without a theta step (no free theta, or theta rejected): their own step.
+            solo = act & ~row_group_ok
+            own_cost = np.full(rows, np.inf)
+            uncoupled = solo & ~coupled_rows
+            own_cost[uncoupled] = joint[uncoupled]            # no theta: the joint step is the own step
+            need = solo & coupled_rows
+            if need.any():
+                own_cost[need] = finite(total_cost_rows(shared, own_local, need))
+            take_joint = row_group_ok & (joint <= keep_old)
+            take_own = solo & (own_cost <= cost)
+            shared = np.where(group_ok[:, None], new_shared, shared)
+            new_cost = np.where(take_joint, joint, np.where(row_group_ok, keep_old, np.where(take_own, own_cost, cost)))
+            local = np.where(take_joint[:, None], new_local,
+                             np.where(take_own[:, None], np.where(uncoupled[:, None], new_local, own_local), local))
+            stepped = take_joint | take_own
+            lam_s = np.where(g_act, np.clip(np.where(group_ok, lam_s * LAMBDA_DOWN, lam_s * LAMBDA_UP), 1e-9,
+                                            LAMBDA_MAX), lam_s).astype(np.float32)
+            lam_l = np.where(act, np.clip(np.where(stepped, lam_l * LAMBDA_DOWN, lam_l * LAMBDA_UP), 1e-9,
+                                          LAMBDA_MAX), lam_l).astype(np.float32)
+            # Converged on an accepted step that no longer lowers the cost (a rejected step changes
+            # nothing and only raises the damping), or when the damping is at its ceiling.
+            c_old = np.where(np.isfinite(cost), cost, 0.0)
+            c_new = np.where(np.isfinite(new_cost), new_cost, 0.0)
+            row_rel = np.abs(c_old - c_new) / (c_old + 1e-12)
+            row_done |= act & ~coupled_rows & ((stepped & (row_rel < tolerance)) | (lam_l >= LAMBDA_MAX))
+            old_sum = np.bincount(group, c_old, n_groups)
+            new_sum = np.bincount(group, c_new, n_groups)
+            rel = np.abs(old_sum - new_sum) / (old_sum + 1e-12)
+            stuck = np.bincount(group, lam_l < LAMBDA_MAX, n_groups) == 0
+            group_done |= coupled & g_act & ((group_ok & (rel < tolerance)) | ((lam_s >= LAMBDA_MAX) & stuck))
+            cost = new_cost
 
+        good = np.isfinite(cost)
+        if not uncertainties:
+            return FitResult(shared, local, cost, np.zeros((n_groups, self.q, self.q)), np.zeros_like(local), it,
+                             int((~good).sum()))
         hess, grad = linearize(shared, local)
-        _, _, (schur, a) = self._solve(hess, grad, jnp.asarray(informs), fs_rows, fl_rows, g_idx, n_groups,
+        _, _, (schur, a, _) = self._solve(hess, grad, jnp.asarray(informs), fs_rows, fl_rows, g_idx, n_groups,
                                        jnp.zeros(n_groups, jnp.float32), jnp.zeros(rows, jnp.float32))
         good = np.isfinite(cost)
         pw = np.asarray(point_weight)
@@ -242,6 +295,56 @@ class Fitter:
         local_var = np.abs(np.diagonal(np.linalg.pinv(a_reg), axis1=1, axis2=2)) * sigma2[group][:, None]
         local_sd = np.sqrt(local_var) * fl_mask
         return FitResult(shared, local, cost, shared_cov, local_sd, it, int((~good).sum()))
+
+    def _scale(self, shared_rows, local, data, point_weight, noise_floor_m):
+        r0 = np.linalg.norm(np.asarray(self._residuals(jnp.asarray(shared_rows), jnp.asarray(local), data)), axis=-1)
+        typical = np.nanmedian(np.where(np.asarray(point_weight) > 0, r0, np.nan))
+        return jnp.float32(max(noise_floor_m, 1.5 * float(typical) if np.isfinite(typical) else noise_floor_m))
+
+    def fold_shared(self, shared, local, data, free_shared, free_local, point_weight, noise_floor_m, group, fold,
+                    n_folds: int, lo=None, hi=None) -> np.ndarray:
+        """Cross-validation estimates of theta: for each problem g and fold k, one Gauss-Newton
+        step from (shared[g], local) of the problem without the rows of fold k, i.e. the
+        Schur-complement step of the rows outside k. From the all-rows optimum this is the
+        influence of fold k removed; the rows' own quantities follow in the step but only
+        theta is returned. Returns (G * n_folds, q), row g * n_folds + k."""
+        rows = local.shape[0]
+        group = np.asarray(group, np.int32)
+        n_groups = shared.shape[0]
+        free_shared = np.asarray(free_shared, bool)
+        free_local = np.asarray(free_local, bool)
+        free_rows = np.concatenate([free_shared[group], free_local[group]], axis=1)
+        w = jnp.asarray(point_weight, jnp.float32)
+        scale = self._scale(shared[group], local, data, point_weight, noise_floor_m)
+        hess, grad, _ = self._linearize(jnp.asarray(shared[group], jnp.float32), jnp.asarray(local, jnp.float32),
+                                        data, w, self._basis(free_rows), scale)
+        hess, grad = np.asarray(hess, np.float64), np.asarray(grad, np.float64)
+        q = self.q
+        fl = free_local[group].astype(np.float64)
+        eye_p = np.eye(self.p)
+        a = hess[:, q:, q:] + eye_p * (1.0 - fl)[:, None, :] + 1e-12 * eye_p
+        b, c = hess[:, q:, :q], hess[:, :q, :q]
+        a_inv_b = np.linalg.solve(a, b)
+        a_inv_g = np.linalg.solve(a, (grad[:, q:] * fl)[..., None])[..., 0]
+        schur_rows = c - np.einsum("npq,npr->nqr", b, a_inv_b)
+        rhs_rows = grad[:, :q] - np.einsum("npq,np->nq", b, a_inv_g)
+        out = np.repeat(np.asarray(shared, np.float64), n_folds, axis=0)
+        for g in range(n_groups):
+            free = free_shared[g]
+            if not free.any():
+                continue
+            for k in range(n_folds):
+                train = (group == g) & (fold != k)
+                sch = schur_rows[train].sum(0)[np.ix_(free, free)]
+                rhs = rhs_rows[train].sum(0)[free]
+                # A touch of Marquardt damping keeps a direction the training rows barely see finite.
+                sch = sch + 1e-9 * np.diag(np.diag(sch)) + 1e-12 * np.eye(len(sch))
+                step = np.zeros(q)
+                step[free] = -np.linalg.solve(sch, rhs)
+                out[g * n_folds + k] = shared[g] + step
+        if lo is not None:
+            out = np.clip(out, lo, hi)
+        return out.astype(np.float32)
 
     def _basis(self, free_rows: np.ndarray) -> jnp.ndarray:
         """(R, k, q + p) one-hot tangents of each row's free parameters (zero rows pad to k)."""
@@ -291,4 +394,4 @@ def _solve(hess, grad, informs, free_shared, free_local, group, n_groups, lam_sh
                     + 1e-12 * eye_q + eye_q * (1.0 - free_g)[:, None, :])
     d_shared = -np.linalg.solve(schur_damped, rhs[..., None])[..., 0] * free_g
     d_local = -(a_inv_g + np.einsum("npq,nq->np", a_inv_b, d_shared[group])) * free_local
-    return d_shared, d_local, (schur, a)
+    return d_shared, d_local, (schur, a, -a_inv_g * free_local)

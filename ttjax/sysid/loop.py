@@ -32,7 +32,8 @@ class LoopConfig:
     search_trajectories: int = 64       # the selection runs on this many; final numbers on all
     screen_keep: int = 3                # candidates per round that get CV + forecast
     significance_z: float = 3.0         # paired test across trajectories
-    min_relative_gain: float = 0.03     # and at least this much lower combined RMSE
+    min_relative_gain: float = 0.03     # and at least this much lower held-out RMSE
+    forecast_tolerance: float = 0.05    # and a forecast RMSE at most this much higher (or not significantly)
     equal_margin: float = 0.05          # "explain about equally": prefer the lower BIC
     floor_stop: float = 1.05            # stop when held-out RMSE <= this x noise floor
     unexplained_ratio: float = 1.3      # held-out above this x floor at the end: say so
@@ -42,6 +43,8 @@ class LoopConfig:
     iterations_screen: int = 8          # warm-started from the current optimum
     iterations_cv: int = 5              # warm-started from the full fit
     iterations_forecast: int = 20
+    restart_ratio: float = 1.5          # final fit: trajectories above this x floor get restarts
+    restarts: int = 8                   # spin starts each, spread over the search's fitted spins
     seed: int = 0
 
 
@@ -154,12 +157,6 @@ class Evaluation:
         n_obs = 3.0 * self.count.sum()
         return float(n_obs * math.log(self.insample_sse.sum() / n_obs) + self.n_params * math.log(n_obs))
 
-    def trajectory_loss(self) -> np.ndarray:
-        """Per-trajectory mean squared error, held-out plus forecast (the paired-test unit)."""
-        loss = self.holdout_sse / np.maximum(self.count, 1)
-        fc = np.where(self.forecast_count > 0, self.forecast_sse / np.maximum(self.forecast_count, 1), 0.0)
-        return loss + fc
-
 
 def _sse(problem: Problem, rows_traj, shared_rows, local_rows, mask_rows):
     data = {k: v[rows_traj] for k, v in problem.data.items()}
@@ -208,37 +205,29 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
 
     k_folds = config.folds
     fold = problem.folds[idx]
-    # Cross-validation: problem (set c, fold k) estimates theta on the other folds and fits
-    # the held-out trajectories' own quantities given it.
-    rows_cv = np.tile(rows_traj, k_folds)
-    set_cv = np.tile(group, k_folds)
-    fold_cv = np.repeat(np.arange(k_folds), len(rows_traj))
-    group_cv = set_cv * k_folds + fold_cv
-    traj_fold = np.tile(np.tile(fold, c_sets), k_folds)
-    informs = (traj_fold != fold_cv).astype(np.float32)
-    data_cv = {k: v[rows_cv] for k, v in problem.data.items()}
-    inl_cv = problem.inlier[rows_cv]
-    shared_cv0 = np.repeat(full.shared, k_folds, axis=0)
-    cv = f.fit(shared_cv0, np.tile(full.local, (k_folds, 1)), data_cv, np.repeat(fs, k_folds, 0),
-               np.repeat(fl, k_folds, 0), informs, inl_cv, problem.seg.noise_floor_m, group=group_cv,
-               max_iterations=config.iterations_cv, **kw)
-    held = informs == 0
-    sse_cv, _ = _sse(problem, rows_cv[held], cv.shared[group_cv[held]], cv.local[held], inl_cv[held])
+    fold_rows = np.tile(fold, c_sets)
+    # Cross-validation: problem (set c, fold k) estimates theta on the other folds (one
+    # Gauss-Newton step of that problem from the all-trajectory optimum: the influence of fold k
+    # taken out), then fits the held-out trajectories' own quantities given it.
+    theta_cv = f.fold_shared(full.shared, full.local, data, fs, fl, inl, problem.seg.noise_floor_m, group,
+                             fold_rows, k_folds, lo=problem.lo, hi=problem.hi)
+    group_fc = group * k_folds + fold_rows
+    theta_fc = theta_cv[group_fc]
+    frozen = np.zeros((len(theta_cv), E.N_SHARED), bool)
+    fl_cv = np.repeat(fl, k_folds, 0)
+    cv = f.fit(theta_cv, full.local, data, frozen, fl_cv, np.zeros(len(rows_traj)), inl,
+               problem.seg.noise_floor_m, group=group_fc, max_iterations=config.iterations_cv,
+               uncertainties=False, **kw)
+    sse_cv, _ = _sse(problem, rows_traj, theta_fc, cv.local, inl)
 
     # Forecast: each trajectory with the theta of the fold that held it out, its own
     # quantities fitted from scratch on the points before its first bounce only.
-    group_fc = group * k_folds + np.tile(fold, c_sets)
-    theta_fc = cv.shared[group_fc]
-    fc = f.fit(cv.shared, problem.local_init[rows_traj], data, np.zeros((len(cv.shared), E.N_SHARED), bool),
-               np.repeat(fl, k_folds, 0), np.zeros(len(rows_traj)),
+    fc = f.fit(theta_cv, problem.local_init[rows_traj], data, frozen, fl_cv, np.zeros(len(rows_traj)),
                problem.early[rows_traj], problem.seg.noise_floor_m, group=group_fc,
-               max_iterations=config.iterations_forecast,
+               max_iterations=config.iterations_forecast, uncertainties=False,
                local_prior=_spin_axis_prior(problem, full.local, rows_traj, group, fold), **kw)
     late = (problem.late[rows_traj] & problem.forecast_ok[rows_traj][:, None]).astype(np.float32)
     sse_fc, cnt_fc = _sse(problem, rows_traj, theta_fc, fc.local, late)
-    # Held-out rows come out of the CV batch in (fold, set, trajectory) order: put them back.
-    order = np.lexsort((np.tile(np.arange(n), c_sets * k_folds)[held], set_cv[held]))
-    sse_cv = sse_cv[order]
     for c, ev in enumerate(out):
         sl = slice(c * n, (c + 1) * n)
         ev.holdout_sse = sse_cv[sl]
@@ -246,34 +235,166 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     return out
 
 
+def _flight_frames(vel: np.ndarray) -> np.ndarray:
+    """(R, 3, 3) per-trajectory frames, columns: flight direction, the horizontal axis across it
+    (topspin/backspin), and the third (sidespin); spin statistics pooled in these frames
+    compare throws flying in different directions."""
+    e1 = vel / np.maximum(np.linalg.norm(vel, axis=-1, keepdims=True), 1e-6)
+    e2 = np.cross(np.array([0.0, 0.0, 1.0]), e1)
+    small = np.linalg.norm(e2, axis=-1, keepdims=True) < 1e-3
+    e2 = np.where(small, np.cross(np.array([1.0, 0.0, 0.0]), e1), e2)
+    e2 = e2 / np.maximum(np.linalg.norm(e2, axis=-1, keepdims=True), 1e-9)
+    e3 = np.cross(e1, e2)
+    return np.stack([e1, e2, e3], axis=-1)
+
+
 def _spin_axis_prior(problem: Problem, fitted_local: np.ndarray, rows_traj: np.ndarray, group: np.ndarray,
                      fold: np.ndarray):
-    """Prior for the forecast fits: spin about the flight direction bends no flight (w x v = 0)
-    yet sets the sideways kick of a bounce with friction, so a fit on the points before the
-    bounce cannot see it; it gets the spread of that component over the trajectories of the
-    other folds (their fits saw the bounce). Observable components stay free."""
+    """Prior on the spin of the forecast fits, learnt from the other folds (empirical Bayes):
+    the mean and covariance of the fitted spins of the trajectories of the other folds (their
+    fits saw the bounce), in each throw's flight frame. Spin about the flight direction bends
+    no flight (w x v = 0) yet sets the sideways kick of a bounce with friction, so a fit on the
+    points before the bounce cannot see it; the other components are seen only through the
+    Magnus curvature of a short flight. Where the early points determine a component well they
+    dominate the prior; where they cannot, the forecast uses what the other throws showed."""
     spin = E.LOCAL_INDEX["spin0_radps"]
     vel = E.LOCAL_INDEX["vel0_mps"]
-    unit = lambda v: v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-6)
-    axis_own = unit(problem.local_init[rows_traj][:, vel])                   # (R, 3) before any fit
-    along_fit = np.sum(fitted_local[:, spin] * unit(fitted_local[:, vel]), -1)  # (R,)
-    rows = len(rows_traj)
-    mean = np.zeros((rows, E.N_LOCAL))
-    prec = np.zeros((rows, E.N_LOCAL, E.N_LOCAL))
-    per_axis_noise2 = problem.seg.noise_floor_m ** 2 / 3.0
+    frames_own = _flight_frames(problem.local_init[rows_traj][:, vel].astype(np.float64))   # before any fit
+    frames_fit = _flight_frames(fitted_local[:, vel].astype(np.float64))
+    comp = np.einsum("rij,ri->rj", frames_fit, fitted_local[:, spin].astype(np.float64))    # (R, 3)
+    folds_rows = np.tile(fold, len(np.unique(group)))
+    mean = np.zeros((len(rows_traj), E.N_LOCAL))
+    prec = np.zeros((len(rows_traj), E.N_LOCAL, E.N_LOCAL))
     for g in np.unique(group):
         for k in np.unique(fold):
-            train = (group == g) & (np.tile(fold, len(np.unique(group))) != k)
-            held = (group == g) & (np.tile(fold, len(np.unique(group))) == k)
-            if not train.any() or not held.any():
+            train = (group == g) & (folds_rows != k)
+            held = np.flatnonzero((group == g) & (folds_rows == k))
+            if train.sum() < 2 or not len(held):
                 continue
-            m = float(along_fit[train].mean())
-            var = float(along_fit[train].var()) + 1.0           # (1 rad/s)^2: never a hard pin
-            mean[held, spin] = m * axis_own[held]
-            # In the fit's cost units (m^2): the per-axis noise variance over the prior variance.
-            prec[np.ix_(np.flatnonzero(held), np.arange(spin.start, spin.stop), np.arange(spin.start, spin.stop))] = \
-                (per_axis_noise2 / var) * np.einsum("ni,nj->nij", axis_own[held], axis_own[held])
+            m, p = _spin_prior(comp[train], frames_own[held], problem.seg.noise_floor_m)
+            mean[held], prec[held] = m, p
     return mean, prec
+
+
+def _spin_prior(comp: np.ndarray, frames: np.ndarray, floor: float):
+    """Gaussian prior (mean (H, p), precision (H, p, p), in the fit's cost units) on the spins of
+    trajectories with flight frames `frames` (H, 3, 3), from spins `comp` (T, 3) of others in
+    their flight frames: their mean and covariance, + (1 rad/s)^2 so never a hard pin."""
+    spin = E.LOCAL_INDEX["spin0_radps"]
+    sl = np.arange(spin.start, spin.stop)
+    h = len(frames)
+    mean = np.zeros((h, E.N_LOCAL))
+    prec = np.zeros((h, E.N_LOCAL, E.N_LOCAL))
+    mu = comp.mean(0)
+    cov = np.cov(comp.T) + np.eye(3) if len(comp) > 1 else np.eye(3) * 1e6
+    info = np.linalg.inv(cov)
+    mean[:, sl] = np.einsum("hij,j->hi", frames, mu)
+    # The per-axis noise variance over the prior variance: the fit's cost is 0.5 |residual|^2.
+    prec[np.ix_(np.arange(h), sl, sl)] = (floor ** 2 / 3.0) * np.einsum("hij,jk,hlk->hil", frames, info, frames)
+    return mean, prec
+
+
+def _own_quantities(problem: Problem, config: LoopConfig, current: Evaluation, start_local: np.ndarray,
+                    idx: np.ndarray, log=print) -> np.ndarray:
+    """Each trajectory's own quantities (initial state, latents) under the search's shared values,
+    as the warm start of the final joint fit: a cold joint start with free latents stalls far from
+    the optimum, and one poorly started trajectory is a local minimum the joint fit keeps.
+    With a free spin: first the flight before the bounce under a prior learnt from the search's
+    fitted spins, then all points; trajectories still well above the noise floor are restarted
+    from spins spread over the search's population (multi-start) and keep the best fit."""
+    f = problem.fitter
+    n_all = problem.traj.n_trajectories
+    floor = problem.seg.noise_floor_m
+    fs, fl = E.free_masks(current.effects)
+    frozen = np.zeros(E.N_SHARED, bool)
+    kw = dict(local_lo=problem.local_lo, local_hi=problem.local_hi, uncertainties=False)
+    spin = E.LOCAL_INDEX["spin0_radps"]
+    vel = E.LOCAL_INDEX["vel0_mps"]
+    spin_free = bool(fl[spin].any())
+    local = np.asarray(start_local, np.float32).copy()
+    comp = None
+    if spin_free:
+        comp = np.einsum("rij,ri->rj", _flight_frames(current.local[:, vel].astype(np.float64)),
+                         current.local[:, spin].astype(np.float64))
+        frames = _flight_frames(local[:, vel].astype(np.float64))
+        prior = _spin_prior(comp, frames, floor)
+        early = f.fit(current.shared, local, problem.data, frozen, fl, np.zeros(n_all), problem.early, floor,
+                      max_iterations=config.iterations_forecast, local_prior=prior, **kw)
+        local = early.local
+    own = f.fit(current.shared, local, problem.data, frozen, fl, np.zeros(n_all), problem.inlier, floor,
+                max_iterations=config.iterations_full, **kw)
+    local = own.local.copy()
+    cost = _robust(problem, np.arange(n_all), current.shared, local)
+    # The search's own fits of its trajectories are starts too (its shared values are these).
+    c_srch = _robust(problem, idx, current.shared, current.local)
+    better = c_srch < cost[idx]
+    local[idx[better]], cost[idx[better]] = current.local[better], c_srch[better]
+    sse, cnt = _sse(problem, np.arange(n_all), np.broadcast_to(current.shared, (n_all, E.N_SHARED)), local,
+                    problem.inlier)
+    per = np.sqrt(sse / np.maximum(cnt, 1))
+    bad = np.flatnonzero(per > config.restart_ratio * floor)
+    if spin_free and len(bad) and len(comp) >= 2:
+        starts = _spread(comp, config.restarts)
+        rows = np.repeat(bad, len(starts))
+        trial = local[rows].copy()
+        frames = _flight_frames(trial[:, vel].astype(np.float64))
+        trial[:, spin] = np.einsum("rij,rj->ri", frames, np.tile(starts, (len(bad), 1)))
+        ms = f.fit(current.shared, trial, {k: v[rows] for k, v in problem.data.items()}, frozen, fl,
+                   np.zeros(len(rows)), problem.inlier[rows], floor, max_iterations=config.iterations_full, **kw)
+        c = _robust(problem, rows, current.shared, ms.local).reshape(len(bad), len(starts))
+        pick = np.argmin(c, axis=1)
+        won = c[np.arange(len(bad)), pick] < cost[bad]
+        chosen = ms.local.reshape(len(bad), len(starts), -1)[np.arange(len(bad)), pick]
+        local[bad[won]] = chosen[won]
+        sse2, _ = _sse(problem, bad, np.broadcast_to(current.shared, (len(bad), E.N_SHARED)), local[bad],
+                       problem.inlier[bad])
+        log(f"[sysid] {len(bad)} trajectories above {config.restart_ratio:g}x the noise floor under the search's "
+            f"shared values: {len(starts)} spin restarts each, {int(won.sum())} improved; their RMS "
+            f"{np.sqrt(sse[bad].sum() / cnt[bad].sum()) * 1e3:.1f} -> {np.sqrt(sse2.sum() / cnt[bad].sum()) * 1e3:.1f} mm")
+    return local
+
+
+def _robust(problem: Problem, rows: np.ndarray, shared: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """(R,) Huber cost of the inliers at the noise-floor scale: fits started differently (each with
+    its own adaptive scale) compared on one measure; inf where the physics went non-finite."""
+    from ttjax.sysid.fit import HUBER_SCALE
+    data = {k: v[rows] for k, v in problem.data.items()}
+    r = problem.fitter.residuals(np.broadcast_to(shared, (len(rows), E.N_SHARED)), local, data)
+    d = np.sqrt(np.sum(r.astype(np.float64) ** 2, -1))
+    c = HUBER_SCALE * problem.seg.noise_floor_m
+    m = problem.inlier[rows] > 0
+    with np.errstate(invalid="ignore"):
+        h = np.where(d <= c, 0.5 * d ** 2, c * d - 0.5 * c ** 2)
+    bad = np.any(m & ~np.isfinite(d), axis=1)
+    return np.where(bad, np.inf, np.where(m & np.isfinite(d), h, 0.0).sum(1))
+
+
+def _spread(points: np.ndarray, k: int) -> np.ndarray:
+    """k of `points` spread over their cloud: farthest-point sampling from the one nearest the mean."""
+    k = min(k, len(points))
+    scale = points.std(0) + 1e-9
+    x = points / scale
+    chosen = [int(np.argmin(np.linalg.norm(x - x.mean(0), axis=1)))]
+    dist = np.linalg.norm(x - x[chosen[0]], axis=1)
+    while len(chosen) < k:
+        nxt = int(np.argmax(dist))
+        chosen.append(nxt)
+        dist = np.minimum(dist, np.linalg.norm(x - x[nxt], axis=1))
+    return points[chosen]
+
+
+def _paired(base_sse: np.ndarray, new_sse: np.ndarray, count: np.ndarray, floor: float) -> tuple[float, float]:
+    """Paired comparison over trajectories: z of the mean per-trajectory log ratio of mean
+    squared errors (each trajectory counts once, whatever its scale; errors below a tenth of the
+    noise floor count as that), and the relative cut of the pooled RMSE."""
+    ok = count > 0
+    if ok.sum() < 2:
+        return 0.0, 0.0
+    eps = (0.1 * floor) ** 2
+    d = np.log(base_sse[ok] / count[ok] + eps) - np.log(new_sse[ok] / count[ok] + eps)
+    z = float(d.mean() / (d.std(ddof=1) / math.sqrt(len(d)) + 1e-30))
+    gain = 1.0 - math.sqrt(new_sse[ok].sum() / max(base_sse[ok].sum(), 1e-30))
+    return z, float(gain)
 
 
 def _candidates(current: tuple[str, ...]) -> list[str]:
@@ -323,17 +444,15 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         evals = evaluate(problem, [sets[i] for i in keep], idx, config,
                          warm=[(screened[i].shared, screened[i].local) for i in keep],
                          iterations=config.iterations_screen)
-        base_loss = current.trajectory_loss()
-        base_score = math.sqrt(base_loss.sum())
         scored = []
         for i, ev in zip(keep, evals):
-            diff = base_loss - ev.trajectory_loss()
-            z = float(diff.mean() / (diff.std(ddof=1) / math.sqrt(len(diff)) + 1e-30))
-            gain = 1.0 - math.sqrt(ev.trajectory_loss().sum()) / base_score
-            not_worse = (ev.holdout_rmse <= 1.05 * current.holdout_rmse and
-                         ev.forecast_rmse <= 1.05 * current.forecast_rmse)
+            z, gain = _paired(current.holdout_sse, ev.holdout_sse, current.count, floor)
+            z_fc, gain_fc = _paired(current.forecast_sse, ev.forecast_sse, current.forecast_count, floor)
+            # The held-out error must fall significantly; the forecast (which per-trajectory
+            # freedom cannot game: it sees only the flight before the bounce) must not get worse.
+            not_worse = gain_fc >= -config.forecast_tolerance or z_fc > -1.0
             significant = z > config.significance_z and gain > config.min_relative_gain and not_worse
-            scored.append((i, ev, z, gain, significant))
+            scored.append((i, ev, z, gain, significant, z_fc, gain_fc))
         good = [s for s in scored if s[4]]
         choice = None
         if good:
@@ -342,19 +461,29 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
             # favours a few shared parameters over per-trajectory freedom.
             near = [s for s in good if s[3] >= best_gain - config.equal_margin * max(best_gain, 1e-9) - config.equal_margin * 0.2]
             choice = min(near, key=lambda s: s[1].bic)
-        for i, ev, z, gain, significant in scored:
+        for i, ev, z, gain, significant, z_fc, gain_fc in scored:
             steps.append(_step_record(ev, current, round_no, names[i], choice is not None and i == choice[0],
-                                      paired_z=z, relative_gain=gain, significant=significant))
+                                      paired_z=z, relative_gain=gain, forecast_paired_z=z_fc,
+                                      forecast_relative_gain=gain_fc, significant=significant))
             log(f"[sysid] round {round_no}: {names[i]:<18} held-out {ev.holdout_rmse:.4f} forecast "
-                f"{ev.forecast_rmse:.4f} gain {gain:+.3f} z {z:.1f} dBIC {ev.bic - current.bic:.0f}"
+                f"{ev.forecast_rmse:.4f} gain {gain:+.3f} z {z:.1f} forecast gain {gain_fc:+.3f} z {z_fc:.1f} dBIC {ev.bic - current.bic:.0f}"
                 f"{'  <- accepted' if choice is not None and i == choice[0] else ''}")
         if choice is None:
             log(f"[sysid] round {round_no}: no candidate lowers held-out/forecast error significantly: stop")
             break
         current = choice[1]
-    selected = current.effects
+    out = finalize(problem, config, current, baseline_search, idx, log)
+    log(f"[sysid] search + final took {time.perf_counter() - t0:.0f} s")
+    return {**out, "steps": steps, "search_idx": idx}
 
-    # Final numbers on every trajectory (the search may have used a subset).
+
+def finalize(problem: Problem, config: LoopConfig, current: Evaluation, baseline_search: Evaluation,
+             idx: np.ndarray, log=print) -> dict:
+    """Final numbers of the baseline and the selected effect set on every trajectory (the search
+    may have used a subset)."""
+    n_all = problem.traj.n_trajectories
+    floor = problem.seg.noise_floor_m
+    selected = current.effects
     all_idx = np.arange(n_all)
     if len(idx) == n_all:
         baseline, final = baseline_search, current
@@ -363,14 +492,6 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         baseline = evaluate(problem, [()], all_idx, config)[0]
         final = baseline
         if selected:
-            # Warm start where the search ended (its shared values, each trajectory's baseline state,
-            # latents at neutral): a cold joint start with free spins stalls far from the optimum.
-            # Each trajectory's own quantities first, given those shared values (independent small
-            # problems that converge fast), then everything jointly.
-            own = problem.fitter.fit(current.shared, baseline.local, problem.data, np.zeros(E.N_SHARED, bool),
-                                     E.free_masks(selected)[1], np.zeros(n_all), problem.inlier, floor,
-                                     max_iterations=config.iterations_forecast,
-                                     local_lo=problem.local_lo, local_hi=problem.local_hi)
-            final = evaluate(problem, [selected], all_idx, config, warm=[(current.shared, own.local)])[0]
-    log(f"[sysid] search + final took {time.perf_counter() - t0:.0f} s")
-    return {"baseline": baseline, "final": final, "steps": steps, "search_idx": idx}
+            local = _own_quantities(problem, config, current, baseline.local, idx, log)
+            final = evaluate(problem, [selected], all_idx, config, warm=[(current.shared, local)])[0]
+    return {"baseline": baseline, "final": final}
