@@ -374,14 +374,17 @@ class StrokeEnv(Env):
         return ball.BallState(pos=pos, vel=v0 + acc * tau, spin=spin_obs)
 
     # -- contract
-    def reset(self, key) -> State:
+    def reset(self, key, index=None) -> State:
+        """A ball drawn from the pool (or the box); `index`: pool ball `index % pool size`
+        instead of a random one (`evaluation_states` plays each evaluation ball once)."""
         cfg = self.config
         k_state, k_obs, k_spin = jax.random.split(key, 3)
         lo, hi = self.ranges.T
         if self.pool is None:
             true_seed = lo + (hi - lo) * jax.random.uniform(k_state, lo.shape)
         else:
-            ball_seed = self.pool[jax.random.randint(k_state, (), 0, self.pool.shape[0])]
+            i = jax.random.randint(k_state, (), 0, self.pool.shape[0]) if index is None else index % self.pool.shape[0]
+            ball_seed = self.pool[i]
             true_seed = jnp.concatenate([ball_seed, lo[9:]])
         true_world = ball.BallState(pos=seed_to_world_pos(true_seed[0:3]),
                                     vel=seed_to_world_vec(true_seed[3:6]),
@@ -396,6 +399,15 @@ class StrokeEnv(Env):
                      done=jnp.bool_(False),
                      metrics={k: jnp.float32(0.0) for k in METRIC_KEYS},
                      info={"predicted": pred, "predicted_seed": pred_seed, "true_seed": true_seed})
+
+    def evaluation_states(self, key, n: int) -> State:
+        """The fixed evaluation set: n episodes, pool ball i for episode i (seed 001 Sec. 4.1
+        and Table 2: each of the 1000 evaluation serves played once; drawing with replacement
+        played about 63 % of them, some two or three times), each with its own noise key."""
+        keys = jax.random.split(key, n)
+        if self.pool is None:
+            return jax.vmap(self.reset)(keys)
+        return jax.vmap(self.reset)(keys, jnp.arange(n, dtype=jnp.int32))
 
     def racket(self, state: State, action):
         """The commanded racket (ideal mode) as a ttjax.ball.Paddle at the predicted hitting point."""

@@ -20,6 +20,19 @@ import jax
 import numpy as np
 
 
+def validation_metrics(cfg, state) -> list:
+    """Eq. 17-19 of each seed's final agent on 1000 validation balls (training column, pool seed 7)."""
+    from envs.stroke import StrokeEnv, summary_metrics
+    from ttjax.learners import td3
+    from ttjax.trainers.stroke import envs_for
+
+    env, _ = envs_for(cfg)
+    val_env = StrokeEnv(dataclasses.replace(env.config, pool_seed=7, pool_size=1000))
+    val_states = td3.evaluation_states(val_env, jax.random.PRNGKey(7), 1000)
+    ev = jax.jit(jax.vmap(lambda s: td3.evaluate(s, val_states, val_env, cfg.algo)))(state)
+    return [summary_metrics(ev["r_d"][i], ev["r_h"][i], ev["success"][i]) for i in range(ev["r_d"].shape[0])]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", default="1,3")
@@ -32,6 +45,10 @@ def main(argv=None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="a TD3Config field for every run (e.g. start_episodes=1000)")
     p.add_argument("--out", default=None, help="JSON path (default: next to this script with --json)")
+    p.add_argument("--validate", action="store_true",
+                   help="also score the final agents on a validation set: 1000 launched balls of the "
+                        "Table 2 training column from another pool seed (for choices the seed leaves "
+                        "open, so that they are not made on the evaluation balls)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
 
@@ -70,10 +87,14 @@ def main(argv=None) -> int:
         cpu_s = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
         final = [summary_metrics(rows["eval_r_d"][s, -1], rows["eval_r_h"][s, -1], rows["eval_success"][s, -1])
                  for s in range(n)]
+        if args.validate:
+            final_val = validation_metrics(cfg, state)
         res = {"seeds": n, "load_average_before": load0, "compile_s": compile_s, "train_s": train_s, "train_cpu_s": cpu_s,
                "train_s_per_seed": train_s / n,
                "episodes_per_seed": int(np.asarray(state.episodes)[0]), "updates_per_seed": int(np.asarray(state.updates)[0]),
                "eval_balls_per_epoch": cfg.algo.eval_episodes, "epochs": cfg.algo.epochs, "final": final}
+        if args.validate:
+            res["validation"] = final_val
         print(json.dumps(res), flush=True)
         results.append(res)
     out = {"device": f"{dev.platform}: {dev.device_kind}", "algo": algo.name, "racket_mode": args.racket_mode,

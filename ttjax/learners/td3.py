@@ -326,6 +326,14 @@ def evaluate(state: AgentState, eval_states, env, config: TD3Config) -> dict:
     return metrics
 
 
+def evaluation_states(env, key, n: int):
+    """The fixed evaluation episodes: `env.evaluation_states(key, n)` where the env defines one
+    (the stroke env: each pooled evaluation ball once), else n resets."""
+    if hasattr(env, "evaluation_states"):
+        return env.evaluation_states(key, n)
+    return jax.vmap(env.reset)(jax.random.split(key, n))
+
+
 def make_parts(config: TD3Config, env, eval_env=None, *, eval_key=None):
     """The pieces of `make_train`, for runs that checkpoint between blocks of epochs.
 
@@ -398,7 +406,7 @@ def make_parts(config: TD3Config, env, eval_env=None, *, eval_key=None):
     def start(key, init_state: AgentState | None = None):
         k_init, k_run = jax.random.split(key)
         state = init(k_init, config, env.observation_size, A) if init_state is None else init_state
-        eval_states = jax.vmap(eval_env.reset)(jax.random.split(eval_key, config.eval_episodes))
+        eval_states = evaluation_states(eval_env, eval_key, config.eval_episodes)
         return state, eval_states, jax.random.split(k_run, config.epochs)
 
     def run_epochs(state, eval_states, epoch_keys, first_epoch=0):

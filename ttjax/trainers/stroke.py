@@ -94,7 +94,7 @@ def evaluate_agent(state: td3.AgentState, cfg: StrokeTrainConfig, eval_env: Stro
                    episodes: int | None = None) -> dict:
     """Eq. 17-19 and success of one (unbatched) agent on the fixed evaluation set."""
     n = episodes or cfg.algo.eval_episodes
-    eval_states = jax.vmap(eval_env.reset)(jax.random.split(jax.random.PRNGKey(cfg.eval_seed), n))
+    eval_states = td3.evaluation_states(eval_env, jax.random.PRNGKey(cfg.eval_seed), n)
     m = jax.jit(lambda s, e: td3.evaluate(s, e, eval_env, cfg.algo))(state, eval_states)
     return {**summary_metrics(m["r_d"], m["r_h"], m["success"]),
             **{k: float(v) for k, v in m.items()}}
