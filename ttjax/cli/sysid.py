@@ -53,6 +53,8 @@ def run(args) -> int:
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
     from ttjax.sysid import frame, io, loop, report, segment
 
+    loop.use_compilation_cache()
+
     if args.folds < 2:
         raise InputError(f"must be >= 2, got {args.folds}", field="--folds")
     if args.search_trajectories < 2 * args.folds:

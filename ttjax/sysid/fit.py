@@ -22,7 +22,7 @@ LAMBDA_INIT = 1e-3
 LAMBDA_UP, LAMBDA_DOWN = 10.0, 0.3
 LAMBDA_MAX = 1e7
 TANGENT_BLOCK = 6       # free-parameter counts are rounded up to this: few distinct compiles
-CHUNK_ROWS = 64         # rows per compiled call
+CHUNK_ROWS = 16         # rows per compiled call (small: finished rows leave the batch, little padding)
 
 
 @dataclasses.dataclass
@@ -127,7 +127,7 @@ class Fitter:
 
     def fit(self, shared0, local0, data, free_shared, free_local, informs_shared, point_weight,
             noise_floor_m: float, *, group=None, lo=None, hi=None, local_lo=None, local_hi=None,
-            max_iterations: int = 30, tolerance: float = 1e-5, local_prior=None,
+            max_iterations: int = 30, tolerance: float = 1e-4, local_prior=None,
             uncertainties: bool = True) -> FitResult:
         """Robust LM for G independent problems at once, each over its rows (trajectories).
 
@@ -160,6 +160,7 @@ class Fitter:
         scale = self._scale(shared[group], local, data, point_weight, noise_floor_m)
         fs_rows = jnp.asarray(free_shared[group], jnp.float32)
         fl_rows = jnp.asarray(free_local[group], jnp.float32)
+        fl_np = free_local[group].astype(np.float64)
         g_idx = jnp.asarray(group)
         lam_s = np.full(n_groups, LAMBDA_INIT, np.float32)
         lam_l = np.full(rows, LAMBDA_INIT, np.float32)
@@ -215,6 +216,24 @@ class Fitter:
             if not act.any():
                 break
             hess, grad = linearize(shared, local, act)
+            # A row (of a problem without free theta) whose full Gauss-Newton step would lower its
+            # cost by less than `tolerance` of it has converged, whatever its damping: at the
+            # optimum float32 round-off rejects every step, and raising the damping to its
+            # ceiling would cost a dozen more linearisations.
+            solo_rows = act & ~coupled_rows
+            if solo_rows.any():
+                fl_sel = fl_np[solo_rows]
+                a_blk = hess[solo_rows, self.q:, self.q:]
+                a_blk = a_blk + np.eye(self.p) * ((1.0 - fl_sel)[:, None, :] + 1e-9 * np.abs(a_blk).max((1, 2))[:, None, None])
+                g_blk = grad[solo_rows, self.q:] * fl_sel
+                dec = 0.5 * np.einsum("np,np->n", g_blk, np.linalg.solve(a_blk, g_blk[..., None])[..., 0])
+                flat = np.zeros(rows, bool)
+                flat[solo_rows] = np.isfinite(cost[solo_rows]) & (dec < tolerance * np.maximum(cost[solo_rows], 1e-30))
+                row_done |= flat
+                act = act & ~flat
+                if not act.any():
+                    break
+                hess[flat], grad[flat] = 0.0, 0.0
             d_s, d_l, (_, _, own_step) = self._solve(hess, grad, jnp.asarray(informs), fs_rows, fl_rows, g_idx,
                                                      n_groups, jnp.asarray(lam_s), jnp.asarray(lam_l))
             d_s, d_l = np.asarray(d_s), np.asarray(d_l)

@@ -69,15 +69,35 @@ class Problem:
     hi: np.ndarray
     local_lo: np.ndarray
     local_hi: np.ndarray
+    # Each trajectory's state fitted on its points before the first bounce under the starting
+    # model (NaN until a cold start computed it): the forecast fits start there.
+    early_local: np.ndarray | None = None
 
 
 _FITTERS: dict = {}
 
 
+def use_compilation_cache(path: str | None = None) -> str:
+    """Keep the compiled fit kernels on disk between runs (a cold run compiles four or five of
+    them: tens of seconds on 2 CPU cores). Where JAX already has a cache folder, that one is kept.
+    Default: $TTJAX_JAX_CACHE or ~/.cache/ttjax/jax."""
+    import os
+
+    current = jax.config.jax_compilation_cache_dir
+    if current:
+        return current
+    path = path or os.environ.get("TTJAX_JAX_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "ttjax", "jax")
+    os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    return path
+
+
 def _fitter(spec: E.ModelSpec, fixed: ball.BallParams, n_trajectories: int) -> Fitter:
     """One compiled fitter per model structure and fixed constants (shared by every run in a process)."""
-    # Small sets (tests, a few throws) run in small chunks: padding a 9-row fit to 64 rows wastes 7x.
-    chunk = 16 if n_trajectories <= 24 else 64
+    # 16-row chunks: as fast per row as 64 on 2 CPU cores, and the few slow rows that are still
+    # iterating (or a small set) pay for little padding.
+    chunk = 16
     key = (spec, chunk, tuple(np.asarray(x).tobytes() for x in jax.tree.leaves(fixed)))
     if key not in _FITTERS:
         _FITTERS[key] = Fitter(E.make_residual(spec, fixed), E.N_SHARED, E.N_LOCAL, chunk_rows=chunk)
@@ -184,6 +204,9 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
                                    problem.early[idx], problem.seg.noise_floor_m, max_iterations=config.iterations_forecast,
                                    local_lo=problem.local_lo, local_hi=problem.local_hi)
         warm = [(problem.shared0, early.local) for _ in effect_sets]
+        if problem.early_local is None:
+            problem.early_local = np.full_like(problem.local_init, np.nan)
+        problem.early_local[idx] = early.local
     rows_traj = np.tile(idx, c_sets)
     group = np.repeat(np.arange(c_sets), n)
     data = {k: v[rows_traj] for k, v in problem.data.items()}
@@ -222,10 +245,18 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
 
     # Forecast: each trajectory with the theta of the fold that held it out, its own
     # quantities fitted from scratch on the points before its first bounce only.
-    fc = f.fit(theta_cv, problem.local_init[rows_traj], data, frozen, fl_cv, np.zeros(len(rows_traj)),
+    # They start from the trajectory's early-flight fit under the starting model where there is
+    # one (it saw the same early points only), spin at the prior's mean.
+    prior = _spin_axis_prior(problem, full.local, rows_traj, group, fold)
+    start = problem.local_init[rows_traj].copy()
+    if problem.early_local is not None:
+        known = np.all(np.isfinite(problem.early_local[rows_traj]), axis=1)
+        start[known] = problem.early_local[rows_traj][known]
+    spin = E.LOCAL_INDEX["spin0_radps"]
+    start[:, spin] = np.where(fl[group][:, spin], prior[0][:, spin], 0.0)
+    fc = f.fit(theta_cv, start, data, frozen, fl_cv, np.zeros(len(rows_traj)),
                problem.early[rows_traj], problem.seg.noise_floor_m, group=group_fc,
-               max_iterations=config.iterations_forecast, uncertainties=False,
-               local_prior=_spin_axis_prior(problem, full.local, rows_traj, group, fold), **kw)
+               max_iterations=config.iterations_forecast, uncertainties=False, local_prior=prior, **kw)
     late = (problem.late[rows_traj] & problem.forecast_ok[rows_traj][:, None]).astype(np.float32)
     sse_fc, cnt_fc = _sse(problem, rows_traj, theta_fc, fc.local, late)
     for c, ev in enumerate(out):
