@@ -8,9 +8,11 @@ Ball phases, reached in order within an episode: 0 incoming, 1 hit by the paddle
 net toward the opponent above it, 3 landed on the opponent half. Terms are paid as increments when
 they happen, so an episode's sum of each term lies in the Table 5 range.
 
-The approach score a in [0, 1]: before the hit, a = max(0, 1 - d_min / R_a), d_min the closest
+The approach score a in [0, 1]: before the hit, a = s_a * max(0, 1 - d_min / R_a), d_min the closest
 paddle-centre to ball-centre distance so far in the episode (checked at every physics substep),
-R_a `approach_radius_m`; a = 1 from the hit on. It is a running best, so it never decreases.
+R_a `approach_radius_m`, s_a `approach_share` (the share of the hit unit a near miss can earn);
+a = 1 from the hit on. It is a running best, so it never decreases.
+The ladder progress p = (a + [crossed the net] + [landed on the opponent half]) / 3 in [0, 1].
  (1) state_transition [0, 5]: the increments of a (the "hit" unit of the phase ladder paid as the
      paddle closes in on the ball, and its remainder at the hit), +1 for crossing the net, +1 for
      landing plus a bonus 2 * max(0, 1 - d / R) with d the distance of the landing point to the
@@ -20,10 +22,10 @@ R_a `approach_radius_m`; a = 1 from the hit on. It is a running best, so it neve
  (3) hit_and_land [0, 1]: +1 when a hit ball lands on the opponent half.
  (4) real_fault {-2, 0}: -2 once if the episode faults (physics fault, or the paddle strikes the
      table); only the real weight set uses it (the real robot's fault signal).
- (5)-(8) episodic, paid once at the episode's end, each a * (1 - mean over its policy steps of a
+ (5)-(8) episodic, paid once at the episode's end, each p * (1 - mean over its policy steps of a
      per-step cost in [0, 1]) (so in [0, 1]): the smoothness of the stroke, worth as much as the
-     stroke got to the ball (a stroke that hits earns the full value; standing still earns only
-     the approach its idle paddle happens to get):
+     ball got up the ladder (a return earns the full value; a near miss at most s_a / 3), so
+     smoothness can never pay more than getting the ball further:
      (5) jerk: max_j min(1, |jerk_j| / (qdd_max_j / jerk_ref_s)), jerk from commanded velocities;
      (6) acceleration: max_j min(1, relu(|qdd_j| / qdd_max_j - f) / (1 - f)), f soft_limit_fraction;
      (7) velocity: the same with |qd_j| / qd_max_j;
@@ -44,6 +46,11 @@ paid by the approach score. (5)-(8) paid 1 each to a robot that does nothing (2.
 found); now they are scaled by a. (11) charged every step from the hit on (-12.9 for the hitter:
 the follow-through and the way home); now only after the return time. The landing bonus, the
 ranges and the weights are as before.
+Changed again (after 1500 BGS updates on an H100 from the imitation warm start: the shaped return
+rose 2.07 -> 2.11 while the hit rate fell 47 -> 33 % and the return rate 14 -> 4 %): a near miss
+earned the whole hit unit but for a sliver (a -> 1 as d -> 0) and, with (5)-(8) scaled by a, almost
+all of their 2.0, so a smooth stroke that misses beat a fast one that hits. Now a near miss earns
+at most s_a of the hit unit, and (5)-(8) scale with the ladder progress p instead of a.
 Sparse (C.1): +1 at the hit, +1 more when it lands on the opponent half; a fault sets the
 episode's total to -2 (the step pays -2 minus what was already paid).
 """
@@ -82,6 +89,7 @@ class RewardSpec:
     paddle_min_height_m: float = struct.field(pytree_node=False, default=0.15)
     home_scale_rad: float = struct.field(pytree_node=False, default=1.0)
     approach_radius_m: float = struct.field(pytree_node=False, default=0.5)
+    approach_share: float = struct.field(pytree_node=False, default=0.5)
     home_return_s: float = struct.field(pytree_node=False, default=0.6)
     sparse_hit: float = struct.field(pytree_node=False, default=1.0)
     sparse_land: float = struct.field(pytree_node=False, default=1.0)
@@ -173,7 +181,7 @@ def step_rewards(spec: RewardSpec, acc: RewardAccum, facts: StepFacts, done: jax
 
     # The approach score: the hit unit of the phase ladder, paid as the paddle closes in.
     d_ball = jnp.where(jnp.isfinite(facts.paddle_ball_dist_m), facts.paddle_ball_dist_m, jnp.inf)
-    closeness = jnp.maximum(0.0, 1.0 - d_ball / spec.approach_radius_m)
+    closeness = spec.approach_share * jnp.maximum(0.0, 1.0 - d_ball / spec.approach_radius_m)
     approach = jnp.where(phase >= HIT, 1.0,
                          jnp.where(acc.phase == INCOMING, jnp.maximum(acc.approach, closeness), acc.approach))
     dist = jnp.linalg.norm(facts.bounce_pos_m[:2] - spec.landing_target_m)
@@ -197,7 +205,8 @@ def step_rewards(spec: RewardSpec, acc: RewardAccum, facts: StepFacts, done: jax
     steps = acc.steps + 1.0
     sums = (acc.cost_jerk + c_jerk, acc.cost_accel + c_acc, acc.cost_velocity + c_vel,
             acc.cost_joint_angle + c_ang)
-    episodic = [f32(done) * approach * (1.0 - s / steps) for s in sums]
+    progress = (approach + f32(phase >= CROSSED) + f32(phase >= LANDED)) / 3.0
+    episodic = [f32(done) * progress * (1.0 - s / steps) for s in sums]
 
     r_collision = -f32(collision)
     low = jnp.minimum(1.0, jax.nn.relu(spec.paddle_min_height_m - facts.paddle_height_m)

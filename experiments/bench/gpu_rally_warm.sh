@@ -2,23 +2,24 @@
 # One lent-GPU call: BGS from the imitation warm start (paper-size update, one seed), then BGS
 # against ARS at a fifth of the population, 3 seeds each vmapped, from the warm start and from
 # scratch. Outputs tarred under $OUT. Run from the repo root after the wheel install line.
-#   STAGE=warm|sweeps  UPDATES=N  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
+#   STAGE=warm|sweeps|both  UPDATES=N T=s (warm run)  SWEEP_UPDATES=N TS=s (each sweep)  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT" runs
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
 STAGE=${STAGE:-warm}
-if [ "$STAGE" = warm ]; then
+if [ "$STAGE" = warm ] || [ "$STAGE" = both ]; then
   timeout ${T:-420} python3 -m ttjax.cli train experiments/rally_oracle_warm.yaml \
       --set updates=${UPDATES:-2000} --out runs/warm_bgs ${RESUME:+--resume runs/warm_bgs} 2>&1 \
       | grep -v -i warp | awk 'NR%10==1' | tail -n 40
-  tar czf "$OUT/warm_bgs.tgz" runs/warm_bgs --exclude=tb
-else
+  tar czf "$OUT/warm_bgs.tgz" --exclude=tb runs/warm_bgs
+fi
+if [ "$STAGE" = sweeps ] || [ "$STAGE" = both ]; then
   for init in scratch warm; do
     extra=(); [ "$init" = warm ] && extra=(--set init_from=experiments/results/pretrain_scripted)
-    timeout ${T:-200} python3 -m ttjax.cli sweep experiments/sweep_bgs_vs_ars_small.yaml \
-        --set updates=${UPDATES:-1500} "${extra[@]}" --out runs/bgs_vs_ars_$init 2>&1 \
+    timeout ${TS:-200} python3 -m ttjax.cli sweep experiments/sweep_bgs_vs_ars_small.yaml \
+        --set updates=${SWEEP_UPDATES:-1500} "${extra[@]}" --out runs/bgs_vs_ars_$init 2>&1 \
         | grep -v -i warp | awk 'NR%20==1' | tail -n 20
-    tar czf "$OUT/bgs_vs_ars_$init.tgz" runs/bgs_vs_ars_$init --exclude=tb --exclude=checkpoints
+    tar czf "$OUT/bgs_vs_ars_$init.tgz" --exclude=tb --exclude=checkpoints runs/bgs_vs_ars_$init
   done
 fi

@@ -42,15 +42,26 @@ def test_approach_pays_before_the_hit_and_sums_to_one_at_it(spec):
     terms, acc = _run(spec, [_facts(2 * r), _facts(0.5 * r), _facts(0.8 * r), _facts(0.1 * r, hit=True)],
                       done_last=False)
     st = terms[:, I["state_transition"]]
-    np.testing.assert_allclose(st, [0.0, 0.5, 0.0, 0.5], atol=1e-6)   # running best, topped up at the hit
+    a = spec.approach_share
+    np.testing.assert_allclose(st, [0.0, 0.5 * a, 0.0, 1 - 0.5 * a], atol=1e-6)   # running best, topped up at the hit
     assert float(acc.approach) == 1.0 and int(acc.phase) == rewards.HIT
 
 
-def test_episodic_terms_pay_a_still_robot_only_its_approach(spec):
+def test_episodic_terms_pay_only_the_ladder_progress(spec):
     far, _ = _run(spec, [_facts(10.0)] * 5)
-    near, _ = _run(spec, [_facts(10.0)] * 4 + [_facts(0.0, hit=True)])
+    miss, _ = _run(spec, [_facts(10.0)] * 4 + [_facts(0.0)])
+    hit, _ = _run(spec, [_facts(10.0)] * 4 + [_facts(0.0, hit=True)])
     for t in ("episodic_jerk", "episodic_accel", "episodic_velocity", "episodic_joint_angle"):
-        assert far[-1, I[t]] == 0.0 and near[-1, I[t]] == pytest.approx(1.0)
+        assert far[-1, I[t]] == 0.0
+        assert miss[-1, I[t]] == pytest.approx(spec.approach_share / 3)
+        assert hit[-1, I[t]] == pytest.approx(1 / 3)
+
+
+def test_a_hit_pays_more_than_the_smoothest_near_miss(spec):
+    w = np.asarray(spec.weights)
+    miss, _ = _run(spec, [_facts(10.0)] * 4 + [_facts(0.0)])
+    hit, _ = _run(spec, [_facts(10.0)] * 4 + [_facts(0.0, hit=True)])
+    assert (hit @ w).sum() - (miss @ w).sum() > 0.5
 
 
 def test_style_waits_for_the_return_time(spec):

@@ -33,4 +33,5 @@ shape:
   paddle_min_height_m: 0.15        # paddle centre above the table surface while over the table
   home_scale_rad: 1.0              # style: distance from home (rad or m) that costs the full -1
   home_return_s: 0.6               # style: time after the ball is out of play to get home before it costs
-  approach_radius_m: 0.5           # (1): paddle-ball distance at which the approach score starts (0 -> 1 at the ball)
+  approach_radius_m: 0.5           # (1): paddle-ball distance at which the approach score starts (0 -> share at the ball)
+  approach_share: 0.5              # (1): share of the hit unit a near miss can earn (the hit pays the rest)
