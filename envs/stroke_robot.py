@@ -6,8 +6,12 @@ position limits) to the commanded blade centre and face normal (either face), th
 velocities that give the commanded linear paddle velocity with no paddle rotation (damped
 pseudo-inverse of the 6 x 8 paddle Jacobian). The stroke is infeasible if the IK misses the
 pose or a joint would exceed its speed limit (RobotLimits.qd_max); otherwise the returned
-Paddle is the robot's own: pose by `ttjax.robot.paddle_pose` and velocity by
-`ttjax.robot.paddle_velocity` (MJX kinematics) at that q, qd. Not modelled: the approach
+Paddle is the robot's own at that q, qd: pose and velocity by the plain-array chain
+(`ttjax.robot.chain_paddle_pose` / `chain_paddle_velocity`, equal to MJX kinematics within
+1e-5, tests/robot/test_mjcf.py) or, with `kinematics="mjx"`, by `mjx.kinematics`
+(`ttjax.robot.paddle_pose` / `paddle_velocity`). On the CPU the MJX pair cost 12.7 s + 97.7 s
+per 1000 strokes (jit + vmap, 2 shared cores) against ~4 s for one IK solve: the chain is
+the default. Not modelled: the approach
 motion before contact (whether the arm gets there in time under its acceleration limits).
 """
 
@@ -24,9 +28,12 @@ class RobotRacket:
     """Executes commanded racket states on the robot model; pure JAX, vmappable."""
 
     def __init__(self, limits: robot.RobotLimits | None = None, ik_iters: int = 80,
-                 velocity_damping: float = 1e-3):
+                 velocity_damping: float = 1e-3, kinematics: str = "chain"):
+        if kinematics not in ("chain", "mjx"):
+            raise ValueError(f"kinematics must be 'chain' or 'mjx', got {kinematics!r}")
         self.limits = limits or robot.default_limits()
-        self.mjx_model = robot.load_mjx()
+        self.kinematics = kinematics
+        self.mjx_model = robot.load_mjx() if kinematics == "mjx" else None
         self.ik_iters = ik_iters
         self.velocity_damping = velocity_damping
 
@@ -60,7 +67,11 @@ class RobotRacket:
         res = jax.tree.map(lambda a, b: jnp.where(use_front, a, b), front, back)
         qd = self.joint_velocity(res.q, paddle.vel)
         too_fast = jnp.any(jnp.abs(qd) > self.limits.qd_max)
-        pos, rot = robot.paddle_pose(self.mjx_model, res.q)
-        vel, ang_vel = robot.paddle_velocity(self.mjx_model, res.q, qd)
+        if self.kinematics == "mjx":
+            pos, rot = robot.paddle_pose(self.mjx_model, res.q)
+            vel, ang_vel = robot.paddle_velocity(self.mjx_model, res.q, qd)
+        else:
+            pos, rot = robot.chain_paddle_pose(self.limits.chain, res.q)
+            vel, ang_vel = robot.chain_paddle_velocity(self.limits.chain, res.q, qd)
         executed = paddle.replace(pos=pos, rot=rot, vel=vel, ang_vel=ang_vel)
         return executed, ~res.success | too_fast
