@@ -3,12 +3,15 @@ Writes table4.md, table4.json, table4.png (Fig. 8 analogue) and one run folder p
 
 With `--retrain`, also seed 001 Sec. 4.3: the best row's agents retrained on a changed racket
 (Table 3 right column) against the same protocol from scratch on that racket (retrain.png/json).
+
+Resumable: a row (or retraining run) whose folder already holds summary.json and the same
+config.json is reused, not retrained; an unfinished one of the same config resumes from its
+last checkpoint (epoch blocks give the same result as one run); anything else is trained anew.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import time
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +64,66 @@ def _config(args, backbone, argmax, vector_q, seed0=0):
 
 def _slug(name: str) -> str:
     return name.lower().replace("+", "_").replace(" ", "").replace("-", "")
+
+
+def _finished(cfg, run_dir: Path) -> dict | None:
+    """The summary of a finished run of `cfg` in `run_dir` (same config.json), else None."""
+    import json
+
+    from ttjax import config as cfgmod
+    from ttjax.runs import _jsonable
+
+    try:
+        saved = json.loads((run_dir / "config.json").read_text())
+        summary = json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if saved != json.loads(json.dumps(_jsonable(cfgmod.to_dict(cfg)))):
+        return None
+    if len(summary.get("per_seed") or []) != cfg.seeds:
+        return None
+    return summary
+
+
+def _train_or_reuse(cfg, run_dir: Path) -> dict:
+    """Train `cfg` into `run_dir`, unless that folder holds a finished run of the same config
+    (reused); an unfinished one of the same config resumes from its last checkpoint, any other
+    folder content (another config, no checkpoint) is cleared and trained from scratch."""
+    import json
+    import shutil
+
+    from ttjax import config as cfgmod
+    from ttjax.runs import _jsonable
+    from ttjax.trainers import stroke as trainer
+
+    name = cfg.algo.name
+    s = _finished(cfg, run_dir)
+    if s is not None:
+        print(f"table4: {name}: reused the finished run in {run_dir} (same config.json)", flush=True)
+        return s
+    resume = None
+    try:
+        same = json.loads((run_dir / "config.json").read_text()) == json.loads(
+            json.dumps(_jsonable(cfgmod.to_dict(cfg))))
+    except (OSError, ValueError):
+        same = False
+    if same and (run_dir / "checkpoints").is_dir():
+        from ttjax.checkpoint import Checkpointer
+
+        ck = Checkpointer(run_dir)
+        last = ck.latest()
+        ck.close()
+        if last is not None and last < cfg.algo.epochs:
+            resume = run_dir
+            print(f"table4: {name}: resuming the unfinished run in {run_dir} from epoch {last}", flush=True)
+    if resume is None and run_dir.exists():
+        for stale in ("checkpoints", "tb"):
+            shutil.rmtree(run_dir / stale, ignore_errors=True)
+        for stale in ("metrics.csv", "summary.json", "config.json", "learning_curve.png"):
+            (run_dir / stale).unlink(missing_ok=True)
+        print(f"table4: {name}: {run_dir} held no finished run of this config; training from scratch",
+              flush=True)
+    return trainer.run(cfg, run_dir, resume=resume)
 
 
 def _curves(run_dir: Path) -> dict:
@@ -126,7 +189,6 @@ def run(args) -> int:
 
     from ttjax.errors import InputError
     from ttjax.runs import write_json, atomic_write_text
-    from ttjax.trainers import stroke as trainer
 
     out = Path(args.out)
     paper = _paper_rows()
@@ -143,7 +205,7 @@ def run(args) -> int:
     for cfg in configs:
         name = cfg.algo.name
         run_dir = out / _slug(name)
-        s = trainer.run(cfg, run_dir)
+        s = _train_or_reuse(cfg, run_dir)
         ps = s["per_seed"]
         rows.append({"algo": name,
                      "eps_d_cm": float(np.mean([p["eps_d_cm"] for p in ps])),
@@ -154,6 +216,7 @@ def run(args) -> int:
                      "success_rate_std": float(np.std([p["success_rate"] for p in ps])),
                      "seeds": cfg.seeds, "wall_s": s["wall_s"], "compile_s": s["compile_s"],
                      "per_seed": ps, "run_dir": str(run_dir), "epochs": cfg.algo.epochs,
+                     "resumed_from_epoch": s.get("resumed_from_epoch"),
                      "paper": paper.get(name)})
         curves[name] = _curves(run_dir)
         write_json(out / "table4.json", {"device": device, "racket_mode": args.racket_mode, "rows": rows})
@@ -171,7 +234,6 @@ def _retrain_study(args, out: Path, configs, device) -> None:
     """Sec. 4.3: retrain the best row on a changed racket vs the same protocol from scratch."""
     from envs.stroke import tables
     from ttjax.runs import plt, save_figure, write_json
-    from ttjax.trainers import stroke as trainer
 
     base = next((c for c in configs if c.algo.name == "TD3+argmax+3D Q-value"), configs[-1])
     racket = tables()["retraining_racket"]
@@ -182,11 +244,10 @@ def _retrain_study(args, out: Path, configs, device) -> None:
     study = {}
     for label, init in (("retrained", str(pre_dir)), ("from_scratch", "")):
         cfg = dataclasses.replace(base, algo=algo, env=env, init_from=init)
-        t = time.perf_counter()
-        s = trainer.run(cfg, out / f"retrain_{label}")
+        s = _train_or_reuse(cfg, out / f"retrain_{label}")
         study[label] = {"summary": s, "curve": {k: v.tolist() for k, v in _curves(out / f"retrain_{label}").items()
                                                 if k in ("epoch", "eps_d_cm", "eps_h_cm", "success_rate")},
-                        "wall_s": time.perf_counter() - t}
+                        "wall_s": s["wall_s"]}
     pyplot = plt()
     fig, axes = pyplot.subplots(1, 3, figsize=(14, 3.8))
     for label, d in study.items():

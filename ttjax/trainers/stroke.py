@@ -127,12 +127,16 @@ def run(cfg: StrokeTrainConfig, out_dir, *, resume=None, progress=True, init_sta
     else:
         state, eval_states, epoch_keys = jax.vmap(lambda k: start(k))(keys)
     rundir = RunDir(out_dir, resume=resume is not None)
+    # summary.json marks a finished run: a stale one must not outlive the run now starting
+    (Path(out_dir) / "summary.json").unlink(missing_ok=True)
     write_json(Path(out_dir) / "config.json", cfgmod.to_dict(cfg))
-    first_epoch = 0
+    first_epoch, wall_before = 0, 0.0
     if resume is not None:
         state, meta = load_agent(resume, cfg, env)
         first_epoch = int(meta["epoch"])
         rundir.truncate("epoch", first_epoch)
+        done = rundir.rows
+        wall_before = float(done[-1].get("wall_s", 0.0)) if done else 0.0  # the interrupted run's share
     block = jax.jit(jax.vmap(run_epochs, in_axes=(0, 0, 0, None)))  # first epoch unbatched
     bar = Progress(cfg.algo.epochs, unit="epochs") if progress else None
     t0 = time.perf_counter()
@@ -151,7 +155,7 @@ def run(cfg: StrokeTrainConfig, out_dir, *, resume=None, progress=True, init_sta
         for i in range(n):
             row = _row(rows, i)
             row["epoch"] = e + i + 1
-            row["wall_s"] = time.perf_counter() - t0
+            row["wall_s"] = wall_before + time.perf_counter() - t0
             rundir.log(row, step_key="epoch")
         all_rows = rows if all_rows is None else {k: np.concatenate([all_rows[k], rows[k]], 1) for k in rows}
         e += n
@@ -160,7 +164,7 @@ def run(cfg: StrokeTrainConfig, out_dir, *, resume=None, progress=True, init_sta
             last = rundir.rows[-1]
             bar.update(e, force=True, success=last["success_rate"], eps_d_cm=last["eps_d_cm"],
                        eps_h_cm=last["eps_h_cm"])
-    wall = time.perf_counter() - t0
+    wall = wall_before + time.perf_counter() - t0
     rundir.learning_curve("epoch", ["success_rate", "eps_d_cm", "eps_h_cm", "critic_loss"],
                           title=f"stroke {cfg.algo.name} ({cfg.seeds} seed(s))")
     last = rundir.rows[-1]
@@ -178,6 +182,8 @@ def run(cfg: StrokeTrainConfig, out_dir, *, resume=None, progress=True, init_sta
         "per_seed": per_seed, "racket_mode": cfg.env.racket_mode,
         "racket": {"restitution": cfg.env.racket_restitution, "friction": cfg.env.racket_friction},
         "init_from": cfg.init_from or None,
+        # resumed: wall_s adds the interrupted run's wall up to that epoch; compile_s is this run's only
+        "resumed_from_epoch": first_epoch if resume is not None else None,
     }
     rundir.summary(summary)
     rundir.close()
