@@ -63,7 +63,11 @@ def main(argv=None) -> int:
     for item in args.set:
         k, v = item.split("=", 1)
         old = getattr(algo, k)
-        algo = dataclasses.replace(algo, **{k: type(old)(float(v)) if isinstance(old, (int, float)) and not isinstance(old, bool) else v})
+        if isinstance(old, bool):
+            v = v.lower() in ("1", "true", "yes")
+        elif isinstance(old, (int, float)):
+            v = type(old)(float(v))
+        algo = dataclasses.replace(algo, **{k: v})
     if args.update_after is not None:
         algo = dataclasses.replace(algo, update_after=args.update_after)
     dev = jax.devices()[0]
