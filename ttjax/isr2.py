@@ -75,6 +75,9 @@ class ISR2Config:
     evaluation: EvalSettings = config.nested(EvalSettings)
     baselines: tuple[str, ...] = ("s2r", "s2r_ft", "s2r_oracle")
     oracle_distribution: str = "s2r_oracle"   # seed 000 Table 9
+    init_from: str = dataclasses.field(default="", metadata={
+        "doc": "a rally run folder (e.g. ttjax pretrain's): the first sim round of i-S2R and the "
+               "S2R-Oracle sim round start from its policy; empty = random init (seed 000)"})
     coverage: float = config.bounded(0.98, lo=0.5, hi=1.0, doc="central share of each estimated range")
     min_throws: int = config.bounded(10, lo=2, doc="fewer throws seen: keep the previous human model")
 
@@ -356,8 +359,19 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
         rounds = [hm.seed_tables()[f"{cfg.player}_M0"]] if f"{cfg.player}_M0" in hm.seed_tables() else None
         if rounds is None:
             raise InputError(f"no {cfg.player}_M0 in the ball tables; give initial_model", field="player")
-    results = {"player": cfg.player, "reality": reality.name, "iterations": [], "baselines": {}}
-    init = None
+    results = {"player": cfg.player, "reality": reality.name, "iterations": [], "baselines": {},
+               "init_from": cfg.init_from or None}
+    warm = None
+    if cfg.init_from:
+        from ttjax import eval as ev
+
+        d0 = Path(cfg.init_from)
+        if not (d0 / "config.json").is_file() or not (d0 / "checkpoints").is_dir():
+            raise InputError(f"{cfg.init_from!r} is not a rally run folder (config.json + checkpoints/)",
+                             field="init_from")
+        _, th0, nm0, _ = ev.load_run(d0)
+        warm = (th0, nm0)
+    init = warm
     s2r = None
     for it in range(b.iterations):
         d = out / f"iter{it + 1}"
@@ -427,7 +441,7 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
     if "s2r_oracle" in cfg.baselines and "s2r_oracle_ft" not in results["baselines"]:
         log(f"[isr2] S2R-Oracle: sim training on {cfg.oracle_distribution}")
         group, rcfg, states, seeds = train_sim(cfg, cfg.oracle_distribution, b.sim_updates_first,
-                                               out / "s2r_oracle" / "sim", None, label="S2R-Oracle sim")
+                                               out / "s2r_oracle" / "sim", warm, label="S2R-Oracle sim")
         best, scores = select_seed(reality, states, seeds, last, b.select_episodes)
         theta, norm = _pick(states, best)
         results["baselines"]["s2r_oracle"] = _strip(reality.evaluate(theta, norm, last, 4, cfg.evaluation))

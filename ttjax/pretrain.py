@@ -14,8 +14,8 @@ probability beta, else the current policy's), always recording the expert's comm
 visited state (the scripted action is a function of the state and the throw's plan, so any
 state can be labelled). The policy is fitted by Adam on the mean squared error of the
 normalised command (command / qd_max, the tanh output's range) over all rounds' data.
-The observation normaliser is the data's own moments, in the ObsNorm the ES update keeps
-refining.
+The observation normaliser is the moments of the latest round's states (those the policy
+itself visits, mostly), in the ObsNorm the ES update keeps refining.
 
 Everything on the hot path is `jit(vmap(lax.scan))`: episodes are vmapped, steps scanned,
 minibatch steps scanned. Rounds are the only Python loop.
@@ -141,8 +141,11 @@ def run(pcfg: PretrainConfig, env, fp: policies.FlatPolicy, theta0, horizon: int
         data_obs.append(obs[keep])
         data_act.append(act[keep])
         all_obs, all_act = np.concatenate(data_obs), np.concatenate(data_act)
-        if r == 0:  # the normaliser is fixed from the expert's own data (the states that matter)
-            norm = norm_from_data(all_obs, np.ones(len(all_obs)))
+        # The normaliser is that of the latest round's states, the ones the current policy (and,
+        # after the warm start, BGS's perturbed copies of it) visits: BGS merges the statistics of
+        # its own rollouts after every update, and a normaliser of the expert's states alone moved
+        # so much there (joint stds 0.6x) that the imitated policy lost half its hits.
+        norm = norm_from_data(obs[keep], np.ones(int(keep.sum()))) if keep.any() else norm
         theta, loss = fit(theta, norm, jnp.asarray(all_obs), jnp.asarray(all_act), k_fit)
         ev = jax.device_get(evaluate(theta, norm, k_ev))
         row = {"round": r, "beta": beta, "samples": int(len(all_obs)), "fit_mse": float(loss),
