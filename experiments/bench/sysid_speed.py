@@ -18,10 +18,16 @@ def main() -> int:
     ap.add_argument("--search-trajectories", type=int, default=32)
     ap.add_argument("--max-rounds", type=int, default=3)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--no-cache", action="store_true",
+                    help="no persistent XLA cache (a cold run: every fit kernel compiled)")
     args = ap.parse_args()
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
     import jax
 
     from ttjax.sysid import frame, io, loop, segment
+
+    cache = None if args.no_cache else loop.use_compilation_cache()
+    load0 = os.getloadavg()[0]
 
     t0, c0 = time.perf_counter(), time.process_time()
     traj = io.load_csv(args.data)
@@ -35,6 +41,7 @@ def main() -> int:
         "device": f"{jax.devices()[0].platform}: {jax.devices()[0].device_kind}, {os.cpu_count()} CPU cores visible",
         "data": args.data, "n_trajectories": traj.n_trajectories, "n_points": traj.n_points,
         "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+        "xla_cache": cache, "load_avg_1min_start_end": [load0, os.getloadavg()[0]],
         "effects": list(res["final"].effects), "noise_floor_m": seg.noise_floor_m,
         "baseline_holdout_rmse_m": res["baseline"].holdout_rmse, "final_holdout_rmse_m": res["final"].holdout_rmse,
         "baseline_forecast_rmse_m": res["baseline"].forecast_rmse, "final_forecast_rmse_m": res["final"].forecast_rmse,

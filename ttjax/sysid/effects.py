@@ -42,6 +42,7 @@ SHARED_SLOTS = (
     Slot("wind_mps", 3, SHARED, -10.0, 10.0, "air velocity in the world frame, m/s"),
     Slot("linear_drag_per_s", 1, SHARED, -5.0, 5.0, "linear drag a = -c v_rel, 1/s"),
     Slot("spin_decay_per_s", 1, SHARED, 0.0, 50.0, "dw/dt = -c w, 1/s"),
+    Slot("magnus_km", 1, SHARED, 0.0, 0.05, "Magnus lift a = k_M w x v_rel, 1/rad"),
     Slot("table_restitution", 1, SHARED, 0.0, 1.0, "normal restitution of the table"),
     Slot("table_friction", 1, SHARED, 0.0, 2.0, "Coulomb friction of the table"),
     Slot("sensor_height_m", 1, SHARED, -0.5, 0.5, "sensor frame z offset (table plane height error), m"),
@@ -67,7 +68,7 @@ def _offsets(slots):
 
 SHARED_INDEX, N_SHARED = _offsets(SHARED_SLOTS)
 LOCAL_INDEX, N_LOCAL = _offsets(LOCAL_SLOTS)
-BALL_SHARED = ("drag_kd_per_m", "gravity_mps2", "wind_mps", "spin_decay_per_s", "table_restitution",
+BALL_SHARED = ("drag_kd_per_m", "gravity_mps2", "wind_mps", "spin_decay_per_s", "magnus_km", "table_restitution",
                "table_friction")
 
 
@@ -93,6 +94,9 @@ LIBRARY: tuple[Effect, ...] = (
            doc="Magnus lift k_M w x v (k_M of the Gao preset) with a free spin per trajectory"),
     Effect("spin_decay", "flight", ("spin_decay_per_s",), requires=("magnus_spin",),
            doc="exponential spin decay in flight (shared)"),
+    Effect("magnus_strength", "flight", ("magnus_km",), requires=("magnus_spin",),
+           doc="free Magnus coefficient k_M (shared): in flight only k_M w shows, but a bounce with "
+               "friction sees the spin itself"),
     Effect("table_restitution", "contact", ("table_restitution",), doc="free normal restitution (shared)"),
     Effect("table_friction", "contact", ("table_friction",),
            doc="Coulomb table friction coupling spin and tangential speed (shared)"),
@@ -147,6 +151,7 @@ def base_vectors(base_params: ball.BallParams, magnus_km: float):
         shared[SHARED_INDEX[name]] = np.asarray(getattr(base_params, name), np.float32).reshape(-1)
     # The starting bounce is restitution-only: its friction is the neutral zero of the superset.
     shared[SHARED_INDEX["table_friction"]] = 0.0
+    shared[SHARED_INDEX["magnus_km"]] = magnus_km
     shared[SHARED_INDEX["sensor_scale"]] = 1.0
     fixed = base_params.replace(magnus_km=jnp.float32(magnus_km))
     return shared, fixed

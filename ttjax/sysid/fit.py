@@ -341,13 +341,16 @@ class Fitter:
         q = self.q
         fl = free_local[group].astype(np.float64)
         eye_p = np.eye(self.p)
-        a = hess[:, q:, q:] + eye_p * (1.0 - fl)[:, None, :] + 1e-12 * eye_p
+        a = hess[:, q:, q:]
+        # Mild Marquardt damping of the rows' own directions (spin about the flight axis is barely
+        # seen): the rows' quantities follow theta, not a near-singular direction.
+        a = a + 1e-3 * np.diagonal(a, axis1=1, axis2=2)[:, :, None] * eye_p + eye_p * (1.0 - fl)[:, None, :] + 1e-12 * eye_p
         b, c = hess[:, q:, :q], hess[:, :q, :q]
         a_inv_b = np.linalg.solve(a, b)
         a_inv_g = np.linalg.solve(a, (grad[:, q:] * fl)[..., None])[..., 0]
         schur_rows = c - np.einsum("npq,npr->nqr", b, a_inv_b)
         rhs_rows = grad[:, :q] - np.einsum("npq,np->nq", b, a_inv_g)
-        out = np.repeat(np.asarray(shared, np.float64), n_folds, axis=0)
+        steps = np.zeros((n_groups * n_folds, q))
         for g in range(n_groups):
             free = free_shared[g]
             if not free.any():
@@ -358,12 +361,38 @@ class Fitter:
                 rhs = rhs_rows[train].sum(0)[free]
                 # A touch of Marquardt damping keeps a direction the training rows barely see finite.
                 sch = sch + 1e-9 * np.diag(np.diag(sch)) + 1e-12 * np.eye(len(sch))
-                step = np.zeros(q)
-                step[free] = -np.linalg.solve(sch, rhs)
-                out[g * n_folds + k] = shared[g] + step
-        if lo is not None:
-            out = np.clip(out, lo, hi)
-        return out.astype(np.float32)
+                steps[g * n_folds + k, free] = -np.linalg.solve(sch, rhs)
+        base = np.repeat(np.asarray(shared, np.float64), n_folds, axis=0)
+        # The quadratic model can be poor along a direction the data barely see (one step from a
+        # point that is not quite the optimum): each fold's step (theta with the rows' own
+        # quantities following it) must not raise its training rows' cost, else it is halved.
+        rows_k = [np.flatnonzero(fold != k) for k in range(n_folds)]
+        tr_rows = np.concatenate(rows_k)
+        tr_fold = np.concatenate([np.full(len(r), k) for k, r in enumerate(rows_k)])
+        tr_data = jax.tree.map(lambda x: x[tr_rows], data)
+        tr_w = np.asarray(point_weight)[tr_rows]
+        tr_problem = group[tr_rows] * n_folds + tr_fold
+        clip = (lambda x: np.clip(x, lo, hi)) if lo is not None else (lambda x: x)
+
+        def train_cost(theta, scale_step):
+            loc = local[tr_rows] - (scale_step[tr_problem][:, None] * a_inv_g[tr_rows]
+                                    + np.einsum("npq,nq->np", a_inv_b[tr_rows], (theta - base)[tr_problem]))
+            c = self._cost(jnp.asarray(theta[tr_problem], jnp.float32), jnp.asarray(loc, jnp.float32), tr_data,
+                           tr_w, scale)
+            c = np.where(np.isfinite(c), c, 1e30)
+            return np.bincount(tr_problem, c, n_groups * n_folds)
+
+        c0 = train_cost(base, np.zeros(n_groups * n_folds))
+        alpha = np.ones(n_groups * n_folds)
+        moving = np.any(steps != 0, axis=1)
+        for _ in range(6):
+            c1 = train_cost(clip(base + alpha[:, None] * steps), alpha)
+            worse = moving & (c1 > c0 * (1 + 1e-6))
+            if not worse.any():
+                break
+            alpha = np.where(worse, 0.5 * alpha, alpha)
+        alpha = np.where(moving & (c1 > c0 * (1 + 1e-6)), 0.0, alpha)
+        return clip(base + alpha[:, None] * steps).astype(np.float32)
 
     def _basis(self, free_rows: np.ndarray) -> jnp.ndarray:
         """(R, k, q + p) one-hot tangents of each row's free parameters (zero rows pad to k)."""

@@ -29,7 +29,7 @@ class LoopConfig:
     """Knobs of the search (CLI options); the defaults are what the reports were made with."""
 
     folds: int = 4
-    search_trajectories: int = 64       # the selection runs on this many; final numbers on all
+    search_trajectories: int = 32       # the selection runs on this many; final numbers on all
     screen_keep: int = 3                # candidates per round that get CV + forecast
     significance_z: float = 3.0         # paired test across trajectories
     min_relative_gain: float = 0.03     # and at least this much lower held-out RMSE
@@ -40,10 +40,11 @@ class LoopConfig:
     max_rounds: int = 6
     fit_dt_s: float = 0.016             # RK4 step of the fit (the bounce is found inside it)
     iterations_full: int = 40
-    iterations_screen: int = 8          # warm-started from the current optimum
+    iterations_screen: int = 4          # all candidates, warm-started from the current optimum: a ranking
+    iterations_select: int = 8          # the kept candidates, from their screened fits, before CV + forecast
     iterations_cv: int = 5              # warm-started from the full fit
     iterations_forecast: int = 20
-    restart_ratio: float = 1.5          # final fit: trajectories above this x floor get restarts
+    restart_ratio: float = 1.5          # final fit: trajectories above this x max(floor, median) get restarts
     restarts: int = 8                   # spin starts each, spread over the search's fitted spins
     seed: int = 0
 
@@ -123,7 +124,8 @@ def prepare(traj: Trajectories, seg: Segmentation, config: LoopConfig) -> Proble
     base_model, base_params = ball.isr_model()
     _, gao_params = ball.gao_model()
     spec = E.superset_model(base_model, config.fit_dt_s, float(traj.t_s.max()) + config.fit_dt_s)
-    # Magnus strength is fixed at the Gao preset: with a free spin only k_M w is identifiable.
+    # Magnus strength starts at the Gao preset: with a free spin only k_M w shows in flight (the
+    # magnus_strength candidate frees it where bounces pin the spin itself).
     shared0, fixed = E.base_vectors(base_params, float(gao_params.magnus_km))
     fitter = _fitter(spec, fixed, traj.n_trajectories)
     inlier = seg.inlier.astype(np.float32)
@@ -363,7 +365,9 @@ def _own_quantities(problem: Problem, config: LoopConfig, current: Evaluation, s
     sse, cnt = _sse(problem, np.arange(n_all), np.broadcast_to(current.shared, (n_all, E.N_SHARED)), local,
                     problem.inlier)
     per = np.sqrt(sse / np.maximum(cnt, 1))
-    bad = np.flatnonzero(per > config.restart_ratio * floor)
+    # Restart the trajectories far off both the floor and what the others reach (a fit that
+    # stopped in another basin), not the model's general shortfall.
+    bad = np.flatnonzero(per > config.restart_ratio * max(floor, float(np.median(per))))
     if spin_free and len(bad) and len(comp) >= 2:
         starts = _spread(comp, config.restarts)
         rows = np.repeat(bad, len(starts))
@@ -379,7 +383,7 @@ def _own_quantities(problem: Problem, config: LoopConfig, current: Evaluation, s
         local[bad[won]] = chosen[won]
         sse2, _ = _sse(problem, bad, np.broadcast_to(current.shared, (len(bad), E.N_SHARED)), local[bad],
                        problem.inlier[bad])
-        log(f"[sysid] {len(bad)} trajectories above {config.restart_ratio:g}x the noise floor under the search's "
+        log(f"[sysid] {len(bad)} trajectories above {config.restart_ratio:g}x max(noise floor, median) under the search's "
             f"shared values: {len(starts)} spin restarts each, {int(won.sum())} improved; their RMS "
             f"{np.sqrt(sse[bad].sum() / cnt[bad].sum()) * 1e3:.1f} -> {np.sqrt(sse2.sum() / cnt[bad].sum()) * 1e3:.1f} mm")
     return local
@@ -474,7 +478,7 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
             break
         evals = evaluate(problem, [sets[i] for i in keep], idx, config,
                          warm=[(screened[i].shared, screened[i].local) for i in keep],
-                         iterations=config.iterations_screen)
+                         iterations=config.iterations_select)
         scored = []
         for i, ev in zip(keep, evals):
             z, gain = _paired(current.holdout_sse, ev.holdout_sse, current.count, floor)
