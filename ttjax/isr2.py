@@ -346,6 +346,11 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
     from ttjax.runs import atomic_write_text, write_json
 
     out = Path(out_dir)
+    if cfg.init_from:  # checked before anything is written
+        d0 = Path(cfg.init_from)
+        if not (d0 / "config.json").is_file() or not (d0 / "checkpoints").is_dir():
+            raise InputError(f"{cfg.init_from!r} is not a rally run folder (config.json + checkpoints/)",
+                             field="init_from")
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "isr2_config.json", config.to_dict(cfg))
     reality = make_reality(cfg)
@@ -365,11 +370,7 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
     if cfg.init_from:
         from ttjax import eval as ev
 
-        d0 = Path(cfg.init_from)
-        if not (d0 / "config.json").is_file() or not (d0 / "checkpoints").is_dir():
-            raise InputError(f"{cfg.init_from!r} is not a rally run folder (config.json + checkpoints/)",
-                             field="init_from")
-        _, th0, nm0, _ = ev.load_run(d0)
+        _, th0, nm0, _ = ev.load_run(cfg.init_from)
         warm = (th0, nm0)
     init = warm
     s2r = None
