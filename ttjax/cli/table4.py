@@ -175,12 +175,20 @@ def _markdown(rows, paper, device, seeds, eval_balls=1000) -> str:
     for r in rows:
         p = paper.get(r["algo"], {})
         lines.append(f"| {r['algo']} | {r['eps_d_cm']:.1f} +- {r['eps_d_cm_std']:.1f} | "
-                     f"{r['eps_h_cm']:.1f} +- {r['eps_h_cm_std']:.1f} | {100 * r['success_rate']:.1f} % | "
+                     f"{r['eps_h_cm']:.1f} +- {r['eps_h_cm_std']:.1f} | "
+                     f"{100 * r['success_rate']:.1f} +- {100 * r.get('success_rate_std', float('nan')):.1f} % | "
                      f"{p.get('eps_d_cm', float('nan')):.1f} | {p.get('eps_h_cm', float('nan')):.1f} | "
-                     f"{100 * p.get('success_rate', float('nan')):.1f} % | {r['wall_s']:.0f} ({r['compile_s']:.0f}) |")
+                     f"{100 * p.get('success_rate', float('nan')):.1f} % | {r['wall_s']:.0f} ({r['compile_s']:.0f})"
+                     f"{' *' if r.get('resumed_from_epoch') else ''} |")
     lines += ["", f"eps_d, eps_h: Eq. 18, 19 on the fixed {eval_balls}-ball evaluation set (Table 2 right column) "
-              "after the last epoch; success: the share of those balls returned onto the opponent's half. "
-              "wall s: the whole row (its seeds vmapped), compile included.", ""]
+              "after the last epoch; success: the share of those balls returned onto the opponent's half; "
+              "+- the std over seeds. wall s: the whole row (its seeds vmapped), compile included."]
+    for r in rows:
+        if r.get("resumed_from_epoch"):
+            lines.append(f"* {r['algo']}: resumed from its epoch-{r['resumed_from_epoch']} checkpoint after an "
+                         "interruption; wall adds the interrupted run's share up to that epoch, compile counts "
+                         "the resumed run only.")
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -201,6 +209,10 @@ def run(args) -> int:
             raise InputError(f"unknown row {bad[0]!r} (known: {', '.join(known)})", field="--rows")
         configs = [c for c in configs if c.algo.name in wanted]
     device = f"{jax.devices()[0].platform}: {jax.devices()[0].device_kind}"
+    if jax.devices()[0].platform == "cpu":
+        import os
+
+        device += f" ({os.cpu_count()} cores)"
     rows, curves = [], {}
     for cfg in configs:
         name = cfg.algo.name
@@ -225,12 +237,13 @@ def run(args) -> int:
     md = _markdown(rows, paper, device, args.seeds, configs[0].algo.eval_episodes)
     atomic_write_text(out / "table4.md", md)
     if args.retrain:
-        _retrain_study(args, out, configs, device)
+        md += _retrain_study(args, out, configs, device)
+        atomic_write_text(out / "table4.md", md)
     print(md)
     return 0
 
 
-def _retrain_study(args, out: Path, configs, device) -> None:
+def _retrain_study(args, out: Path, configs, device) -> str:
     """Sec. 4.3: retrain the best row on a changed racket vs the same protocol from scratch."""
     from envs.stroke import tables
     from ttjax.runs import plt, save_figure, write_json
@@ -264,3 +277,14 @@ def _retrain_study(args, out: Path, configs, device) -> None:
     write_json(out / "retrain.json", {"device": device, "racket": racket,
                                       **{k: {"eval": v["summary"]["eval"], "per_seed": v["summary"]["per_seed"],
                                              "curve": v["curve"], "wall_s": v["wall_s"]} for k, v in study.items()}})
+    lines = ["", f"## Sec. 4.3 retraining ({base.algo.name}, racket e {racket['restitution']}, "
+             f"mu {racket['friction']}; Table 3 right column: {algo.epochs} epochs x {algo.episodes_per_epoch} "
+             "episodes)", "", "| start | eps_d (cm) | eps_h (cm) | success | wall s |", "|---|---|---|---|---|"]
+    for label, d in study.items():
+        ps = d["summary"]["per_seed"]
+        m = {k: (np.mean([p[k] for p in ps]), np.std([p[k] for p in ps]))
+             for k in ("eps_d_cm", "eps_h_cm", "success_rate")}
+        lines.append(f"| {label} | {m['eps_d_cm'][0]:.1f} +- {m['eps_d_cm'][1]:.1f} | "
+                     f"{m['eps_h_cm'][0]:.1f} +- {m['eps_h_cm'][1]:.1f} | "
+                     f"{100 * m['success_rate'][0]:.1f} +- {100 * m['success_rate'][1]:.1f} % | {d['wall_s']:.0f} |")
+    return "\n".join(lines + [""])
