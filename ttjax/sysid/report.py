@@ -31,7 +31,9 @@ def residuals(problem: Problem, ev: Evaluation, idx=None) -> np.ndarray:
 
 def residual_structure(problem: Problem, ev: Evaluation) -> dict:
     """How the residual of a fit looks: by phase around impacts, its correlation with time,
-    speed and height, lag-1 autocorrelation, dominant period, per-axis bias."""
+    speed and height, lag-1 autocorrelation, dominant period, per-axis bias, the flight-frame
+    components, the spread over trajectories, the part all trajectories share, and (with a free
+    spin) whether the less-spinning trajectories fit worse."""
     r = residuals(problem, ev)
     m = problem.seg.inlier
     d = np.linalg.norm(r, axis=-1)
@@ -71,7 +73,28 @@ def residual_structure(problem: Problem, ev: Evaluation) -> dict:
     freqs = np.fft.rfftfreq(seg.shape[1], d=median_dt)
     peak = int(np.argmax(spec[1:]) + 1) if len(spec) > 1 else 0
     bias = r[m].mean(0)
-    return {
+    # Each trajectory's residual in its own flight frame (horizontal direction of travel, across
+    # it, vertical): timing errors show along the flight, a bad bounce or lift vertically.
+    vel = ev.local[:, E.LOCAL_INDEX["vel0_mps"]].astype(np.float64)
+    along = vel * np.array([1.0, 1.0, 0.0])
+    along /= np.maximum(np.linalg.norm(along, axis=1, keepdims=True), 1e-9)
+    across = np.cross(np.array([0.0, 0.0, 1.0]), along)
+    frame_rms = {}
+    for name, axis in (("along_flight", along), ("across_flight", across)):
+        comp = np.einsum("nlk,nk->nl", r, axis)
+        frame_rms[name] = float(np.sqrt(np.mean(comp[m] ** 2)))
+    frame_rms["vertical"] = float(np.sqrt(np.mean(r[..., 2][m] ** 2)))
+    # How the error is spread over trajectories, and how much of it all trajectories share at the
+    # same time since their first detection (a missing shared effect) rather than each its own.
+    count = m.sum(1)
+    per = np.sqrt(np.where(m, d ** 2, 0.0).sum(1) / np.maximum(count, 1))[count > 0]
+    bins = np.floor(t / max(2.0 * median_dt, 1e-6)).astype(int)
+    rb, inv = np.unique(bins[m], return_inverse=True)
+    cnt_b = np.bincount(inv)
+    mean_b = np.stack([np.bincount(inv, r[..., k][m]) / cnt_b for k in range(3)], 1)
+    left = np.mean(np.sum((r[m] - mean_b[inv]) ** 2, -1))
+    common = float(1.0 - left / max(np.mean(d[m] ** 2), 1e-30))
+    out = {
         "rmse_m": float(np.sqrt(np.mean(d[m] ** 2))),
         "rmse_before_first_bounce_m": rms(problem.early > 0),
         "rmse_within_3_samples_of_impacts_m": rms(near),
@@ -83,7 +106,27 @@ def residual_structure(problem: Problem, ev: Evaluation) -> dict:
         "dominant_frequency_hz": float(freqs[peak]) if peak else 0.0,
         "dominant_power_fraction": float(spec[peak] / spec.sum()) if peak else 0.0,
         "mean_residual_m": bias.tolist(),
+        "rmse_flight_frame_m": frame_rms,
+        "per_trajectory_rmse_m": {"median": float(np.median(per)), "p90": float(np.percentile(per, 90)),
+                                  "max": float(per.max()), "fraction_within_1.3x_floor":
+                                  float(np.mean(per <= 1.3 * problem.seg.noise_floor_m))},
+        "common_over_trajectories_fraction": common,
     }
+    spin = E.LOCAL_INDEX["spin0_radps"]
+    if E.free_masks(ev.effects)[1][spin].any() and (count > 0).sum() >= 8:
+        # Does the fit get worse the less a trajectory spins? (A ball with little spin can wobble:
+        # erratic aerodynamic forces no deterministic per-throw spin reproduces.)
+        w = np.linalg.norm(ev.local[count > 0][:, spin], axis=1)
+        rank = lambda x: np.argsort(np.argsort(x)).astype(float)
+        rho = float(np.corrcoef(rank(w), rank(per))[0, 1])
+        low = w <= np.median(w)
+        out["spin_vs_per_trajectory_rmse"] = {
+            "rank_correlation": rho,
+            "median_rmse_m_lower_half_spin": float(np.median(per[low])),
+            "median_rmse_m_upper_half_spin": float(np.median(per[~low])),
+            "median_spin_radps_lower_half": float(np.median(w[low])),
+            "median_spin_radps_upper_half": float(np.median(w[~low]))}
+    return out
 
 
 def _describe(struct: dict, floor: float) -> str:
@@ -100,6 +143,21 @@ def _describe(struct: dict, floor: float) -> str:
             parts.append(f"|residual| grows with {key} (r = {c:.2f})")
     if struct["dominant_power_fraction"] > 0.3:
         parts.append(f"periodic at {struct['dominant_frequency_hz']:.1f} Hz")
+    fr = struct["rmse_flight_frame_m"]
+    parts.append(f"along the flight {fr['along_flight'] * 1e3:.1f} mm, across {fr['across_flight'] * 1e3:.1f} mm, "
+                 f"vertical {fr['vertical'] * 1e3:.1f} mm")
+    pt = struct["per_trajectory_rmse_m"]
+    parts.append(f"per trajectory median {pt['median'] * 1e3:.1f} mm, 90th percentile {pt['p90'] * 1e3:.1f} mm, "
+                 f"{pt['fraction_within_1.3x_floor']:.0%} within 1.3x the floor")
+    parts.append(f"{struct['common_over_trajectories_fraction']:.0%} of the residual power is common to all "
+                 f"trajectories at the same time since the first detection")
+    sp = struct.get("spin_vs_per_trajectory_rmse")
+    if sp and abs(sp["rank_correlation"]) > 0.3:
+        parts.append(f"trajectories with {'less' if sp['rank_correlation'] < 0 else 'more'} fitted spin fit worse "
+                     f"(rank correlation {sp['rank_correlation']:.2f}: median "
+                     f"{sp['median_rmse_m_lower_half_spin'] * 1e3:.1f} mm for the less-spinning half, |spin| "
+                     f"~{sp['median_spin_radps_lower_half']:.0f} rad/s, vs {sp['median_rmse_m_upper_half_spin'] * 1e3:.1f} mm"
+                     f" at ~{sp['median_spin_radps_upper_half']:.0f} rad/s)")
     return "; ".join(parts)
 
 
