@@ -16,7 +16,7 @@ def main() -> int:
     ap.add_argument("--data", default=str(REPO.parent / "shared" / "data" / "rig_a.csv"))
     ap.add_argument("--frame", default="world", choices=("world", "auto"))
     ap.add_argument("--search-trajectories", type=int, default=32)
-    ap.add_argument("--max-rounds", type=int, default=3)
+    ap.add_argument("--max-rounds", type=int, default=6)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--no-cache", action="store_true",
                     help="no persistent XLA cache (a cold run: every fit kernel compiled)")
@@ -36,7 +36,7 @@ def main() -> int:
         traj, seg, _ = frame.to_world(traj, seg)
     config = loop.LoopConfig(search_trajectories=args.search_trajectories, max_rounds=args.max_rounds)
     problem = loop.prepare(traj, seg, config)
-    res = loop.search(problem, config, log=lambda m: print(m, file=sys.stderr, flush=True))
+    res = loop.search(problem, config, log=lambda m: print(f"[{time.perf_counter() - t0:6.1f} s] {m}", file=sys.stderr, flush=True))
     out = {
         "device": f"{jax.devices()[0].platform}: {jax.devices()[0].device_kind}, {os.cpu_count()} CPU cores visible",
         "data": args.data, "n_trajectories": traj.n_trajectories, "n_points": traj.n_points,

@@ -525,8 +525,10 @@ def finalize(problem: Problem, config: LoopConfig, current: Evaluation, baseline
     else:
         log(f"[sysid] final evaluation of baseline and {list(selected) or 'baseline'} on all {n_all} trajectories")
         baseline = evaluate(problem, [()], all_idx, config)[0]
+        log(f"[sysid] baseline on all {n_all}: held-out {baseline.holdout_rmse:.4f} m, forecast {baseline.forecast_rmse:.4f} m")
         final = baseline
         if selected:
             local = _own_quantities(problem, config, current, baseline.local, idx, log)
+            log(f"[sysid] own quantities of all {n_all} under the search's shared values: done")
             final = evaluate(problem, [selected], all_idx, config, warm=[(current.shared, local)])[0]
     return {"baseline": baseline, "final": final}
