@@ -22,6 +22,9 @@ def main() -> int:
                     help="no persistent XLA cache (a cold run: every fit kernel compiled)")
     args = ap.parse_args()
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    from ttjax.sysid import use_cpu_cores
+
+    n_dev = use_cpu_cores()
     import jax
 
     from ttjax.sysid import frame, io, loop, segment
@@ -38,7 +41,8 @@ def main() -> int:
     problem = loop.prepare(traj, seg, config)
     res = loop.search(problem, config, log=lambda m: print(f"[{time.perf_counter() - t0:6.1f} s] {m}", file=sys.stderr, flush=True))
     out = {
-        "device": f"{jax.devices()[0].platform}: {jax.devices()[0].device_kind}, {os.cpu_count()} CPU cores visible",
+        "device": f"{jax.devices()[0].platform}: {jax.devices()[0].device_kind}, {os.cpu_count()} CPU cores visible, "
+                  f"{len(jax.devices())} XLA devices (asked {n_dev})",
         "data": args.data, "n_trajectories": traj.n_trajectories, "n_points": traj.n_points,
         "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
         "xla_cache": cache, "load_avg_1min_start_end": [load0, os.getloadavg()[0]],

@@ -51,6 +51,12 @@ def run(args) -> int:
     import os
 
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    from ttjax.sysid import use_cpu_cores
+
+    if sys.argv[1:2] == ["sysid"]:
+        # This process is `ttjax sysid` (not a caller's, e.g. a test run's): one XLA CPU device
+        # per core. JAX is imported by now but its backend starts at the first array.
+        use_cpu_cores()
     from ttjax.sysid import frame, io, loop, report, segment
 
     loop.use_compilation_cache()
@@ -74,6 +80,9 @@ def run(args) -> int:
         traj, seg, info = frame.to_world(traj, seg)
         applied["auto_frame"] = info
     frame.check_world(traj, seg, args.data)
+    import jax
+
+    applied["xla_devices"] = len(jax.local_devices())
     print(f"[sysid] {traj.n_trajectories} trajectories, {traj.n_points} points; {seg.outliers_rejected} false "
           f"detections rejected; noise floor {seg.noise_floor_m * 1e3:.2f} mm "
           f"(per axis {np.round(seg.noise_sigma_m * 1e3, 2).tolist()} mm)", file=sys.stderr)

@@ -58,6 +58,7 @@ class Fitter:
     def __init__(self, residual_fn: Callable, n_shared: int, n_local: int, chunk_rows: int = CHUNK_ROWS):
         self.q, self.p = n_shared, n_local
         self.chunk_rows = chunk_rows
+        self.devices = jax.local_devices()      # the chunks are dealt out over these
 
         def per_traj(shared, local, data_i, w_i, basis, scale):
             z = jnp.concatenate([shared, local])
@@ -90,18 +91,34 @@ class Fitter:
         self._solve = _solve
 
     # Rows go through in fixed-size chunks: one compiled shape serves every batch of problems.
+    # Where JAX has several CPU devices (sysid asks for one per core), the chunks are dealt out
+    # over them and run at once: each chunk is a small, mostly single-threaded XLA program.
     def _chunked(self, fn, *args, static=()):
         rows = args[0].shape[0]
         pad = (-rows) % self.chunk_rows
-        def padded(x):
-            x = jnp.asarray(x)
-            return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
-        args = [jax.tree.map(padded, a) for a in args]
+        devices = self.devices
+        if len(devices) == 1:
+            def padded(x):
+                x = jnp.asarray(x)
+                return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
+            args = [jax.tree.map(padded, a) for a in args]
+            outs = []
+            for start in range(0, rows + pad, self.chunk_rows):
+                part = [jax.tree.map(lambda x: x[start:start + self.chunk_rows], a) for a in args]
+                outs.append(fn(*part, *static))
+            return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:rows], *outs)
+
+        def padded_np(x):
+            x = np.asarray(x)
+            return np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) if pad else x
+        args = [jax.tree.map(padded_np, a) for a in args]
         outs = []
-        for start in range(0, rows + pad, self.chunk_rows):
+        for k, start in enumerate(range(0, rows + pad, self.chunk_rows)):
             part = [jax.tree.map(lambda x: x[start:start + self.chunk_rows], a) for a in args]
-            outs.append(fn(*part, *static))
-        return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:rows], *outs)
+            dev = devices[k % len(devices)]
+            part = jax.device_put(part, dev)
+            outs.append(fn(*part, *jax.device_put(list(static), dev)))
+        return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:rows], *outs)
 
     def _linearize(self, shared, local, data, w, basis, scale):
         return self._chunked(self._linearize_chunk, shared, local, data, w, basis, static=(scale,))

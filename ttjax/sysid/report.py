@@ -293,6 +293,37 @@ def _plots(problem: Problem, result: dict, out: Path) -> list[str]:
     ax.set_title("residuals around the bounce")
     save_figure(fig, out / "residuals_impact.png")
     names.append("residuals_impact.png")
+
+    # Per trajectory: is the error everywhere or in a few throws, and (with a free spin) does it
+    # follow how much a throw spins?
+    def per_traj(r):
+        cnt = m.sum(1)
+        return np.sqrt(np.where(m, r ** 2, 0.0).sum(1) / np.maximum(cnt, 1)), cnt > 0
+    pb_, ok = per_traj(rb)
+    pa_, _ = per_traj(ra)
+    spin = E.LOCAL_INDEX["spin0_radps"]
+    spin_free = bool(E.free_masks(final.effects)[1][spin].any())
+    fig, axes = pyplot.subplots(1, 2 if spin_free else 1, figsize=(11 if spin_free else 6, 4), squeeze=False)
+    ax = axes[0, 0]
+    ax.plot(np.sort(pb_[ok]) * 1e3, marker=".", ms=2, lw=0.8, label="baseline")
+    ax.plot(np.sort(pa_[ok]) * 1e3, marker=".", ms=2, lw=0.8, label="final")
+    ax.axhline(floor * 1e3, color="k", lw=1, ls="--", label="noise floor")
+    ax.axhline(1.3 * floor * 1e3, color="k", lw=1, ls=":", label="1.3x floor")
+    ax.set_yscale("log")
+    ax.set_xlabel("trajectory (sorted by RMS)")
+    ax.set_ylabel("per-trajectory RMS residual (mm)")
+    ax.legend(fontsize=8)
+    if spin_free:
+        ax = axes[0, 1]
+        w = np.linalg.norm(final.local[:, spin], axis=1)
+        ax.scatter(w[ok], pa_[ok] * 1e3, s=6, color="C1")
+        ax.axhline(floor * 1e3, color="k", lw=1, ls="--")
+        ax.set_xlabel("fitted |spin| at the first detection (rad/s)")
+        ax.set_ylabel("final per-trajectory RMS (mm)")
+        ax.set_yscale("log")
+    fig.suptitle("residuals per trajectory")
+    save_figure(fig, out / "residuals_trajectories.png")
+    names.append("residuals_trajectories.png")
     return names
 
 

@@ -1,0 +1,42 @@
+"""The fitter deals its row chunks over several XLA CPU devices where there are several
+(`ttjax sysid` asks for one per core): the fit must be the same as on one device."""
+
+import subprocess
+import sys
+
+SCRIPT = r"""
+import os
+os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+os.environ["JAX_PLATFORMS"] = "cpu"
+import jax, jax.numpy as jnp, numpy as np
+from ttjax.sysid.fit import Fitter
+assert len(jax.local_devices()) == 2
+
+def residual(shared, local, data):          # y = a + b t + g t^2, g shared
+    t = data["t"]
+    return (local[0] + local[1] * t + shared[0] * t ** 2)[:, None] * jnp.ones(3) - data["y"]
+
+rng = np.random.default_rng(0)
+n, length = 40, 25                           # 3 chunks of 16 rows
+t = np.tile(np.linspace(0, 1, length), (n, 1)).astype(np.float32)
+y = (rng.normal(size=(n, 1)) + rng.normal(size=(n, 1)) * t - 4.9 * t ** 2)[..., None] + 1e-3 * rng.normal(size=(n, length, 3))
+data = {"t": jnp.asarray(t), "y": jnp.asarray(y, jnp.float32)}
+out = []
+for devs in (jax.local_devices(), jax.local_devices()[:1]):
+    f = Fitter(residual, 1, 2)
+    f.devices = devs
+    res = f.fit(np.zeros(1, np.float32), np.zeros((n, 2), np.float32), data, np.ones(1, bool), np.ones(2, bool),
+                np.ones(n), np.ones((n, length)), 1e-3, max_iterations=20)
+    out.append((res.shared, res.local, f.residuals(res.shared, res.local, data)))
+(s2, l2, r2), (s1, l1, r1) = out
+assert abs(float(s2[0, 0]) + 4.9) < 0.01, s2
+np.testing.assert_allclose(s2, s1, rtol=1e-5, atol=1e-6)
+np.testing.assert_allclose(l2, l1, rtol=1e-5, atol=1e-6)
+np.testing.assert_allclose(r2, r1, atol=1e-6)
+print("ok")
+"""
+
+
+def test_two_cpu_devices_fit_like_one():
+    run = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0 and run.stdout.strip().endswith("ok"), run.stderr[-3000:]
