@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import os
 import importlib
 import inspect
 import platform
@@ -257,8 +258,6 @@ def _device() -> str:
     d = jax.devices()[0]
     kind = getattr(d, "device_kind", d.platform)
     if d.platform == "cpu":
-        import os
-
         return f"CPU ({platform.processor() or platform.machine()}), {os.cpu_count()} cores"
     return f"{kind} x{jax.device_count()}"
 
@@ -534,7 +533,8 @@ def sweep(config_path, overrides, out_dir) -> dict:
                             "eval": evals, "best_seed": seeds[best], "best": evals[best],
                             "wall_s": wall, "batched_players": len(players),
                             "updates": cfg.updates, "env_steps_per_seed": cfg.updates * group.es_cfg.env_steps_per_update,
-                            "checkpoints": str(ckpt.dir),
+                            # relative to the sweep folder, so a moved or committed folder still says where
+                            "checkpoints": os.path.relpath(ckpt.dir, out_dir),
                             "curve": [r["return_mean"] for r in run.rows],
                             "curves": {s: [r.get(f"return_mean_seed{s}", r["return_mean"]) for r in run.rows]
                                        for s in seeds}})

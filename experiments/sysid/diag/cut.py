@@ -1,14 +1,11 @@
-import os, time, pickle, csv
-os.environ.setdefault("JAX_PLATFORMS", "cpu")
+import os, sys, time, pickle, csv
+sys.path.insert(0, os.path.dirname(__file__))
 import numpy as np
-from ttjax.sysid import io, segment, frame, loop, effects as E
-loop.use_compilation_cache()
-traj = io.load_csv("../shared/data/real/mpi_launcher.csv"); seg = segment.segment(traj)
-traj, seg, info = frame.to_world(traj, seg)
-cfg = loop.LoopConfig(); pb = loop.prepare(traj, seg, cfg)
+from _common import ACCEPTED as A, META, mpi_problem
+from ttjax.sysid import loop, effects as E
+traj, seg, cfg, pb = mpi_problem()
 d = pickle.load(open("runs/diag/fitsets.pkl","rb"))
-rec = np.array([m["recording"] for m in csv.DictReader(open("../shared/data/real/mpi_launcher_meta.csv"))])
-A = ("table_friction", "table_restitution", "magnus_spin")
+rec = np.array([m["recording"] for m in csv.DictReader(open(META))])
 shA, locA = d["shared"]["A"], d["local"]["A"]
 fs, fl = E.free_masks(A)
 n = traj.n_trajectories

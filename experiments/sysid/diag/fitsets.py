@@ -1,16 +1,11 @@
 import os, sys, time, pickle
-os.environ.setdefault("JAX_PLATFORMS", "cpu")
+sys.path.insert(0, os.path.dirname(__file__))
 import numpy as np
-from ttjax.sysid import io, segment, frame, loop, effects as E
-loop.use_compilation_cache()
+from _common import ACCEPTED as A, mpi_problem
+from ttjax.sysid import loop, effects as E
 t0=time.time()
-traj = io.load_csv("../shared/data/real/mpi_launcher.csv")
-seg = segment.segment(traj)
-traj, seg, info = frame.to_world(traj, seg)
-cfg = loop.LoopConfig()
-pb = loop.prepare(traj, seg, cfg)
+traj, seg, cfg, pb = mpi_problem()
 idx = np.arange(traj.n_trajectories)
-A = ("table_friction", "table_restitution", "magnus_spin")
 base = loop.evaluate(pb, [()], idx, cfg, cross_validate=False)[0]
 local = loop._own_quantities(pb, cfg, loop.evaluate(pb,[A],idx,cfg,warm=[(base.shared, base.local)],cross_validate=False)[0], base.local, idx, log=print)
 evA = loop.evaluate(pb, [A], idx, cfg, warm=[(None or loop.evaluate(pb,[A],idx,cfg,warm=[(base.shared, base.local)],cross_validate=False,iterations=1)[0].shared, local)], cross_validate=False)[0]

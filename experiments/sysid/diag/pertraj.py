@@ -1,16 +1,11 @@
 import os, sys, time, pickle
-os.environ.setdefault("JAX_PLATFORMS", "cpu")
+sys.path.insert(0, os.path.dirname(__file__))
 import numpy as np
-from ttjax.sysid import io, segment, frame, loop, effects as E
-loop.use_compilation_cache()
+from _common import ACCEPTED as A, mpi_problem
+from ttjax.sysid import loop, effects as E
 t0=time.time()
-traj = io.load_csv("../shared/data/real/mpi_launcher.csv")
-seg = segment.segment(traj)
-traj, seg, info = frame.to_world(traj, seg)
-cfg = loop.LoopConfig()
-pb = loop.prepare(traj, seg, cfg)
+traj, seg, cfg, pb = mpi_problem()
 d = pickle.load(open("runs/diag/fitsets.pkl","rb"))
-A = ("table_friction", "table_restitution", "magnus_spin")
 shA, locA = d["shared"]["A"], d["local"]["A"]
 n = traj.n_trajectories
 extras = [("drag_coefficient",), ("wind",), ("clock_rate",), ("drag_coefficient","wind","clock_rate","magnus_strength","spin_decay","gravity","linear_drag", "table_tilt","table_height")]
