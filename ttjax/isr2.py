@@ -347,10 +347,9 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
 
     out = Path(out_dir)
     if cfg.init_from:  # checked before anything is written
-        d0 = Path(cfg.init_from)
-        if not (d0 / "config.json").is_file() or not (d0 / "checkpoints").is_dir():
-            raise InputError(f"{cfg.init_from!r} is not a rally run folder (config.json + checkpoints/)",
-                             field="init_from")
+        from ttjax.trainers import rally
+
+        rally.check_run_folder(cfg.init_from)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "isr2_config.json", config.to_dict(cfg))
     reality = make_reality(cfg)

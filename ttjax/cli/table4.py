@@ -66,8 +66,8 @@ def _slug(name: str) -> str:
     return name.lower().replace("+", "_").replace(" ", "").replace("-", "")
 
 
-def _finished(cfg, run_dir: Path) -> dict | None:
-    """The summary of a finished run of `cfg` in `run_dir` (same config.json), else None."""
+def _same_config(cfg, run_dir: Path) -> bool:
+    """Whether `run_dir`'s config.json is `cfg` (as the trainer writes it)."""
     import json
 
     from ttjax import config as cfgmod
@@ -75,10 +75,20 @@ def _finished(cfg, run_dir: Path) -> dict | None:
 
     try:
         saved = json.loads((run_dir / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return saved == json.loads(json.dumps(_jsonable(cfgmod.to_dict(cfg))))
+
+
+def _finished(cfg, run_dir: Path) -> dict | None:
+    """The summary of a finished run of `cfg` in `run_dir` (same config.json), else None."""
+    import json
+
+    if not _same_config(cfg, run_dir):
+        return None
+    try:
         summary = json.loads((run_dir / "summary.json").read_text())
     except (OSError, ValueError):
-        return None
-    if saved != json.loads(json.dumps(_jsonable(cfgmod.to_dict(cfg)))):
         return None
     if len(summary.get("per_seed") or []) != cfg.seeds:
         return None
@@ -89,11 +99,8 @@ def _train_or_reuse(cfg, run_dir: Path) -> dict:
     """Train `cfg` into `run_dir`, unless that folder holds a finished run of the same config
     (reused); an unfinished one of the same config resumes from its last checkpoint, any other
     folder content (another config, no checkpoint) is cleared and trained from scratch."""
-    import json
     import shutil
 
-    from ttjax import config as cfgmod
-    from ttjax.runs import _jsonable
     from ttjax.trainers import stroke as trainer
 
     name = cfg.algo.name
@@ -102,12 +109,7 @@ def _train_or_reuse(cfg, run_dir: Path) -> dict:
         print(f"table4: {name}: reused the finished run in {run_dir} (same config.json)", flush=True)
         return s
     resume = None
-    try:
-        same = json.loads((run_dir / "config.json").read_text()) == json.loads(
-            json.dumps(_jsonable(cfgmod.to_dict(cfg))))
-    except (OSError, ValueError):
-        same = False
-    if same and (run_dir / "checkpoints").is_dir():
+    if _same_config(cfg, run_dir) and (run_dir / "checkpoints").is_dir():
         from ttjax.checkpoint import Checkpointer
 
         ck = Checkpointer(run_dir)

@@ -237,12 +237,18 @@ def init_states(group: Group, seeds, init_from: str = "", file: str | None = Non
                           obs_norm=jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), norm))
 
 
-def warm_start(run_dir: str, group: Group, file: str | None = None):
-    """(theta (d,), ObsNorm) of the policy in a rally run folder, checked against this group's policy."""
+def check_run_folder(run_dir: str, file: str | None = None, field: str = "init_from") -> Path:
+    """`run_dir` as a Path if it is a rally run folder (config.json + checkpoints/), else one InputError."""
     d = Path(run_dir)
     if not (d / "config.json").is_file() or not (d / "checkpoints").is_dir():
         raise InputError(f"{run_dir!r} is not a rally run folder (config.json + checkpoints/)", file=file,
-                         field="init_from")
+                         field=field)
+    return d
+
+
+def warm_start(run_dir: str, group: Group, file: str | None = None):
+    """(theta (d,), ObsNorm) of the policy in a rally run folder, checked against this group's policy."""
+    d = check_run_folder(run_dir, file)
     params, saved_cfg, norm = load_policy(d)
     theta = ravel_pytree(params)[0]
     want = jax.eval_shape(group.policy.init, jax.random.PRNGKey(0))
