@@ -2,17 +2,22 @@
 # One lent-GPU call: BGS from the imitation warm start (paper-size update, one seed), then BGS
 # against ARS at a fifth of the population, 3 seeds each vmapped, from the warm start and from
 # scratch. Outputs tarred under $OUT. Run from the repo root after the wheel install line.
-#   STAGE=warm|sweeps|both  UPDATES=N T=s (warm run)  SWEEP_UPDATES=N TS=s (each sweep)  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
+#   STAGE=warm|sweeps|both  UPDATES=N T=s SIGMAS="s1 s2" (warm runs)  SWEEP_UPDATES=N TS=s (each sweep)  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT" runs
-export PYTHONUNBUFFERED=1
+export PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.cache/jax}
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
 STAGE=${STAGE:-warm}
 if [ "$STAGE" = warm ] || [ "$STAGE" = both ]; then
-  timeout ${T:-420} python3 -m ttjax.cli train experiments/rally_oracle_warm.yaml \
-      --set updates=${UPDATES:-2000} --out runs/warm_bgs ${RESUME:+--resume runs/warm_bgs} 2>&1 \
-      | grep -v -i warp | awk 'NR%10==1' | tail -n 40
-  tar czf "$OUT/warm_bgs.tgz" --exclude=tb runs/warm_bgs
+  # SIGMAS="0.005 0.01": one run per perturbation std (runs/warm_bgs_s<sigma>); empty: the preset's
+  for sigma in ${SIGMAS:-preset}; do
+    run=runs/warm_bgs; extra=()
+    [ "$sigma" != preset ] && { run=runs/warm_bgs_s$sigma; extra=(--set learner.sigma=$sigma); }
+    timeout ${T:-420} python3 -m ttjax.cli train experiments/rally_oracle_warm.yaml \
+        --set updates=${UPDATES:-2000} "${extra[@]}" --out $run ${RESUME:+--resume $run} 2>&1 \
+        | grep -v -i warp | awk 'NR%10==1' | tail -n 12
+    tar czf "$OUT/$(basename $run).tgz" --exclude=tb --exclude=checkpoints $run
+  done
 fi
 if [ "$STAGE" = sweeps ] || [ "$STAGE" = both ]; then
   for init in scratch warm; do
