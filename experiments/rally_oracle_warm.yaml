@@ -17,4 +17,4 @@ policy:
   kind: cnn
 learner:
   preset: bgs_sim
-init_from: experiments/results/pretrain_scripted
+init_from: experiments/results/pretrain_long

@@ -21,7 +21,7 @@ if [ "$STAGE" = warm ] || [ "$STAGE" = both ]; then
 fi
 if [ "$STAGE" = sweeps ] || [ "$STAGE" = both ]; then
   for init in scratch warm; do
-    extra=(); [ "$init" = warm ] && extra=(--set init_from=experiments/results/pretrain_scripted)
+    extra=(); [ "$init" = warm ] && extra=(--set init_from=experiments/results/pretrain_long)
     timeout ${TS:-200} python3 -m ttjax.cli sweep experiments/sweep_bgs_vs_ars_small.yaml \
         --set updates=${SWEEP_UPDATES:-1500} "${extra[@]}" --out runs/bgs_vs_ars_$init 2>&1 \
         | grep -v -i warp | awk 'NR%20==1' | tail -n 20
