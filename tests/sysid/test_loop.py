@@ -8,10 +8,10 @@ import pytest
 
 from ttjax import ball
 from ttjax.cli import main
-from ttjax.sysid import loop, segment, synth
+from ttjax.sysid import effects, loop, segment, synth
 
 N_TRAJ = 12
-SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4}
+SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
@@ -22,11 +22,20 @@ def _data(kind: str, seed: int):
     rig = synth.Rig()
     if kind == "wind":
         params = params.replace(wind_mps=np.asarray([0.6, 0.0, 0.0], np.float32))
-    elif kind == "spin":
+    elif kind in ("spin", "spin_drag"):
         _, gao = ball.gao_model()
         model = model.replace(flight_terms=model.flight_terms + ("magnus",))
         params = params.replace(magnus_km=gao.magnus_km)
         spin = 150.0
+        if kind == "spin_drag":
+            # Drag rising with the spin ratio S = r |w| / |v| (K_S = 0.12 / m), the base Kd lowered
+            # so that the drag at the throws' mean S (~0.45) is the starting model's: only the
+            # spread of the drag over throws spinning differently is left to find.
+            effects.register_terms()
+            k_s = 0.12
+            model = model.replace(flight_terms=model.flight_terms + ("spin_drag",))
+            params = params.replace(drag_kd_per_m=params.drag_kd_per_m - np.float32(k_s * 0.45),
+                                    extra={**params.extra, "drag_spin_kd_per_m": np.float32(k_s)})
     elif kind == "restitution":
         params = params.replace(table_restitution=np.float32(0.95))
     elif kind == "table_height":
@@ -52,6 +61,7 @@ def results():
     ("spin", {"magnus_spin"}),
     ("table_height", {"table_height"}),
     ("restitution", {"table_restitution"}),
+    ("spin_drag", {"spin_drag"}),
 ])
 def test_finds_the_hidden_effect(kind, expected):
     problem, res = _run(kind, seed=SEEDS[kind])

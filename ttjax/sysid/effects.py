@@ -50,6 +50,9 @@ SHARED_SLOTS = (
     Slot("sensor_scale", 1, SHARED, 0.8, 1.25, "sensor length scale (calibration error), 1"),
     Slot("clock_rate_error", 1, SHARED, -0.05, 0.05,
          "timestamps run slow/fast: true time = t (1 + c), s per s"),
+    Slot("drag_spin_kd_per_m", 1, SHARED, -1.0, 2.0,
+         "drag rising with the spin ratio S = r |w| / |v_rel|: Kd(S) = Kd + K_S S, "
+         "a = -K_S r |w| v_rel on top of the quadratic drag; K_S in 1/m"),
 )
 LOCAL_SLOTS = (
     Slot("pos0_m", 3, LOCAL, doc="ball centre at the first detection, m"),
@@ -68,6 +71,9 @@ def _offsets(slots):
 
 SHARED_INDEX, N_SHARED = _offsets(SHARED_SLOTS)
 LOCAL_INDEX, N_LOCAL = _offsets(LOCAL_SLOTS)
+# Coefficients of the terms this library registers, carried in BallParams.extra, and the effect
+# that puts each term into the final model.
+EXTRA_SHARED = {"linear_drag_per_s": "linear_drag", "drag_spin_kd_per_m": "spin_drag"}
 BALL_SHARED = ("drag_kd_per_m", "gravity_mps2", "wind_mps", "spin_decay_per_s", "magnus_km", "table_restitution",
                "table_friction")
 
@@ -97,6 +103,9 @@ LIBRARY: tuple[Effect, ...] = (
     Effect("magnus_strength", "flight", ("magnus_km",), requires=("magnus_spin",),
            doc="free Magnus coefficient k_M (shared): in flight only k_M w shows, but a bounce with "
                "friction sees the spin itself"),
+    Effect("spin_drag", "flight", ("drag_kd_per_m", "drag_spin_kd_per_m"), requires=("magnus_spin",),
+           doc="drag coefficient linear in the spin ratio S = r |w| / |v_rel| (a spinning ball's wake is "
+               "larger): Kd(S) = Kd + K_S S, both shared; with K_S = 0 it is drag_coefficient"),
     Effect("table_restitution", "contact", ("table_restitution",), doc="free normal restitution (shared)"),
     Effect("table_friction", "contact", ("table_friction",),
            doc="Coulomb table friction coupling spin and tangential speed (shared)"),
@@ -112,14 +121,24 @@ EFFECTS = {e.name: e for e in LIBRARY}
 
 def register_terms() -> None:
     """The flight terms this library adds to ttjax.ball (idempotent)."""
-    if ball.FLIGHT_TERMS.get("linear_drag") is not linear_drag:
-        ball.register_flight_term("linear_drag", linear_drag, replace=True)
+    for name, fn in (("linear_drag", linear_drag), ("spin_drag", spin_drag)):
+        if ball.FLIGHT_TERMS.get(name) is not fn:
+            ball.register_flight_term(name, fn, replace=True)
 
 
 def linear_drag(params, state):
     """Viscous drag a = -c (v - wind), c = params.extra['linear_drag_per_s'] in 1/s."""
     c = params.extra.get("linear_drag_per_s", jnp.zeros((), state.vel.dtype))
     return -c * (state.vel - params.wind_mps), jnp.zeros_like(state.spin)
+
+
+def spin_drag(params, state):
+    """Drag growing with the spin ratio S = r |w| / |v_rel| (r = params.radius_m): the quadratic
+    drag's Kd becomes Kd + K_S S, i.e. a = -K_S r |w| v_rel on top of ttjax.ball's `drag`;
+    K_S = params.extra['drag_spin_kd_per_m'] in 1/m (0: no spin dependence)."""
+    k = params.extra.get("drag_spin_kd_per_m", jnp.zeros((), state.vel.dtype))
+    w = jnp.sqrt(jnp.sum(state.spin * state.spin, axis=-1, keepdims=True) + 1e-12)
+    return -k * params.radius_m * w * (state.vel - params.wind_mps), jnp.zeros_like(state.spin)
 
 
 # ------------------------------------------------------------------ the model
@@ -136,7 +155,7 @@ class ModelSpec:
 def superset_model(base_model: ball.BallModel, dt_s: float, duration_s: float) -> ModelSpec:
     register_terms()
     terms = tuple(dict.fromkeys(base_model.flight_terms + ("gravity", "drag", "magnus", "spin_decay",
-                                                          "linear_drag")))
+                                                          "linear_drag", "spin_drag")))
     # A Coulomb bounce with zero friction is the restitution-only bounce, so one model serves both.
     # One contact per step is all a fit step of a few ms can hold (a bounce lasts one step).
     model = base_model.replace(flight_terms=terms, table_impact="coulomb", integrator="rk4", dt_s=dt_s,
@@ -169,7 +188,8 @@ def ball_params(fixed: ball.BallParams, shared) -> ball.BallParams:
     values = {name: shared[SHARED_INDEX[name]].reshape(()) if SHARED_INDEX[name].stop - SHARED_INDEX[name].start == 1
               else shared[SHARED_INDEX[name]] for name in BALL_SHARED}
     extra = dict(fixed.extra)
-    extra["linear_drag_per_s"] = shared[SHARED_INDEX["linear_drag_per_s"]].reshape(())
+    for name in EXTRA_SHARED:
+        extra[name] = shared[SHARED_INDEX[name]].reshape(())
     return fixed.replace(**values, extra=extra)
 
 
@@ -259,8 +279,9 @@ def final_ball_model(spec: ModelSpec, base_model: ball.BallModel, effects: tuple
         terms.append("magnus")
     if "spin_decay" in effects:
         terms.append("spin_decay")
-    if "linear_drag" in effects:
-        terms.append("linear_drag")
+    for term in EXTRA_SHARED.values():
+        if term in effects:
+            terms.append(term)
     impact = "coulomb" if "table_friction" in effects else base_model.table_impact
     return base_model.replace(flight_terms=tuple(dict.fromkeys(terms)), table_impact=impact)
 
@@ -269,7 +290,7 @@ def final_ball_params(base_params: ball.BallParams, fixed: ball.BallParams, shar
                       effects: tuple[str, ...]) -> ball.BallParams:
     """Fitted physical values in BallParams; terms not accepted keep the starting model's values."""
     params = ball_params(fixed, jnp.asarray(shared))
-    extra = {} if "linear_drag" not in effects else {"linear_drag_per_s": params.extra["linear_drag_per_s"]}
+    extra = {name: params.extra[name] for name, term in EXTRA_SHARED.items() if term in effects}
     if "magnus_spin" not in effects:
         params = params.replace(magnus_km=base_params.magnus_km)
     if "table_friction" not in effects:

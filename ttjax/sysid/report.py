@@ -105,6 +105,8 @@ def residual_structure(problem: Problem, ev: Evaluation) -> dict:
         "lag1_autocorrelation": lag1,
         "dominant_frequency_hz": float(freqs[peak]) if peak else 0.0,
         "dominant_power_fraction": float(spec[peak] / spec.sum()) if peak else 0.0,
+        # The lowest non-zero bin is one period per window: power there is a slow trend, not a period.
+        "frequency_resolution_hz": float(freqs[1]) if len(freqs) > 1 else 0.0,
         "mean_residual_m": bias.tolist(),
         "rmse_flight_frame_m": frame_rms,
         "per_trajectory_rmse_m": {"median": float(np.median(per)), "p90": float(np.percentile(per, 90)),
@@ -142,7 +144,11 @@ def _describe(struct: dict, floor: float) -> str:
         if abs(c) > 0.3:
             parts.append(f"|residual| grows with {key} (r = {c:.2f})")
     if struct["dominant_power_fraction"] > 0.3:
-        parts.append(f"periodic at {struct['dominant_frequency_hz']:.1f} Hz")
+        if struct["dominant_frequency_hz"] > 1.5 * struct.get("frequency_resolution_hz", 0.0):
+            parts.append(f"periodic at {struct['dominant_frequency_hz']:.1f} Hz")
+        else:
+            parts.append(f"{struct['dominant_power_fraction']:.0%} of its power in the lowest frequency bin "
+                         f"({struct['dominant_frequency_hz']:.1f} Hz: a trend over the flight, not a period)")
     fr = struct["rmse_flight_frame_m"]
     parts.append(f"along the flight {fr['along_flight'] * 1e3:.1f} mm, across {fr['across_flight'] * 1e3:.1f} mm, "
                  f"vertical {fr['vertical'] * 1e3:.1f} mm")
