@@ -173,3 +173,34 @@ def test_cli_bad_flags_exit_2_and_write_nothing(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert all(line.startswith("ttjax ball: error:") for line in err) and len(err) == 4
     assert not out.exists()
+
+
+def test_fitted_models_load_without_the_sysid_library():
+    """Every committed `ttjax sysid` ball_model.json loads in a process that imports ttjax.ball
+    alone (as envs and `ttjax ball --model` do): its flight terms are ttjax.ball's own."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    files = sorted(str(p) for p in (root / "experiments" / "sysid").glob("*/ball_model.json"))
+    assert files, "no fitted ball_model.json under experiments/sysid"
+    code = ("import sys; from ttjax import ball\n"
+            "for f in sys.argv[1:]:\n"
+            "    m, p = ball.load_model(f); ball.validate(p); print(f, m.flight_terms)\n"
+            "assert 'ttjax.sysid' not in sys.modules\n")
+    out = subprocess.run([sys.executable, "-c", code, *files], capture_output=True, text=True, cwd=root)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "spin_drag" in out.stdout  # the MPI model names the spin-dependent drag
+
+
+def test_spin_drag_term_is_drag_with_a_spin_ratio_coefficient():
+    """spin_drag adds K_S r |w| to the quadratic drag's Kd |v| (S = r |w| / |v|); K_S absent = 0."""
+    model, params = ball.isr_model()
+    state = ball.BallState.make((0, 0, 1.0), (3.0, 0, 0), (0, 150.0, 0))
+    a0, _ = ball.FLIGHT_TERMS["spin_drag"](params, state)
+    np.testing.assert_allclose(a0, 0.0)
+    p = params.replace(extra={"drag_spin_kd_per_m": jnp.float32(0.1)})
+    a, w = ball.FLIGHT_TERMS["spin_drag"](p, state)
+    np.testing.assert_allclose(a, [-0.1 * float(params.radius_m) * 150.0 * 3.0, 0, 0], rtol=1e-5)
+    np.testing.assert_allclose(w, 0.0)

@@ -31,7 +31,6 @@ def _data(kind: str, seed: int):
             # Drag rising with the spin ratio S = r |w| / |v| (K_S = 0.12 / m), the base Kd lowered
             # so that the drag at the throws' mean S (~0.45) is the starting model's: only the
             # spread of the drag over throws spinning differently is left to find.
-            effects.register_terms()
             k_s = 0.12
             model = model.replace(flight_terms=model.flight_terms + ("spin_drag",))
             params = params.replace(drag_kd_per_m=params.drag_kd_per_m - np.float32(k_s * 0.45),

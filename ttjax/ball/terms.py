@@ -1,14 +1,15 @@
-"""Named flight terms of the ball (gravity, drag, Magnus, spin decay) and their registry.
-A model sums the terms it names; `register_flight_term` adds candidate effects for sysid.
+"""Named flight terms of the ball (gravity, drag, Magnus, spin decay, and the sysid library's
+linear drag and spin-dependent drag, whose coefficients live in `params.extra`) and their
+registry. A model sums the terms it names; `register_flight_term` adds further ones.
 
-Adding a term, e.g. a linear drag with coefficient `linear_drag_per_s`:
+Adding a term, e.g. a lift with coefficient `my_lift_per_m`:
 
-    def linear_drag(params, state):
-        return -params.extra["linear_drag_per_s"] * (state.vel - params.wind_mps), jnp.zeros_like(state.spin)
+    def my_lift(params, state):
+        return params.extra["my_lift_per_m"] * ..., jnp.zeros_like(state.spin)
 
-    register_flight_term("linear_drag", linear_drag)       # once, at import of your module
-    model = model.replace(flight_terms=model.flight_terms + ("linear_drag",))
-    params = params.replace(extra={**params.extra, "linear_drag_per_s": jnp.float32(0.05)})
+    register_flight_term("my_lift", my_lift)       # once, at import of your module
+    model = model.replace(flight_terms=model.flight_terms + ("my_lift",))
+    params = params.replace(extra={**params.extra, "my_lift_per_m": jnp.float32(0.05)})
 
 `extra` is a pytree node, so the new coefficient is traced, vmapped and differentiated like
 the named fields, validated (finite) by `validate`, and saved/loaded by `save_model`/`load_model`
@@ -61,11 +62,28 @@ def spin_decay(params: BallParams, state: BallState):
     return _zeros(state), -params.spin_decay_per_s * state.spin
 
 
+def linear_drag(params: BallParams, state: BallState):
+    """Viscous drag a = -c (v - wind), c = params.extra['linear_drag_per_s'] in 1/s (absent: 0)."""
+    c = params.extra.get("linear_drag_per_s", jnp.zeros((), state.vel.dtype))
+    return -c * (state.vel - params.wind_mps), _zeros(state)
+
+
+def spin_drag(params: BallParams, state: BallState):
+    """Drag growing with the spin ratio S = r |w| / |v_rel| (r = params.radius_m): the quadratic
+    drag's Kd becomes Kd + K_S S, i.e. a = -K_S r |w| v_rel on top of `drag`;
+    K_S = params.extra['drag_spin_kd_per_m'] in 1/m (absent: 0, no spin dependence)."""
+    k = params.extra.get("drag_spin_kd_per_m", jnp.zeros((), state.vel.dtype))
+    return -k * params.radius_m * safe_norm(state.spin, keepdims=True) * (state.vel - params.wind_mps), \
+        _zeros(state)
+
+
 FLIGHT_TERMS: dict[str, FlightTerm] = {
     "gravity": gravity,
     "drag": drag,
     "magnus": magnus,
     "spin_decay": spin_decay,
+    "linear_drag": linear_drag,
+    "spin_drag": spin_drag,
 }
 
 

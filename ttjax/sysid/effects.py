@@ -119,27 +119,8 @@ LIBRARY: tuple[Effect, ...] = (
 EFFECTS = {e.name: e for e in LIBRARY}
 
 
-def register_terms() -> None:
-    """The flight terms this library adds to ttjax.ball (idempotent)."""
-    for name, fn in (("linear_drag", linear_drag), ("spin_drag", spin_drag)):
-        if ball.FLIGHT_TERMS.get(name) is not fn:
-            ball.register_flight_term(name, fn, replace=True)
-
-
-def linear_drag(params, state):
-    """Viscous drag a = -c (v - wind), c = params.extra['linear_drag_per_s'] in 1/s."""
-    c = params.extra.get("linear_drag_per_s", jnp.zeros((), state.vel.dtype))
-    return -c * (state.vel - params.wind_mps), jnp.zeros_like(state.spin)
-
-
-def spin_drag(params, state):
-    """Drag growing with the spin ratio S = r |w| / |v_rel| (r = params.radius_m): the quadratic
-    drag's Kd becomes Kd + K_S S, i.e. a = -K_S r |w| v_rel on top of ttjax.ball's `drag`;
-    K_S = params.extra['drag_spin_kd_per_m'] in 1/m (0: no spin dependence)."""
-    k = params.extra.get("drag_spin_kd_per_m", jnp.zeros((), state.vel.dtype))
-    w = jnp.sqrt(jnp.sum(state.spin * state.spin, axis=-1, keepdims=True) + 1e-12)
-    return -k * params.radius_m * w * (state.vel - params.wind_mps), jnp.zeros_like(state.spin)
-
+# The flight terms of linear_drag and spin_drag are ttjax.ball's own (ttjax/ball/terms.py), so a
+# fitted ball_model.json naming them loads wherever ttjax.ball does (envs, `ttjax ball --model`).
 
 # ------------------------------------------------------------------ the model
 
@@ -153,7 +134,6 @@ class ModelSpec:
 
 
 def superset_model(base_model: ball.BallModel, dt_s: float, duration_s: float) -> ModelSpec:
-    register_terms()
     terms = tuple(dict.fromkeys(base_model.flight_terms + ("gravity", "drag", "magnus", "spin_decay",
                                                           "linear_drag", "spin_drag")))
     # A Coulomb bounce with zero friction is the restitution-only bounce, so one model serves both.
