@@ -8,7 +8,7 @@ import pytest
 
 from ttjax import ball
 from ttjax.cli import main
-from ttjax.sysid import effects, loop, segment, synth
+from ttjax.sysid import loop, segment, synth
 
 N_TRAJ = 12
 # Data seeds per case. spin_drag: with seed 1 one simulated throw fits at 479 mm even with the

@@ -71,8 +71,8 @@ def _offsets(slots):
 
 SHARED_INDEX, N_SHARED = _offsets(SHARED_SLOTS)
 LOCAL_INDEX, N_LOCAL = _offsets(LOCAL_SLOTS)
-# Coefficients of the terms this library registers, carried in BallParams.extra, and the effect
-# that puts each term into the final model.
+# Coefficients carried in BallParams.extra (of ttjax.ball's linear_drag and spin_drag terms), and
+# the effect that puts each term into the final model.
 EXTRA_SHARED = {"linear_drag_per_s": "linear_drag", "drag_spin_kd_per_m": "spin_drag"}
 BALL_SHARED = ("drag_kd_per_m", "gravity_mps2", "wind_mps", "spin_decay_per_s", "magnus_km", "table_restitution",
                "table_friction")

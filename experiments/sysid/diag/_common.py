@@ -19,3 +19,19 @@ def mpi_problem():
     traj, seg, _ = frame.to_world(traj, seg)
     cfg = loop.LoopConfig()
     return traj, seg, cfg, loop.prepare(traj, seg, cfg)
+
+
+def final_problem():
+    """What the scripts reading the final fit share: (final fit dict of runs/diag/final.pkl,
+    trajectories, segmentation, LoopConfig, Problem, recording name per throw, throw count)."""
+    import csv
+    import pickle
+
+    import numpy as np
+
+    with open("runs/diag/final.pkl", "rb") as f:
+        final = pickle.load(f)
+    traj, seg, cfg, pb = mpi_problem()
+    with open(META) as f:
+        rec = np.array([m["recording"] for m in csv.DictReader(f)])
+    return final, traj, seg, cfg, pb, rec, traj.n_trajectories

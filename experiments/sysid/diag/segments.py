@@ -2,17 +2,14 @@
 (initial state and spin) refitted under the final shared values (A) on the points before its first
 bounce only, and on the points after it only; if each part alone fits to the floor but not both
 together, the bounce is what the model gets wrong. Reads runs/diag/final.pkl."""
-import csv, os, pickle, sys, time
+import os, pickle, sys, time
 sys.path.insert(0, os.path.dirname(__file__))
 import numpy as np
-from _common import ACCEPTED as A, META, mpi_problem
+from _common import ACCEPTED as A, final_problem
 from ttjax.sysid import effects as E
 
 t0 = time.time()
-d = pickle.load(open("runs/diag/final.pkl", "rb"))
-traj, seg, cfg, pb = mpi_problem()
-rec = np.array([m["recording"] for m in csv.DictReader(open(META))])
-n = traj.n_trajectories
+d, traj, seg, cfg, pb, rec, n = final_problem()
 fs, fl = E.free_masks(A)
 parts = {"all points": pb.inlier, "before the first bounce": pb.early,
          "after it": (pb.late & pb.inlier.astype(bool)).astype(np.float32)}

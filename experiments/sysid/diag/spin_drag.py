@@ -2,17 +2,14 @@
 throws: A, A + drag_coefficient and A + spin_drag fitted, 4-fold cross-validated and forecast by
 loop.evaluate, warm from the final fit (runs/diag/final.pkl), and compared with loop._paired
 exactly as a search round compares candidates."""
-import csv, os, pickle, sys, time
+import os, pickle, sys, time
 sys.path.insert(0, os.path.dirname(__file__))
 import numpy as np
-from _common import ACCEPTED as A, META, mpi_problem
+from _common import ACCEPTED as A, final_problem
 from ttjax.sysid import effects as E, loop
 
 t0 = time.time()
-d = pickle.load(open("runs/diag/final.pkl", "rb"))
-traj, seg, cfg, pb = mpi_problem()
-rec = np.array([m["recording"] for m in csv.DictReader(open(META))])
-n = traj.n_trajectories
+d, traj, seg, cfg, pb, rec, n = final_problem()
 shared = np.zeros(E.N_SHARED, np.float32)
 shared[:len(d["shared"])] = d["shared"]          # the slots added since final_fit.py are neutral 0
 sets = [A, A + ("drag_coefficient",), A + ("spin_drag",)]
