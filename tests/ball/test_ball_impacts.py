@@ -83,6 +83,30 @@ def test_vertical_drop_rebounds_with_exactly_e(run):
     assert np.asarray(states.pos[:, 2]).min() >= R - 1e-6
 
 
+def test_speed_dependent_restitution(run):
+    """e = e0 - k (v_n - 3 m/s) from params.extra, the same in table_impact and in a rollout's
+    exact-time bounce; without the key the restitution is the constant e0."""
+    model, params = ball.isr_model()
+    k, e0 = 0.05, float(params.table_restitution)
+    sloped = params.replace(drag_kd_per_m=jnp.float32(0.0),
+                            extra={**params.extra, ball.TABLE_RESTITUTION_SLOPE: jnp.float32(k)})
+    for vz in (-1.5, -3.0, -6.0):
+        s = ball.BallState.make((0.1, -0.3, R), (1.0, -4.0, vz), (0.0, 0.0, 0.0))
+        e_want = e0 - k * (-vz - ball.TABLE_RESTITUTION_REF_MPS)
+        assert float(ball.table_impact(model, sloped, s).vel[2]) == pytest.approx(-vz * e_want, rel=1e-6)
+        assert float(ball.table_impact(model, params, s).vel[2]) == pytest.approx(-vz * e0, rel=1e-6)
+    dt, g = run[0].dt_s, float(params.gravity_mps2)
+    heights = np.array([0.3, 1.2])
+    states, events = run[2](sloped, ball.BallState.make(np.stack([np.full(2, 0.2), np.full(2, -0.5), heights], 1)
+                                                        .astype(np.float32), np.zeros((2, 3), np.float32)))
+    for i, h in enumerate(heights):
+        kk = int(np.flatnonzero(np.asarray(events.table_bounce[i]))[0])
+        v_contact = np.sqrt(2 * g * (h - R))
+        vz_after = float(states.vel[i, kk + 1, 2]) + g * (dt - float(events.table_bounce_time_s[i, kk]))
+        e_want = e0 - k * (v_contact - ball.TABLE_RESTITUTION_REF_MPS)
+        assert vz_after / v_contact == pytest.approx(e_want, abs=1e-4)
+
+
 def test_no_table_bounce_outside_the_table(run):
     _, params, fn = run
     states, events = _one(fn, params, (C.TABLE_HALF_WIDTH_M + 0.05, 0.0, 0.3), (0, 0, 0))

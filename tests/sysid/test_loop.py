@@ -13,7 +13,7 @@ from ttjax.sysid import loop, segment, synth
 N_TRAJ = 12
 # Data seeds per case. spin_drag: with seed 1 one simulated throw fits at 479 mm even with the
 # true parameters (a start the fitter cannot recover), so the case uses a seed whose throws all fit.
-SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16}
+SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
@@ -39,6 +39,10 @@ def _data(kind: str, seed: int):
                                     extra={**params.extra, "drag_spin_kd_per_m": np.float32(k_s)})
     elif kind == "restitution":
         params = params.replace(table_restitution=np.float32(0.95))
+    elif kind == "restitution_speed":
+        # Harder bounces lose more: e = 0.876 - 0.08 s/m (v_n - 3 m/s), the starting model's e at
+        # 3 m/s, so only the spread over the throws' approach speeds (2.6-3.4 m/s) is left to find.
+        params = params.replace(extra={**params.extra, ball.TABLE_RESTITUTION_SLOPE: np.float32(0.08)})
     elif kind == "table_height":
         rig = synth.Rig(sensor_height_m=0.03)
     traj = synth.record(model, params, synth.throws(N_TRAJ, seed, spin), rig, seed)
@@ -63,6 +67,7 @@ def results():
     ("table_height", {"table_height"}),
     ("restitution", {"table_restitution"}),
     ("spin_drag", {"spin_drag"}),
+    ("restitution_speed", {"restitution_speed"}),
 ])
 def test_finds_the_hidden_effect(kind, expected):
     problem, res = _run(kind, seed=SEEDS[kind])

@@ -10,6 +10,20 @@ from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
 from ttjax.ball.terms import safe_norm
 
 _TINY = 1e-12
+# Speed-dependent table restitution (a sysid candidate, `params.extra`): e(v_n) = e0 - k (v_n - V_REF)
+# with v_n the approach speed; e0 = table_restitution is the value at V_REF, a typical bounce.
+TABLE_RESTITUTION_SLOPE = "table_restitution_slope_s_per_m"
+TABLE_RESTITUTION_REF_MPS = 3.0
+
+
+def table_restitution(params: BallParams, approach_mps):
+    """The table's normal restitution for a bounce approaching at `approach_mps` (>= 0): the
+    constant `table_restitution`, or, when `params.extra` carries TABLE_RESTITUTION_SLOPE (s/m),
+    linear in the approach speed about TABLE_RESTITUTION_REF_MPS and clipped to [0, 1]."""
+    slope = params.extra.get(TABLE_RESTITUTION_SLOPE)
+    if slope is None:
+        return params.table_restitution
+    return jnp.clip(params.table_restitution - slope * (approach_mps - TABLE_RESTITUTION_REF_MPS), 0.0, 1.0)
 
 
 def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, inertia_factor=None):
@@ -48,8 +62,9 @@ def table_impact(model: BallModel, params: BallParams, state: BallState) -> Ball
     'coulomb' adds the friction coupling of `collide`."""
     friction = params.table_friction if model.table_impact == "coulomb" else jnp.zeros_like(
         params.table_friction)
-    vel, spin = collide(state.vel, state.spin, _z_up(state), jnp.zeros_like(state.vel),
-                        params.table_restitution, friction, params.radius_m)
+    e = table_restitution(params, jnp.maximum(-state.vel[..., 2:3], 0.0))
+    vel, spin = collide(state.vel, state.spin, _z_up(state), jnp.zeros_like(state.vel), e, friction,
+                        params.radius_m)
     return state.replace(vel=vel, spin=spin)
 
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from ttjax import constants as C
 from ttjax.ball.events import StepEvents
-from ttjax.ball.impacts import collide
+from ttjax.ball.impacts import collide, table_restitution
 from ttjax.ball.integrators import fly
 from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
 from ttjax.ball.terms import derivatives, safe_norm
@@ -156,7 +156,7 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
     z_up = zeros.at[2].set(1.0)
     table_mu = params.table_friction if model.table_impact == "coulomb" else jnp.zeros_like(params.table_friction)
     normal = jnp.where(is_net, zeros.at[1].set(side_y), z_up)
-    restitution = jnp.where(is_table, params.table_restitution,
+    restitution = jnp.where(is_table, table_restitution(params, jnp.maximum(-flown.vel[2], 0.0)),
                             jnp.where(is_floor, params.floor_restitution, params.net_restitution))
     friction = jnp.where(is_table, table_mu, jnp.where(is_floor, params.floor_friction, 0.0))
     pos = flown.pos

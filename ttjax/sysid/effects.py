@@ -53,6 +53,8 @@ SHARED_SLOTS = (
     Slot("drag_spin_kd_per_m", 1, SHARED, -1.0, 2.0,
          "drag rising with the spin ratio S = r |w| / |v_rel|: Kd(S) = Kd + K_S S, "
          "a = -K_S r |w| v_rel on top of the quadratic drag; K_S in 1/m"),
+    Slot("table_restitution_slope_s_per_m", 1, SHARED, -0.5, 0.5,
+         "table restitution falling with the approach speed v_n: e = e0 - k (v_n - 3 m/s), k in s/m"),
 )
 LOCAL_SLOTS = (
     Slot("pos0_m", 3, LOCAL, doc="ball centre at the first detection, m"),
@@ -71,9 +73,11 @@ def _offsets(slots):
 
 SHARED_INDEX, N_SHARED = _offsets(SHARED_SLOTS)
 LOCAL_INDEX, N_LOCAL = _offsets(LOCAL_SLOTS)
-# Coefficients carried in BallParams.extra (of ttjax.ball's linear_drag and spin_drag terms), and
-# the effect that puts each term into the final model.
-EXTRA_SHARED = {"linear_drag_per_s": "linear_drag", "drag_spin_kd_per_m": "spin_drag"}
+# Coefficients carried in BallParams.extra (of ttjax.ball's linear_drag and spin_drag flight terms
+# and its speed-dependent table restitution), and the effect that puts each into the final model.
+EXTRA_SHARED = {"linear_drag_per_s": "linear_drag", "drag_spin_kd_per_m": "spin_drag",
+                ball.TABLE_RESTITUTION_SLOPE: "restitution_speed"}
+FLIGHT_TERM_OF = {"linear_drag": "linear_drag", "spin_drag": "spin_drag"}   # effect -> ttjax.ball term
 BALL_SHARED = ("drag_kd_per_m", "gravity_mps2", "wind_mps", "spin_decay_per_s", "magnus_km", "table_restitution",
                "table_friction")
 
@@ -107,6 +111,9 @@ LIBRARY: tuple[Effect, ...] = (
            doc="drag coefficient linear in the spin ratio S = r |w| / |v_rel| (a spinning ball's wake is "
                "larger): Kd(S) = Kd + K_S S, both shared; with K_S = 0 it is drag_coefficient"),
     Effect("table_restitution", "contact", ("table_restitution",), doc="free normal restitution (shared)"),
+    Effect("restitution_speed", "contact", ("table_restitution", ball.TABLE_RESTITUTION_SLOPE),
+           doc="table restitution linear in the approach speed (harder bounces lose more), e0 and the "
+               "slope both shared; with slope 0 it is table_restitution"),
     Effect("table_friction", "contact", ("table_friction",),
            doc="Coulomb table friction coupling spin and tangential speed (shared)"),
     Effect("table_height", "sensing", ("sensor_height_m",),
@@ -140,7 +147,10 @@ def superset_model(base_model: ball.BallModel, dt_s: float, duration_s: float) -
     # One contact per step is all a fit step of a few ms can hold (a bounce lasts one step).
     model = base_model.replace(flight_terms=terms, table_impact="coulomb", integrator="rk4", dt_s=dt_s,
                                max_impacts_per_step=1)
-    return ModelSpec(model, int(math.ceil(duration_s / dt_s)) + 2, dt_s)
+    # Step counts rounded up to a multiple of 16: data sets a few frames longer or shorter share
+    # one compiled rollout.
+    n_steps = int(math.ceil(duration_s / dt_s)) + 2
+    return ModelSpec(model, n_steps + (-n_steps) % 16, dt_s)
 
 
 def base_vectors(base_params: ball.BallParams, magnus_km: float):
@@ -259,8 +269,8 @@ def final_ball_model(spec: ModelSpec, base_model: ball.BallModel, effects: tuple
         terms.append("magnus")
     if "spin_decay" in effects:
         terms.append("spin_decay")
-    for term in EXTRA_SHARED.values():
-        if term in effects:
+    for effect, term in FLIGHT_TERM_OF.items():
+        if effect in effects:
             terms.append(term)
     impact = "coulomb" if "table_friction" in effects else base_model.table_impact
     return base_model.replace(flight_terms=tuple(dict.fromkeys(terms)), table_impact=impact)
@@ -270,7 +280,7 @@ def final_ball_params(base_params: ball.BallParams, fixed: ball.BallParams, shar
                       effects: tuple[str, ...]) -> ball.BallParams:
     """Fitted physical values in BallParams; terms not accepted keep the starting model's values."""
     params = ball_params(fixed, jnp.asarray(shared))
-    extra = {name: params.extra[name] for name, term in EXTRA_SHARED.items() if term in effects}
+    extra = {name: params.extra[name] for name, effect in EXTRA_SHARED.items() if effect in effects}
     if "magnus_spin" not in effects:
         params = params.replace(magnus_km=base_params.magnus_km)
     if "table_friction" not in effects:

@@ -433,7 +433,11 @@ def _paired(base_sse: np.ndarray, new_sse: np.ndarray, count: np.ndarray, floor:
 
 
 def _candidates(current: tuple[str, ...]) -> list[str]:
-    return [e.name for e in E.LIBRARY if e.name not in current and all(r in current for r in e.requires)]
+    """Effects not yet in, whose requirements are in and which free something new (spin_drag
+    frees drag_coefficient's Kd, restitution_speed table_restitution's e0)."""
+    free = {slot for name in current for slot in E.EFFECTS[name].slots}
+    return [e.name for e in E.LIBRARY if e.name not in current and all(r in current for r in e.requires)
+            and not set(e.slots) <= free]
 
 
 def _step_record(ev: Evaluation, base: Evaluation, round_no: int, effect: str, accepted: bool, **extra) -> dict:
