@@ -23,6 +23,8 @@ LAMBDA_UP, LAMBDA_DOWN = 10.0, 0.3
 LAMBDA_MAX = 1e7
 TANGENT_BLOCK = 6       # free-parameter counts are rounded up to this: few distinct compiles
 CHUNK_ROWS = 16         # rows per compiled call (small: finished rows leave the batch, little padding)
+POINT_BUCKET = 32       # the point axis is padded to a multiple of this: data sets of other lengths
+                        # (missing frames, other rates) reuse the compiled kernels of one process
 
 
 @dataclasses.dataclass
@@ -120,8 +122,21 @@ class Fitter:
             outs.append(fn(*part, *jax.device_put(list(static), dev)))
         return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:rows], *outs)
 
+    @staticmethod
+    def _pad_points(x, fill=None):
+        """Pad axis 1 (points) up to a multiple of POINT_BUCKET: with the last value (times and
+        positions, so the padded points stay finite) or with `fill` (weights: 0, unseen)."""
+        x = jnp.asarray(x)
+        pad = (-x.shape[1]) % POINT_BUCKET
+        if not pad:
+            return x
+        widths = [(0, 0), (0, pad)] + [(0, 0)] * (x.ndim - 2)
+        return jnp.pad(x, widths, mode="edge") if fill is None else jnp.pad(x, widths, constant_values=fill)
+
     def _linearize(self, shared, local, data, w, basis, scale):
-        return self._chunked(self._linearize_chunk, shared, local, data, w, basis, static=(scale,))
+        data = jax.tree.map(self._pad_points, data)
+        return self._chunked(self._linearize_chunk, shared, local, data, self._pad_points(w, 0.0), basis,
+                             static=(scale,))
 
     def _cost(self, shared, local, data, w, scale):
         """Robust cost per row from the residuals (inf where a counted point went NaN)."""
@@ -135,7 +150,9 @@ class Fitter:
         return np.where(bad, np.inf, np.sum(np.where(np.isfinite(dist), w * cost, 0.0), axis=1))
 
     def _residuals(self, shared, local, data):
-        return self._chunked(self._residuals_chunk, shared, local, data)
+        n_points = jax.tree.leaves(data)[0].shape[1]
+        out = self._chunked(self._residuals_chunk, shared, local, jax.tree.map(self._pad_points, data))
+        return out[:, :n_points]
 
     def residuals(self, shared, local, data) -> np.ndarray:
         """(N, L, 3) residuals; `shared` (q,) or (N, q)."""
