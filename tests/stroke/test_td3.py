@@ -115,12 +115,14 @@ def test_update_group_is_delay_updates_in_order(small):
     act = jax.random.uniform(k2, (256, ACT), minval=-1, maxval=1)
     state = state.replace(buffer=state.buffer.add(obs, act, jnp.exp(-jnp.abs(act))))
     keys = jax.random.split(k3, 6)
+    update = jax.jit(lambda s, k: td3.update(s, k, cfg, ACT))
+    update_group = jax.jit(lambda s, k: td3.update_group(s, k, cfg, ACT))
     one = state
     for k in keys:
-        one, _ = jax.jit(lambda s, k: td3.update(s, k, cfg, ACT))(one, k)
+        one, _ = update(one, k)
     grp = state
     for k in keys.reshape(3, 2, 2):
-        grp, logs = jax.jit(lambda s, k: td3.update_group(s, k, cfg, ACT))(grp, k)
+        grp, logs = update_group(grp, k)
     assert int(one.updates) == int(grp.updates) == 6
     for x, y in zip(jax.tree.leaves((one.actor_params, one.critic_params)),
                     jax.tree.leaves((grp.actor_params, grp.critic_params))):
@@ -146,7 +148,8 @@ def test_schedule_counts_from_run_start_under_vmap():
     """Seeds vmapped: no updates before `update_after`, random actions before `start_episodes`,
     one actor step per `policy_delay` critic steps, and epochs run in blocks (with their
     first epoch) give the run all at once."""
-    cfg = td3.TD3Config(hidden=(16,), batch_size=16, buffer_size=64, epochs=4, episodes_per_epoch=8,
+    # Two epochs: the one-epoch halves of the resumed run share one compile.
+    cfg = td3.TD3Config(hidden=(16,), batch_size=16, buffer_size=64, epochs=2, episodes_per_epoch=8,
                         update_every=4, update_after=10, start_episodes=8, eval_episodes=8,
                         argmax_samples=4)
     env = _Bandit()
@@ -155,15 +158,15 @@ def test_schedule_counts_from_run_start_under_vmap():
     state, ev, ek = jax.vmap(start)(keys)
     run = jax.jit(jax.vmap(run_epochs, in_axes=(0, 0, 0, None)))
     whole, rows = run(state, ev, ek, 0)
-    # chunks of 4 episodes; those ending at 12, 16, ..., 32 are past update_after = 10
-    assert np.asarray(rows["updates"]).tolist() == [[0, 8, 16, 24]] * 2
-    assert np.asarray(rows["episodes"]).tolist() == [[8, 16, 24, 32]] * 2
+    # chunks of 4 episodes; those ending at 12 and 16 are past update_after = 10
+    assert np.asarray(rows["updates"]).tolist() == [[0, 8]] * 2
+    assert np.asarray(rows["episodes"]).tolist() == [[8, 16]] * 2
     s1, _ = run(state, ev, ek[:, :1], 0)
     s2, _ = run(s1, ev, ek[:, 1:], 1)
     for x, y in zip(jax.tree.leaves(whole), jax.tree.leaves(s2)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     # the first 8 buffer entries are uniform random actions, not mu(s) + 0.1 noise; later
-    # ones are argmax draws around mu (buffer of 64 holds all 32)
+    # ones are argmax draws around mu (buffer of 64 holds all 16)
     mu = np.asarray(jax.vmap(lambda s, o: td3.act(s, o, cfg, ACT))(state, whole.buffer.obs))
     dev = np.abs(np.asarray(whole.buffer.act) - mu)
     assert np.max(dev[:, :8]) > 0.5 and np.max(dev[:, 8:12]) < 0.6
