@@ -54,7 +54,8 @@ SHARED_SLOTS = (
          "drag rising with the spin ratio S = r |w| / |v_rel|: Kd(S) = Kd + K_S S, "
          "a = -K_S r |w| v_rel on top of the quadratic drag; K_S in 1/m"),
     Slot("table_restitution_slope_s_per_m", 1, SHARED, -0.5, 0.5,
-         "table restitution falling with the approach speed v_n: e = e0 - k (v_n - 3 m/s), k in s/m"),
+         f"table restitution falling with the approach speed v_n: e = e0 - k (v_n - "
+         f"{ball.TABLE_RESTITUTION_REF_MPS:g} m/s), k in s/m"),
 )
 LOCAL_SLOTS = (
     Slot("pos0_m", 3, LOCAL, doc="ball centre at the first detection, m"),
@@ -77,7 +78,9 @@ LOCAL_INDEX, N_LOCAL = _offsets(LOCAL_SLOTS)
 # and its speed-dependent table restitution), and the effect that puts each into the final model.
 EXTRA_SHARED = {"linear_drag_per_s": "linear_drag", "drag_spin_kd_per_m": "spin_drag",
                 ball.TABLE_RESTITUTION_SLOPE: "restitution_speed"}
-FLIGHT_TERM_OF = {"linear_drag": "linear_drag", "spin_drag": "spin_drag"}   # effect -> ttjax.ball term
+# The ttjax.ball flight term each effect puts into the final model (in this order).
+FLIGHT_TERM_OF = {"magnus_spin": "magnus", "spin_decay": "spin_decay", "linear_drag": "linear_drag",
+                  "spin_drag": "spin_drag"}
 BALL_SHARED = ("drag_kd_per_m", "gravity_mps2", "wind_mps", "spin_decay_per_s", "magnus_km", "table_restitution",
                "table_friction")
 
@@ -265,10 +268,6 @@ def n_parameters(effects: tuple[str, ...], n_trajectories: int) -> int:
 def final_ball_model(spec: ModelSpec, base_model: ball.BallModel, effects: tuple[str, ...]) -> ball.BallModel:
     """The ball model the envs load: only the terms the accepted effects need."""
     terms = list(base_model.flight_terms)
-    if "magnus_spin" in effects:
-        terms.append("magnus")
-    if "spin_decay" in effects:
-        terms.append("spin_decay")
     for effect, term in FLIGHT_TERM_OF.items():
         if effect in effects:
             terms.append(term)
