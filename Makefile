@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 OUT ?= runs/quickstart
 
-.PHONY: install run test bench clean
+.PHONY: install run test test-all bench clean
 
 $(BIN)/ttjax: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -22,6 +22,11 @@ run: install
 # XLA compiles are mostly single-threaded, so this halves the wall time on 2 cores.
 test: install
 	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -n 2 --dist loadfile --durations=15 tests
+
+# Everything, the long tier included (TTJAX_SLOW_TESTS=1: more sysid hidden effects, the
+# end-to-end i-S2R loop, the sweep's player batch): about twice `make test`.
+test-all: install
+	TTJAX_SLOW_TESTS=1 JAX_PLATFORMS=cpu $(BIN)/python -m pytest -n 2 --dist loadfile --durations=15 tests
 
 clean:
 	rm -rf $(VENV) runs .cache

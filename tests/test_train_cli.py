@@ -2,6 +2,7 @@
 uninterrupted run, config errors exit 2 and write nothing."""
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -11,6 +12,11 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent / "learners"))  # reacher_env
 
 from ttjax.cli import main  # noqa: E402
+
+# Long tier (`make test-all`): cases that repeat a capability the default tier covers with
+# another input, kept out of `make test` so it stays within its time budget on 2 cores.
+SLOW = pytest.mark.skipif(os.environ.get("TTJAX_SLOW_TESTS") != "1", reason="long tier: make test-all")
+
 
 CONFIG = """\
 task: rally
@@ -108,6 +114,7 @@ def test_sweep_vmaps_seeds_and_selects_best(tmp_path):
     assert (out / "sweep.png").stat().st_size > 1000
 
 
+@SLOW
 def test_sweep_splits_a_players_batch_into_runs(tmp_path, monkeypatch):
     # The reacher has no throw boxes, so stand in one compiled batch of its lanes for two
     # "players": the sweep must split lanes player-major into per-player runs and tables.

@@ -2,6 +2,7 @@
 find an effect that explains it and reach the noise floor; with nothing missing, add nothing."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -10,10 +11,18 @@ from ttjax import ball
 from ttjax.cli import main
 from ttjax.sysid import loop, segment, synth
 
+# Long tier (`make test-all`): cases that repeat a capability the default tier covers with
+# another input, kept out of `make test` so it stays within its time budget on 2 cores.
+SLOW = pytest.mark.skipif(os.environ.get("TTJAX_SLOW_TESTS") != "1", reason="long tier: make test-all")
+
 N_TRAJ = 12
 # Data seeds per case. spin_drag: with seed 1 one simulated throw fits at 479 mm even with the
 # true parameters (a start the fitter cannot recover), so the case uses a seed whose throws all fit.
-SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5}
+# friction: seeds 6 and 9 have a net-cord throw (the ball grazes the net top) that the fit's 16 ms
+# steps pass over while the 2 ms simulator hits the net (942 mm at the true state); seed 12's throws
+# all fit at the true state (one has no clean bounce reading and starts from zero spin).
+SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5,
+         "friction": 12}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
@@ -43,6 +52,15 @@ def _data(kind: str, seed: int):
         # Harder bounces lose more: e = 0.876 - 0.08 s/m (v_n - 3 m/s), the starting model's e at
         # 3 m/s, so only the spread over the throws' approach speeds (2.6-3.4 m/s) is left to find.
         params = params.replace(extra={**params.extra, ball.TABLE_RESTITUTION_SLOPE: np.float32(0.08)})
+    elif kind == "friction":
+        # Coulomb table friction with per-throw top- and backspin, 1 s flights (a second bounce
+        # near the table's end): zero-spin starts stop in other basins unless each throw's spin
+        # is read off its first bounce (loop._spin_multistart).
+        _, gao = ball.gao_model()
+        model = model.replace(flight_terms=model.flight_terms + ("magnus",), table_impact="coulomb")
+        params = params.replace(magnus_km=gao.magnus_km, table_friction=np.float32(0.25))
+        spin = 100.0
+        rig = synth.Rig(duration_s=1.0)
     elif kind == "table_height":
         rig = synth.Rig(sensor_height_m=0.03)
     traj = synth.record(model, params, synth.throws(N_TRAJ, seed, spin), rig, seed)
@@ -61,13 +79,16 @@ def results():
     return {}
 
 
+# Default tier: one effect of flight (wind), sensing (table height) and contact (restitution);
+# the long tier adds per-throw latents (spin, spin_drag, friction with spin) and restitution_speed.
 @pytest.mark.parametrize("kind, expected", [
     ("wind", {"wind"}),
-    ("spin", {"magnus_spin"}),
+    pytest.param("spin", {"magnus_spin"}, marks=SLOW),
     ("table_height", {"table_height"}),
     ("restitution", {"table_restitution"}),
-    ("spin_drag", {"spin_drag"}),
-    ("restitution_speed", {"restitution_speed"}),
+    pytest.param("spin_drag", {"spin_drag"}, marks=SLOW),
+    pytest.param("restitution_speed", {"restitution_speed"}, marks=SLOW),
+    pytest.param("friction", {"table_friction"}, marks=SLOW),
 ])
 def test_finds_the_hidden_effect(kind, expected):
     problem, res = _run(kind, seed=SEEDS[kind])

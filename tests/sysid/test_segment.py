@@ -42,3 +42,33 @@ def test_recorded_sets_segment(shared_data):
     assert 0.001 < seg.noise_floor_m < 0.01
     assert (seg.impact_is_table.sum(1) >= 1).mean() > 0.95
     assert seg.outliers_rejected > 0
+
+
+@pytest.mark.parametrize("friction", [1.0, 0.1])
+def test_bounce_reads_the_spin(friction):
+    """The spin before a Coulomb bounce from the bounce's tangential velocity change: exact up to
+    the noise when the bounce ends rolling (high friction); for a sliding bounce (low friction)
+    the rolling reading is off and a larger slip in the same direction comes closer."""
+    from ttjax.ball.params import shell_inertia_factor
+
+    _, gao = ball.gao_model()
+    model, params = ball.isr_model()
+    model = model.replace(integrator="rk4", dt_s=0.002, table_impact="coulomb",
+                          flight_terms=model.flight_terms + ("magnus",))
+    params = params.replace(table_friction=np.float32(friction), magnus_km=gao.magnus_km)
+    state0 = synth.throws(16, seed=5, spin_radps=100.0)
+    traj = synth.record(model, params, state0, synth.Rig(noise_m=0.001), seed=5)
+    seg = segment.segment(traj)
+    est = segment.bounce_spin(traj, seg, float(params.radius_m), shell_inertia_factor(), (1.0, 2.0, 4.0))
+    true = np.asarray(state0.spin)
+    ok = np.all(np.isfinite(est[:, 0]), axis=-1)
+    assert ok.sum() >= 12
+    # Table-parallel components only: the spin about the normal leaves no mark on the bounce.
+    err = np.linalg.norm(est[ok][:, :, :2] - true[ok][:, None, :2], axis=-1)      # (n, scales) rad/s
+    size = np.linalg.norm(true[ok][:, :2], axis=-1)
+    if friction >= 1.0:
+        assert np.all(err[:, 0] <= 5.0 + 0.15 * size), (err[:, 0], size)
+    else:
+        best = err.min(1)
+        assert np.median(best) < 0.6 * np.median(size), (best, size)
+        assert np.median(err[:, 0]) > np.median(best)

@@ -21,7 +21,12 @@ from ttjax import ball
 from ttjax.sysid import effects as E
 from ttjax.sysid.fit import Fitter
 from ttjax.sysid.io import Trajectories
-from ttjax.sysid.segment import Segmentation
+from ttjax.ball.params import shell_inertia_factor
+from ttjax.sysid.segment import Segmentation, bounce_friction, bounce_spin
+
+# Spin starts from a bounce: the rolling estimate of the slip before it, and a sliding bounce's
+# larger slip in the same direction (segment.bounce_spin).
+BOUNCE_SLIP_SCALES = (1.0, 2.0, 4.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +78,7 @@ class Problem:
     # Each trajectory's state fitted on its points before the first bounce under the starting
     # model (NaN until a cold start computed it): the forecast fits start there.
     early_local: np.ndarray | None = None
+    bounce_spin: np.ndarray | None = None
 
 
 _FITTERS: dict = {}
@@ -334,7 +340,8 @@ def _own_quantities(problem: Problem, config: LoopConfig, current: Evaluation, s
     the optimum, and one poorly started trajectory is a local minimum the joint fit keeps.
     With a free spin: first the flight before the bounce under a prior learnt from the search's
     fitted spins, then all points; trajectories still well above the noise floor are restarted
-    from spins spread over the search's population (multi-start) and keep the best fit."""
+    from spins spread over the search's population and from their own bounce's reading of the
+    spin (multi-start, _spin_multistart) and keep the best fit."""
     f = problem.fitter
     n_all = problem.traj.n_trajectories
     floor = problem.seg.noise_floor_m
@@ -368,25 +375,72 @@ def _own_quantities(problem: Problem, config: LoopConfig, current: Evaluation, s
     # Restart the trajectories far off both the floor and what the others reach (a fit that
     # stopped in another basin), not the model's general shortfall.
     bad = np.flatnonzero(per > config.restart_ratio * max(floor, float(np.median(per))))
-    if spin_free and len(bad) and len(comp) >= 2:
-        starts = _spread(comp, config.restarts)
-        rows = np.repeat(bad, len(starts))
-        trial = local[rows].copy()
-        frames = _flight_frames(trial[:, vel].astype(np.float64))
-        trial[:, spin] = np.einsum("rij,rj->ri", frames, np.tile(starts, (len(bad), 1)))
-        ms = f.fit(current.shared, trial, {k: v[rows] for k, v in problem.data.items()}, frozen, fl,
-                   np.zeros(len(rows)), problem.inlier[rows], floor, max_iterations=config.iterations_full, **kw)
-        c = _robust(problem, rows, current.shared, ms.local).reshape(len(bad), len(starts))
-        pick = np.argmin(c, axis=1)
-        won = c[np.arange(len(bad)), pick] < cost[bad]
-        chosen = ms.local.reshape(len(bad), len(starts), -1)[np.arange(len(bad)), pick]
-        local[bad[won]] = chosen[won]
+    if spin_free and len(bad):
+        # Starts: spins spread over the search's population (in each trajectory's flight frame)
+        # and, where the bounce feels the spin, the trajectory's own bounce reading of it.
+        frames = _flight_frames(local[bad][:, vel].astype(np.float64))
+        spread = _spread(comp, config.restarts) if len(comp) >= 2 else np.zeros((0, 3))
+        starts = np.einsum("rij,kj->rki", frames, spread)
+        if _spin_meets_bounce(current.effects):
+            starts = np.concatenate([starts, _bounce_starts(problem, bad)], axis=1)
+        before = cost[bad].copy()
+        local[bad], cost[bad] = _spin_multistart(problem, config, current.shared, local[bad], bad, starts, fl)
         sse2, _ = _sse(problem, bad, np.broadcast_to(current.shared, (len(bad), E.N_SHARED)), local[bad],
                        problem.inlier[bad])
         log(f"[sysid] {len(bad)} trajectories above {config.restart_ratio:g}x max(noise floor, median) under the search's "
-            f"shared values: {len(starts)} spin restarts each, {int(won.sum())} improved; their RMS "
+            f"shared values: {starts.shape[1]} spin restarts each, {int((cost[bad] < before).sum())} improved; their RMS "
             f"{np.sqrt(sse[bad].sum() / cnt[bad].sum()) * 1e3:.1f} -> {np.sqrt(sse2.sum() / cnt[bad].sum()) * 1e3:.1f} mm")
     return local
+
+
+def _spin_meets_bounce(effects: tuple[str, ...]) -> bool:
+    """A free per-trajectory spin that the table bounce couples to (friction): its reading from
+    the bounce is then a start worth trying."""
+    slots = {slot for name in effects for slot in E.EFFECTS[name].slots}
+    return "spin0_radps" in slots and "table_friction" in slots
+
+
+def _bounce_starts(problem: Problem, rows: np.ndarray) -> np.ndarray:
+    """(R, K, 3) spin starts read off each trajectory's first table bounce (rolling, and sliding
+    with 2x and 4x the rolling slip; segment.bounce_spin), NaN where it has none."""
+    if problem.bounce_spin is None:
+        problem.bounce_spin = bounce_spin(problem.traj, problem.seg, float(problem.base_params.radius_m),
+                                          shell_inertia_factor(), BOUNCE_SLIP_SCALES)
+    return problem.bounce_spin[rows]
+
+
+def _spin_multistart(problem: Problem, config: LoopConfig, shared: np.ndarray, local: np.ndarray, rows: np.ndarray,
+                     starts: np.ndarray, free_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each trajectory of `rows` fitted from several spin starts under fixed shared values; the best
+    (robust cost) of them and of `local` (its current fit) is kept. starts (R, K, 3) world-frame
+    rad/s, NaN entries skipped. A start is first refitted on the flight before the bounce with its
+    spin held (the initial state of a fit with another spin is off; straight into the full fit it
+    lands the bounce elsewhere and stops in that basin), then with everything free on all points.
+    Returns (local (R, p), robust cost (R,))."""
+    f = problem.fitter
+    floor = problem.seg.noise_floor_m
+    spin = E.LOCAL_INDEX["spin0_radps"]
+    cost = _robust(problem, rows, shared, local)
+    r_idx, k_idx = np.nonzero(np.all(np.isfinite(starts), axis=-1))
+    if not len(r_idx):
+        return local, cost
+    trial = local[r_idx].astype(np.float32).copy()
+    trial[:, spin] = starts[r_idx, k_idx]
+    traj_rows = rows[r_idx]
+    data = {k: v[traj_rows] for k, v in problem.data.items()}
+    frozen = np.zeros(E.N_SHARED, bool)
+    kw = dict(local_lo=problem.local_lo, local_hi=problem.local_hi, uncertainties=False)
+    held = f.fit(shared, trial, data, frozen, E.free_masks(())[1], np.zeros(len(r_idx)), problem.early[traj_rows],
+                 floor, max_iterations=config.iterations_forecast, **kw)
+    full = f.fit(shared, held.local, data, frozen, free_local, np.zeros(len(r_idx)), problem.inlier[traj_rows], floor,
+                 max_iterations=config.iterations_full, **kw)
+    c = _robust(problem, traj_rows, shared, full.local)
+    order = np.lexsort((c, r_idx))                  # by row, then by cost: each row's best start first
+    first = order[np.r_[True, r_idx[order][1:] != r_idx[order][:-1]]]
+    won = first[c[first] < cost[r_idx[first]]]
+    best_local, best_cost = local.copy(), cost.copy()
+    best_local[r_idx[won]], best_cost[r_idx[won]] = full.local[won], c[won]
+    return best_local, best_cost
 
 
 def _robust(problem: Problem, rows: np.ndarray, shared: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -470,9 +524,33 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
             break
         sets = [current.effects + (name,) for name in names]
         warm = [(current.shared, current.local)] * len(sets)
+        frees_spin = [i for i, st in enumerate(sets) if _spin_meets_bounce(st) and not _spin_meets_bounce(current.effects)]
+        if frees_spin:
+            # A free spin that the bounce now feels (friction) starts from the current fit and from
+            # each bounce's reading of it; each trajectory's best start (given the current shared
+            # values) goes on.
+            t_ms = time.perf_counter()
+            shared_ms = current.shared.copy()
+            mu = E.SHARED_INDEX["table_friction"]
+            if not E.free_masks(current.effects)[0][mu].any():
+                # Friction joins now: the starts are fitted under the friction the bounces read.
+                shared_ms[mu] = np.clip(np.nan_to_num(bounce_friction(problem.traj, problem.seg)), 0.05, 1.0)
+            # Zero spin is a start too: trajectories without a reading (no clean bounce) and ones
+            # whose current spin the new friction no longer fits.
+            starts = np.concatenate([_bounce_starts(problem, idx), np.zeros((len(idx), 1, 3))], axis=1)
+            local_ms, _ = _spin_multistart(problem, config, shared_ms, current.local, idx, starts,
+                                           E.free_masks(sets[frees_spin[0]])[1])
+            spin = E.LOCAL_INDEX["spin0_radps"]
+            moved = int(np.any(local_ms[:, spin] != current.local[:, spin], axis=1).sum())
+            log(f"[sysid] round {round_no}: spin starts from the bounces: {moved} of {len(idx)} trajectories "
+                f"go on from their bounce's reading [{time.perf_counter() - t_ms:.0f} s]")
+            for i in frees_spin:
+                warm[i] = (shared_ms, local_ms)
         screened = evaluate(problem, sets, idx, config, warm=warm, cross_validate=False,
                             iterations=config.iterations_screen)
         order = sorted(range(len(sets)), key=lambda i: screened[i].bic)
+        log(f"[sysid] round {round_no} screen (in-sample rmse, best BIC first): "
+            + ", ".join(f"{names[i]} {screened[i].rmse * 1e3:.1f} mm" for i in order))
         keep = [i for i in order[:config.screen_keep] if screened[i].rmse < current.rmse * (1 - 0.5 * config.min_relative_gain)]
         for i in order:
             if i not in keep:

@@ -195,3 +195,63 @@ def segment(traj: Trajectories) -> Segmentation:
     sigma, floor, n_noise = _noise(traj, inlier, seg)
     return Segmentation(inlier, seg, impact_t, impact_p, impact_table, sigma, floor, n_noise,
                         int((traj.valid & ~inlier).sum()))
+
+
+BOUNCE_WINDOW_S = 0.1    # flight on each side of a table bounce used for its velocities
+BOUNCE_FIT_TOLERANCE = 2.0   # x noise floor: RMS of a side's parabola fit for a usable reading
+
+
+def bounce_velocities(traj: Trajectories, seg: Segmentation) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) velocities just before and just after each trajectory's first table bounce, from
+    quadratic fits of the inliers within BOUNCE_WINDOW_S on each side (NaN where there is no table
+    bounce or fewer than 4 points on a side)."""
+    t_hit = seg.first_table_impact_t_s()
+    first = np.argmax(np.where(seg.impact_is_table, seg.impact_t_s, np.inf) == t_hit[:, None], axis=1)
+    vel = []
+    for side in (0, 1):
+        dt = traj.t_s - t_hit[:, None]
+        near = -dt if side == 0 else dt
+        w = (seg.inlier & (seg.segment == (first + side)[:, None]) & (near >= 0) & (near <= BOUNCE_WINDOW_S))
+        w = w.astype(float)
+        design = (np.nan_to_num(dt) / TIME_UNIT_S)[..., None] ** np.arange(3)
+        normal = np.einsum("nld,nl,nle->nde", design, w, design) + 1e-9 * np.eye(3)
+        coef = np.linalg.solve(normal, np.einsum("nld,nl,nlk->ndk", design, w, traj.pos_m))
+        resid = np.linalg.norm(np.einsum("nld,ndk->nlk", design, coef) - traj.pos_m, axis=-1)
+        rms = np.sqrt(np.sum(w * resid ** 2, 1) / np.maximum(w.sum(1) - 3, 1))
+        # A side that one parabola does not fit to the noise (another impact inside it that the
+        # segmentation merged, a net graze) gives no reading.
+        ok = (w.sum(1) >= 4) & np.isfinite(t_hit) & (rms <= BOUNCE_FIT_TOLERANCE * seg.noise_floor_m)
+        vel.append(np.where(ok[:, None], coef[:, 1] / TIME_UNIT_S, np.nan))
+    return vel[0], vel[1]
+
+
+def bounce_spin(traj: Trajectories, seg: Segmentation, radius_m: float, inertia_factor: float,
+                slip_scales=(1.0,)) -> np.ndarray:
+    """Spin before each trajectory's first table bounce read off the bounce itself, (N, S, 3) rad/s
+    (NaN where there is no table bounce with enough flight on both sides).
+
+    The tangential velocity change dv_t of a bounce on a surface with normal z points against the
+    contact-point slip u = v_t - r (w x z) before it: rolling at the end gives u = -dv_t / alpha
+    (alpha = k / (1 + k), I = k m r^2), a sliding bounce a larger |u| in the same direction
+    (scales > 1). w x z = (w_y, -w_x, 0) then gives the spin's two table-parallel components; the
+    third (about the normal) leaves no mark on the bounce and starts at 0."""
+    v_in, v_out = bounce_velocities(traj, seg)
+    dv = v_out - v_in
+    alpha = inertia_factor / (1.0 + inertia_factor)
+    out = np.full((traj.n_trajectories, len(slip_scales), 3), np.nan)
+    for s, scale in enumerate(slip_scales):
+        u = -dv * scale / alpha
+        out[:, s, 0] = (u[:, 1] - v_in[:, 1]) / radius_m
+        out[:, s, 1] = (v_in[:, 0] - u[:, 0]) / radius_m
+        out[:, s, 2] = np.where(np.isfinite(u[:, 0]), 0.0, np.nan)
+    return out
+
+
+def bounce_friction(traj: Trajectories, seg: Segmentation, quantile: float = 0.9) -> float:
+    """A Coulomb friction coefficient read off the first table bounces: |dv_t| / (|v_n| + |v_n'|)
+    is the friction of a sliding bounce and less for one that ends rolling, so a high quantile over
+    the bounces estimates it (NaN without bounces)."""
+    v_in, v_out = bounce_velocities(traj, seg)
+    ratio = np.linalg.norm((v_out - v_in)[:, :2], axis=1) / (np.abs(v_in[:, 2]) + np.abs(v_out[:, 2]))
+    ratio = ratio[np.isfinite(ratio)]
+    return float(np.quantile(ratio, quantile)) if len(ratio) else float("nan")
