@@ -542,8 +542,8 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
                                            E.free_masks(sets[frees_spin[0]])[1])
             spin = E.LOCAL_INDEX["spin0_radps"]
             moved = int(np.any(local_ms[:, spin] != current.local[:, spin], axis=1).sum())
-            log(f"[sysid] round {round_no}: spin starts from the bounces: {moved} of {len(idx)} trajectories "
-                f"go on from their bounce's reading [{time.perf_counter() - t_ms:.0f} s]")
+            log(f"[sysid] round {round_no}: spin starts from the bounces: {moved} of {len(idx)} trajectories go on "
+                f"from another start than their current spin (a bounce reading or zero) [{time.perf_counter() - t_ms:.0f} s]")
             for i in frees_spin:
                 warm[i] = (shared_ms, local_ms)
         screened = evaluate(problem, sets, idx, config, warm=warm, cross_validate=False,

@@ -204,7 +204,8 @@ BOUNCE_FIT_TOLERANCE = 2.0   # x noise floor: RMS of a side's parabola fit for a
 def bounce_velocities(traj: Trajectories, seg: Segmentation) -> tuple[np.ndarray, np.ndarray]:
     """(N, 3) velocities just before and just after each trajectory's first table bounce, from
     quadratic fits of the inliers within BOUNCE_WINDOW_S on each side (NaN where there is no table
-    bounce or fewer than 4 points on a side)."""
+    bounce, fewer than 4 points on a side, or a side's fit RMS above BOUNCE_FIT_TOLERANCE x the
+    noise floor). After an earlier impact (a net hit) the reading is of the spin after it."""
     t_hit = seg.first_table_impact_t_s()
     first = np.argmax(np.where(seg.impact_is_table, seg.impact_t_s, np.inf) == t_hit[:, None], axis=1)
     vel = []
