@@ -24,7 +24,8 @@ test: install
 	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -n 2 --dist loadfile --durations=15 tests
 
 # Everything, the long tier included (TTJAX_SLOW_TESTS=1: more sysid hidden effects, the
-# end-to-end i-S2R loop, the sweep's player batch): about twice `make test`.
+# end-to-end i-S2R loop, the sweep's player batch); its four sysid cases alone took 438 s on
+# the slow 2-core VM of experiments/bench/RESULTS.md.
 test-all: install
 	TTJAX_SLOW_TESTS=1 JAX_PLATFORMS=cpu $(BIN)/python -m pytest -n 2 --dist loadfile --durations=15 tests
 
