@@ -22,7 +22,7 @@ from ttjax.sysid import effects as E
 from ttjax.sysid.fit import Fitter
 from ttjax.sysid.io import Trajectories
 from ttjax.ball.params import shell_inertia_factor
-from ttjax.sysid.segment import Segmentation, bounce_friction, bounce_spin
+from ttjax.sysid.segment import Segmentation, bounce_friction, bounce_spin, bounce_velocities, masked_quadratic
 
 # Spin starts from a bounce: the rolling estimate of the slip before it, and a sliding bounce's
 # larger slip in the same direction (segment.bounce_spin).
@@ -78,6 +78,7 @@ class Problem:
     # Each trajectory's state fitted on its points before the first bounce under the starting
     # model (NaN until a cold start computed it): the forecast fits start there.
     early_local: np.ndarray | None = None
+    bounce_velocities: tuple[np.ndarray, np.ndarray] | None = None   # segment.bounce_velocities, once
     bounce_spin: np.ndarray | None = None
 
 
@@ -116,10 +117,7 @@ def initial_states(traj: Trajectories, seg: Segmentation) -> np.ndarray:
     first = seg.inlier & (seg.segment == 0)
     few = first.sum(1) < 6
     first = np.where(few[:, None], seg.inlier & (np.cumsum(seg.inlier, 1) <= 8), first)
-    w = first.astype(float)
-    design = traj.t_s[..., None] ** np.arange(3)
-    normal = np.einsum("nld,nl,nle->nde", design, w, design) + 1e-9 * np.eye(3)
-    coef = np.linalg.solve(normal, np.einsum("nld,nl,nlk->ndk", design, w, traj.pos_m))
+    coef, _ = masked_quadratic(traj.t_s, traj.pos_m, first.astype(float))
     local = np.zeros((traj.n_trajectories, E.N_LOCAL), np.float32)
     local[:, E.LOCAL_INDEX["pos0_m"]] = coef[:, 0]
     local[:, E.LOCAL_INDEX["vel0_mps"]] = coef[:, 1]
@@ -405,8 +403,14 @@ def _bounce_starts(problem: Problem, rows: np.ndarray) -> np.ndarray:
     with 2x and 4x the rolling slip; segment.bounce_spin), NaN where it has none."""
     if problem.bounce_spin is None:
         problem.bounce_spin = bounce_spin(problem.traj, problem.seg, float(problem.base_params.radius_m),
-                                          shell_inertia_factor(), BOUNCE_SLIP_SCALES)
+                                          shell_inertia_factor(), BOUNCE_SLIP_SCALES, _bounce_velocities(problem))
     return problem.bounce_spin[rows]
+
+
+def _bounce_velocities(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    if problem.bounce_velocities is None:
+        problem.bounce_velocities = bounce_velocities(problem.traj, problem.seg)
+    return problem.bounce_velocities
 
 
 def _spin_multistart(problem: Problem, config: LoopConfig, shared: np.ndarray, local: np.ndarray, rows: np.ndarray,
@@ -534,7 +538,8 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
             mu = E.SHARED_INDEX["table_friction"]
             if not E.free_masks(current.effects)[0][mu].any():
                 # Friction joins now: the starts are fitted under the friction the bounces read.
-                shared_ms[mu] = np.clip(np.nan_to_num(bounce_friction(problem.traj, problem.seg)), 0.05, 1.0)
+                shared_ms[mu] = np.clip(np.nan_to_num(bounce_friction(problem.traj, problem.seg,
+                                                                     velocities=_bounce_velocities(problem))), 0.05, 1.0)
             # Zero spin is a start too: trajectories without a reading (no clean bounce) and ones
             # whose current spin the new friction no longer fits.
             starts = np.concatenate([_bounce_starts(problem, idx), np.zeros((len(idx), 1, 3))], axis=1)

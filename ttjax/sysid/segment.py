@@ -81,6 +81,18 @@ def _window_fit(t, pos, weight, index, t_eval, degree, min_count=None):
     return position, velocity, inv00, count, enough
 
 
+def masked_quadratic(tau: np.ndarray, pos: np.ndarray, weight: np.ndarray):
+    """Weighted quadratic fits of pos (N, L, 3) in the caller's time variable tau (N, L), one per
+    row over the points of weight (N, L): coefficients (N, 3, 3) [power, axis] and each row's
+    residual RMS with 3 dof removed (the caller scales tau for conditioning)."""
+    design = tau[..., None] ** np.arange(3)
+    normal = np.einsum("nld,nl,nle->nde", design, weight, design) + 1e-9 * np.eye(3)
+    coef = np.linalg.solve(normal, np.einsum("nld,nl,nlk->ndk", design, weight, pos))
+    resid = np.linalg.norm(np.einsum("nld,ndk->nlk", design, coef) - pos, axis=-1)
+    rms = np.sqrt(np.sum(weight * resid ** 2, 1) / np.maximum(weight.sum(1) - 3, 1))
+    return coef, rms
+
+
 def _outliers(traj: Trajectories) -> np.ndarray:
     t, pos, valid = traj.t_s, traj.pos_m, traj.valid
     length = t.shape[1]
@@ -214,11 +226,7 @@ def bounce_velocities(traj: Trajectories, seg: Segmentation) -> tuple[np.ndarray
         near = -dt if side == 0 else dt
         w = (seg.inlier & (seg.segment == (first + side)[:, None]) & (near >= 0) & (near <= BOUNCE_WINDOW_S))
         w = w.astype(float)
-        design = (np.nan_to_num(dt) / TIME_UNIT_S)[..., None] ** np.arange(3)
-        normal = np.einsum("nld,nl,nle->nde", design, w, design) + 1e-9 * np.eye(3)
-        coef = np.linalg.solve(normal, np.einsum("nld,nl,nlk->ndk", design, w, traj.pos_m))
-        resid = np.linalg.norm(np.einsum("nld,ndk->nlk", design, coef) - traj.pos_m, axis=-1)
-        rms = np.sqrt(np.sum(w * resid ** 2, 1) / np.maximum(w.sum(1) - 3, 1))
+        coef, rms = masked_quadratic(np.nan_to_num(dt) / TIME_UNIT_S, traj.pos_m, w)
         # A side that one parabola does not fit to the noise (another impact inside it that the
         # segmentation merged, a net graze) gives no reading.
         ok = (w.sum(1) >= 4) & np.isfinite(t_hit) & (rms <= BOUNCE_FIT_TOLERANCE * seg.noise_floor_m)
@@ -227,7 +235,7 @@ def bounce_velocities(traj: Trajectories, seg: Segmentation) -> tuple[np.ndarray
 
 
 def bounce_spin(traj: Trajectories, seg: Segmentation, radius_m: float, inertia_factor: float,
-                slip_scales=(1.0,)) -> np.ndarray:
+                slip_scales=(1.0,), velocities=None) -> np.ndarray:
     """Spin before each trajectory's first table bounce read off the bounce itself, (N, S, 3) rad/s
     (NaN where there is no table bounce with enough flight on both sides).
 
@@ -235,8 +243,9 @@ def bounce_spin(traj: Trajectories, seg: Segmentation, radius_m: float, inertia_
     contact-point slip u = v_t - r (w x z) before it: rolling at the end gives u = -dv_t / alpha
     (alpha = k / (1 + k), I = k m r^2), a sliding bounce a larger |u| in the same direction
     (scales > 1). w x z = (w_y, -w_x, 0) then gives the spin's two table-parallel components; the
-    third (about the normal) leaves no mark on the bounce and starts at 0."""
-    v_in, v_out = bounce_velocities(traj, seg)
+    third (about the normal) leaves no mark on the bounce and starts at 0. `velocities`: the
+    (v_in, v_out) of bounce_velocities when the caller has them."""
+    v_in, v_out = bounce_velocities(traj, seg) if velocities is None else velocities
     dv = v_out - v_in
     alpha = inertia_factor / (1.0 + inertia_factor)
     out = np.full((traj.n_trajectories, len(slip_scales), 3), np.nan)
@@ -248,11 +257,11 @@ def bounce_spin(traj: Trajectories, seg: Segmentation, radius_m: float, inertia_
     return out
 
 
-def bounce_friction(traj: Trajectories, seg: Segmentation, quantile: float = 0.9) -> float:
+def bounce_friction(traj: Trajectories, seg: Segmentation, quantile: float = 0.9, velocities=None) -> float:
     """A Coulomb friction coefficient read off the first table bounces: |dv_t| / (|v_n| + |v_n'|)
     is the friction of a sliding bounce and less for one that ends rolling, so a high quantile over
-    the bounces estimates it (NaN without bounces)."""
-    v_in, v_out = bounce_velocities(traj, seg)
+    the bounces estimates it (NaN without bounces). `velocities` as in bounce_spin."""
+    v_in, v_out = bounce_velocities(traj, seg) if velocities is None else velocities
     ratio = np.linalg.norm((v_out - v_in)[:, :2], axis=1) / (np.abs(v_in[:, 2]) + np.abs(v_out[:, 2]))
     ratio = ratio[np.isfinite(ratio)]
     return float(np.quantile(ratio, quantile)) if len(ratio) else float("nan")
