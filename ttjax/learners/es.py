@@ -302,14 +302,15 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
         else:
             env_keys = jax.random.split(k_env, n * 2 * m).reshape(n, 2, m, -1)
 
-        def per_candidate(p, s, key):
-            return rollout(state.theta + s * p, state.obs_norm, key)
-
-        over_repeats = jax.vmap(per_candidate, in_axes=(None, None, 0))
-        over_signs = jax.vmap(over_repeats, in_axes=(None, 0, 0))
-        pert_s, env_keys = distributed.shard_leading((pert, env_keys), mesh)
-        res = jax.vmap(over_signs, in_axes=(0, None, 0))(pert_s, signs, env_keys)  # (N, 2, m)
-        res = distributed.replicate(res, mesh)
+        # All N x 2 x m rollouts under one flat vmap (direction-major, so a mesh splits them by
+        # direction): nested vmaps give the same numbers but trace the episode's while loop once
+        # per level, and tracing it is most of the update's compile time on CPU.
+        thetas = state.theta + signs[None, :, None] * pert[:, None, :]             # (N, 2, d)
+        thetas = jnp.broadcast_to(thetas[:, :, None], (n, 2, m, thetas.shape[-1])).reshape(n * 2 * m, -1)
+        flat_keys = env_keys.reshape(n * 2 * m, env_keys.shape[-1])
+        thetas, flat_keys = distributed.shard_leading((thetas, flat_keys), mesh)
+        res = jax.vmap(rollout, in_axes=(0, None, 0))(thetas, state.obs_norm, flat_keys)
+        res = jax.tree.map(lambda x: x.reshape((n, 2, m) + x.shape[1:]), distributed.replicate(res, mesh))
         direction_faulted = res.faulted.any(axis=(1, 2))
         mean_ret = res.ret.mean(axis=2)
         new_state, info = strategy.tell_info(state, mean_ret[:, 0], mean_ret[:, 1], ~direction_faulted)
