@@ -17,4 +17,9 @@ policy:
   kind: cnn
 learner:
   preset: bgs_sim
+  # Table 3's sigma is 0.025; from the imitated policy 0.005 (experiments/bench/warm_sigma.py):
+  # 1500 updates on one H100 took returns 17.5 -> 62 %, hits 47 -> 66 %
+  # (experiments/results/h100_bgs_warm_s0.005_1500); at 0.025, 2700 updates from the first warm start
+  # (pretrain_scripted) reached 22.5 % returns (h100_bgs_warm_2700).
+  sigma: 0.005
 init_from: experiments/results/pretrain_long
