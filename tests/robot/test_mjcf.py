@@ -35,7 +35,7 @@ GANTRY_SHIFT_M = (0.4, -0.2)
 def mjx_kin():
     """Every MJX kinematics result the tests need, from ONE compiled function (MJX compiles
     slowly on CPU): flange at the zero pose and with the gantry moved, paddle poses at
-    random q, paddle velocity at home."""
+    random q (both sites of all ten poses from one vmapped kinematics), paddle velocity at home."""
     lim = robot.default_limits()
     mx = robot.load_mjx()
     qs = jax.random.uniform(jax.random.PRNGKey(3), (8, 8), minval=lim.q_min, maxval=lim.q_max)
@@ -43,8 +43,8 @@ def mjx_kin():
 
     @jax.jit
     def run(qs, q_flange, q_home, qd):
-        return (jax.vmap(lambda q: robot.flange_pose(mx, q))(q_flange),
-                jax.vmap(lambda q: robot.paddle_pose(mx, q))(qs),
+        paddle, flange = jax.vmap(lambda q: robot.site_poses(mx, q))(jnp.concatenate([q_flange, qs]))
+        return (jax.tree.map(lambda x: x[:2], flange), jax.tree.map(lambda x: x[2:], paddle),
                 robot.paddle_velocity(mx, q_home, qd))
 
     flange, paddle, velocity = run(qs, q_flange, robot.home_q(), HOME_QD)

@@ -67,22 +67,24 @@ def _kinematics(mjx_model, q):
     return mjx.kinematics(mjx_model, data.replace(qpos=jnp.asarray(q, data.qpos.dtype)))
 
 
+def site_poses(mjx_model, q):
+    """((paddle pos, rot), (flange pos, rot)) in the world frame from one `mjx.kinematics` call."""
+    data = _kinematics(mjx_model, q)
+    return tuple((data.site_xpos[i], data.site_xmat[i].reshape(3, 3)) for i in _site_ids())
+
+
 def paddle_pose(mjx_model, q):
     """Paddle centre position (3,) m and rotation (3, 3) in the world frame, by
     `mjx.kinematics`; columns are the paddle axes, face normal = rot[:, 2].
 
     On CPU, `chain_paddle_pose` gives the same numbers (tests: < 1e-5) far faster: measured
     (CPU, 2 cores shared, jit+vmap over 64 poses) 1.5 ms vs 0.8 s for mjx.kinematics."""
-    data = _kinematics(mjx_model, q)
-    sid = _site_ids()[0]
-    return data.site_xpos[sid], data.site_xmat[sid].reshape(3, 3)
+    return site_poses(mjx_model, q)[0]
 
 
 def flange_pose(mjx_model, q):
     """Flange (ROS-Industrial `flange` frame = link_6) position and rotation, world frame."""
-    data = _kinematics(mjx_model, q)
-    sid = _site_ids()[1]
-    return data.site_xpos[sid], data.site_xmat[sid].reshape(3, 3)
+    return site_poses(mjx_model, q)[1]
 
 
 def paddle_velocity(mjx_model, q, qd):
