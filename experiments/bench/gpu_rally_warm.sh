@@ -9,7 +9,7 @@ export PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
 STAGE=${STAGE:-warm}
 if [ "$STAGE" = warm ] || [ "$STAGE" = both ]; then
-  # SIGMAS="0.005 0.01": one run per perturbation std (runs/warm_bgs_s<sigma>); empty: the preset's
+  # SIGMAS="0.005 0.01": one run per perturbation std (runs/warm_bgs_s<sigma>); empty: the config's (0.005 since session 7; runs/warm_bgs)
   for sigma in ${SIGMAS:-preset}; do
     run=runs/warm_bgs; extra=()
     [ "$sigma" != preset ] && { run=runs/warm_bgs_s$sigma; extra=(--set learner.sigma=$sigma); }
