@@ -267,9 +267,11 @@ class RallyEnv(Env):
                "net_hit": f, "floor_hit": f, "bad": f, "min_dist": jnp.full((), jnp.inf, jnp.float32)}
         carry = (data.q, data.qd, data.mjx_data, data.ball, data.paddle_pos, data.paddle_rot,
                  data.obs_line, ev0)
-        # Servo substeps are unrolled: they fuse into one kernel sequence on an accelerator (no device
-        # loop); mjx.step is big enough that a loop costs little and unrolling triples its compile.
-        (q, qd, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S), unroll=not dynamics)
+        # Servo substeps are unrolled on an accelerator: they fuse into one kernel sequence (no device
+        # loop). On the CPU a loop runs as fast and compiles faster (rally evaluate + BGS update,
+        # 2-core VM: 35 -> 26 s and 43 -> 32 s of XLA compile, the same numbers); mjx.step is big
+        # enough that a loop costs little anywhere and unrolling triples its compile.
+        (q, qd, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S), unroll=(not dynamics) and jax.default_backend() != "cpu")
         return data.replace(q=q, qd=qd, mjx_data=mjd, ball=b, paddle_pos=ppos, paddle_rot=prot,
                             obs_line=obs_line), ev
 

@@ -16,7 +16,8 @@ if [ "$STAGE" = warm ] || [ "$STAGE" = both ]; then
     timeout ${T:-420} python3 -m ttjax.cli train experiments/rally_oracle_warm.yaml \
         --set updates=${UPDATES:-2000} "${extra[@]}" --out $run ${RESUME:+--resume $run} 2>&1 \
         | grep -v -i warp | awk 'NR%10==1' | tail -n 12
-    tar czf "$OUT/$(basename $run).tgz" --exclude=tb --exclude=checkpoints $run
+    # the last checkpoints (976 parameters + normaliser, a few kB) travel back so a later call can --resume
+    tar czf "$OUT/$(basename $run).tgz" --exclude=tb $run
   done
 fi
 if [ "$STAGE" = sweeps ] || [ "$STAGE" = both ]; then
