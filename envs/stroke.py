@@ -49,7 +49,7 @@ import jax.numpy as jnp
 import yaml
 
 from envs.base import Env, State
-from ttjax import ball
+from ttjax import ball, batching
 from ttjax import constants as C
 from ttjax.ball.integrators import fly
 from ttjax.ball.terms import derivatives
@@ -272,7 +272,7 @@ def fly_to_landing(model, params, state: ball.BallState, n_steps: int, dt_s):
     def cond(c):
         return ~c[1]["ended"] & (c[1]["steps"] < n_steps)
 
-    s, a = jax.lax.while_loop(cond, body, (state, acc0))
+    s, a = jax.lax.while_loop(cond, body, batching.batched_like(state.pos, (state, acc0)))
     # wide: outside a side line where it fell below the table top (or left past the end line)
     wide = ~a["landed"] & (a["below"] | (s.pos[1] > C.TABLE_HALF_LENGTH_M)) & (a["below_abs_x"] > C.TABLE_HALF_WIDTH_M)
     return dict(landed=a["landed"], pos=a["pos"], crossed=a["crossed"], net_height_m=a["net_height_m"],

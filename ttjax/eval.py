@@ -222,6 +222,8 @@ def make_turn_runner(env, flat_policy, horizon: int, action_scale, obs_clip: flo
     import jax
     import jax.numpy as jnp
 
+    from ttjax import batching
+
     scale = jnp.asarray(action_scale, jnp.float32)
 
     def one(theta, obs_norm, key):
@@ -250,7 +252,8 @@ def make_turn_runner(env, flat_policy, horizon: int, action_scale, obs_clip: flo
         nan2 = jnp.full(2, jnp.nan, jnp.float32)
         f = jnp.zeros((), bool)
         init = (state, jnp.ones((), jnp.float32), f, jnp.zeros((), jnp.float32), f, nan2, f, nan2, f)
-        (_, _, hit, sparse, fault, in_xy, _, ret_xy, _), _ = jax.lax.scan(body, init, None, length=horizon)
+        (_, _, hit, sparse, fault, in_xy, _, ret_xy, _), _ = jax.lax.scan(body, batching.batched_like(key, init),
+                                                                           None, length=horizon)
         sparse_eval = jnp.where(fault, -2.0, sparse)   # seed 000 C.1
         return {"valid": throw.valid & ~fault, "hit": hit & ~fault, "returned": (sparse_eval >= 2.0),
                 "fault": fault, "start_xy_m": throw.pos_m[:2], "in_land_xy_m": in_xy,

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ttjax import config, policies, scripted
+from ttjax import batching, config, policies, scripted
 from ttjax.runs import Progress
 
 
@@ -73,7 +73,8 @@ def make_collect(env, fp: policies.FlatPolicy, horizon: int, action_scale, obs_c
             return (nxt, alive * (1.0 - nxt.done), hit), (s.obs, expert, alive)
 
         init = (s, jnp.ones((), jnp.float32), jnp.zeros((), bool))
-        (_, _, hit), (obs, expert, alive) = jax.lax.scan(body, init, jax.random.split(k_run, horizon))
+        (_, _, hit), (obs, expert, alive) = jax.lax.scan(body, batching.batched_like(key, init),
+                                                         jax.random.split(k_run, horizon))
         return obs, expert, alive, hit, s.info["throw"].valid
 
     return jax.jit(jax.vmap(episode, in_axes=(None, None, 0, None, None)))

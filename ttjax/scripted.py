@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from ttjax import ball, robot
+from ttjax import ball, batching, robot
 
 HIT_PLANE_Y_M = -1.45        # 8 cm behind the robot's end line: after the bounce, near the home paddle
 RETURN_TARGET_M = (0.0, 0.6)   # where the return should land (opponent half, x, y)
@@ -112,7 +112,8 @@ def evaluate(env, key, n_episodes: int) -> dict:
 
         f = jnp.zeros((), bool)
         init = (s, jnp.ones((), bool), f, f, f, jnp.zeros(5), jnp.zeros(3))
-        (s, _, hit, land, fault, ends, v_out), _ = jax.lax.scan(body, init, None, length=env.config.episode_steps)
+        (s, _, hit, land, fault, ends, v_out), _ = jax.lax.scan(body, batching.batched_like(k, init), None,
+                                                                length=env.config.episode_steps)
         return hit, land, fault, p.reachable, s.info["throw"].valid, ends, v_out
 
     hit, land, fault, reach, valid, ends, v_out = jax.jit(jax.vmap(episode))(keys)

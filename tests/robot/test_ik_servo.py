@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ttjax import robot
+from ttjax import batching, robot
 from ttjax.robot.commands import safe_sequence, smooth_random_commands
 from ttjax.robot.limits import read_limits_file
 from ttjax.robot.servo import SERVO_PARAMS_PATH
@@ -95,7 +95,8 @@ def test_servo_mode_tracks_dynamics_mode(lim):
             def body(d, c):
                 d = robot.dynamics_step(mx, d, c, N_SUBSTEPS)
                 return d, (d.qpos, robot.physics_diverged(d))
-            return jax.lax.scan(body, robot.make_dynamics_data(mx, q0), seq)[1]
+            # batched_like: the carry batched from the start, so the mjx.step body is batched once
+            return jax.lax.scan(body, batching.batched_like(seq, robot.make_dynamics_data(mx, q0)), seq)[1]
 
         def servo(seq):
             def body(s, c):

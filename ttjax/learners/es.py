@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from ttjax import config, distributed
+from ttjax import batching, config, distributed
 from ttjax.errors import InputError
 from ttjax.policies import FlatPolicy, ObsMoments, ObsNorm, merge_moments
 
@@ -223,20 +223,6 @@ class Rollout(NamedTuple):
     moments: ObsMoments     # observation moments while alive (for ObsNorm)
 
 
-def _batched_like(key, tree):
-    """`tree` unchanged in value, every leaf made to depend on `key` (select(p, x, x)).
-
-    Under vmap over keys, a while loop whose predicate is batched ends up with its whole carry
-    batched; its batching rule finds that by batching the body once per fixpoint pass, plus a
-    final pass. With the carry batched from the start the fixpoint holds after one pass, so the
-    episode's body (the env step: most of a rollout's trace time on CPU) is batched twice, not
-    three times. Outside vmap this is a no-op select.
-    """
-    bits = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
-    flag = jnp.ravel(bits)[0] > 0
-    return jax.tree.map(lambda x: jnp.where(flag, x, x), tree)
-
-
 def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: float,
                  use_obs_norm: bool, keys: EnvKeys = EnvKeys()) -> Callable:
     """rollout(theta, obs_norm, key) -> Rollout: one episode of at most `horizon` steps.
@@ -277,7 +263,7 @@ def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: 
         _, (_, ret, sparse, _, faulted, steps, moments) = jax.lax.while_loop(
             lambda c: (c[0] < horizon) & (c[1][3] > 0),
             lambda c: (c[0] + 1, body(c[1], None)[0]),
-            _batched_like(key, (jnp.zeros((), jnp.int32), init)))
+            batching.batched_like(key, (jnp.zeros((), jnp.int32), init)))
         return Rollout(ret, sparse, faulted, steps, moments)
 
     return rollout
