@@ -271,7 +271,8 @@ class RallyEnv(Env):
         # loop). On the CPU a loop runs as fast and compiles faster (rally evaluate + BGS update,
         # 2-core VM: 35 -> 26 s and 43 -> 32 s of XLA compile, the same numbers); mjx.step is big
         # enough that a loop costs little anywhere and unrolling triples its compile.
-        (q, qd, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S), unroll=(not dynamics) and jax.default_backend() != "cpu")
+        unroll = (not dynamics) and jax.default_backend() != "cpu"
+        (q, qd, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S), unroll=unroll)
         return data.replace(q=q, qd=qd, mjx_data=mjd, ball=b, paddle_pos=ppos, paddle_rot=prot,
                             obs_line=obs_line), ev
 
