@@ -14,6 +14,7 @@ import numpy as np
 
 from envs.rally import RallyConfig, RallyEnv
 from ttjax import policies
+from ttjax.cli.bench import device_name
 from ttjax.learners import es
 from ttjax.trainers import rally
 
@@ -28,7 +29,7 @@ def main() -> None:
     scale = rally.action_scale(env)
     cfg = es.ESConfig(n_directions=2, n_repeats=1, horizon=110)
     state = es.Strategy(cfg.resolved()).init(jax.random.PRNGKey(5), fp.theta0, 11)
-    out = {"device": str(jax.devices()[0]), "backend": jax.default_backend()}
+    out = {"device": device_name(), "backend": jax.default_backend()}
     cases = [("evaluate", es.make_evaluate(env, fp, 110, scale, 4), (fp.theta0, state.obs_norm, jax.random.PRNGKey(3))),
              ("update", es.make_update(env, fp, cfg, scale), (state, jax.random.PRNGKey(4)))]
     for name, f, fargs in cases:
