@@ -82,6 +82,7 @@ def test_validate_refuses_impossible_params(field, value):
 
 def test_save_load_round_trip_and_bad_files(tmp_path):
     model, params = ball.gao_model()
+    model = model.replace(post_contact_integrator="rk2")
     path = tmp_path / "gao.json"
     ball.save_model(path, model, params, source="seed 001")
     model2, params2 = ball.load_model(path)
@@ -108,6 +109,7 @@ def test_save_load_round_trip_and_bad_files(tmp_path):
     bad(lambda d: d["params"].update(wind_mps=[0, 1]), "params.wind_mps")
     bad(lambda d: d["model"].update(flight_terms=["gravity", "antigravity"]), "model.flight_terms")
     bad(lambda d: d["model"].update(integrator="euler"), "model.integrator")
+    bad(lambda d: d["model"].update(post_contact_integrator="euler"), "model.post_contact_integrator")
     bad(lambda d: d["params"].update(radius_m="big"), "params.radius_m")
     broken = tmp_path / "broken.json"
     broken.write_text('{"format": "ttjax.ball/1",\n  "model": }')

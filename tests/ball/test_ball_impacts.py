@@ -230,3 +230,26 @@ def test_fast_ball_never_tunnels_through_net(one_step, dt_s):
     out, ev = fn(start, jnp.float32(dt_s))
     assert bool(ev.net_hit.all()) and not bool(ev.net_cross.any())
     assert np.all(np.asarray(out.pos[:, 1]) >= R - 1e-6) and np.all(np.asarray(out.vel[:, 1]) > 0)
+
+
+def test_midpoint_rest_of_a_bounce_step_stays_at_the_rk4_accuracy():
+    """The sysid fits fly the rest of a step after its contact by the midpoint rule
+    (post_contact_integrator="rk2"): spinning throws with Coulomb bounces at the fits' 16 ms RK4
+    steps stay within 20 um of a 0.5 ms reference (RK4 everywhere: ~10 um), while the explicit
+    update there would be off by a tenth of a millimetre."""
+    from ttjax.sysid import synth
+
+    model, params = ball.gao_model()
+    model = model.replace(integrator="rk4", table_impact="coulomb", max_impacts_per_step=1,
+                          flight_terms=("gravity", "drag", "magnus"))
+    params = params.replace(table_friction=jnp.float32(0.25))
+    throws = synth.throws(12, 3, 150.0)
+
+    def positions(m, dt, n):
+        return np.asarray(jax.vmap(lambda s: ball.rollout(m, params, s, n, dt)[0].pos)(throws), np.float64)
+
+    ref = positions(model.replace(max_impacts_per_step=2), 0.0005, 1536)[:, ::32]
+    err = {name: np.linalg.norm(positions(model.replace(post_contact_integrator=name), 0.016, 48) - ref, axis=-1).max()
+           for name in ("rk4", "rk2", "isr")}
+    assert err["rk2"] < 20e-6 and err["rk4"] < 20e-6, err
+    assert err["isr"] > 50e-6, err          # the rest of the step matters: the test can tell

@@ -18,6 +18,16 @@ def isr_step(model: BallModel, params: BallParams, state: BallState, dt_s) -> Ba
                      spin=state.spin + dt_s * spin_rate)
 
 
+def rk2_step(model: BallModel, params: BallParams, state: BallState, dt_s) -> BallState:
+    """Explicit midpoint rule: the derivatives at the start and at the half-step state."""
+    acc, spin_rate = derivatives(model, params, state)
+    half = BallState(pos=state.pos + 0.5 * dt_s * state.vel, vel=state.vel + 0.5 * dt_s * acc,
+                     spin=state.spin + 0.5 * dt_s * spin_rate)
+    acc_mid, spin_rate_mid = derivatives(model, params, half)
+    return BallState(pos=state.pos + dt_s * half.vel, vel=state.vel + dt_s * acc_mid,
+                     spin=state.spin + dt_s * spin_rate_mid)
+
+
 def rk4_step(model: BallModel, params: BallParams, state: BallState, dt_s) -> BallState:
     """Classical 4th-order Runge-Kutta on (pos, vel, spin)."""
 
@@ -36,9 +46,9 @@ def rk4_step(model: BallModel, params: BallParams, state: BallState, dt_s) -> Ba
     return shifted(state, comb, dt_s)
 
 
-INTEGRATOR_FNS = {"isr": isr_step, "rk4": rk4_step}
+INTEGRATOR_FNS = {"isr": isr_step, "rk2": rk2_step, "rk4": rk4_step}
 
 
-def fly(model: BallModel, params: BallParams, state: BallState, dt_s) -> BallState:
-    """Advance `state` by `dt_s` with no contacts, using the model's integrator."""
-    return INTEGRATOR_FNS[model.integrator](model, params, state, jnp.asarray(dt_s, state.pos.dtype))
+def fly(model: BallModel, params: BallParams, state: BallState, dt_s, integrator: str = "") -> BallState:
+    """Advance `state` by `dt_s` with no contacts, using `integrator` ("" = the model's)."""
+    return INTEGRATOR_FNS[integrator or model.integrator](model, params, state, jnp.asarray(dt_s, state.pos.dtype))

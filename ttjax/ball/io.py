@@ -25,7 +25,8 @@ def save_model(path, model: BallModel, params: BallParams, source: str = "") -> 
         "source": source,
         "model": {"flight_terms": list(model.flight_terms), "table_impact": model.table_impact,
                   "integrator": model.integrator, "dt_s": model.dt_s,
-                  "max_impacts_per_step": model.max_impacts_per_step},
+                  "max_impacts_per_step": model.max_impacts_per_step,
+                  "post_contact_integrator": model.post_contact_integrator},
         "params": params.as_dict(),
     }
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
@@ -103,6 +104,10 @@ def load_model(path) -> tuple[BallModel, BallParams]:
     if not isinstance(max_impacts, int) or isinstance(max_impacts, bool) or not 1 <= max_impacts <= 8:
         raise InputError(f"must be an integer in [1, 8], got {max_impacts!r}", file=file,
                          line=line_of("max_impacts_per_step"), field="model.max_impacts_per_step")
+    post_contact = m.get("post_contact_integrator", BallModel.post_contact_integrator)
+    if post_contact not in ("", *INTEGRATORS):
+        raise InputError(f"must be \"\" (the integrator) or one of {list(INTEGRATORS)}, got {post_contact!r}",
+                         file=file, line=line_of("post_contact_integrator"), field="model.post_contact_integrator")
 
     p = need(doc, "params", "params")
     if not isinstance(p, dict):
@@ -120,6 +125,6 @@ def load_model(path) -> tuple[BallModel, BallParams]:
     extra = {k: _number(v, f"params.extra.{k}", file, line_of) for k, v in extra.items()}
     params = BallParams.make(extra=extra, **values)
     model = BallModel(flight_terms=tuple(terms), table_impact=impact, integrator=integrator,
-                      dt_s=float(dt), max_impacts_per_step=max_impacts)
+                      dt_s=float(dt), max_impacts_per_step=max_impacts, post_contact_integrator=post_contact)
     validate(params, file=file, line_of=line_of)
     return model, params

@@ -101,7 +101,7 @@ class BallParams:
 
 
 TABLE_IMPACTS = ("restitution", "coulomb")
-INTEGRATORS = ("isr", "rk4")
+INTEGRATORS = ("isr", "rk2", "rk4")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,10 +111,14 @@ class BallModel:
     flight_terms: names in FLIGHT_TERMS, summed into the acceleration.
     table_impact: "restitution" (normal restitution only) or "coulomb" (restitution plus
       Coulomb friction coupling spin and tangential velocity, Nakashima et al. 2010).
-    integrator: "isr" (seed 000 C.4 update) or "rk4".
+    integrator: "isr" (seed 000 C.4 update), "rk2" (midpoint) or "rk4".
     dt_s: default step.
     max_impacts_per_step: contacts resolved inside one step before the rest of the step is
       flown contact-free (then `StepEvents.unresolved_contact` is set).
+    post_contact_integrator: the integrator of what is left of a step after its last contact
+      ("" = `integrator`). Without a contact that rest is empty, but batched code (vmap) pays for
+      it in every step: the sysid fits' 16 ms RK4 steps fly it by "rk2" (half the cost, within
+      ~10 um over the rest of a step).
     """
 
     flight_terms: tuple[str, ...] = ("gravity", "drag")
@@ -122,6 +126,7 @@ class BallModel:
     integrator: str = "isr"
     dt_s: float = 0.0005
     max_impacts_per_step: int = 2
+    post_contact_integrator: str = ""
 
     def replace(self, **kw) -> "BallModel":
         return dataclasses.replace(self, **kw)

@@ -216,7 +216,7 @@ def step(model: BallModel, params: BallParams, state: BallState, dt_s=None,
         lambda _, c: _segment(model, params, c[0], c[1], dt, paddle, c[2]), (state, t, ev))
     remaining = dt - t
     before = state
-    state = fly(model, params, state, remaining)
+    state = fly(model, params, state, remaining, model.post_contact_integrator)
     # Contact budget spent (a ball resting or rattling on a surface): the rest of the step
     # was flown contact-free. Flag it only if that flight went into something, and keep
     # the ball out of the table and floor rather than let it sink through.
