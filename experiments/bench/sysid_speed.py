@@ -37,6 +37,7 @@ def main() -> int:
     seg = segment.segment(traj)
     if args.frame == "auto":
         traj, seg, _ = frame.to_world(traj, seg)
+    traj, seg, _ = segment.split_at_unmodelled(traj, seg)     # as `ttjax sysid` does
     config = loop.LoopConfig(search_trajectories=args.search_trajectories, max_rounds=args.max_rounds)
     problem = loop.prepare(traj, seg, config)
     res = loop.search(problem, config, log=lambda m: print(f"[{time.perf_counter() - t0:6.1f} s] {m}", file=sys.stderr, flush=True))

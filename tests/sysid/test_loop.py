@@ -26,11 +26,11 @@ SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag":
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
-def _data(kind: str, seed: int):
+def _data(kind: str, seed: int, rig=None):
     model, params = ball.isr_model()
     model = model.replace(integrator="rk4", dt_s=0.002)
     spin = 0.0
-    rig = synth.Rig()
+    rig = rig or synth.Rig()
     if kind == "wind":
         params = params.replace(wind_mps=np.asarray([0.6, 0.0, 0.0], np.float32))
     elif kind in ("spin", "spin_drag"):
@@ -67,11 +67,12 @@ def _data(kind: str, seed: int):
     return traj
 
 
-def _run(kind, seed):
-    traj = _data(kind, seed)
+def _run(kind, seed, rig=None):
+    traj = _data(kind, seed, rig)
     seg = segment.segment(traj)
+    traj, seg, cuts = segment.split_at_unmodelled(traj, seg)      # as `ttjax sysid` does
     problem = loop.prepare(traj, seg, CONFIG)
-    return problem, loop.search(problem, CONFIG, log=lambda m: None)
+    return problem, loop.search(problem, CONFIG, log=lambda m: None), cuts
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +92,7 @@ def results():
     pytest.param("friction", {"table_friction"}, marks=SLOW),
 ])
 def test_finds_the_hidden_effect(kind, expected):
-    problem, res = _run(kind, seed=SEEDS[kind])
+    problem, res, _ = _run(kind, seed=SEEDS[kind])
     accepted = set(res["final"].effects)
     floor = problem.seg.noise_floor_m
     assert accepted & expected, (kind, accepted, [(s["effect"], s["holdout_rmse_m"]) for s in res["steps"]])
@@ -100,7 +101,24 @@ def test_finds_the_hidden_effect(kind, expected):
 
 
 def test_control_adds_nothing():
-    problem, res = _run("control", seed=7)
+    problem, res, cuts = _run("control", seed=7)
+    assert res["final"].effects == () and cuts["unmodelled_impacts"] == 0
+    assert res["final"].holdout_rmse <= 1.2 * problem.seg.noise_floor_m
+
+
+def test_impacts_the_model_cannot_make_are_cut_not_explained():
+    """Nothing missing from the physics, but a board at the robot end that the throws hit (a
+    paddle held in the way): the trajectories are cut at those impacts, both flights kept, and the
+    loop reaches the floor with nothing added."""
+    rig = synth.Rig(paddle=synth.board())
+    traj = _data("control", 7, rig)
+    seg = segment.segment(traj)
+    hit = np.isfinite(seg.impact_t_s) & ~segment.modelled_impacts(seg)
+    assert hit.any(1).sum() >= N_TRAJ // 2          # the board is in the way of most throws
+    problem, res, cuts = _run("control", 7, rig)
+    assert cuts["unmodelled_impacts"] == hit.sum() and cuts["pieces"] > N_TRAJ
+    assert any("/" in i for i in problem.traj.traj_id)
+    assert not (np.isfinite(problem.seg.impact_t_s) & ~segment.modelled_impacts(problem.seg)).any()
     assert res["final"].effects == ()
     assert res["final"].holdout_rmse <= 1.2 * problem.seg.noise_floor_m
 

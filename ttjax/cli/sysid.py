@@ -80,6 +80,14 @@ def run(args) -> int:
         traj, seg, info = frame.to_world(traj, seg)
         applied["auto_frame"] = info
     frame.check_world(traj, seg, args.data)
+    # Impacts with no surface in the model (a paddle, the launcher's mouth, the table's edge):
+    # each flight between them is fitted as a trajectory of its own.
+    traj, seg, applied["unmodelled_impacts"] = segment.split_at_unmodelled(traj, seg)
+    cuts = applied["unmodelled_impacts"]
+    if cuts["unmodelled_impacts"]:
+        print(f"[sysid] {cuts['unmodelled_impacts']} impacts the model has no surface for (in "
+              f"{cuts['trajectories_cut']} trajectories): cut there, {cuts['pieces']} flights kept, "
+              f"{cuts['pieces_dropped']} short ones ({cuts['points_dropped']} points) dropped", file=sys.stderr)
     import jax
 
     applied["xla_devices"] = len(jax.local_devices())

@@ -12,6 +12,7 @@ import dataclasses
 
 import numpy as np
 
+from ttjax import constants as C
 from ttjax.sysid.io import Trajectories
 
 # Local-fit windows in samples (not seconds) so the rules hold at any frame rate.
@@ -23,6 +24,7 @@ IMPACT_MIN_JUMP_MPS = 1.5
 IMPACT_JUMP_SCALE = 6.0  # x median velocity disagreement between the two sides
 MAX_IMPACTS = 4
 TIME_UNIT_S = 0.05       # polynomial time scaling, for well-conditioned normal equations
+MIN_PIECE_POINTS = 12    # a flight cut off by an impact the model cannot make is kept from this many inliers
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,3 +267,62 @@ def bounce_friction(traj: Trajectories, seg: Segmentation, quantile: float = 0.9
     ratio = np.linalg.norm((v_out - v_in)[:, :2], axis=1) / (np.abs(v_in[:, 2]) + np.abs(v_out[:, 2]))
     ratio = ratio[np.isfinite(ratio)]
     return float(np.quantile(ratio, quantile)) if len(ratio) else float("nan")
+
+
+# ------------------------------------------------------------------ impacts the model cannot make
+
+SURFACE_TOLERANCE_M = 0.05   # an impact this close to the table, net or floor is one of theirs
+
+
+def modelled_impacts(seg: Segmentation) -> np.ndarray:
+    """(N, MAX_IMPACTS) bool: the impacts ttjax.ball simulates (world frame): a bounce on the table
+    (down before, up after, the centre one radius above the surface, over the table), a net hit
+    (at the net plane, below its top) or a floor hit. Anything else (a paddle or a hand, the
+    launcher's mouth, the table's edge, a wall) is an impact the model has no surface for."""
+    p = seg.impact_pos_m
+    r, tol = C.BALL_RADIUS_M, SURFACE_TOLERANCE_M
+    with np.errstate(invalid="ignore"):
+        table = (seg.impact_is_table & (np.abs(p[..., 2] - r) <= tol)
+                 & (np.abs(p[..., 0]) <= C.TABLE_HALF_WIDTH_M + tol) & (np.abs(p[..., 1]) <= C.TABLE_HALF_LENGTH_M + tol))
+        net = ((np.abs(p[..., 1]) <= r + tol) & (np.abs(p[..., 0]) <= C.NET_HALF_SPAN_M + tol)
+               & (p[..., 2] <= C.NET_HEIGHT_M + tol))
+        floor = np.abs(p[..., 2] - (C.FLOOR_Z_M + r)) <= tol
+    return np.isfinite(seg.impact_t_s) & (table | net | floor)
+
+
+def split_at_unmodelled(traj: Trajectories, seg: Segmentation, min_points: int = MIN_PIECE_POINTS):
+    """Cut every trajectory at the impacts the model cannot make (`modelled_impacts`): each flight
+    between two such cuts becomes a trajectory of its own (id "<id>/<k>", time from its own first
+    detection), so one ball state and the simulated bounces describe each piece. Pieces with
+    fewer than `min_points` inliers are dropped. Returns (traj, seg (re-segmented), info dict)."""
+    cut = np.isfinite(seg.impact_t_s) & ~modelled_impacts(seg)
+    info = {"unmodelled_impacts": int(cut.sum()), "trajectories_cut": int(cut.any(1).sum()),
+            "pieces_dropped": 0, "points_dropped": 0}
+    if not cut.any():
+        return traj, seg, info
+    pieces = []                                   # (row, point mask) per kept piece
+    for i in range(traj.n_trajectories):          # host-side bookkeeping, once per data set
+        edges = np.sort(seg.impact_t_s[i][cut[i]])
+        piece_of = np.searchsorted(edges, traj.t_s[i], side="right")
+        own = [(piece_of == k) & traj.valid[i] for k in range(len(edges) + 1)]
+        for k, mask in enumerate(own):
+            if (mask & seg.inlier[i]).sum() >= min_points:
+                pieces.append((i, k, mask, len(own) > 1))
+            elif mask.any():
+                info["pieces_dropped"] += 1
+                info["points_dropped"] += int(mask.sum())
+    length = max(int(m.sum()) for _, _, m, _ in pieces)
+    n = len(pieces)
+    t_s, pos, valid, line = np.zeros((n, length)), np.zeros((n, length, 3)), np.zeros((n, length), bool), \
+        np.zeros((n, length), traj.line.dtype)
+    ids, t0 = [], np.zeros(n)
+    for j, (i, k, mask, split) in enumerate(pieces):
+        m = int(mask.sum())
+        start = traj.t_s[i][mask][0]
+        t_s[j, :m], pos[j, :m], valid[j, :m], line[j, :m] = traj.t_s[i][mask] - start, traj.pos_m[i][mask], True, \
+            traj.line[i][mask]
+        ids.append(f"{traj.traj_id[i]}/{k}" if split else traj.traj_id[i])
+        t0[j] = traj.t0_s[i] + start
+    out = Trajectories(traj.source, tuple(ids), t_s, pos, valid, line, t0)
+    info["pieces"] = n
+    return out, segment(out), info

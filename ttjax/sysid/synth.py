@@ -24,6 +24,14 @@ class Rig:
     missing_fraction: float = 0.05
     substeps: int = 4               # simulator steps per camera frame
     sensor_height_m: float = 0.0    # sensing error: data z = true z + this
+    paddle: ball.Paddle | None = None   # a still surface in the room that the fit's model lacks
+
+
+def board(y_m: float = -0.9, z_m: float = 0.25, radius_m: float = 0.6) -> ball.Paddle:
+    """A still board across the robot end, facing along y (a paddle held in the way, a catch
+    board): throws that reach it fly back, an impact the sysid model has no surface for."""
+    rot = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])    # face normal along y
+    return ball.Paddle.make((0.0, y_m, z_m), rot, radius_m=radius_m)
 
 
 def throws(n: int, seed: int, spin_radps: float = 0.0) -> ball.BallState:
@@ -45,7 +53,7 @@ def record(model: ball.BallModel, params: ball.BallParams, state0: ball.BallStat
     dt = 1.0 / (rig.rate_hz * rig.substeps)
     n_frames = int(round(rig.duration_s * rig.rate_hz))
     steps = n_frames * rig.substeps
-    states, _ = jax.vmap(lambda s: ball.rollout(model, params, s, steps, dt))(state0)
+    states, _ = jax.vmap(lambda s: ball.rollout(model, params, s, steps, dt, rig.paddle))(state0)
     pos = np.asarray(states.pos[:, ::rig.substeps][:, :n_frames], np.float64)
     n = pos.shape[0]
     rng = np.random.default_rng(seed)
