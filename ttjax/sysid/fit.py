@@ -96,19 +96,11 @@ class Fitter:
     # Where JAX has several CPU devices (sysid asks for one per core), the chunks are dealt out
     # over them and run at once: each chunk is a small, mostly single-threaded XLA program.
     def _chunked(self, fn, *args, static=()):
+        # Host arrays in, host arrays out: only the fixed-shape chunk kernels run on a device
+        # (an eager jnp gather, pad or concatenate compiles anew for every row count it meets).
         rows = args[0].shape[0]
         pad = (-rows) % self.chunk_rows
         devices = self.devices
-        if len(devices) == 1:
-            def padded(x):
-                x = jnp.asarray(x)
-                return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
-            args = [jax.tree.map(padded, a) for a in args]
-            outs = []
-            for start in range(0, rows + pad, self.chunk_rows):
-                part = [jax.tree.map(lambda x: x[start:start + self.chunk_rows], a) for a in args]
-                outs.append(fn(*part, *static))
-            return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:rows], *outs)
 
         def padded_np(x):
             x = np.asarray(x)
@@ -125,13 +117,13 @@ class Fitter:
     @staticmethod
     def _pad_points(x, fill=None):
         """Pad axis 1 (points) up to a multiple of POINT_BUCKET: with the last value (times and
-        positions, so the padded points stay finite) or with `fill` (weights: 0, unseen)."""
-        x = jnp.asarray(x)
+        positions, so the padded points stay finite) or with `fill` (weights: 0, unseen). Host side."""
+        x = np.asarray(x)
         pad = (-x.shape[1]) % POINT_BUCKET
         if not pad:
             return x
         widths = [(0, 0), (0, pad)] + [(0, 0)] * (x.ndim - 2)
-        return jnp.pad(x, widths, mode="edge") if fill is None else jnp.pad(x, widths, constant_values=fill)
+        return np.pad(x, widths, mode="edge") if fill is None else np.pad(x, widths, constant_values=fill)
 
     def _linearize(self, shared, local, data, w, basis, scale):
         data = jax.tree.map(self._pad_points, data)
@@ -157,7 +149,7 @@ class Fitter:
     def residuals(self, shared, local, data) -> np.ndarray:
         """(N, L, 3) residuals; `shared` (q,) or (N, q)."""
         shared = np.broadcast_to(np.asarray(shared, np.float32), (local.shape[0], self.q))
-        return np.asarray(self._residuals(jnp.asarray(shared), jnp.asarray(local, jnp.float32), data))
+        return np.asarray(self._residuals(shared, np.asarray(local, np.float32), data))
 
     def fit(self, shared0, local0, data, free_shared, free_local, informs_shared, point_weight,
             noise_floor_m: float, *, group=None, lo=None, hi=None, local_lo=None, local_hi=None,
@@ -185,17 +177,18 @@ class Fitter:
         shared = np.broadcast_to(np.asarray(shared0, np.float32), (n_groups, self.q)).copy()
         local = np.asarray(local0, np.float32).copy()
         informs = np.asarray(informs_shared, np.float32) * coupled[group]
-        w = jnp.asarray(point_weight, jnp.float32)
+        w = np.asarray(point_weight, np.float32)
+        data = jax.tree.map(np.asarray, data)
         free_rows = np.concatenate([free_shared[group], free_local[group]], axis=1)
         basis = self._basis(free_rows)
         # Huber scale: the noise floor, or the fit's current residual level if that is larger, so a
         # far-off starting model is still fitted by (fast) least squares while false detections
         # decimetres away stay down-weighted.
         scale = self._scale(shared[group], local, data, point_weight, noise_floor_m)
-        fs_rows = jnp.asarray(free_shared[group], jnp.float32)
-        fl_rows = jnp.asarray(free_local[group], jnp.float32)
+        fs_rows = free_shared[group].astype(np.float32)
+        fl_rows = free_local[group].astype(np.float32)
         fl_np = free_local[group].astype(np.float64)
-        g_idx = jnp.asarray(group)
+        g_idx = group
         lam_s = np.full(n_groups, LAMBDA_INIT, np.float32)
         lam_l = np.full(rows, LAMBDA_INIT, np.float32)
         clip = lambda x, a, b: x if a is None else np.clip(x, a, b)
@@ -211,13 +204,13 @@ class Fitter:
             return 0.5 * np.einsum("np,npq,nq->n", d, prior_prec, d)
 
         def total_cost(sh, loc):
-            return np.asarray(self._cost(jnp.asarray(sh[group]), jnp.asarray(loc), data, w, scale)) + prior_cost(loc)
+            return np.asarray(self._cost(sh[group], loc, data, w, scale)) + prior_cost(loc)
 
         def total_cost_rows(sh, loc, rows_sel):
             """total_cost of the rows `rows_sel` (bool (R,)) only."""
             sel = np.flatnonzero(rows_sel)
             sub = jax.tree.map(lambda x: x[sel], data)
-            c = np.asarray(self._cost(jnp.asarray(sh[group][sel]), jnp.asarray(loc[sel]), sub, w[sel], scale))
+            c = np.asarray(self._cost(sh[group][sel], loc[sel], sub, w[sel], scale))
             d = np.asarray(loc[sel], np.float64) - prior_mean[sel]
             return c + 0.5 * np.einsum("np,npq,nq->n", d, prior_prec[sel], d)
 
@@ -228,7 +221,7 @@ class Fitter:
             grad = np.zeros((rows, self.q + self.p))
             if len(sel):
                 sub = jax.tree.map(lambda x: x[sel], data)
-                h, g, _ = self._linearize(jnp.asarray(sh[group][sel]), jnp.asarray(loc[sel]), sub, w[sel],
+                h, g, _ = self._linearize(sh[group][sel], loc[sel], sub, w[sel],
                                           basis[sel], scale)
                 hess[sel], grad[sel] = np.asarray(h, np.float64), np.asarray(g, np.float64)
                 hess[sel, self.q:, self.q:] += prior_prec[sel]
@@ -268,8 +261,8 @@ class Fitter:
                 if not act.any():
                     break
                 hess[flat], grad[flat] = 0.0, 0.0
-            d_s, d_l, (_, _, own_step) = self._solve(hess, grad, jnp.asarray(informs), fs_rows, fl_rows, g_idx,
-                                                     n_groups, jnp.asarray(lam_s), jnp.asarray(lam_l))
+            d_s, d_l, (_, _, own_step) = self._solve(hess, grad, informs, fs_rows, fl_rows, g_idx,
+                                                     n_groups, lam_s, lam_l)
             d_s, d_l = np.asarray(d_s), np.asarray(d_l)
             g_act = np.bincount(group, act, n_groups) > 0
             new_shared = np.where((coupled & g_act)[:, None], clip(shared + d_s, lo, hi), shared)
@@ -328,8 +321,8 @@ class Fitter:
             return FitResult(shared, local, cost, np.zeros((n_groups, self.q, self.q)), np.zeros_like(local), it,
                              int((~good).sum()))
         hess, grad = linearize(shared, local)
-        _, _, (schur, a, _) = self._solve(hess, grad, jnp.asarray(informs), fs_rows, fl_rows, g_idx, n_groups,
-                                       jnp.zeros(n_groups, jnp.float32), jnp.zeros(rows, jnp.float32))
+        _, _, (schur, a, _) = self._solve(hess, grad, informs, fs_rows, fl_rows, g_idx, n_groups,
+                                       np.zeros(n_groups), np.zeros(rows))
         good = np.isfinite(cost)
         pw = np.asarray(point_weight)
         # Residual variance per problem: weighted squared residuals over the degrees of freedom.
@@ -350,9 +343,10 @@ class Fitter:
         return FitResult(shared, local, cost, shared_cov, local_sd, it, int((~good).sum()))
 
     def _scale(self, shared_rows, local, data, point_weight, noise_floor_m):
-        r0 = np.linalg.norm(np.asarray(self._residuals(jnp.asarray(shared_rows), jnp.asarray(local), data)), axis=-1)
+        r0 = np.linalg.norm(np.asarray(self._residuals(np.asarray(shared_rows, np.float32), np.asarray(local, np.float32),
+                                                       data)), axis=-1)
         typical = np.nanmedian(np.where(np.asarray(point_weight) > 0, r0, np.nan))
-        return jnp.float32(max(noise_floor_m, 1.5 * float(typical) if np.isfinite(typical) else noise_floor_m))
+        return np.float32(max(noise_floor_m, 1.5 * float(typical) if np.isfinite(typical) else noise_floor_m))
 
     def fold_shared(self, shared, local, data, free_shared, free_local, point_weight, noise_floor_m, group, fold,
                     n_folds: int, lo=None, hi=None) -> np.ndarray:
@@ -367,9 +361,10 @@ class Fitter:
         free_shared = np.asarray(free_shared, bool)
         free_local = np.asarray(free_local, bool)
         free_rows = np.concatenate([free_shared[group], free_local[group]], axis=1)
-        w = jnp.asarray(point_weight, jnp.float32)
+        w = np.asarray(point_weight, np.float32)
+        data = jax.tree.map(np.asarray, data)
         scale = self._scale(shared[group], local, data, point_weight, noise_floor_m)
-        hess, grad, _ = self._linearize(jnp.asarray(shared[group], jnp.float32), jnp.asarray(local, jnp.float32),
+        hess, grad, _ = self._linearize(np.asarray(shared[group], np.float32), np.asarray(local, np.float32),
                                         data, w, self._basis(free_rows), scale)
         hess, grad = np.asarray(hess, np.float64), np.asarray(grad, np.float64)
         q = self.q
@@ -411,7 +406,7 @@ class Fitter:
         def train_cost(theta, scale_step):
             loc = local[tr_rows] - (scale_step[tr_problem][:, None] * a_inv_g[tr_rows]
                                     + np.einsum("npq,nq->np", a_inv_b[tr_rows], (theta - base)[tr_problem]))
-            c = self._cost(jnp.asarray(theta[tr_problem], jnp.float32), jnp.asarray(loc, jnp.float32), tr_data,
+            c = self._cost(np.asarray(theta[tr_problem], np.float32), np.asarray(loc, np.float32), tr_data,
                            tr_w, scale)
             c = np.where(np.isfinite(c), c, 1e30)
             return np.bincount(tr_problem, c, n_groups * n_folds)
@@ -428,7 +423,7 @@ class Fitter:
         alpha = np.where(moving & (c1 > c0 * (1 + 1e-6)), 0.0, alpha)
         return clip(base + alpha[:, None] * steps).astype(np.float32)
 
-    def _basis(self, free_rows: np.ndarray) -> jnp.ndarray:
+    def _basis(self, free_rows: np.ndarray) -> np.ndarray:
         """(R, k, q + p) one-hot tangents of each row's free parameters (zero rows pad to k)."""
         counts = free_rows.sum(1)
         k = max(TANGENT_BLOCK, int(np.ceil(counts.max() / TANGENT_BLOCK)) * TANGENT_BLOCK)
@@ -436,7 +431,7 @@ class Fitter:
         r, c = np.nonzero(free_rows)
         slot = np.cumsum(free_rows, axis=1)[r, c] - 1
         basis[r, slot, c] = 1.0
-        return jnp.asarray(basis)
+        return basis
 
 
 def _solve(hess, grad, informs, free_shared, free_local, group, n_groups, lam_shared, lam_local):

@@ -14,7 +14,6 @@ import math
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ttjax import ball
@@ -142,7 +141,8 @@ def prepare(traj: Trajectories, seg: Segmentation, config: LoopConfig) -> Proble
     rng = np.random.default_rng(config.seed)
     folds = rng.permutation(traj.n_trajectories) % config.folds
     lo, hi, llo, lhi = E.bounds()
-    data = {"t_s": jnp.asarray(traj.t_s, jnp.float32), "pos_m": jnp.asarray(traj.pos_m, jnp.float32)}
+    # Host arrays: the fitter selects and pads rows on the host, its chunk kernels see fixed shapes.
+    data = {"t_s": np.asarray(traj.t_s, np.float32), "pos_m": np.asarray(traj.pos_m, np.float32)}
     return Problem(traj, seg, spec, fitter, fixed, base_model, base_params, shared0, initial_states(traj, seg),
                    data, inlier, early.astype(np.float32), late, forecast_ok, folds, lo, hi, llo, lhi)
 
