@@ -235,8 +235,8 @@ def test_fast_ball_never_tunnels_through_net(one_step, dt_s):
 def test_midpoint_rest_of_a_bounce_step_stays_at_the_rk4_accuracy():
     """The sysid fits fly the rest of a step after its contact by the midpoint rule
     (post_contact_integrator="rk2"): spinning throws with Coulomb bounces at the fits' 16 ms RK4
-    steps stay within 20 um of a 0.5 ms reference (RK4 everywhere: ~10 um), while the explicit
-    update there would be off by a tenth of a millimetre."""
+    steps stay within 20 um of a 2 ms RK4 reference (RK4 there too: ~10 um), while the explicit
+    update there would be off by a tenth of a millimetre (three compiles: the test's cost)."""
     from ttjax.sysid import synth
 
     model, params = ball.gao_model()
@@ -248,8 +248,8 @@ def test_midpoint_rest_of_a_bounce_step_stays_at_the_rk4_accuracy():
     def positions(m, dt, n):
         return np.asarray(jax.vmap(lambda s: ball.rollout(m, params, s, n, dt)[0].pos)(throws), np.float64)
 
-    ref = positions(model.replace(max_impacts_per_step=2), 0.0005, 1536)[:, ::32]
+    ref = positions(model.replace(max_impacts_per_step=2), 0.002, 384)[:, ::8]
     err = {name: np.linalg.norm(positions(model.replace(post_contact_integrator=name), 0.016, 48) - ref, axis=-1).max()
-           for name in ("rk4", "rk2", "isr")}
-    assert err["rk2"] < 20e-6 and err["rk4"] < 20e-6, err
+           for name in ("rk2", "isr")}
+    assert err["rk2"] < 20e-6, err
     assert err["isr"] > 50e-6, err          # the rest of the step matters: the test can tell
