@@ -147,3 +147,17 @@ def test_cli_end_to_end_writes_report_and_loadable_model(tmp_path):
     assert model.table_impact in ("restitution", "coulomb")
     assert main(["ball", "--model", str(out / "ball_model.json"), "--p0", "0", "1.2", "0.4", "--v0", "0", "-4.5", "1",
                  "--duration", "0.5", "--out", str(tmp_path / "traj.csv")]) == 0
+
+
+def test_table_bounces_stay_modelled_under_a_frame_error():
+    """The cut must not take a table bounce for an unmodelled impact when the data's table sits
+    higher or tilted (a sensing effect the loop is still to find): bounces are judged against the
+    plane of the data's own down-then-up impacts."""
+    shifted = _data("control", 7, synth.Rig(sensor_height_m=0.08))
+    tilt = 0.06
+    rot = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(tilt), -np.sin(tilt)], [0.0, np.sin(tilt), np.cos(tilt)]])
+    tilted = _data("control", 7).transformed(rot, np.zeros(3))
+    for traj in (shifted, tilted):
+        seg = segment.segment(traj)
+        found = np.isfinite(seg.impact_t_s)
+        assert found.sum() >= N_TRAJ and segment.modelled_impacts(seg)[found].all()

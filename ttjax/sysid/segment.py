@@ -274,15 +274,34 @@ def bounce_friction(traj: Trajectories, seg: Segmentation, quantile: float = 0.9
 SURFACE_TOLERANCE_M = 0.05   # an impact this close to the table, net or floor is one of theirs
 
 
+def _bounce_plane(seg: Segmentation) -> np.ndarray:
+    """(a, b, c): the plane z = a + b x + c y through the down-then-up impacts, robustly (the
+    table as the data see it: a sensing error of height or tilt moves it, a paddle hit does not)."""
+    r = C.BALL_RADIUS_M
+    pts = seg.impact_pos_m[seg.impact_is_table & np.isfinite(seg.impact_t_s)]
+    coef = np.array([r, 0.0, 0.0])
+    if len(pts) < 3:
+        return coef
+    design = np.stack([np.ones(len(pts)), pts[:, 0], pts[:, 1]], 1)
+    keep = np.abs(pts[:, 2] - np.median(pts[:, 2])) <= 2 * SURFACE_TOLERANCE_M
+    for _ in range(3):
+        if keep.sum() < 3:
+            break
+        coef = np.linalg.lstsq(design[keep], pts[keep, 2], rcond=None)[0]
+        keep = np.abs(design @ coef - pts[:, 2]) <= SURFACE_TOLERANCE_M
+    return coef
+
+
 def modelled_impacts(seg: Segmentation) -> np.ndarray:
     """(N, MAX_IMPACTS) bool: the impacts ttjax.ball simulates (world frame): a bounce on the table
-    (down before, up after, the centre one radius above the surface, over the table), a net hit
-    (at the net plane, below its top) or a floor hit. Anything else (a paddle or a hand, the
+    (down before, up after, the centre on the plane of the data's bounces, over the table), a net
+    hit (at the net plane, below its top) or a floor hit. Anything else (a paddle or a hand, the
     launcher's mouth, the table's edge, a wall) is an impact the model has no surface for."""
     p = seg.impact_pos_m
     r, tol = C.BALL_RADIUS_M, SURFACE_TOLERANCE_M
+    a, b, c = _bounce_plane(seg)
     with np.errstate(invalid="ignore"):
-        table = (seg.impact_is_table & (np.abs(p[..., 2] - r) <= tol)
+        table = (seg.impact_is_table & (np.abs(p[..., 2] - (a + b * p[..., 0] + c * p[..., 1])) <= tol)
                  & (np.abs(p[..., 0]) <= C.TABLE_HALF_WIDTH_M + tol) & (np.abs(p[..., 1]) <= C.TABLE_HALF_LENGTH_M + tol))
         net = ((np.abs(p[..., 1]) <= r + tol) & (np.abs(p[..., 0]) <= C.NET_HALF_SPAN_M + tol)
                & (p[..., 2] <= C.NET_HEIGHT_M + tol))
