@@ -108,8 +108,8 @@ def test_control_adds_nothing():
 
 def test_impacts_the_model_cannot_make_are_cut_not_explained():
     """Nothing missing from the physics, but a board at the robot end that the throws hit (a
-    paddle held in the way): the trajectories are cut at those impacts, both flights kept, and the
-    loop reaches the floor with nothing added."""
+    paddle held in the way): the trajectories are cut at those impacts (the flight after one kept
+    where it has 12 inliers), and the loop reaches the floor with nothing added."""
     rig = synth.Rig(paddle=synth.board())
     traj = _data("control", 7, rig)
     seg = segment.segment(traj)
