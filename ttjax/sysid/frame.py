@@ -20,15 +20,10 @@ ON_TABLE_TOLERANCE_M = 0.05
 MIN_ON_TABLE_FRACTION = 0.5
 
 
-def _table_impacts(seg: S.Segmentation) -> np.ndarray:
-    pts = seg.impact_pos_m[seg.impact_is_table]
-    return pts[np.all(np.isfinite(pts), axis=1)]
-
-
 def to_world(traj: Trajectories, seg: S.Segmentation):
     """Rotate about z so play runs toward -y (the robot end), put the table surface at z = 0 and
     the median bounce in the middle of the robot half. Returns (traj, seg, description)."""
-    hits = _table_impacts(seg)
+    hits = S.table_impact_positions(seg)
     if len(hits) < 3:
         raise InputError(f"--frame auto needs table bounces to find the table plane; found {len(hits)}",
                          file=traj.source)
@@ -51,7 +46,7 @@ def to_world(traj: Trajectories, seg: S.Segmentation):
 
 def check_world(traj: Trajectories, seg: S.Segmentation, file: str) -> None:
     """Refuse data whose table bounces are not on the world-frame table (wrong frame or units)."""
-    hits = _table_impacts(seg)
+    hits = S.table_impact_positions(seg)
     if len(hits) == 0:
         return
     on = ((np.abs(hits[:, 0]) <= C.TABLE_HALF_WIDTH_M + ON_TABLE_TOLERANCE_M)

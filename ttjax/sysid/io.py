@@ -56,6 +56,18 @@ class Trajectories:
         return dataclasses.replace(self, traj_id=ids, t_s=self.t_s[index], pos_m=self.pos_m[index],
                                    valid=self.valid[index], line=self.line[index], t0_s=self.t0_s[index])
 
+    @classmethod
+    def pack(cls, source: str, ids, t_s, pos_m, line, t0_s) -> "Trajectories":
+        """Padded arrays from per-trajectory lists: t_s[i] (k_i,) seconds from its first detection,
+        pos_m[i] (k_i, 3), line[i] (k_i,) CSV lines; t0_s (N,) the dropped time origins."""
+        n, length = len(ids), max(len(t) for t in t_s)
+        t_out, p_out = np.zeros((n, length)), np.zeros((n, length, 3))
+        valid, l_out = np.zeros((n, length), bool), np.zeros((n, length), np.int64)
+        for i, (t, p, ln) in enumerate(zip(t_s, pos_m, line)):   # host-side, once per data set
+            k = len(t)
+            t_out[i, :k], p_out[i, :k], valid[i, :k], l_out[i, :k] = t, p, True, ln
+        return cls(source, tuple(ids), t_out, p_out, valid, l_out, np.asarray(t0_s, np.float64))
+
     def transformed(self, rot: np.ndarray, offset_m: np.ndarray) -> "Trajectories":
         """Positions mapped p -> rot @ p + offset_m (rigid data-frame -> world-frame change)."""
         pos = np.einsum("ij,nlj->nli", rot, self.pos_m) + offset_m
@@ -114,23 +126,11 @@ def load_csv(path: str | Path, min_points: int = MIN_POINTS_PER_TRAJECTORY) -> T
                 raise InputError(f"time not increasing within trajectory {tid}: t={cur[1]:g} after "
                                  f"t={prev[1]:g} (line {prev[0]})", file=file, line=cur[0], field="t")
 
-    ids = tuple(rows_by_traj)
-    n, length = len(ids), max(len(r) for r in rows_by_traj.values())
-    t_s = np.zeros((n, length))
-    pos = np.zeros((n, length, 3))
-    valid = np.zeros((n, length), bool)
-    lines = np.zeros((n, length), np.int64)
-    t0 = np.zeros(n)
-    for i, tid in enumerate(ids):
-        arr = np.asarray(rows_by_traj[tid], dtype=np.float64)
-        k = len(arr)
-        t0[i] = arr[0, 1]
-        t_s[i, :k] = arr[:, 1] - arr[0, 1]
-        pos[i, :k] = arr[:, 2:5]
-        valid[i, :k] = True
-        lines[i, :k] = arr[:, 0].astype(np.int64)
-    _check_units(file, t_s, pos, valid, lines)
-    return Trajectories(file, ids, t_s, pos, valid, lines, t0)
+    arrays = [np.asarray(rows_by_traj[tid], dtype=np.float64) for tid in rows_by_traj]
+    traj = Trajectories.pack(file, tuple(rows_by_traj), [a[:, 1] - a[0, 1] for a in arrays], [a[:, 2:5] for a in arrays],
+                             [a[:, 0].astype(np.int64) for a in arrays], [a[0, 1] for a in arrays])
+    _check_units(file, traj.t_s, traj.pos_m, traj.valid, traj.line)
+    return traj
 
 
 def _check_units(file: str, t_s, pos, valid, lines) -> None:

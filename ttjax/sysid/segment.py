@@ -274,11 +274,17 @@ def bounce_friction(traj: Trajectories, seg: Segmentation, quantile: float = 0.9
 SURFACE_TOLERANCE_M = 0.05   # an impact this close to the table, net or floor is one of theirs
 
 
+def table_impact_positions(seg: Segmentation) -> np.ndarray:
+    """(M, 3) positions of all down-then-up impacts (the table bounce candidates)."""
+    pts = seg.impact_pos_m[seg.impact_is_table]
+    return pts[np.all(np.isfinite(pts), axis=1)]
+
+
 def _bounce_plane(seg: Segmentation) -> np.ndarray:
     """(a, b, c): the plane z = a + b x + c y through the down-then-up impacts, robustly (the
     table as the data see it: a sensing error of height or tilt moves it, a paddle hit does not)."""
     r = C.BALL_RADIUS_M
-    pts = seg.impact_pos_m[seg.impact_is_table & np.isfinite(seg.impact_t_s)]
+    pts = table_impact_positions(seg)
     coef = np.array([r, 0.0, 0.0])
     if len(pts) < 3:
         return coef
@@ -319,7 +325,7 @@ def split_at_unmodelled(traj: Trajectories, seg: Segmentation, min_points: int =
             "pieces_dropped": 0, "points_dropped": 0}
     if not cut.any():
         return traj, seg, info
-    pieces = []                                   # (row, point mask) per kept piece
+    pieces = []                                   # (row, piece index, point mask, split) per kept piece
     for i in range(traj.n_trajectories):          # host-side bookkeeping, once per data set
         edges = np.sort(seg.impact_t_s[i][cut[i]])
         piece_of = np.searchsorted(edges, traj.t_s[i], side="right")
@@ -330,18 +336,10 @@ def split_at_unmodelled(traj: Trajectories, seg: Segmentation, min_points: int =
             elif mask.any():
                 info["pieces_dropped"] += 1
                 info["points_dropped"] += int(mask.sum())
-    length = max(int(m.sum()) for _, _, m, _ in pieces)
-    n = len(pieces)
-    t_s, pos, valid, line = np.zeros((n, length)), np.zeros((n, length, 3)), np.zeros((n, length), bool), \
-        np.zeros((n, length), traj.line.dtype)
-    ids, t0 = [], np.zeros(n)
-    for j, (i, k, mask, split) in enumerate(pieces):
-        m = int(mask.sum())
-        start = traj.t_s[i][mask][0]
-        t_s[j, :m], pos[j, :m], valid[j, :m], line[j, :m] = traj.t_s[i][mask] - start, traj.pos_m[i][mask], True, \
-            traj.line[i][mask]
-        ids.append(f"{traj.traj_id[i]}/{k}" if split else traj.traj_id[i])
-        t0[j] = traj.t0_s[i] + start
-    out = Trajectories(traj.source, tuple(ids), t_s, pos, valid, line, t0)
-    info["pieces"] = n
+    start = [traj.t_s[i][mask][0] for i, _, mask, _ in pieces]
+    out = Trajectories.pack(traj.source, [f"{traj.traj_id[i]}/{k}" if split else traj.traj_id[i] for i, k, _, split in pieces],
+                            [traj.t_s[i][mask] - t for (i, _, mask, _), t in zip(pieces, start)],
+                            [traj.pos_m[i][mask] for i, _, mask, _ in pieces], [traj.line[i][mask] for i, _, mask, _ in pieces],
+                            [traj.t0_s[i] + t for (i, _, _, _), t in zip(pieces, start)])
+    info["pieces"] = len(pieces)
     return out, segment(out), info

@@ -64,15 +64,10 @@ def record(model: ball.BallModel, params: ball.BallParams, state0: ball.BallStat
     pos[false] += rng.normal(0.0, rig.outlier_size_m, (false.sum(), 3))
     keep = rng.random((n, n_frames)) >= rig.missing_fraction
     keep[:, 0] = True                      # the first detection defines t = 0
-    length = keep.sum(1).max()
-    t_out = np.zeros((n, length))
-    p_out = np.zeros((n, length, 3))
-    valid = np.zeros((n, length), bool)
-    for i in range(n):                     # host-side packing of a handful of test trajectories
-        k = keep[i].sum()
-        t_out[i, :k], p_out[i, :k], valid[i, :k] = t[keep[i]], pos[i, keep[i]], True
-    lines = np.where(valid, 2 + np.cumsum(valid.ravel()).reshape(valid.shape) - 1, 0)
-    return Trajectories(source, tuple(str(i) for i in range(n)), t_out, p_out, valid, lines, np.zeros(n))
+    # CSV line of each kept point, as write_csv would number them (header on line 1)
+    lines = 1 + np.cumsum(keep.ravel()).reshape(keep.shape)
+    return Trajectories.pack(source, [str(i) for i in range(n)], [t[k] for k in keep], [pos[i, keep[i]] for i in range(n)],
+                             [lines[i, keep[i]] for i in range(n)], np.zeros(n))
 
 
 def write_csv(traj: Trajectories, path) -> None:
