@@ -118,3 +118,17 @@ def test_magnus_and_spin_decay_flight_matches_solve_ivp():
     # and the Magnus term did bend the flight (it is not switched off)
     no_spin = _rollout(model, RK4_STEPS)(params, _batch(p0, V0), RK4_DT_S)
     assert np.abs(np.asarray(no_spin.pos[:, -1] - states.pos[:, -1])).max() > 0.05
+
+
+def test_magnus_saturation_scales_the_lift_by_one_over_one_plus_c_s():
+    """ball.MAGNUS_SATURATION c: the lift is k_M (w x v_rel) / (1 + c S), S = r |w| / |v_rel|;
+    c = 0 is the linear lift to the last bit, and only the Magnus term changes."""
+    _, params = ball.gao_model()
+    state = ball.BallState.make((0.0, 0.0, 1.0), (1.0, -4.0, 0.5), (120.0, -30.0, 10.0))
+    lin, _ = ball.FLIGHT_TERMS["magnus"](params, state)
+    zero, _ = ball.FLIGHT_TERMS["magnus"](params.replace(extra={ball.MAGNUS_SATURATION: jnp.float32(0.0)}), state)
+    np.testing.assert_array_equal(zero, lin)
+    sat, _ = ball.FLIGHT_TERMS["magnus"](params.replace(extra={ball.MAGNUS_SATURATION: jnp.float32(1.5)}), state)
+    s_ratio = float(params.radius_m) * np.linalg.norm(state.spin) / np.linalg.norm(state.vel - params.wind_mps)
+    np.testing.assert_allclose(sat, np.asarray(lin) / (1 + 1.5 * s_ratio), rtol=1e-5)
+    assert np.linalg.norm(lin) > 0.5

@@ -45,6 +45,41 @@ def test_coulomb_table_matches_nakashima(v, w, mu, regime):
         np.testing.assert_allclose(slip, 0.0, atol=1e-5)
 
 
+@pytest.mark.parametrize("grip", [0.0, 0.2, 0.5])
+def test_table_grip_overshoots_rolling_by_e_t_and_keeps_angular_momentum(grip):
+    """Tangential restitution e_t (ball.TABLE_GRIP): a bounce that reaches rolling leaves with the
+    contact-point slip reversed to -e_t u; the angular momentum about the contact point is that of
+    a rigid shell (I = 2/3 m r^2) whatever e_t; a sliding bounce is not touched."""
+    model = ball.BallModel(table_impact="coulomb")
+    _, params = ball.isr_model()
+    params = params.replace(table_restitution=jnp.float32(0.9), table_friction=jnp.float32(2.0),
+                            extra={ball.TABLE_GRIP: jnp.float32(grip)})
+    v, w = np.array([0.5, -3.4, -3.1]), np.array([-8.0, 20.0, 5.0])
+    out = ball.table_impact(model, params, ball.BallState.make((0, 0, R), v, w))
+    slip = lambda vel, spin: np.asarray(vel[:2]) + R * np.array([-spin[1], spin[0]])
+    np.testing.assert_allclose(slip(out.vel, out.spin), -grip * slip(v, w), atol=1e-4)
+    # L about the contact point per unit mass: (centre - contact) x v + k r^2 w, tangential part kept
+    k = ball.shell_inertia_factor()
+    lc = lambda vel, spin: np.cross([0, 0, R], vel)[:2] + k * R * R * np.asarray(spin[:2])
+    np.testing.assert_allclose(lc(out.vel, out.spin), lc(v, w), atol=1e-6)
+    assert float(out.spin[2]) == pytest.approx(5.0)
+    sliding = params.replace(table_friction=jnp.float32(0.05))
+    base = ball.table_impact(model, sliding.replace(extra={}), ball.BallState.make((0, 0, R), v, w))
+    with_grip = ball.table_impact(model, sliding, ball.BallState.make((0, 0, R), v, w))
+    np.testing.assert_allclose(with_grip.vel, base.vel, atol=1e-6)
+    np.testing.assert_allclose(with_grip.spin, base.spin, atol=1e-4)
+    # the simulator's step (its own single collide) bounces with the same grip
+    fall = model.replace(flight_terms=("gravity",))
+    stepped, ev = _grip_step(fall)(params, ball.BallState.make((0.3, 0.5, R + 0.01), v, w), 0.01)
+    assert bool(ev.table_bounce)
+    np.testing.assert_allclose(slip(stepped.vel, stepped.spin), -grip * slip(v, w), atol=1e-4)
+
+
+@functools.lru_cache(maxsize=None)
+def _grip_step(model):
+    return jax.jit(functools.partial(ball.step, model))
+
+
 def test_restitution_only_table_keeps_tangential_and_spin():
     model, params = ball.isr_model()
     s = ball.BallState.make((0.1, -0.3, R), (1.5, -4.0, -3.0), (10.0, 20.0, 30.0))

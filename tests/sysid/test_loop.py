@@ -22,7 +22,7 @@ N_TRAJ = 12
 # steps pass over while the 2 ms simulator hits the net (942 mm at the true state); seed 12's throws
 # all fit at the true state (one has no clean bounce reading and starts from zero spin).
 SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5,
-         "friction": 12}
+         "friction": 12, "grip": 8}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
@@ -61,6 +61,15 @@ def _data(kind: str, seed: int, rig=None):
         params = params.replace(magnus_km=gao.magnus_km, table_friction=np.float32(0.25))
         spin = 100.0
         rig = synth.Rig(duration_s=1.0)
+    elif kind == "grip":
+        # A gripping table (tangential restitution 0.3, ball.TABLE_GRIP) under friction that
+        # brings every bounce of these spinless throws to rolling: each leaves 30 % past it,
+        # slower along the table and spinning faster than Coulomb's rolling cap allows, whatever
+        # the friction; the spin the bounce gives lifts the ball after it (Magnus, as in the fit).
+        _, gao = ball.gao_model()
+        model = model.replace(flight_terms=model.flight_terms + ("magnus",), table_impact="coulomb")
+        params = params.replace(magnus_km=gao.magnus_km, table_friction=np.float32(1.0),
+                                extra={**params.extra, ball.TABLE_GRIP: np.float32(0.3)})
     elif kind == "table_height":
         rig = synth.Rig(sensor_height_m=0.03)
     traj = synth.record(model, params, synth.throws(N_TRAJ, seed, spin), rig, seed)
@@ -81,7 +90,8 @@ def results():
 
 
 # Default tier: one effect of flight (wind), sensing (table height) and contact (restitution);
-# the long tier adds per-throw latents (spin, spin_drag, friction with spin) and restitution_speed.
+# the long tier adds per-throw latents (spin, spin_drag, friction with spin), restitution_speed and
+# the table's grip (found after friction, which it needs: two rounds).
 @pytest.mark.parametrize("kind, expected", [
     ("wind", {"wind"}),
     pytest.param("spin", {"magnus_spin"}, marks=SLOW),
@@ -90,6 +100,7 @@ def results():
     pytest.param("spin_drag", {"spin_drag"}, marks=SLOW),
     pytest.param("restitution_speed", {"restitution_speed"}, marks=SLOW),
     pytest.param("friction", {"table_friction"}, marks=SLOW),
+    pytest.param("grip", {"table_grip"}, marks=SLOW),
 ])
 def test_finds_the_hidden_effect(kind, expected):
     problem, res, _ = _run(kind, seed=SEEDS[kind])

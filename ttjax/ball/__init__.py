@@ -2,20 +2,20 @@
 events). Knows nothing of envs; the simulator and the sysid fit call these same functions."""
 
 from ttjax.ball.events import StepEvents, count_faults, summarize_rollout
-from ttjax.ball.impacts import (TABLE_RESTITUTION_REF_MPS, TABLE_RESTITUTION_SLOPE, collide, floor_impact, net_impact,
+from ttjax.ball.impacts import (TABLE_GRIP, TABLE_RESTITUTION_REF_MPS, TABLE_RESTITUTION_SLOPE, collide, floor_impact, net_impact,
                                 paddle_impact, table_impact, table_restitution)
 from ttjax.ball.integrators import INTEGRATOR_FNS, fly, isr_step, rk4_step
 from ttjax.ball.io import load_model, save_model
 from ttjax.ball.params import gao_model, isr_model, paddle_dimensions, preset_source, shell_inertia_factor, validate
 from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
 from ttjax.ball.step import first_fall_time, paddle_at, rollout, step
-from ttjax.ball.terms import FLIGHT_TERMS, derivatives, register_flight_term
+from ttjax.ball.terms import FLIGHT_TERMS, MAGNUS_SATURATION, derivatives, register_flight_term
 
 __all__ = [
     "BallModel", "BallParams", "BallState", "Paddle", "StepEvents", "FLIGHT_TERMS",
     "register_flight_term", "derivatives", "validate", "isr_model", "gao_model", "preset_source",
     "paddle_dimensions", "shell_inertia_factor", "step", "rollout", "fly", "isr_step", "rk4_step",
     "INTEGRATOR_FNS", "table_impact", "paddle_impact", "net_impact", "floor_impact", "collide",
-    "table_restitution", "TABLE_RESTITUTION_SLOPE", "TABLE_RESTITUTION_REF_MPS",
+    "table_restitution", "TABLE_RESTITUTION_SLOPE", "TABLE_RESTITUTION_REF_MPS", "TABLE_GRIP", "MAGNUS_SATURATION",
     "paddle_at", "first_fall_time", "save_model", "load_model", "summarize_rollout", "count_faults",
 ]

@@ -14,6 +14,8 @@ _TINY = 1e-12
 # with v_n the approach speed; e0 = table_restitution is the value at V_REF, a typical bounce.
 TABLE_RESTITUTION_SLOPE = "table_restitution_slope_s_per_m"
 TABLE_RESTITUTION_REF_MPS = 3.0
+# Tangential restitution of the table (a sysid candidate, `params.extra`): see `collide`'s grip.
+TABLE_GRIP = "table_tangential_restitution"
 
 
 def table_restitution(params: BallParams, approach_mps):
@@ -26,7 +28,7 @@ def table_restitution(params: BallParams, approach_mps):
     return jnp.clip(params.table_restitution - slope * (approach_mps - TABLE_RESTITUTION_REF_MPS), 0.0, 1.0)
 
 
-def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, inertia_factor=None):
+def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, inertia_factor=None, grip=0.0):
     """Impact of a thin-shell ball on a surface with outward unit `normal` (toward the ball).
 
     Normal: the relative normal velocity is reversed and scaled by `restitution`.
@@ -34,8 +36,11 @@ def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, ine
     per unit mass it is mu (1 + e) |v_n| (sliding) capped at the value that brings the slip
     to zero (rolling), alpha_roll |u| with alpha_roll = k / (1 + k) for I = k m r^2 (0.4 for
     the shell). This is Nakashima et al.'s table model written for any normal and any
-    moving surface. Does nothing unless the ball approaches the surface.
-    Returns (vel, spin)."""
+    moving surface. `grip` e_t in [0, 1] is a tangential restitution (Cross 2002, "Grip-slip
+    behavior of a bouncing ball"): an elastic contact that grips stores tangential strain and
+    gives it back, so a bounce that reaches rolling overshoots it, the slip reversed to
+    -e_t u; the cap becomes (1 + e_t) alpha_roll |u| (e_t = 0: Nakashima's rolling).
+    Does nothing unless the ball approaches the surface. Returns (vel, spin)."""
     k = shell_inertia_factor() if inertia_factor is None else inertia_factor
     alpha_roll = k / (1.0 + k)
     v_rel = vel - surface_vel
@@ -44,7 +49,8 @@ def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, ine
     slip = v_t - radius_m * jnp.cross(spin, normal)
     slip_speed = safe_norm(slip, keepdims=True)
     approach = jnp.maximum(-v_n, 0.0)
-    dv_t = jnp.minimum(friction * (1.0 + restitution) * approach, alpha_roll * slip_speed)
+    dv_t = jnp.minimum(friction * (1.0 + restitution) * approach,
+                       (1.0 + jnp.clip(grip, -1.0, 1.0)) * alpha_roll * slip_speed)
     slip_dir = slip / jnp.maximum(slip_speed, _TINY)
     impulse_t = dv_t * slip_dir                      # tangential velocity change is -impulse_t
     new_vel = vel - (1.0 + restitution) * v_n * normal - impulse_t
@@ -59,12 +65,14 @@ def _z_up(state: BallState):
 
 def table_impact(model: BallModel, params: BallParams, state: BallState) -> BallState:
     """The table bounce alone (no position check): 'restitution' reverses v_z scaled by e;
-    'coulomb' adds the friction coupling of `collide`."""
+    'coulomb' adds the friction coupling of `collide` (with the tangential restitution
+    `params.extra[TABLE_GRIP]` where present)."""
     friction = params.table_friction if model.table_impact == "coulomb" else jnp.zeros_like(
         params.table_friction)
     e = table_restitution(params, jnp.maximum(-state.vel[..., 2:3], 0.0))
+    grip = params.extra.get(TABLE_GRIP, 0.0) if model.table_impact == "coulomb" else 0.0
     vel, spin = collide(state.vel, state.spin, _z_up(state), jnp.zeros_like(state.vel), e, friction,
-                        params.radius_m)
+                        params.radius_m, grip=grip)
     return state.replace(vel=vel, spin=spin)
 
 

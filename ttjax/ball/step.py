@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from ttjax import constants as C
 from ttjax.ball.events import StepEvents
-from ttjax.ball.impacts import collide, table_restitution
+from ttjax.ball.impacts import TABLE_GRIP, collide, table_restitution
 from ttjax.ball.integrators import fly
 from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
 from ttjax.ball.terms import derivatives, safe_norm
@@ -159,6 +159,8 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
     restitution = jnp.where(is_table, table_restitution(params, jnp.maximum(-flown.vel[2], 0.0)),
                             jnp.where(is_floor, params.floor_restitution, params.net_restitution))
     friction = jnp.where(is_table, table_mu, jnp.where(is_floor, params.floor_friction, 0.0))
+    table_grip = params.extra.get(TABLE_GRIP) if model.table_impact == "coulomb" else None
+    grip = 0.0 if table_grip is None else jnp.where(is_table, table_grip, 0.0)
     pos = flown.pos
     pos = jnp.where(is_table, pos.at[2].set(r), pos)
     pos = jnp.where(is_floor, pos.at[2].set(floor_z), pos)
@@ -176,7 +178,7 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
         surface_vel = jnp.where(is_paddle, pad.vel + jnp.cross(pad.ang_vel, contact - pad.pos), surface_vel)
         restitution = jnp.where(is_paddle, params.paddle_restitution, restitution)
         friction = jnp.where(is_paddle, params.paddle_friction, friction)
-    vel, spin = collide(flown.vel, flown.spin, normal, surface_vel, restitution, friction, r)
+    vel, spin = collide(flown.vel, flown.spin, normal, surface_vel, restitution, friction, r, grip=grip)
     out = BallState(pos=pos, vel=jnp.where(hit, vel, flown.vel), spin=jnp.where(hit, spin, flown.spin))
 
     # Centre crossing y = 0 within [0, tau): over (or around) the net.

@@ -51,10 +51,22 @@ def drag(params: BallParams, state: BallState):
     return -params.drag_kd_per_m * safe_norm(v_rel, keepdims=True) * v_rel, _zeros(state)
 
 
+# Lift saturating with the spin ratio (a sysid candidate, `params.extra`): k_M / (1 + c S).
+MAGNUS_SATURATION = "magnus_saturation"
+
+
 def magnus(params: BallParams, state: BallState):
-    """Magnus lift: a = k_M (w x (v - wind))."""
+    """Magnus lift: a = k_M (w x (v - wind)). With `params.extra[MAGNUS_SATURATION]` = c >= 0 the
+    lift saturates with the spin ratio S = r |w| / |v - wind|: a = k_M (w x v_rel) / (1 + c S), so
+    the lift coefficient C_L, proportional to S for slow spin, levels off toward a maximum for
+    fast spin, as measured for spinning spheres and table-tennis balls (absent: c = 0, linear)."""
     v_rel = state.vel - params.wind_mps
-    return params.magnus_km * jnp.cross(state.spin, v_rel), _zeros(state)
+    lift = params.magnus_km * jnp.cross(state.spin, v_rel)
+    c = params.extra.get(MAGNUS_SATURATION)
+    if c is not None:
+        ratio = params.radius_m * safe_norm(state.spin, keepdims=True) / safe_norm(v_rel, keepdims=True)
+        lift = lift / (1.0 + jnp.maximum(c, 0.0) * ratio)
+    return lift, _zeros(state)
 
 
 def spin_decay(params: BallParams, state: BallState):

@@ -56,6 +56,11 @@ SHARED_SLOTS = (
     Slot("table_restitution_slope_s_per_m", 1, SHARED, -0.5, 0.5,
          f"table restitution falling with the approach speed v_n: e = e0 - k (v_n - "
          f"{ball.TABLE_RESTITUTION_REF_MPS:g} m/s), k in s/m"),
+    Slot(ball.MAGNUS_SATURATION, 1, SHARED, 0.0, 20.0,
+         "Magnus lift saturating with the spin ratio S = r |w| / |v_rel|: k_M / (1 + c S), c in 1 "
+         "(per unit spin ratio)"),
+    Slot(ball.TABLE_GRIP, 1, SHARED, -1.0, 1.0,
+         "tangential restitution of the table (Garwin): a bounce that would reach rolling leaves with slip -e_t u (e_t > 0 overshoots, < 0 falls short), 1"),
 )
 LOCAL_SLOTS = (
     Slot("pos0_m", 3, LOCAL, doc="ball centre at the first detection, m"),
@@ -77,7 +82,8 @@ LOCAL_INDEX, N_LOCAL = _offsets(LOCAL_SLOTS)
 # Coefficients carried in BallParams.extra (of ttjax.ball's linear_drag and spin_drag flight terms
 # and its speed-dependent table restitution), and the effect that puts each into the final model.
 EXTRA_SHARED = {"linear_drag_per_s": "linear_drag", "drag_spin_kd_per_m": "spin_drag",
-                ball.TABLE_RESTITUTION_SLOPE: "restitution_speed"}
+                ball.TABLE_RESTITUTION_SLOPE: "restitution_speed", ball.MAGNUS_SATURATION: "magnus_saturation",
+                ball.TABLE_GRIP: "table_grip"}
 # The ttjax.ball flight term each effect puts into the final model (in this order).
 FLIGHT_TERM_OF = {"magnus_spin": "magnus", "spin_decay": "spin_decay", "linear_drag": "linear_drag",
                   "spin_drag": "spin_drag"}
@@ -113,12 +119,20 @@ LIBRARY: tuple[Effect, ...] = (
     Effect("spin_drag", "flight", ("drag_kd_per_m", "drag_spin_kd_per_m"), requires=("magnus_spin",),
            doc="drag coefficient linear in the spin ratio S = r |w| / |v_rel| (a spinning ball's wake is "
                "larger): Kd(S) = Kd + K_S S, both shared; with K_S = 0 it is drag_coefficient"),
+    Effect("magnus_saturation", "flight", (ball.MAGNUS_SATURATION,), requires=("magnus_spin",),
+           doc="Magnus lift saturating with the spin ratio, k_M / (1 + c S), c shared: the lift coefficient "
+               "of a fast-spinning ball levels off (a bounce spins a ball up far more than a launcher or "
+               "a stroke's follow-through may); with c = 0 it is the linear lift"),
     Effect("table_restitution", "contact", ("table_restitution",), doc="free normal restitution (shared)"),
     Effect("restitution_speed", "contact", ("table_restitution", ball.TABLE_RESTITUTION_SLOPE),
            doc="table restitution linear in the approach speed (harder bounces lose more), e0 and the "
                "slope both shared; with slope 0 it is table_restitution"),
     Effect("table_friction", "contact", ("table_friction",),
            doc="Coulomb table friction coupling spin and tangential speed (shared)"),
+    Effect("table_grip", "contact", (ball.TABLE_GRIP,), requires=("table_friction",),
+           doc="tangential restitution of the table (grip-slip, shared): a bounce that reaches rolling "
+               "overshoots it, the ball leaves with more spin and less speed along the table than "
+               "Coulomb friction allows; with e_t = 0 it is the rolling cap"),
     Effect("table_height", "sensing", ("sensor_height_m",),
            doc="sensor frame offset along z: the table plane is not where the data say"),
     Effect("table_tilt", "sensing", ("sensor_tilt_rad",), doc="sensor frame tilted about x/y"),

@@ -36,6 +36,7 @@ class LoopConfig:
     search_trajectories: int = 32       # the selection runs on this many; final numbers on all
     screen_keep: int = 3                # candidates per round that get CV + forecast
     significance_z: float = 3.0         # paired test across trajectories
+    confirm_z: float = 2.0              # nearly significant on the search subset: re-tested on all trajectories
     min_relative_gain: float = 0.03     # and at least this much lower held-out RMSE
     forecast_tolerance: float = 0.05    # and a forecast RMSE at most this much higher (or not significantly)
     equal_margin: float = 0.05          # "explain about equally": prefer the lower BIC
@@ -519,6 +520,7 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         f"{current.holdout_rmse:.4f} m, forecast {current.forecast_rmse:.4f} m (noise floor {floor:.4f} m) "
         f"[{time.perf_counter() - t0:.0f} s]")
     steps: list[dict] = []
+    all_base = all_current = None   # baseline and current set on every trajectory, once a test needs them
     for round_no in range(1, config.max_rounds + 1):
         if current.holdout_rmse <= config.floor_stop * floor:
             log(f"[sysid] at the noise floor: stop")
@@ -576,6 +578,36 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
             significant = z > config.significance_z and gain > config.min_relative_gain and not_worse
             scored.append((i, ev, z, gain, significant, z_fc, gain_fc))
         good = [s for s in scored if s[4]]
+        confirmed = None
+        if not good and len(idx) < n_all:
+            near = [s for s in scored if s[2] > config.confirm_z and s[3] > config.min_relative_gain
+                    and (s[6] >= -config.forecast_tolerance or s[5] > -1.0)]
+            if near:
+                # The subset lacks the power to tell (a few trajectories carry a small effect): the
+                # best such candidate is tested again on every trajectory, by the same rule.
+                cand = max(near, key=lambda s: s[3])
+                t_c = time.perf_counter()
+                if all_base is None:
+                    all_base = evaluate(problem, [()], np.arange(n_all), config)[0]
+                if all_current is None or all_current.effects != current.effects:
+                    all_current = _on_all(problem, config, current, all_base.local, idx, log)
+                ev_all = evaluate(problem, [sets[cand[0]]], np.arange(n_all), config,
+                                  warm=[(all_current.shared, all_current.local)])[0]
+                z_a, gain_a = _paired(all_current.holdout_sse, ev_all.holdout_sse, all_current.count, floor)
+                zf_a, gf_a = _paired(all_current.forecast_sse, ev_all.forecast_sse, all_current.forecast_count, floor)
+                ok = (z_a > config.significance_z and gain_a > config.min_relative_gain
+                      and (gf_a >= -config.forecast_tolerance or zf_a > -1.0))
+                confirmed = {"effect": names[cand[0]], "n_trajectories": n_all, "paired_z": float(z_a),
+                             "relative_gain": float(gain_a), "forecast_paired_z": float(zf_a),
+                             "forecast_relative_gain": float(gf_a), "holdout_rmse_m": float(ev_all.holdout_rmse),
+                             "forecast_rmse_m": float(ev_all.forecast_rmse), "significant": bool(ok)}
+                log(f"[sysid] round {round_no}: {names[cand[0]]} near significance on the {len(idx)}-trajectory "
+                    f"subset (z {cand[2]:.1f}); on all {n_all}: held-out {all_current.holdout_rmse:.4f} -> "
+                    f"{ev_all.holdout_rmse:.4f} gain {gain_a:+.3f} z {z_a:.1f}, forecast gain {gf_a:+.3f} z {zf_a:.1f}"
+                    f"{'  <- significant' if ok else ''} [{time.perf_counter() - t_c:.0f} s]")
+                if ok:
+                    good = [cand]
+                    all_current = ev_all      # the new set on every trajectory: finalize's, if it stays
         choice = None
         if good:
             best_gain = max(s[3] for s in good)
@@ -584,9 +616,10 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
             near = [s for s in good if s[3] >= best_gain - config.equal_margin * max(best_gain, 1e-9) - config.equal_margin * 0.2]
             choice = min(near, key=lambda s: s[1].bic)
         for i, ev, z, gain, significant, z_fc, gain_fc in scored:
+            extra = {"on_all_trajectories": confirmed} if confirmed and confirmed["effect"] == names[i] else {}
             steps.append(_step_record(ev, current, round_no, names[i], choice is not None and i == choice[0],
                                       paired_z=z, relative_gain=gain, forecast_paired_z=z_fc,
-                                      forecast_relative_gain=gain_fc, significant=significant))
+                                      forecast_relative_gain=gain_fc, significant=significant, **extra))
             log(f"[sysid] round {round_no}: {names[i]:<18} held-out {ev.holdout_rmse:.4f} forecast "
                 f"{ev.forecast_rmse:.4f} gain {gain:+.3f} z {z:.1f} forecast gain {gain_fc:+.3f} z {z_fc:.1f} dBIC {ev.bic - current.bic:.0f}"
                 f"{'  <- accepted' if choice is not None and i == choice[0] else ''}")
@@ -594,15 +627,28 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
             log(f"[sysid] round {round_no}: no candidate lowers held-out/forecast error significantly: stop")
             break
         current = choice[1]
-    out = finalize(problem, config, current, baseline_search, idx, log)
+    out = finalize(problem, config, current, baseline_search, idx, log, baseline=all_base,
+                   final=all_current if all_current is not None and all_current.effects == current.effects else None)
     log(f"[sysid] search + final took {time.perf_counter() - t0:.0f} s")
     return {**out, "steps": steps, "search_idx": idx}
 
 
+def _on_all(problem: Problem, config: LoopConfig, current: Evaluation, start_local: np.ndarray, idx: np.ndarray,
+            log=print) -> Evaluation:
+    """`current`'s effect set on every trajectory: each one's own quantities under the search's
+    shared values (from `start_local`, with restarts where they fit badly), then everything,
+    cross-validated."""
+    n_all = problem.traj.n_trajectories
+    local = _own_quantities(problem, config, current, start_local, idx, log)
+    log(f"[sysid] own quantities of all {n_all} under the search's shared values: done")
+    return evaluate(problem, [current.effects], np.arange(n_all), config, warm=[(current.shared, local)])[0]
+
+
 def finalize(problem: Problem, config: LoopConfig, current: Evaluation, baseline_search: Evaluation,
-             idx: np.ndarray, log=print) -> dict:
+             idx: np.ndarray, log=print, baseline: Evaluation | None = None,
+             final: Evaluation | None = None) -> dict:
     """Final numbers of the baseline and the selected effect set on every trajectory (the search
-    may have used a subset)."""
+    may have used a subset); `baseline`, `final`: those already evaluated on all of them."""
     n_all = problem.traj.n_trajectories
     floor = problem.seg.noise_floor_m
     selected = current.effects
@@ -611,11 +657,11 @@ def finalize(problem: Problem, config: LoopConfig, current: Evaluation, baseline
         baseline, final = baseline_search, current
     else:
         log(f"[sysid] final evaluation of baseline and {list(selected) or 'baseline'} on all {n_all} trajectories")
-        baseline = evaluate(problem, [()], all_idx, config)[0]
+        if baseline is None:
+            baseline = evaluate(problem, [()], all_idx, config)[0]
         log(f"[sysid] baseline on all {n_all}: held-out {baseline.holdout_rmse:.4f} m, forecast {baseline.forecast_rmse:.4f} m")
-        final = baseline
-        if selected:
-            local = _own_quantities(problem, config, current, baseline.local, idx, log)
-            log(f"[sysid] own quantities of all {n_all} under the search's shared values: done")
-            final = evaluate(problem, [selected], all_idx, config, warm=[(current.shared, local)])[0]
+        if not selected:
+            final = baseline
+        elif final is None:
+            final = _on_all(problem, config, current, baseline.local, idx, log)
     return {"baseline": baseline, "final": final}

@@ -1,0 +1,73 @@
+"""Model-free bounce map of the MPI throws (session of 2026-12-17): per throw, the flight before
+its first table bounce (t > 0.1 s) and the flight after it are fitted separately, each with its own
+state at the bounce time, quadratic drag Kd and lift vector L (a = -g z - Kd |v| v + L x v; for
+Magnus L = k_M w), by RK4 at 2 ms and Levenberg-Marquardt (scipy), no ttjax.ball model or shared
+parameter. Printed per recording (medians): the restitution e = -v_z'/v_z, the tangential velocity
+change dv_y (the throws fly along -y in the world frame), the lift change dL_x, and the k_M that a
+rigid shell's spin-up would need, k_M = dL_x k r / dv_y (k = 2/3, r = 20 mm). Run from the repo
+root; 60 s."""
+import csv, os
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+import numpy as np, jax, jax.numpy as jnp
+jax.config.update("jax_enable_x64", True)
+from scipy.optimize import least_squares
+from ttjax.sysid import io, segment, frame
+
+G, H, NS = 9.81, 0.002, 300
+K_SHELL, R = 2 / 3, 0.02
+traj = io.load_csv("../shared/data/real/mpi_launcher.csv")
+seg = segment.segment(traj)
+traj, seg, _ = frame.to_world(traj, seg)
+rec = np.array([m["recording"] for m in csv.DictReader(open("../shared/data/real/mpi_launcher_meta.csv"))])
+
+
+def acc(x, v):
+    return jnp.array([0, 0, -G]) - x[9] * jnp.linalg.norm(v) * v + jnp.cross(x[6:9], v)
+
+
+def sim(x, t, back):
+    """Positions at times t (s from the bounce; < 0 when back) from the state x[:6] at the bounce."""
+    h = -H if back else H
+
+    def step(c, _):
+        p, v = c
+        a1 = acc(x, v); a2 = acc(x, v + 0.5 * h * a1); a3 = acc(x, v + 0.5 * h * a2); a4 = acc(x, v + h * a3)
+        return (p + h * (v + h / 6 * (a1 + a2 + a3)), v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)), (p, v)
+
+    _, (P, V) = jax.lax.scan(step, (x[0:3], x[3:6]), jnp.arange(NS))
+    k = jnp.clip(jnp.floor(jnp.abs(t) / H).astype(int), 0, NS - 1)
+    return P[k] + V[k] * ((jnp.abs(t) - k * H) * (-1 if back else 1))[:, None]
+
+
+res = {b: jax.jit(lambda x, t, p, b=b: (sim(x, t, b) - p).ravel()) for b in (True, False)}
+jac = {b: jax.jit(jax.jacfwd(lambda x, t, p, b=b: (sim(x, t, b) - p).ravel())) for b in (True, False)}
+out = {}
+for i in range(traj.n_trajectories):
+    table = np.isfinite(seg.impact_t_s[i]) & seg.impact_is_table[i]
+    if not table.any():
+        continue
+    k0 = np.flatnonzero(table)[0]
+    tb = seg.impact_t_s[i][k0]
+    m = seg.inlier[i] & traj.valid[i]
+    t, p, sg = traj.t_s[i][m], traj.pos_m[i][m], seg.segment[i][m]
+    sides = ((sg == k0) & (t > 0.1) & (t < tb - 0.004), (sg == k0 + 1) & (t > tb + 0.004))
+    if sides[0].sum() < 25 or sides[1].sum() < 15:
+        continue
+    fits = []
+    for sel, back in zip(sides, (True, False)):
+        tt, pp = t[sel] - tb, p[sel]
+        c, *_ = np.linalg.lstsq(np.vander(tt, 3), pp, rcond=None)
+        r = least_squares(lambda x: np.asarray(res[back](x, tt, pp)), np.r_[c[2], c[1], np.zeros(3), 0.1],
+                          jac=lambda x: np.asarray(jac[back](x, tt, pp)), method="lm")
+        fits.append(r.x)
+    a, b = fits
+    if max(np.abs(a[6:9]).max(), np.abs(b[6:9]).max()) > 2:        # a short post-bounce flight fitted badly
+        continue
+    dv, dl = b[3:6] - a[3:6], b[6:9] - a[6:9]
+    out.setdefault(rec[i], []).append((dl[0] * K_SHELL * R / dv[1], -b[5] / a[5], dv[1], -0.4 * (a[4] + R * a[6] / 0.0036),
+                                       dl[0], a[6], b[6], a[4], a[5], a[9], b[9]))
+print("recording n | k_M for a rigid spin-up | e | dv_y | rolling cap 0.4|u| (k_M 0.0036) | dL_x | L_x before, after | "
+      "v_y, v_z before | Kd before, after  (medians)")
+for g, v in out.items():
+    v = np.array(v)
+    print(f"{g:22s} {len(v):3d} " + " ".join(f"{x:.4g}" for x in np.median(v, 0)))
