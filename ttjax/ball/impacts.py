@@ -36,10 +36,11 @@ def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, ine
     per unit mass it is mu (1 + e) |v_n| (sliding) capped at the value that brings the slip
     to zero (rolling), alpha_roll |u| with alpha_roll = k / (1 + k) for I = k m r^2 (0.4 for
     the shell). This is Nakashima et al.'s table model written for any normal and any
-    moving surface. `grip` e_t in [0, 1] is a tangential restitution (Cross 2002, "Grip-slip
-    behavior of a bouncing ball"): an elastic contact that grips stores tangential strain and
-    gives it back, so a bounce that reaches rolling overshoots it, the slip reversed to
-    -e_t u; the cap becomes (1 + e_t) alpha_roll |u| (e_t = 0: Nakashima's rolling).
+    moving surface. `grip` e_t in [-1, 1] is a tangential restitution (Garwin; Cross 2002,
+    "Grip-slip behavior of a bouncing ball"): an elastic contact that grips stores tangential
+    strain and gives it back, so a bounce that reaches rolling overshoots it, the slip reversed
+    to -e_t u (e_t < 0: it stops short of rolling); the cap becomes (1 + e_t) alpha_roll |u|
+    (e_t = 0: Nakashima's rolling).
     Does nothing unless the ball approaches the surface. Returns (vel, spin)."""
     k = shell_inertia_factor() if inertia_factor is None else inertia_factor
     alpha_roll = k / (1.0 + k)

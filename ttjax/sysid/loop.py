@@ -491,6 +491,15 @@ def _paired(base_sse: np.ndarray, new_sse: np.ndarray, count: np.ndarray, floor:
     return z, float(gain)
 
 
+def _passes(z: float, gain: float, z_fc: float, gain_fc: float, config: LoopConfig, z_bar: float | None = None) -> bool:
+    """A candidate's acceptance rule: the held-out error falls significantly (paired z above the
+    bar, relative gain above the minimum), and the forecast (which per-trajectory freedom cannot
+    game: it sees only the flight before the bounce) is not worse beyond the tolerance, or not
+    significantly so."""
+    not_worse = gain_fc >= -config.forecast_tolerance or z_fc > -1.0
+    return z > (config.significance_z if z_bar is None else z_bar) and gain > config.min_relative_gain and not_worse
+
+
 def _candidates(current: tuple[str, ...]) -> list[str]:
     """Effects not yet in, whose requirements are in and which free something new (spin_drag
     frees drag_coefficient's Kd, restitution_speed table_restitution's e0)."""
@@ -574,14 +583,12 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
             z_fc, gain_fc = _paired(current.forecast_sse, ev.forecast_sse, current.forecast_count, floor)
             # The held-out error must fall significantly; the forecast (which per-trajectory
             # freedom cannot game: it sees only the flight before the bounce) must not get worse.
-            not_worse = gain_fc >= -config.forecast_tolerance or z_fc > -1.0
-            significant = z > config.significance_z and gain > config.min_relative_gain and not_worse
+            significant = _passes(z, gain, z_fc, gain_fc, config)
             scored.append((i, ev, z, gain, significant, z_fc, gain_fc))
         good = [s for s in scored if s[4]]
         confirmed = None
         if not good and len(idx) < n_all:
-            near = [s for s in scored if s[2] > config.confirm_z and s[3] > config.min_relative_gain
-                    and (s[6] >= -config.forecast_tolerance or s[5] > -1.0)]
+            near = [s for s in scored if _passes(s[2], s[3], s[5], s[6], config, z_bar=config.confirm_z)]
             if near:
                 # The subset lacks the power to tell (a few trajectories carry a small effect): the
                 # best such candidate is tested again on every trajectory, by the same rule.
@@ -595,8 +602,7 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
                                   warm=[(all_current.shared, all_current.local)])[0]
                 z_a, gain_a = _paired(all_current.holdout_sse, ev_all.holdout_sse, all_current.count, floor)
                 zf_a, gf_a = _paired(all_current.forecast_sse, ev_all.forecast_sse, all_current.forecast_count, floor)
-                ok = (z_a > config.significance_z and gain_a > config.min_relative_gain
-                      and (gf_a >= -config.forecast_tolerance or zf_a > -1.0))
+                ok = _passes(z_a, gain_a, zf_a, gf_a, config)
                 confirmed = {"effect": names[cand[0]], "n_trajectories": n_all, "paired_z": float(z_a),
                              "relative_gain": float(gain_a), "forecast_paired_z": float(zf_a),
                              "forecast_relative_gain": float(gf_a), "holdout_rmse_m": float(ev_all.holdout_rmse),

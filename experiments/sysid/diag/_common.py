@@ -35,3 +35,24 @@ def final_problem():
     with open(META) as f:
         rec = np.array([m["recording"] for m in csv.DictReader(f)])
     return final, traj, seg, cfg, pb, rec, traj.n_trajectories
+
+
+def compare(sets, evs, floor, rec, base_name, params):
+    """Print each evaluated set against the first as a search round compares them (loop._paired on
+    the held-out and forecast errors), its `params` (name -> shared slot) and its median per-throw
+    RMSE by recording."""
+    import numpy as np
+
+    from ttjax.sysid import effects as E, loop
+
+    n0 = len(sets[0])
+    for s, ev in zip(sets, evs):
+        z, gain = loop._paired(evs[0].holdout_sse, ev.holdout_sse, evs[0].count, floor)
+        zf, gf = loop._paired(evs[0].forecast_sse, ev.forecast_sse, evs[0].forecast_count, floor)
+        per = np.sqrt(ev.insample_sse / ev.count)
+        values = " ".join(f"{k} {ev.shared[E.SHARED_INDEX[slot]][0]:.4g}" for k, slot in params.items())
+        print(f"{'+'.join(s[n0:]) or base_name:<44} in-sample {ev.rmse*1e3:.2f} held-out {ev.holdout_rmse*1e3:.2f} "
+              f"forecast {ev.forecast_rmse*1e3:.2f} mm | vs {base_name}: gain {gain:+.3f} z {z:.1f}, forecast gain "
+              f"{gf:+.3f} z {zf:.1f}, dBIC {ev.bic - evs[0].bic:.0f} | {values}")
+        print("    median per-throw RMSE by recording: " + ", ".join(
+            f"{g} {np.median(per[rec == g])*1e3:.2f}" for g in np.unique(rec)))

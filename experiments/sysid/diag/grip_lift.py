@@ -9,8 +9,8 @@ with loop._paired as a search round compares them."""
 import csv, os, sys, time
 sys.path.insert(0, os.path.dirname(__file__))
 import numpy as np
-from _common import DATA, META
-from ttjax.sysid import effects as E, frame, io, loop, segment
+from _common import DATA, META, compare
+from ttjax.sysid import frame, io, loop, segment
 
 F = ("table_friction", "restitution_speed", "magnus_spin", "spin_drag")
 t0 = time.time()
@@ -37,17 +37,8 @@ sets = [F, F + ("table_grip",), F + ("magnus_saturation",), F + ("table_grip", "
         F + ("table_grip", "magnus_saturation", "magnus_strength")]
 evs = loop.evaluate(pb, sets, idx, cfg, warm=[(ev0.shared, local)] * len(sets))
 floor = seg.noise_floor_m
-P = lambda ev, name: ev.shared[E.SHARED_INDEX[name]][0]
-for s, ev in zip(sets, evs):
-    z, gain = loop._paired(evs[0].holdout_sse, ev.holdout_sse, evs[0].count, floor)
-    zf, gf = loop._paired(evs[0].forecast_sse, ev.forecast_sse, evs[0].forecast_count, floor)
-    per = np.sqrt(ev.insample_sse / ev.count)
-    print(f"{'+'.join(s[4:]) or 'F':<44} in {ev.rmse*1e3:.2f} held-out {ev.holdout_rmse*1e3:.2f} forecast "
-          f"{ev.forecast_rmse*1e3:.2f} mm | vs F gain {gain:+.3f} z {z:.1f}, forecast {gf:+.3f} z {zf:.1f}, dBIC "
-          f"{ev.bic - evs[0].bic:.0f} | mu {P(ev, 'table_friction'):.3f} e0 {P(ev, 'table_restitution'):.3f} "
-          f"slope {P(ev, 'table_restitution_slope_s_per_m'):.3f} e_t {P(ev, 'table_tangential_restitution'):.3f} "
-          f"c {P(ev, 'magnus_saturation'):.3f} kM {P(ev, 'magnus_km'):.4f} Kd {P(ev, 'drag_kd_per_m'):.3f} "
-          f"K_S {P(ev, 'drag_spin_kd_per_m'):.3f}")
-    print("    median per-throw RMSE by recording: " + ", ".join(
-        f"{g} {np.median(per[rec == g])*1e3:.2f}" for g in np.unique(rec)))
+compare(sets, evs, floor, rec, "F", {"mu": "table_friction", "e0": "table_restitution",
+                                       "slope": "table_restitution_slope_s_per_m",
+                                       "e_t": "table_tangential_restitution", "c": "magnus_saturation",
+                                       "kM": "magnus_km", "Kd": "drag_kd_per_m", "K_S": "drag_spin_kd_per_m"})
 print(f"done {time.time() - t0:.0f} s")
