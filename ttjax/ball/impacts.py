@@ -64,14 +64,20 @@ def _z_up(state: BallState):
     return jnp.zeros_like(state.pos).at[..., 2].set(1.0)
 
 
+def table_contact(model: BallModel, params: BallParams):
+    """(friction, grip) of a table bounce: for 'coulomb' the Coulomb friction and the tangential
+    restitution `params.extra[TABLE_GRIP]` (0 where absent), for 'restitution' both zero."""
+    if model.table_impact != "coulomb":
+        return jnp.zeros_like(params.table_friction), 0.0
+    return params.table_friction, params.extra.get(TABLE_GRIP, 0.0)
+
+
 def table_impact(model: BallModel, params: BallParams, state: BallState) -> BallState:
     """The table bounce alone (no position check): 'restitution' reverses v_z scaled by e;
     'coulomb' adds the friction coupling of `collide` (with the tangential restitution
     `params.extra[TABLE_GRIP]` where present)."""
-    friction = params.table_friction if model.table_impact == "coulomb" else jnp.zeros_like(
-        params.table_friction)
+    friction, grip = table_contact(model, params)
     e = table_restitution(params, jnp.maximum(-state.vel[..., 2:3], 0.0))
-    grip = params.extra.get(TABLE_GRIP, 0.0) if model.table_impact == "coulomb" else 0.0
     vel, spin = collide(state.vel, state.spin, _z_up(state), jnp.zeros_like(state.vel), e, friction,
                         params.radius_m, grip=grip)
     return state.replace(vel=vel, spin=spin)

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from ttjax import constants as C
 from ttjax.ball.events import StepEvents
-from ttjax.ball.impacts import TABLE_GRIP, collide, table_restitution
+from ttjax.ball.impacts import collide, table_contact, table_restitution
 from ttjax.ball.integrators import fly
 from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
 from ttjax.ball.terms import derivatives, safe_norm
@@ -154,13 +154,12 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
     # O(jerk tau^3), ~10 um at 13 ms), so the next search starts from zero gap.
     zeros = jnp.zeros_like(x)
     z_up = zeros.at[2].set(1.0)
-    table_mu = params.table_friction if model.table_impact == "coulomb" else jnp.zeros_like(params.table_friction)
+    table_mu, table_grip = table_contact(model, params)
     normal = jnp.where(is_net, zeros.at[1].set(side_y), z_up)
     restitution = jnp.where(is_table, table_restitution(params, jnp.maximum(-flown.vel[2], 0.0)),
                             jnp.where(is_floor, params.floor_restitution, params.net_restitution))
     friction = jnp.where(is_table, table_mu, jnp.where(is_floor, params.floor_friction, 0.0))
-    table_grip = params.extra.get(TABLE_GRIP) if model.table_impact == "coulomb" else None
-    grip = 0.0 if table_grip is None else jnp.where(is_table, table_grip, 0.0)
+    grip = jnp.where(is_table, table_grip, 0.0)
     pos = flown.pos
     pos = jnp.where(is_table, pos.at[2].set(r), pos)
     pos = jnp.where(is_floor, pos.at[2].set(floor_z), pos)

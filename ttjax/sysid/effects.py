@@ -60,7 +60,8 @@ SHARED_SLOTS = (
          "Magnus lift saturating with the spin ratio S = r |w| / |v_rel|: k_M / (1 + c S), c in 1 "
          "(per unit spin ratio)"),
     Slot(ball.TABLE_GRIP, 1, SHARED, -1.0, 1.0,
-         "tangential restitution of the table (Garwin): a bounce that would reach rolling leaves with slip -e_t u (e_t > 0 overshoots, < 0 falls short), 1"),
+         "tangential restitution of the table (Garwin): a bounce that would reach rolling leaves with "
+         "slip -e_t u (e_t > 0 overshoots, < 0 falls short), 1"),
 )
 LOCAL_SLOTS = (
     Slot("pos0_m", 3, LOCAL, doc="ball centre at the first detection, m"),
