@@ -71,3 +71,13 @@ print("recording n | k_M for a rigid spin-up | e | dv_y | rolling cap 0.4|u| (k_
 for g, v in out.items():
     v = np.array(v)
     print(f"{g:22s} {len(v):3d} " + " ".join(f"{x:.4g}" for x in np.median(v, 0)))
+# Is a throw's drag its own (one ball draggier than another, the ball_drag candidate)? Then the Kd
+# fitted before its bounce and the one fitted after it rise together over the throws of a setting.
+from scipy.stats import spearmanr  # noqa: E402
+for g, v in out.items():
+    v = np.array(v)
+    if len(v) >= 8:
+        rho, p = spearmanr(v[:, -2], v[:, -1])
+        print(f"{g:22s} Kd before vs after the bounce over throws: rank correlation {rho:+.2f} (p {p:.2g}); "
+              f"IQR before {np.subtract(*np.percentile(v[:, -2], [75, 25])):.3f}, after "
+              f"{np.subtract(*np.percentile(v[:, -1], [75, 25])):.3f} 1/m")
