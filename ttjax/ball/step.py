@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from ttjax import constants as C
+from ttjax.batching import batched_like
 from ttjax.ball.events import StepEvents
 from ttjax.ball.impacts import collide, table_contact, table_restitution
 from ttjax.ball.integrators import fly
@@ -211,10 +212,17 @@ def step(model: BallModel, params: BallParams, state: BallState, dt_s=None,
     dt = jnp.asarray(model.dt_s if dt_s is None else dt_s, jnp.float32)
     ev = StepEvents.none()
     t = jnp.zeros((), jnp.float32)
-    # A loop, not unrolled: one compiled pass body keeps compile time flat in the budget.
-    state, t, ev = jax.lax.fori_loop(
-        0, model.max_impacts_per_step,
-        lambda _, c: _segment(model, params, c[0], c[1], dt, paddle, c[2]), (state, t, ev))
+    if model.max_impacts_per_step == 1:
+        # One contact per step (the sysid fits): no loop to trace, batch and differentiate.
+        state, t, ev = _segment(model, params, state, t, dt, paddle, ev)
+    else:
+        # A loop, not unrolled: one compiled pass body keeps compile time flat in the budget.
+        # Its clock and events start batched (and with tangents) wherever the state is, so the
+        # loop's batching and JVP fixpoints hold after one pass over the body (ttjax.batching).
+        t, ev = batched_like(state.pos, (t, ev))
+        state, t, ev = jax.lax.fori_loop(
+            0, model.max_impacts_per_step,
+            lambda _, c: _segment(model, params, c[0], c[1], dt, paddle, c[2]), (state, t, ev))
     remaining = dt - t
     before = state
     state = fly(model, params, state, remaining, model.post_contact_integrator)
