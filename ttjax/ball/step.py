@@ -217,8 +217,8 @@ def step(model: BallModel, params: BallParams, state: BallState, dt_s=None,
         state, t, ev = _segment(model, params, state, t, dt, paddle, ev)
     else:
         # A loop, not unrolled: one compiled pass body keeps compile time flat in the budget.
-        # Its clock and events start batched (and with tangents) wherever the state is, so the
-        # loop's batching and JVP fixpoints hold after one pass over the body (ttjax.batching).
+        # Its clock and events start batched wherever the state is, so the loop's batching
+        # fixpoint holds after one pass over the body (ttjax.batching).
         t, ev = batched_like(state.pos, (t, ev))
         state, t, ev = jax.lax.fori_loop(
             0, model.max_impacts_per_step,
