@@ -1,6 +1,7 @@
 """The loop on trajectories made by ttjax.ball with an effect the starting model lacks: it must
 find an effect that explains it and reach the noise floor; with nothing missing, add nothing."""
 
+import dataclasses
 import json
 import os
 
@@ -22,7 +23,7 @@ N_TRAJ = 12
 # steps pass over while the 2 ms simulator hits the net (942 mm at the true state); seed 12's throws
 # all fit at the true state (one has no clean bounce reading and starts from zero spin).
 SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5,
-         "friction": 12, "grip": 8}
+         "friction": 12, "grip": 8, "table_tilt": 21, "sensor_scale": 21, "clock_rate": 21}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
@@ -73,6 +74,15 @@ def _data(kind: str, seed: int, rig=None):
     elif kind == "table_height":
         rig = synth.Rig(sensor_height_m=0.03)
     traj = synth.record(model, params, synth.throws(N_TRAJ, seed, spin), rig, seed)
+    # Sensing errors of the data's frame and clock (the other sensing candidates): a frame tilted
+    # 0.03 rad about x, lengths read 6 % long, timestamps running 4 % fast.
+    if kind == "table_tilt":
+        c, s = np.cos(0.03), np.sin(0.03)
+        traj = traj.transformed(np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]), np.zeros(3))
+    elif kind == "sensor_scale":
+        traj = traj.transformed(1.06 * np.eye(3), np.zeros(3))
+    elif kind == "clock_rate":
+        traj = dataclasses.replace(traj, t_s=traj.t_s / 1.04)     # true time = t (1 + 0.04)
     return traj
 
 
@@ -91,7 +101,8 @@ def results():
 
 # Default tier: one effect of flight (wind), sensing (table height) and contact (restitution);
 # the long tier adds per-throw latents (spin, spin_drag, friction with spin), restitution_speed and
-# the table's grip (found after friction, which it needs: two rounds).
+# the table's grip (found after friction, which it needs: two rounds), and the other three sensing
+# errors (a tilted frame, a length scale, a clock rate).
 @pytest.mark.parametrize("kind, expected", [
     ("wind", {"wind"}),
     pytest.param("spin", {"magnus_spin"}, marks=SLOW),
@@ -101,6 +112,12 @@ def results():
     pytest.param("restitution_speed", {"restitution_speed"}, marks=SLOW),
     pytest.param("friction", {"table_friction"}, marks=SLOW),
     pytest.param("grip", {"table_grip"}, marks=SLOW),
+    pytest.param("table_tilt", {"table_tilt"}, marks=SLOW),
+    pytest.param("sensor_scale", {"sensor_scale"}, marks=SLOW),
+    # Timestamps running fast scale every velocity by (1 + c) and every acceleration by (1 + c)^2:
+    # quadratic drag (Kd in 1/m), Magnus with its free spin and the bounce look the same, gravity
+    # looks (1 + c)^2 stronger, so a free gravity is an equal explanation of a clock rate.
+    pytest.param("clock_rate", {"clock_rate", "gravity"}, marks=SLOW),
 ])
 def test_finds_the_hidden_effect(kind, expected):
     problem, res, _ = _run(kind, seed=SEEDS[kind])
