@@ -491,6 +491,13 @@ def _paired(base_sse: np.ndarray, new_sse: np.ndarray, count: np.ndarray, floor:
     return z, float(gain)
 
 
+def _compare(base: Evaluation, ev: Evaluation, floor: float) -> tuple[float, float, float, float]:
+    """(z, gain) of the held-out and then of the forecast errors of `ev` against `base` (_paired)."""
+    z, gain = _paired(base.holdout_sse, ev.holdout_sse, base.count, floor)
+    z_fc, gain_fc = _paired(base.forecast_sse, ev.forecast_sse, base.forecast_count, floor)
+    return z, gain, z_fc, gain_fc
+
+
 def _passes(z: float, gain: float, z_fc: float, gain_fc: float, config: LoopConfig, z_bar: float | None = None) -> bool:
     """A candidate's acceptance rule: the held-out error falls significantly (paired z above the
     bar, relative gain above the minimum), and the forecast (which per-trajectory freedom cannot
@@ -579,8 +586,7 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
                          iterations=config.iterations_select)
         scored = []
         for i, ev in zip(keep, evals):
-            z, gain = _paired(current.holdout_sse, ev.holdout_sse, current.count, floor)
-            z_fc, gain_fc = _paired(current.forecast_sse, ev.forecast_sse, current.forecast_count, floor)
+            z, gain, z_fc, gain_fc = _compare(current, ev, floor)
             # The held-out error must fall significantly; the forecast (which per-trajectory
             # freedom cannot game: it sees only the flight before the bounce) must not get worse.
             significant = _passes(z, gain, z_fc, gain_fc, config)
@@ -600,8 +606,7 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
                     all_current = _on_all(problem, config, current, all_base.local, idx, log)
                 ev_all = evaluate(problem, [sets[cand[0]]], np.arange(n_all), config,
                                   warm=[(all_current.shared, all_current.local)])[0]
-                z_a, gain_a = _paired(all_current.holdout_sse, ev_all.holdout_sse, all_current.count, floor)
-                zf_a, gf_a = _paired(all_current.forecast_sse, ev_all.forecast_sse, all_current.forecast_count, floor)
+                z_a, gain_a, zf_a, gf_a = _compare(all_current, ev_all, floor)
                 ok = _passes(z_a, gain_a, zf_a, gf_a, config)
                 confirmed = {"effect": names[cand[0]], "n_trajectories": n_all, "paired_z": float(z_a),
                              "relative_gain": float(gain_a), "forecast_paired_z": float(zf_a),

@@ -38,8 +38,8 @@ def final_problem():
 
 
 def compare(sets, evs, floor, rec, base_name, params):
-    """Print each evaluated set against the first as a search round compares them (loop._paired on
-    the held-out and forecast errors), its `params` (name -> shared slot) and its median per-throw
+    """Print each evaluated set against the first as a search round compares them (loop._compare: the
+    held-out and forecast errors), its `params` (name -> shared slot) and its median per-throw
     RMSE by recording."""
     import numpy as np
 
@@ -47,8 +47,7 @@ def compare(sets, evs, floor, rec, base_name, params):
 
     n0 = len(sets[0])
     for s, ev in zip(sets, evs):
-        z, gain = loop._paired(evs[0].holdout_sse, ev.holdout_sse, evs[0].count, floor)
-        zf, gf = loop._paired(evs[0].forecast_sse, ev.forecast_sse, evs[0].forecast_count, floor)
+        z, gain, zf, gf = loop._compare(evs[0], ev, floor)
         per = np.sqrt(ev.insample_sse / ev.count)
         values = " ".join(f"{k} {ev.shared[E.SHARED_INDEX[slot]][0]:.4g}" for k, slot in params.items())
         print(f"{'+'.join(s[n0:]) or base_name:<44} in-sample {ev.rmse*1e3:.2f} held-out {ev.holdout_rmse*1e3:.2f} "
