@@ -126,9 +126,26 @@ class Fitter:
         return np.pad(x, widths, mode="edge") if fill is None else np.pad(x, widths, constant_values=fill)
 
     def _linearize(self, shared, local, data, w, basis, scale):
+        """Hessian, gradient and cost per row. Rows go through in buckets of their own tangent
+        count (free parameters rounded up to TANGENT_BLOCK): a batch where one candidate frees
+        three more slots than the rest does not make every row pay for its wider tangents
+        (forward mode costs ~linearly in them)."""
         data = jax.tree.map(self._pad_points, data)
-        return self._chunked(self._linearize_chunk, shared, local, data, self._pad_points(w, 0.0), basis,
-                             static=(scale,))
+        w = self._pad_points(w, 0.0)
+        basis = np.asarray(basis)
+        width = np.maximum(TANGENT_BLOCK, -(-basis.any(axis=2).sum(axis=1) // TANGENT_BLOCK) * TANGENT_BLOCK)
+        if np.all(width == basis.shape[1]):
+            return self._chunked(self._linearize_chunk, shared, local, data, w, basis, static=(scale,))
+        out = None
+        for k in np.unique(width):
+            sel = np.flatnonzero(width == k)
+            part = self._chunked(self._linearize_chunk, shared[sel], local[sel], jax.tree.map(lambda x: x[sel], data),
+                                 w[sel], basis[sel, :k], static=(scale,))
+            if out is None:
+                out = [np.zeros((len(width),) + np.shape(x)[1:], np.asarray(x).dtype) for x in part]
+            for o, x in zip(out, part):
+                o[sel] = x
+        return tuple(out)
 
     def _cost(self, shared, local, data, w, scale):
         """Robust cost per row from the residuals (inf where a counted point went NaN)."""
