@@ -41,43 +41,57 @@ def sim(x, t, back):
 
 res = {b: jax.jit(lambda x, t, p, b=b: (sim(x, t, b) - p).ravel()) for b in (True, False)}
 jac = {b: jax.jit(jax.jacfwd(lambda x, t, p, b=b: (sim(x, t, b) - p).ravel())) for b in (True, False)}
-out = {}
-for i in range(traj.n_trajectories):
-    table = np.isfinite(seg.impact_t_s[i]) & seg.impact_is_table[i]
-    if not table.any():
-        continue
-    k0 = np.flatnonzero(table)[0]
-    tb = seg.impact_t_s[i][k0]
-    m = seg.inlier[i] & traj.valid[i]
-    t, p, sg = traj.t_s[i][m], traj.pos_m[i][m], seg.segment[i][m]
-    sides = ((sg == k0) & (t > 0.1) & (t < tb - 0.004), (sg == k0 + 1) & (t > tb + 0.004))
-    if sides[0].sum() < 25 or sides[1].sum() < 15:
-        continue
-    fits = []
-    for sel, back in zip(sides, (True, False)):
-        tt, pp = t[sel] - tb, p[sel]
-        c, *_ = np.linalg.lstsq(np.vander(tt, 3), pp, rcond=None)
-        r = least_squares(lambda x: np.asarray(res[back](x, tt, pp)), np.r_[c[2], c[1], np.zeros(3), 0.1],
-                          jac=lambda x: np.asarray(jac[back](x, tt, pp)), method="lm")
-        fits.append(r.x)
-    a, b = fits
-    if max(np.abs(a[6:9]).max(), np.abs(b[6:9]).max()) > 2:        # a short post-bounce flight fitted badly
-        continue
-    dv, dl = b[3:6] - a[3:6], b[6:9] - a[6:9]
-    out.setdefault(rec[i], []).append((dl[0] * K_SHELL * R / dv[1], -b[5] / a[5], dv[1], -0.4 * (a[4] + R * a[6] / 0.0036),
-                                       dl[0], a[6], b[6], a[4], a[5], a[9], b[9]))
-print("recording n | k_M for a rigid spin-up | e | dv_y | rolling cap 0.4|u| (k_M 0.0036) | dL_x | L_x before, after | "
-      "v_y, v_z before | Kd before, after  (medians)")
-for g, v in out.items():
-    v = np.array(v)
-    print(f"{g:22s} {len(v):3d} " + " ".join(f"{x:.4g}" for x in np.median(v, 0)))
-# Is a throw's drag its own (one ball draggier than another, the ball_drag candidate)? Then the Kd
-# fitted before its bounce and the one fitted after it rise together over the throws of a setting.
-from scipy.stats import spearmanr  # noqa: E402
-for g, v in out.items():
-    v = np.array(v)
-    if len(v) >= 8:
-        rho, p = spearmanr(v[:, -2], v[:, -1])
-        print(f"{g:22s} Kd before vs after the bounce over throws: rank correlation {rho:+.2f} (p {p:.2g}); "
-              f"IQR before {np.subtract(*np.percentile(v[:, -2], [75, 25])):.3f}, after "
-              f"{np.subtract(*np.percentile(v[:, -1], [75, 25])):.3f} 1/m")
+
+
+def flight_pairs(t_min_s=0.1, n_before=25, n_after=15):
+    """Per throw with a first table bounce: (recording, throw index, bounce time (s), fit before, fit
+    after); a fit is x = (pos at the bounce (3, m), vel at the bounce (3, m/s), L (3, 1/s), Kd (1/m)).
+    The flight before uses the points at t > t_min_s; throws with fewer than n_before / n_after points
+    on a side, or a lift |L| > 2 1/s (a short flight fitted badly), are left out."""
+    pairs = []
+    for i in range(traj.n_trajectories):
+        table = np.isfinite(seg.impact_t_s[i]) & seg.impact_is_table[i]
+        if not table.any():
+            continue
+        k0 = np.flatnonzero(table)[0]
+        tb = seg.impact_t_s[i][k0]
+        m = seg.inlier[i] & traj.valid[i]
+        t, p, sg = traj.t_s[i][m], traj.pos_m[i][m], seg.segment[i][m]
+        sides = ((sg == k0) & (t > t_min_s) & (t < tb - 0.004), (sg == k0 + 1) & (t > tb + 0.004))
+        if sides[0].sum() < n_before or sides[1].sum() < n_after:
+            continue
+        fits = []
+        for sel, back in zip(sides, (True, False)):
+            tt, pp = t[sel] - tb, p[sel]
+            c, *_ = np.linalg.lstsq(np.vander(tt, 3), pp, rcond=None)
+            r = least_squares(lambda x: np.asarray(res[back](x, tt, pp)), np.r_[c[2], c[1], np.zeros(3), 0.1],
+                              jac=lambda x: np.asarray(jac[back](x, tt, pp)), method="lm")
+            fits.append(r.x)
+        a, b = fits
+        if max(np.abs(a[6:9]).max(), np.abs(b[6:9]).max()) > 2:
+            continue
+        pairs.append((rec[i], i, tb, a, b))
+    return pairs
+
+
+if __name__ == "__main__":
+    out = {}
+    for g, i, tb, a, b in flight_pairs():
+        dv, dl = b[3:6] - a[3:6], b[6:9] - a[6:9]
+        out.setdefault(g, []).append((dl[0] * K_SHELL * R / dv[1], -b[5] / a[5], dv[1], -0.4 * (a[4] + R * a[6] / 0.0036),
+                                      dl[0], a[6], b[6], a[4], a[5], a[9], b[9]))
+    print("recording n | k_M for a rigid spin-up | e | dv_y | rolling cap 0.4|u| (k_M 0.0036) | dL_x | L_x before, after | "
+          "v_y, v_z before | Kd before, after  (medians)")
+    for g, v in out.items():
+        v = np.array(v)
+        print(f"{g:22s} {len(v):3d} " + " ".join(f"{x:.4g}" for x in np.median(v, 0)))
+    # Is a throw's drag its own (one ball draggier than another, the ball_drag candidate)? Then the Kd
+    # fitted before its bounce and the one fitted after it rise together over the throws of a setting.
+    from scipy.stats import spearmanr
+    for g, v in out.items():
+        v = np.array(v)
+        if len(v) >= 8:
+            rho, p = spearmanr(v[:, -2], v[:, -1])
+            print(f"{g:22s} Kd before vs after the bounce over throws: rank correlation {rho:+.2f} (p {p:.2g}); "
+                  f"IQR before {np.subtract(*np.percentile(v[:, -2], [75, 25])):.3f}, after "
+                  f"{np.subtract(*np.percentile(v[:, -1], [75, 25])):.3f} 1/m")
