@@ -6,7 +6,7 @@ set of the committed report, is fitted on all throws (as the CLI prepares them: 
 at unmodelled impacts) by the loop's own search, then F + table_grip, + magnus_saturation, + both (and + both
 + magnus_strength) warm from it, 4-fold cross-validated and forecast by loop.evaluate and compared
 with loop._paired as a search round compares them."""
-import csv, os, sys, time
+import csv, os, pickle, sys, time
 sys.path.insert(0, os.path.dirname(__file__))
 import numpy as np
 from _common import DATA, META, compare
@@ -32,6 +32,9 @@ res = loop.search(pb, cfg, log=print)
 assert res["final"].effects == F, res["final"].effects
 ev0 = res["final"]
 local = ev0.local
+os.makedirs("runs/diag", exist_ok=True)
+with open("runs/diag/F_fit.pkl", "wb") as f:        # F's (shared, local) for post_bounce.py
+    pickle.dump((ev0.shared, ev0.local), f)
 print(f"F warm-up {time.time() - t0:.0f} s")
 sets = [F, F + ("table_grip",), F + ("magnus_saturation",), F + ("table_grip", "magnus_saturation"),
         F + ("table_grip", "magnus_saturation", "magnus_strength")]
