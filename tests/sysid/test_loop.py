@@ -27,13 +27,13 @@ SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag":
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
-def _data(kind: str, seed: int, rig=None):
+def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
     model, params = ball.isr_model()
     model = model.replace(integrator="rk4", dt_s=0.002)
     spin = 0.0
     rig = rig or synth.Rig()
     if kind == "wind":
-        params = params.replace(wind_mps=np.asarray([0.6, 0.0, 0.0], np.float32))
+        params = params.replace(wind_mps=np.asarray([wind_mps, 0.0, 0.0], np.float32))
     elif kind in ("spin", "spin_drag"):
         _, gao = ball.gao_model()
         model = model.replace(flight_terms=model.flight_terms + ("magnus",))
@@ -73,7 +73,7 @@ def _data(kind: str, seed: int, rig=None):
                                 extra={**params.extra, ball.TABLE_GRIP: np.float32(0.3)})
     elif kind == "table_height":
         rig = synth.Rig(sensor_height_m=0.03)
-    traj = synth.record(model, params, synth.throws(N_TRAJ, seed, spin), rig, seed)
+    traj = synth.record(model, params, synth.throws(n, seed, spin), rig, seed)
     # Sensing errors of the data's frame and clock (the other sensing candidates): a frame tilted
     # 0.03 rad about x, lengths read 6 % long, timestamps running 4 % fast.
     if kind == "table_tilt":
@@ -126,6 +126,27 @@ def test_finds_the_hidden_effect(kind, expected):
     assert accepted & expected, (kind, accepted, [(s["effect"], s["holdout_rmse_m"]) for s in res["steps"]])
     assert res["final"].holdout_rmse <= 1.2 * floor, (res["final"].holdout_rmse, floor)
     assert res["baseline"].holdout_rmse > 1.5 * floor
+
+
+@SLOW
+def test_a_candidate_near_significance_on_the_subset_is_confirmed_on_all():
+    """LoopConfig.confirm_z: a candidate that the search subset finds only nearly significant is
+    tested again on every trajectory by the same rule, and accepted there. A 0.3 m/s wind on 24
+    throws, a 6-throw subset, and a held-out bar raised for the test (z 16; the subset scores the
+    wind z ~11, all 24 throws ~21). Magnus with a free spin explains the subset about as well (z ~11,
+    a gain within the equal margin): the re-test takes the simpler, shared explanation."""
+    traj = _data("wind", 1, n=24, wind_mps=0.3)
+    seg = segment.segment(traj)
+    traj, seg, _ = segment.split_at_unmodelled(traj, seg)
+    cfg = dataclasses.replace(CONFIG, search_trajectories=6, significance_z=16.0, confirm_z=8.0, seed=2)
+    problem = loop.prepare(traj, seg, cfg)
+    res = loop.search(problem, cfg, log=lambda m: None)
+    wind = [s for s in res["steps"] if s["effect"] == "wind" and "paired_z" in s]
+    assert wind and wind[0]["accepted"] and wind[0]["paired_z"] < cfg.significance_z      # not on the subset alone
+    confirmed = wind[0]["on_all_trajectories"]
+    assert confirmed["significant"] and confirmed["n_trajectories"] == 24 and confirmed["paired_z"] > cfg.significance_z
+    assert res["final"].effects == ("wind",)
+    assert res["final"].holdout_rmse <= 1.2 * problem.seg.noise_floor_m
 
 
 def test_control_adds_nothing():

@@ -507,6 +507,15 @@ def _passes(z: float, gain: float, z_fc: float, gain_fc: float, config: LoopConf
     return z > (config.significance_z if z_bar is None else z_bar) and gain > config.min_relative_gain and not_worse
 
 
+def _simplest(scored: list, config: LoopConfig):
+    """Of scored candidates (index, Evaluation, z, gain, ...), the simplest of those that explain
+    about as well as the best (held-out gain within `equal_margin`): the lowest BIC, which favours
+    a few shared parameters over per-trajectory freedom."""
+    best_gain = max(s[3] for s in scored)
+    near = [s for s in scored if s[3] >= best_gain - config.equal_margin * max(best_gain, 1e-9) - config.equal_margin * 0.2]
+    return min(near, key=lambda s: s[1].bic)
+
+
 def _candidates(current: tuple[str, ...]) -> list[str]:
     """Effects not yet in, whose requirements are in and which free something new (spin_drag
     frees drag_coefficient's Kd, restitution_speed table_restitution's e0)."""
@@ -597,8 +606,9 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
             near = [s for s in scored if _passes(s[2], s[3], s[5], s[6], config, z_bar=config.confirm_z)]
             if near:
                 # The subset lacks the power to tell (a few trajectories carry a small effect): the
-                # best such candidate is tested again on every trajectory, by the same rule.
-                cand = max(near, key=lambda s: s[3])
+                # simplest of the best such candidates (as a choice between significant ones is
+                # made) is tested again on every trajectory, by the same rule.
+                cand = _simplest(near, config)
                 t_c = time.perf_counter()
                 if all_base is None:
                     all_base = evaluate(problem, [()], np.arange(n_all), config)[0]
@@ -621,11 +631,7 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
                     all_current = ev_all      # the new set on every trajectory: finalize's, if it stays
         choice = None
         if good:
-            best_gain = max(s[3] for s in good)
-            # Explaining about equally well: take the simpler explanation (lowest BIC), which
-            # favours a few shared parameters over per-trajectory freedom.
-            near = [s for s in good if s[3] >= best_gain - config.equal_margin * max(best_gain, 1e-9) - config.equal_margin * 0.2]
-            choice = min(near, key=lambda s: s[1].bic)
+            choice = _simplest(good, config)
         for i, ev, z, gain, significant, z_fc, gain_fc in scored:
             extra = {"on_all_trajectories": confirmed} if confirmed and confirmed["effect"] == names[i] else {}
             steps.append(_step_record(ev, current, round_no, names[i], choice is not None and i == choice[0],
