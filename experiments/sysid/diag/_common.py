@@ -21,6 +21,25 @@ def mpi_problem():
     return traj, seg, cfg, loop.prepare(traj, seg, cfg)
 
 
+def mpi_flights():
+    """The MPI throws as `ttjax sysid --frame auto` prepares them (world frame, cut at unmodelled
+    impacts): (trajectories, segmentation, recording name per flight, LoopConfig, Problem)."""
+    import csv
+
+    import numpy as np
+
+    loop.use_compilation_cache()
+    traj = io.load_csv(DATA)
+    seg = segment.segment(traj)
+    traj, seg, _ = frame.to_world(traj, seg)
+    traj, seg, _ = segment.split_at_unmodelled(traj, seg)
+    with open(META) as f:
+        rec_of = {m["traj_id"]: m["recording"] for m in csv.DictReader(f)}
+    rec = np.array([rec_of[t.split("/")[0]] for t in traj.traj_id])   # split flights are "<id>/<k>"
+    cfg = loop.LoopConfig()
+    return traj, seg, rec, cfg, loop.prepare(traj, seg, cfg)
+
+
 def final_problem():
     """What the scripts reading the final fit share: (final fit dict of runs/diag/final.pkl,
     trajectories, segmentation, LoopConfig, Problem, recording name per throw, throw count)."""

@@ -43,6 +43,31 @@ res = {b: jax.jit(lambda x, t, p, b=b: (sim(x, t, b) - p).ravel()) for b in (Tru
 jac = {b: jax.jit(jax.jacfwd(lambda x, t, p, b=b: (sim(x, t, b) - p).ravel())) for b in (True, False)}
 
 
+def fit_flight(tt, pp, back):
+    """One side's flight x = (pos (3), vel (3) at the bounce, L (3), Kd) fitted to positions pp at
+    times tt (s from the bounce), from a parabola's state, by Levenberg-Marquardt."""
+    c, *_ = np.linalg.lstsq(np.vander(tt, 3), pp, rcond=None)
+    return least_squares(lambda x: np.asarray(res[back](x, tt, pp)), np.r_[c[2], c[1], np.zeros(3), 0.1],
+                         jac=lambda x: np.asarray(jac[back](x, tt, pp)), method="lm").x
+
+
+def bounce_sides(traj, seg, i, t_min_s, n_before, n_after):
+    """Trajectory i's first table bounce: (its time (s), inlier mask, (before, after) masks over the
+    inliers: t > t_min_s and 4 ms clear of the bounce), or None without a bounce or with fewer than
+    n_before / n_after points on a side."""
+    table = np.isfinite(seg.impact_t_s[i]) & seg.impact_is_table[i]
+    if not table.any():
+        return None
+    k0 = np.flatnonzero(table)[0]
+    tb = seg.impact_t_s[i][k0]
+    m = seg.inlier[i] & traj.valid[i]
+    t, sg = traj.t_s[i][m], seg.segment[i][m]
+    sides = ((sg == k0) & (t > t_min_s) & (t < tb - 0.004), (sg == k0 + 1) & (t > tb + 0.004))
+    if sides[0].sum() < n_before or sides[1].sum() < n_after:
+        return None
+    return tb, m, sides
+
+
 def flight_pairs(t_min_s=0.1, n_before=25, n_after=15):
     """Per throw with a first table bounce: (recording, throw index, bounce time (s), fit before, fit
     after); a fit is x = (pos at the bounce (3, m), vel at the bounce (3, m/s), L (3, 1/s), Kd (1/m)).
@@ -50,24 +75,12 @@ def flight_pairs(t_min_s=0.1, n_before=25, n_after=15):
     on a side, or a lift |L| > 2 1/s (a short flight fitted badly), are left out."""
     pairs = []
     for i in range(traj.n_trajectories):
-        table = np.isfinite(seg.impact_t_s[i]) & seg.impact_is_table[i]
-        if not table.any():
+        found = bounce_sides(traj, seg, i, t_min_s, n_before, n_after)
+        if found is None:
             continue
-        k0 = np.flatnonzero(table)[0]
-        tb = seg.impact_t_s[i][k0]
-        m = seg.inlier[i] & traj.valid[i]
-        t, p, sg = traj.t_s[i][m], traj.pos_m[i][m], seg.segment[i][m]
-        sides = ((sg == k0) & (t > t_min_s) & (t < tb - 0.004), (sg == k0 + 1) & (t > tb + 0.004))
-        if sides[0].sum() < n_before or sides[1].sum() < n_after:
-            continue
-        fits = []
-        for sel, back in zip(sides, (True, False)):
-            tt, pp = t[sel] - tb, p[sel]
-            c, *_ = np.linalg.lstsq(np.vander(tt, 3), pp, rcond=None)
-            r = least_squares(lambda x: np.asarray(res[back](x, tt, pp)), np.r_[c[2], c[1], np.zeros(3), 0.1],
-                              jac=lambda x: np.asarray(jac[back](x, tt, pp)), method="lm")
-            fits.append(r.x)
-        a, b = fits
+        tb, m, sides = found
+        t, p = traj.t_s[i][m], traj.pos_m[i][m]
+        a, b = (fit_flight(t[sel] - tb, p[sel], back) for sel, back in zip(sides, (True, False)))
         if max(np.abs(a[6:9]).max(), np.abs(b[6:9]).max()) > 2:
             continue
         pairs.append((rec[i], i, tb, a, b))

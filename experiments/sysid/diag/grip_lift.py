@@ -6,24 +6,15 @@ set of the committed report, is fitted on all throws (as the CLI prepares them: 
 at unmodelled impacts) by the loop's own search, then F + table_grip, + magnus_saturation, + both (and + both
 + magnus_strength) warm from it, 4-fold cross-validated and forecast by loop.evaluate and compared
 with loop._paired as a search round compares them."""
-import csv, os, pickle, sys, time
+import os, pickle, sys, time
 sys.path.insert(0, os.path.dirname(__file__))
 import numpy as np
-from _common import DATA, META, compare
-from ttjax.sysid import frame, io, loop, segment
+from _common import compare, mpi_flights
+from ttjax.sysid import loop
 
 F = ("table_friction", "restitution_speed", "magnus_spin", "spin_drag")
 t0 = time.time()
-loop.use_compilation_cache()
-traj = io.load_csv(DATA)
-seg = segment.segment(traj)
-traj, seg, _ = frame.to_world(traj, seg)
-traj, seg, _ = segment.split_at_unmodelled(traj, seg)
-with open(META) as f:
-    rec_of = {m["traj_id"]: m["recording"] for m in csv.DictReader(f)}
-rec = np.array([rec_of[t.split("/")[0]] for t in traj.traj_id])   # split flights are "<id>/<k>"
-cfg = loop.LoopConfig()
-pb = loop.prepare(traj, seg, cfg)
+traj, seg, rec, cfg, pb = mpi_flights()
 n = traj.n_trajectories
 idx = np.arange(n)
 # The loop's own path to F (greedy rounds with its spin starts on the search subset, then
