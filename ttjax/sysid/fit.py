@@ -133,7 +133,7 @@ class Fitter:
         data = jax.tree.map(self._pad_points, data)
         w = self._pad_points(w, 0.0)
         basis = np.asarray(basis)
-        width = np.maximum(TANGENT_BLOCK, -(-basis.any(axis=2).sum(axis=1) // TANGENT_BLOCK) * TANGENT_BLOCK)
+        width = _tangent_width(basis.any(axis=2).sum(axis=1))
         if np.all(width == basis.shape[1]):
             return self._chunked(self._linearize_chunk, shared, local, data, w, basis, static=(scale,))
         out = None
@@ -442,13 +442,18 @@ class Fitter:
 
     def _basis(self, free_rows: np.ndarray) -> np.ndarray:
         """(R, k, q + p) one-hot tangents of each row's free parameters (zero rows pad to k)."""
-        counts = free_rows.sum(1)
-        k = max(TANGENT_BLOCK, int(np.ceil(counts.max() / TANGENT_BLOCK)) * TANGENT_BLOCK)
+        k = int(_tangent_width(free_rows.sum(1)).max())
         basis = np.zeros((free_rows.shape[0], k, free_rows.shape[1]), np.float32)
         r, c = np.nonzero(free_rows)
         slot = np.cumsum(free_rows, axis=1)[r, c] - 1
         basis[r, slot, c] = 1.0
         return basis
+
+
+def _tangent_width(counts):
+    """Tangents a row with `counts` free parameters is linearised with: rounded up to TANGENT_BLOCK
+    (at least one block), so few distinct kernel shapes are compiled."""
+    return np.maximum(TANGENT_BLOCK, -(-np.asarray(counts) // TANGENT_BLOCK) * TANGENT_BLOCK)
 
 
 def _solve(hess, grad, informs, free_shared, free_local, group, n_groups, lam_shared, lam_local):

@@ -11,12 +11,28 @@ META = "../shared/data/real/mpi_launcher_meta.csv"
 ACCEPTED = ("table_friction", "table_restitution", "magnus_spin")  # what the loop accepts on it
 
 
-def mpi_problem():
-    """(trajectories, segmentation, LoopConfig, prepared Problem) of the MPI data in the world frame."""
+def _world():
+    """(trajectories, segmentation) of the MPI data in the world frame (`--frame auto`)."""
     loop.use_compilation_cache()
     traj = io.load_csv(DATA)
-    seg = segment.segment(traj)
-    traj, seg, _ = frame.to_world(traj, seg)
+    traj, seg, _ = frame.to_world(traj, segment.segment(traj))
+    return traj, seg
+
+
+def recordings(traj):
+    """The launcher recording of each trajectory (mpi_launcher_meta.csv; split flights are "<id>/<k>")."""
+    import csv
+
+    import numpy as np
+
+    with open(META) as f:
+        rec_of = {m["traj_id"]: m["recording"] for m in csv.DictReader(f)}
+    return np.array([rec_of[t.split("/")[0]] for t in traj.traj_id])
+
+
+def mpi_problem():
+    """(trajectories, segmentation, LoopConfig, prepared Problem) of the MPI data in the world frame."""
+    traj, seg = _world()
     cfg = loop.LoopConfig()
     return traj, seg, cfg, loop.prepare(traj, seg, cfg)
 
@@ -24,36 +40,20 @@ def mpi_problem():
 def mpi_flights():
     """The MPI throws as `ttjax sysid --frame auto` prepares them (world frame, cut at unmodelled
     impacts): (trajectories, segmentation, recording name per flight, LoopConfig, Problem)."""
-    import csv
-
-    import numpy as np
-
-    loop.use_compilation_cache()
-    traj = io.load_csv(DATA)
-    seg = segment.segment(traj)
-    traj, seg, _ = frame.to_world(traj, seg)
-    traj, seg, _ = segment.split_at_unmodelled(traj, seg)
-    with open(META) as f:
-        rec_of = {m["traj_id"]: m["recording"] for m in csv.DictReader(f)}
-    rec = np.array([rec_of[t.split("/")[0]] for t in traj.traj_id])   # split flights are "<id>/<k>"
+    traj, seg, _ = segment.split_at_unmodelled(*_world())
     cfg = loop.LoopConfig()
-    return traj, seg, rec, cfg, loop.prepare(traj, seg, cfg)
+    return traj, seg, recordings(traj), cfg, loop.prepare(traj, seg, cfg)
 
 
 def final_problem():
     """What the scripts reading the final fit share: (final fit dict of runs/diag/final.pkl,
     trajectories, segmentation, LoopConfig, Problem, recording name per throw, throw count)."""
-    import csv
     import pickle
-
-    import numpy as np
 
     with open("runs/diag/final.pkl", "rb") as f:
         final = pickle.load(f)
     traj, seg, cfg, pb = mpi_problem()
-    with open(META) as f:
-        rec = np.array([m["recording"] for m in csv.DictReader(f)])
-    return final, traj, seg, cfg, pb, rec, traj.n_trajectories
+    return final, traj, seg, cfg, pb, recordings(traj), traj.n_trajectories
 
 
 def compare(sets, evs, floor, rec, base_name, params):
