@@ -1,4 +1,4 @@
-"""The fitter deals its row chunks over several XLA CPU devices where there are several
+"""The fitter shards each call's rows over several XLA CPU devices where there are several
 (`ttjax sysid` asks for one per core): the fit must be the same as on one device."""
 
 import subprocess
@@ -17,7 +17,7 @@ def residual(shared, local, data):          # y = a + b t + g t^2, g shared
     return (local[0] + local[1] * t + shared[0] * t ** 2)[:, None] * jnp.ones(3) - data["y"]
 
 rng = np.random.default_rng(0)
-n, length = 40, 25                           # 3 chunks of 16 rows
+n, length = 40, 25                           # 2 calls of 2 x 16 rows, 24 of them padding
 t = np.tile(np.linspace(0, 1, length), (n, 1)).astype(np.float32)
 y = (rng.normal(size=(n, 1)) + rng.normal(size=(n, 1)) * t - 4.9 * t ** 2)[..., None] + 1e-3 * rng.normal(size=(n, length, 3))
 data = {"t": jnp.asarray(t), "y": jnp.asarray(y, jnp.float32)}

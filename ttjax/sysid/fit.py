@@ -16,6 +16,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 HUBER_SCALE = 2.0       # Huber threshold in units of the noise floor (3-D distance)
 LAMBDA_INIT = 1e-3
@@ -60,7 +61,7 @@ class Fitter:
     def __init__(self, residual_fn: Callable, n_shared: int, n_local: int, chunk_rows: int = CHUNK_ROWS):
         self.q, self.p = n_shared, n_local
         self.chunk_rows = chunk_rows
-        self.devices = jax.local_devices()      # the chunks are dealt out over these
+        self.devices = jax.local_devices()      # each call's rows are sharded over these
 
         def per_traj(shared, local, data_i, w_i, basis, scale):
             z = jnp.concatenate([shared, local])
@@ -93,25 +94,37 @@ class Fitter:
         self._solve = _solve
 
     # Rows go through in fixed-size chunks: one compiled shape serves every batch of problems.
-    # Where JAX has several CPU devices (sysid asks for one per core), the chunks are dealt out
-    # over them and run at once: each chunk is a small, mostly single-threaded XLA program.
+    # Where JAX has several CPU devices (sysid asks for one per core), each call takes one chunk
+    # per device, its row axis sharded over them: one SPMD program, compiled once for all the
+    # devices (a program per device compiled each kernel once per device: twice the compile time
+    # of a cold run on 2 cores), whose per-device parts run side by side, each a small, mostly
+    # single-threaded XLA program.
+    def _shardings(self):
+        devices = tuple(self.devices)
+        if getattr(self, "_mesh_devices", None) != devices:
+            mesh = Mesh(np.array(devices), ("rows",))
+            self._mesh_devices = devices
+            self._row_sharding = NamedSharding(mesh, PartitionSpec("rows"))
+            self._replicated = NamedSharding(mesh, PartitionSpec())
+        return self._row_sharding, self._replicated
+
     def _chunked(self, fn, *args, static=()):
         # Host arrays in, host arrays out: only the fixed-shape chunk kernels run on a device
         # (an eager jnp gather, pad or concatenate compiles anew for every row count it meets).
+        rows_sharding, replicated = self._shardings()
         rows = args[0].shape[0]
-        pad = (-rows) % self.chunk_rows
-        devices = self.devices
+        block = self.chunk_rows * len(self.devices)
+        pad = (-rows) % block
 
         def padded_np(x):
             x = np.asarray(x)
             return np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) if pad else x
         args = [jax.tree.map(padded_np, a) for a in args]
+        static = jax.device_put(list(static), replicated)
         outs = []
-        for k, start in enumerate(range(0, rows + pad, self.chunk_rows)):
-            part = [jax.tree.map(lambda x: x[start:start + self.chunk_rows], a) for a in args]
-            dev = devices[k % len(devices)]
-            part = jax.device_put(part, dev)
-            outs.append(fn(*part, *jax.device_put(list(static), dev)))
+        for start in range(0, rows + pad, block):
+            part = [jax.tree.map(lambda x: x[start:start + block], a) for a in args]
+            outs.append(fn(*jax.device_put(part, rows_sharding), *static))
         return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:rows], *outs)
 
     @staticmethod
