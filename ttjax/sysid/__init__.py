@@ -3,7 +3,7 @@
 
 def use_cpu_cores(max_devices: int = 8) -> int:
     """Ask XLA for one CPU device per core this process may use (at most `max_devices`), so the
-    fitter's row chunks run side by side (fit.Fitter._chunked); call before JAX starts its CPU
+    fitter's row chunks run side by side (fit.Fitter._chunked shards them); call before JAX starts its CPU
     backend, which reads XLA_FLAGS once (later it changes nothing). An XLA_FLAGS that already
     sets the count is kept. Only for a process that is sysid's own (the CLI command, a bench):
     it sets the devices of everything else in the process too. Returns the count asked for."""
