@@ -73,6 +73,10 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
                                 extra={**params.extra, ball.TABLE_GRIP: np.float32(0.3)})
     elif kind == "table_height":
         rig = synth.Rig(sensor_height_m=0.03)
+    elif kind == "combo":
+        # One effect of each kind at once: a wind, a livelier table, a table plane 2 cm off.
+        params = params.replace(wind_mps=np.asarray([0.4, 0.0, 0.0], np.float32), table_restitution=np.float32(0.94))
+        rig = synth.Rig(duration_s=0.8, noise_m=0.0015, sensor_height_m=0.02)
     traj = synth.record(model, params, synth.throws(n, seed, spin), rig, seed)
     # Sensing errors of the data's frame and clock (the other sensing candidates): a frame tilted
     # 0.03 rad about x, lengths read 6 % long, timestamps running 4 % fast.
@@ -146,6 +150,44 @@ def test_a_candidate_near_significance_on_the_subset_is_confirmed_on_all():
     confirmed = wind[0]["on_all_trajectories"]
     assert confirmed["significant"] and confirmed["n_trajectories"] == 24 and confirmed["paired_z"] > cfg.significance_z
     assert res["final"].effects == ("wind",)
+    assert res["final"].holdout_rmse <= 1.2 * problem.seg.noise_floor_m
+
+
+def test_an_effect_that_a_simpler_one_explains_as_well_is_replaced():
+    """The backward check (loop._prune): restitution_speed fitted to throws off a table whose
+    restitution does not depend on the speed (e 0.95) fits them no better than table_restitution,
+    whose parameter it nests, so the check takes the simpler set; the effect that is needed stays."""
+    traj = _data("restitution", SEEDS["restitution"])
+    seg = segment.segment(traj)
+    traj, seg, _ = segment.split_at_unmodelled(traj, seg)
+    problem = loop.prepare(traj, seg, CONFIG)
+    idx = np.arange(problem.traj.n_trajectories)
+    over = loop.evaluate(problem, [("restitution_speed",)], idx, CONFIG)[0]
+    steps = []
+    pruned = loop._prune(problem, CONFIG, over, idx, 3, steps, log=lambda m: None)
+    assert pruned.effects == ("table_restitution",)
+    taken = [s for s in steps if s["removed"]]
+    assert [s["check"] for s in taken] == ["table_restitution instead of restitution_speed"]
+    assert any(s["check"] == "without table_restitution" and not s["removed"] for s in steps)
+    assert pruned.holdout_rmse <= 1.2 * problem.seg.noise_floor_m
+
+
+@SLOW
+def test_an_effect_taken_early_as_a_compensation_gives_way_to_the_simpler_one():
+    """Three effects at once (wind, restitution 0.94, the table plane 2 cm high) on 40 throws: the
+    first round takes restitution_speed (its slope stands in for what the wind and the height do to
+    the bounces) and the later rounds find the height and the wind; the backward check then
+    replaces restitution_speed by table_restitution (slope fitted ~0). In session 13's run: final
+    held-out 2.61 mm against a floor of 2.65 mm."""
+    traj = _data("combo", 5, n=40)
+    seg = segment.segment(traj)
+    traj, seg, _ = segment.split_at_unmodelled(traj, seg)
+    cfg = loop.LoopConfig(max_rounds=4)        # the CLI's defaults otherwise
+    problem = loop.prepare(traj, seg, cfg)
+    res = loop.search(problem, cfg, log=lambda m: None)
+    assert set(res["final"].effects) == {"wind", "table_restitution", "table_height"}, res["final"].effects
+    gone = [s for s in res["steps"] if s.get("removed_in_round")]
+    assert [s["effect"] for s in gone] == ["restitution_speed"] and gone[0]["round"] == 1
     assert res["final"].holdout_rmse <= 1.2 * problem.seg.noise_floor_m
 
 

@@ -524,6 +524,106 @@ def _candidates(current: tuple[str, ...]) -> list[str]:
             and not set(e.slots) <= free]
 
 
+PRUNE_SCREEN = 1.2      # a simpler set this much worse in-sample (screened) is not cross-validated
+
+
+def _reduced_sets(effects: tuple[str, ...]) -> list[tuple[str, str, tuple[str, ...]]]:
+    """(how, effect, set) of the sets one step simpler than `effects`: each effect dropped (with the
+    effects that need it), and each effect that nests a simpler library effect (restitution_speed
+    holds table_restitution's e0, spin_drag drag_coefficient's Kd) replaced by that one."""
+    out = []
+    for e in effects:
+        drop = {e}
+        while True:
+            more = {d for d in effects if d not in drop and drop & set(E.EFFECTS[d].requires)}
+            if not more:
+                break
+            drop |= more
+        kept = tuple(x for x in effects if x not in drop)
+        out.append(("without", e, kept))
+        for s in E.LIBRARY:
+            if (s.name not in effects and set(s.slots) < set(E.EFFECTS[e].slots)
+                    and all(r in kept for r in s.requires)):
+                out.append((f"{s.name} instead of", e, tuple(s.name if x == e else x for x in effects
+                                                                  if x not in drop or x == e)))
+    return out
+
+
+def _reset_warm(problem: Problem, effects: tuple[str, ...], shared: np.ndarray, local: np.ndarray,
+                idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A warm start for `effects` from another set's fit: the parameters this set does not free go
+    back to the starting model's values (a dropped wind blows no more, a dropped spin spins no more)."""
+    fs, fl = E.free_masks(effects)
+    return (np.where(fs, shared, problem.shared0).astype(np.float32),
+            np.where(fl, local, problem.local_init[idx]).astype(np.float32))
+
+
+def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.ndarray, round_no: int,
+           steps: list[dict], log=print) -> Evaluation:
+    """Backward check once the forward search has stopped: an effect accepted early can be a
+    compensation for one found later (restitution_speed's slope standing in for a wind), so every
+    accepted effect must still earn its place given the others. Each set one step simpler
+    (_reduced_sets) is fitted and scored against the current set, which is refitted alongside from
+    its own optimum so both are converged alike; where the current set no longer passes the
+    acceptance rule against a simpler one (even at the lenient confirm_z bar) and the simpler one has
+    the lower BIC, the simpler one is taken (the lowest BIC of such), and the check repeats."""
+    floor = problem.seg.noise_floor_m
+    for _ in range(2 * len(current.effects) + 1):    # each pass that goes on takes a set of lower BIC
+        reduced = _reduced_sets(current.effects)
+        if not reduced:
+            break
+        t_p = time.perf_counter()
+        warm = [_reset_warm(problem, r[2], current.shared, current.local, idx) for r in reduced]
+        # A screen first: a simpler set whose in-sample error stays well above the current one's
+        # (by PRUNE_SCREEN) leaves the effect its place without cross-validating it.
+        screened = evaluate(problem, [r[2] for r in reduced], idx, config, warm=warm, cross_validate=False,
+                            iterations=config.iterations_screen)
+        close = [k for k, ev in enumerate(screened) if ev.rmse < PRUNE_SCREEN * current.rmse]
+        for k, ev in enumerate(screened):
+            if k not in close:
+                steps.append({"effect": reduced[k][1], "round": round_no, "kind": E.EFFECTS[reduced[k][1]].kind,
+                              "check": f"{reduced[k][0]} {reduced[k][1]}", "set": list(reduced[k][2]),
+                              "holdout_rmse_m": None, "forecast_rmse_m": None, "rmse_m": ev.rmse,
+                              "accepted": False, "removed": False, "screened_out": True})
+                log(f"[sysid] check: {reduced[k][0]} {reduced[k][1]}: in-sample {ev.rmse * 1e3:.1f} mm against "
+                    f"{current.rmse * 1e3:.1f} mm: stays")
+        if not close:
+            log(f"[sysid] check of {len(reduced)} simpler sets: each effect stays [{time.perf_counter() - t_p:.0f} s]")
+            break
+        reduced = [reduced[k] for k in close]
+        sets = [current.effects] + [r[2] for r in reduced]
+        evs = evaluate(problem, sets, idx, config, warm=[(current.shared, current.local)] + [
+            (screened[k].shared, screened[k].local) for k in close], iterations=config.iterations_full)
+        now, simpler = evs[0], evs[1:]
+        weaker = []
+        for (how, effect, st), ev in zip(reduced, simpler):
+            z, gain, z_fc, gain_fc = _compare(ev, now, floor)
+            earns = _passes(z, gain, z_fc, gain_fc, config, z_bar=config.confirm_z)
+            replace = not earns and ev.bic < now.bic
+            steps.append({"effect": effect, "round": round_no, "kind": E.EFFECTS[effect].kind, "check": f"{how} {effect}",
+                          "set": list(st), "holdout_rmse_m": ev.holdout_rmse, "forecast_rmse_m": ev.forecast_rmse,
+                          "rmse_m": ev.rmse, "n_params": ev.n_params, "delta_bic": ev.bic - now.bic,
+                          "paired_z": z, "relative_gain": gain, "forecast_paired_z": z_fc,
+                          "forecast_relative_gain": gain_fc, "accepted": False, "removed": bool(replace)})
+            log(f"[sysid] check: {how} {effect}: held-out {ev.holdout_rmse:.4f} (current {now.holdout_rmse:.4f}), "
+                f"forecast {ev.forecast_rmse:.4f} ({now.forecast_rmse:.4f}); {effect} gain {gain:+.3f} z {z:.1f} "
+                f"BIC of the current set {now.bic - ev.bic:+.0f}{'  <- simpler set taken' if replace else ''}")
+            if replace:
+                weaker.append((ev, len(steps) - 1))
+        log(f"[sysid] check of {len(reduced)} simpler sets [{time.perf_counter() - t_p:.0f} s]")
+        if not weaker:
+            return now
+        previous = current.effects
+        current, k = min(weaker, key=lambda w: w[0].bic)
+        for _, kk in weaker:
+            steps[kk]["removed"] = kk == k
+        for rec in steps:           # the forward step that accepted what is gone says so
+            if rec.get("accepted") and rec["effect"] in set(previous) - set(current.effects):
+                rec["removed_in_round"] = round_no
+        round_no += 1
+    return current
+
+
 def _step_record(ev: Evaluation, base: Evaluation, round_no: int, effect: str, accepted: bool, **extra) -> dict:
     rec = {"effect": effect, "holdout_rmse_m": ev.holdout_rmse, "forecast_rmse_m": ev.forecast_rmse,
            "accepted": accepted, "round": round_no, "kind": E.EFFECTS[effect].kind, "rmse_m": ev.rmse,
@@ -644,6 +744,8 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
             log(f"[sysid] round {round_no}: no candidate lowers held-out/forecast error significantly: stop")
             break
         current = choice[1]
+    if current.effects:
+        current = _prune(problem, config, current, idx, len({s["round"] for s in steps}) + 1, steps, log)
     out = finalize(problem, config, current, baseline_search, idx, log, baseline=all_base,
                    final=all_current if all_current is not None and all_current.effects == current.effects else None)
     log(f"[sysid] search + final took {time.perf_counter() - t0:.0f} s")

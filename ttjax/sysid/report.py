@@ -196,8 +196,9 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
     structured = (struct_after["lag1_autocorrelation"] > AUTOCORR_WHITE and
                   final.holdout_rmse > config.floor_stop * floor)
     unexplained = bool(holdout_ratio > config.unexplained_ratio or structured)
-    accepted = [s["effect"] for s in result["steps"] if s["accepted"]]
-    runner_up = sorted([s for s in result["steps"] if not s["accepted"] and s.get("holdout_rmse_m") is not None],
+    accepted = list(final.effects)      # after the backward check (steps with "check" say what it changed)
+    runner_up = sorted([s for s in result["steps"] if not s["accepted"] and s.get("holdout_rmse_m") is not None
+                        and "check" not in s],
                        key=lambda s: (s["round"], -(s.get("relative_gain") or -1)))
     if unexplained:
         summary = ("structure is left that no candidate explains: " + _describe(struct_after, floor))
