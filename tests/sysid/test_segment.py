@@ -1,6 +1,8 @@
 """Segmentation on ttjax.ball trajectories with known noise and false detections, and on the
 recorded sets: noise floor, outliers and the bounce are recovered from the data alone."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -29,6 +31,31 @@ def test_noise_floor_outliers_and_bounce_recovered(simulated):
     # Injected false detections are 15 cm off: nearly all found, few good points lost.
     assert seg.outliers_rejected >= 0.8 * 0.03 * traj.n_points
     assert seg.outliers_rejected <= 0.03 * traj.n_points * 1.5
+
+
+def test_false_detections_clustered_at_a_bounce_leave_the_real_points_and_the_bounce():
+    """Three false detections within 10 frames before a bounce (a reflection on the table, say):
+    each point is judged by windows of its neighbouring inliers, so the real points between the
+    false ones stay in and the bounce is found. (With windows of neighbouring samples, the code
+    before session 13, these 12 throws lost 44 real points and 11 of the 12 bounces.)"""
+    model, params = ball.isr_model()
+    rig = synth.Rig(noise_m=0.0015, outlier_fraction=0.0, missing_fraction=0.0)
+    traj = synth.record(model.replace(integrator="rk4", dt_s=0.002), params, synth.throws(12, seed=3), rig, seed=3)
+    clean = segment.segment(traj)
+    assert np.isfinite(clean.impact_t_s[:, 0]).all()
+    k = np.searchsorted(traj.t_s[0], clean.impact_t_s[:, 0])          # first frame after each bounce
+    pos = traj.pos_m.copy()
+    rng = np.random.default_rng(0)
+    false = np.stack([k - 10, k - 7, k - 2], axis=1)
+    for i in range(traj.n_trajectories):
+        pos[i, false[i]] += rng.normal(0.0, 0.15, (3, 3))
+    seg = segment.segment(dataclasses.replace(traj, pos_m=pos))
+    flagged = ~seg.inlier & traj.valid
+    is_false = np.zeros_like(flagged)
+    np.put_along_axis(is_false, false, True, axis=1)
+    assert flagged[is_false].all()                          # every false detection found
+    assert (flagged & ~is_false).sum() <= 2                 # and (nearly) no real point lost
+    assert np.allclose(seg.impact_t_s[:, 0], clean.impact_t_s[:, 0], atol=0.005)
 
 
 def params_radius():

@@ -56,17 +56,20 @@ class Segmentation:
 def _window_fit(t, pos, weight, index, t_eval, degree, min_count=None):
     """Weighted polynomial fits of pos over `index` windows, evaluated at t_eval.
 
-    t: (N, L); pos: (N, L, 3); weight: (N, L); index: (L, W) window members
-    (out-of-range entries clipped, their weight zeroed); t_eval: (N, L).
+    t: (N, L); pos: (N, L, 3); weight: (N, L); index: (L, W) or per row (N, L, W) window
+    members (out-of-range entries clipped, their weight zeroed); t_eval: (N, L).
     Returns position, velocity at t_eval, leverage of the point itself when it
     is a window member (else 0), and the number of weighted members.
     """
-    length = t.shape[1]
+    n, length = t.shape
+    if index.ndim == 2:
+        index = np.broadcast_to(index, (n,) + index.shape)
     in_range = (index >= 0) & (index < length)
     idx = np.clip(index, 0, length - 1)
-    tw = t[:, idx]                                   # (N, L, W)
-    pw = pos[:, idx]                                 # (N, L, W, 3)
-    ww = weight[:, idx] * in_range[None]
+    flat = idx.reshape(n, -1)
+    tw = np.take_along_axis(t, flat, 1).reshape(idx.shape)                       # (N, L, W)
+    pw = np.take_along_axis(pos, flat[..., None], 1).reshape(idx.shape + (3,))    # (N, L, W, 3)
+    ww = np.take_along_axis(weight, flat, 1).reshape(idx.shape) * in_range
     tau = (tw - t_eval[..., None]) / TIME_UNIT_S
     powers = np.arange(degree + 1)
     design = tau[..., None] ** powers                # (N, L, W, D)
@@ -95,24 +98,37 @@ def masked_quadratic(tau: np.ndarray, pos: np.ndarray, weight: np.ndarray):
     return coef, rms
 
 
+def _neighbours(inlier: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(N, L, k) indices of each point's k previous and k next inliers (the point itself left out;
+    -1 where a side has fewer)."""
+    n, length = inlier.shape
+    order = np.argsort(~inlier, axis=1, kind="stable")      # each row's inlier indices first, in order
+    n_in = inlier.sum(1)[:, None, None]
+    before = (np.cumsum(inlier, 1) - inlier)[..., None]      # inliers strictly before each point
+
+    def at(rank):
+        idx = np.take_along_axis(order, np.clip(rank, 0, length - 1).reshape(n, -1), 1).reshape(rank.shape)
+        return np.where((rank >= 0) & (rank < n_in), idx, -1)
+    return at(before - np.arange(k, 0, -1)), at(before + inlier[..., None] + np.arange(k))
+
+
 def _outliers(traj: Trajectories) -> np.ndarray:
+    # Each point is predicted from the SIDE_WINDOW inliers before it and those after it (not the
+    # neighbouring samples: false detections in a cluster, a reflection on the table at a bounce,
+    # would otherwise leave a window too few inliers to judge the real points between them).
     t, pos, valid = traj.t_s, traj.pos_m, traj.valid
-    length = t.shape[1]
-    offsets = np.arange(1, SIDE_WINDOW + 1)
-    left = np.arange(length)[:, None] - offsets[::-1]
-    right = np.arange(length)[:, None] + offsets
     inlier = valid.copy()
     for _ in range(OUTLIER_PASSES):
-        w = inlier.astype(float)
+        w = valid.astype(float)
         errs = []
-        for index in (left, right):
+        for index in _neighbours(inlier, SIDE_WINDOW):
             pred, _, _, _, ok = _window_fit(t, pos, w, index, t, 2)
             err = np.linalg.norm(pos - pred, axis=-1)
             errs.append(np.where(ok, err, np.inf))
         err = np.minimum(*errs)
         scale = np.median(err[inlier & np.isfinite(err)])
-        # A point no side can predict (isolated by gaps) is kept: the fit's robust weights judge it.
-        inlier = valid & ((err <= OUTLIER_SCALE * scale) | ~np.isfinite(err))
+        # A point no side can predict (isolated by gaps) keeps its flag: the fit's robust weights judge it.
+        inlier = valid & np.where(np.isfinite(err), err <= OUTLIER_SCALE * scale, inlier)
     return inlier
 
 
