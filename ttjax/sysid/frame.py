@@ -38,10 +38,51 @@ def to_world(traj: Trajectories, seg: S.Segmentation):
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     centre = rot @ np.median(hits, axis=0)
     offset = np.array([-centre[0], -C.TABLE_HALF_LENGTH_M / 2 - centre[1], -table_z])
-    moved = traj.transformed(rot, offset)
-    info = {"yaw_deg": math.degrees(yaw), "offset_m": offset.tolist(), "table_height_in_data_m": table_z,
+    info = {"yaw_deg": math.degrees(yaw), "table_height_in_data_m": table_z,
             "note": "x/y offset and yaw are not observable from ball flight and bounces on the table plane"}
+    net_y = _net_hits_y(traj.transformed(rot, offset), seg, rot, offset)
+    if net_y is not None:
+        # The data show where the net is: the ball's centre one radius short of it when it hits.
+        offset[1] += C.BALL_RADIUS_M - net_y
+        info["net_from_hits"] = True
+        info["note"] = ("yaw is not observable from ball flight and bounces on the table plane; the net (y) "
+                        "is placed at the data's net hits")
+    moved = traj.transformed(rot, offset)
+    info["offset_m"] = offset.tolist()
     return moved, S.segment(moved), info
+
+
+NET_HIT_WINDOW_S = 0.05       # flight on each side of an impact that gives its velocities
+MIN_NET_HITS = 2              # net hits needed (within NET_HIT_SPREAD_M of their median) to place the net
+NET_HIT_SPREAD_M = 0.05
+
+
+def _net_hits_y(traj: Trajectories, seg: S.Segmentation, rot: np.ndarray, offset: np.ndarray) -> float | None:
+    """Median y (m, in `traj`'s frame, play toward -y; `seg` is of the data before `rot`, `offset`
+    moved them there) of the trajectories' net hits, or None when
+    the data show too few: a trajectory's first impact that turns its flight back along y (toward
+    the thrower, at under half the speed) is a hit on the net, the one surface across the line of
+    play. Where the data show none, the net's place along the table is not observable."""
+    ys = []
+    for i in range(traj.n_trajectories):
+        t_hit = seg.impact_t_s[i, 0]
+        if not np.isfinite(t_hit):
+            continue
+        ok = seg.inlier[i] & traj.valid[i]
+        t, y = traj.t_s[i][ok], traj.pos_m[i][ok, 1]
+        before = (t < t_hit) & (t > t_hit - NET_HIT_WINDOW_S)
+        after = (t > t_hit) & (t < t_hit + NET_HIT_WINDOW_S)
+        if before.sum() < 3 or after.sum() < 3:
+            continue
+        vy_before = np.polyfit(t[before], y[before], 1)[0]
+        vy_after = np.polyfit(t[after], y[after], 1)[0]
+        if vy_before < -1.0 and 0.0 < vy_after < 0.5 * abs(vy_before):
+            ys.append(float((rot @ seg.impact_pos_m[i, 0] + offset)[1]))
+    if len(ys) < MIN_NET_HITS:
+        return None
+    med = float(np.median(ys))
+    close = np.abs(np.asarray(ys) - med) <= NET_HIT_SPREAD_M
+    return float(np.median(np.asarray(ys)[close])) if close.sum() >= MIN_NET_HITS else None
 
 
 def check_world(traj: Trajectories, seg: S.Segmentation, file: str) -> None:
