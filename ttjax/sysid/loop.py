@@ -624,6 +624,43 @@ def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.nd
     return current
 
 
+RECHECK_Z = 2.0         # effects accepted on the search subset below this x significance_z are re-tested on all
+
+
+def _recheck_on_all(problem: Problem, config: LoopConfig, current: Evaluation, all_current: Evaluation,
+                    weak: list[str], round_no: int, steps: list[dict], log=print) -> tuple[Evaluation, Evaluation]:
+    """Each effect in `weak` against the set without it (and what needs it), on every trajectory:
+    where it no longer passes the acceptance rule there, it goes. Returns (current, all_current)."""
+    floor = problem.seg.noise_floor_m
+    all_idx = np.arange(problem.traj.n_trajectories)
+    for effect in weak:
+        if effect not in all_current.effects:
+            continue
+        how, _, reduced = next(r for r in _reduced_sets(all_current.effects) if r[0] == "without" and r[1] == effect)
+        t_r = time.perf_counter()
+        ev = evaluate(problem, [reduced], all_idx, config,
+                      warm=[_reset_warm(problem, reduced, all_current.shared, all_current.local, all_idx)])[0]
+        z, gain, z_fc, gain_fc = _compare(ev, all_current, floor)
+        drop = not _passes(z, gain, z_fc, gain_fc, config)
+        steps.append({"effect": effect, "round": round_no, "kind": E.EFFECTS[effect].kind,
+                      "check": f"{how} {effect} on all {len(all_idx)}", "set": list(reduced),
+                      "holdout_rmse_m": ev.holdout_rmse, "forecast_rmse_m": ev.forecast_rmse, "rmse_m": ev.rmse,
+                      "n_params": ev.n_params, "delta_bic": ev.bic - all_current.bic, "paired_z": z,
+                      "relative_gain": gain, "forecast_paired_z": z_fc, "forecast_relative_gain": gain_fc,
+                      "accepted": False, "removed": bool(drop)})
+        log(f"[sysid] check on all {len(all_idx)}: {how} {effect}: held-out {ev.holdout_rmse:.4f} (current "
+            f"{all_current.holdout_rmse:.4f}), forecast {ev.forecast_rmse:.4f} ({all_current.forecast_rmse:.4f}); "
+            f"{effect} gain {gain:+.3f} z {z:.1f}, forecast gain {gain_fc:+.3f} z {z_fc:.1f}"
+            f"{'  <- removed' if drop else ''} [{time.perf_counter() - t_r:.0f} s]")
+        if drop:
+            gone = set(all_current.effects) - set(reduced)
+            for rec in steps:
+                if rec.get("accepted") and rec["effect"] in gone:
+                    rec["removed_in_round"] = round_no
+            all_current = current = ev
+    return current, all_current
+
+
 def _step_record(ev: Evaluation, base: Evaluation, round_no: int, effect: str, accepted: bool, **extra) -> dict:
     rec = {"effect": effect, "holdout_rmse_m": ev.holdout_rmse, "forecast_rmse_m": ev.forecast_rmse,
            "accepted": accepted, "round": round_no, "kind": E.EFFECTS[effect].kind, "rmse_m": ev.rmse,
@@ -746,6 +783,18 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         current = choice[1]
     if current.effects:
         current = _prune(problem, config, current, idx, len({s["round"] for s in steps}) + 1, steps, log)
+    weak = [s["effect"] for s in steps if s.get("accepted") and s["effect"] in current.effects
+            and "on_all_trajectories" not in s and s.get("paired_z", np.inf) < RECHECK_Z * config.significance_z]
+    if weak and len(idx) < n_all:
+        # Effects the subset accepted by a small margin are tested again on every trajectory by
+        # the acceptance rule itself (a shared wind can win 32 throws' held-out error and lose
+        # 90 throws' forecast: a compensation, not an effect).
+        if all_base is None:
+            all_base = evaluate(problem, [()], np.arange(n_all), config)[0]
+        if all_current is None or all_current.effects != current.effects:
+            all_current = _on_all(problem, config, current, all_base.local, idx, log)
+        current, all_current = _recheck_on_all(problem, config, current, all_current, weak,
+                                               len({s["round"] for s in steps}) + 1, steps, log)
     out = finalize(problem, config, current, baseline_search, idx, log, baseline=all_base,
                    final=all_current if all_current is not None and all_current.effects == current.effects else None)
     log(f"[sysid] search + final took {time.perf_counter() - t0:.0f} s")
