@@ -59,10 +59,10 @@ NET_HIT_SPREAD_M = 0.05
 
 def _net_hits_y(traj: Trajectories, seg: S.Segmentation, rot: np.ndarray, offset: np.ndarray) -> float | None:
     """Median y (m, in `traj`'s frame, play toward -y; `seg` is of the data before `rot`, `offset`
-    moved them there) of the trajectories' net hits, or None when
-    the data show too few: a trajectory's first impact that turns its flight back along y (toward
-    the thrower, at under half the speed) is a hit on the net, the one surface across the line of
-    play. Where the data show none, the net's place along the table is not observable."""
+    moved them there) of the trajectories' net hits, or None where the data show too few. A
+    trajectory's first impact that turns its flight back along y (toward the thrower, at under half
+    the speed) is a hit on the net, the one surface across the line of play. Where the data show
+    none, the net's place along the table is not observable."""
     ys = []
     for i in range(traj.n_trajectories):
         t_hit = seg.impact_t_s[i, 0]

@@ -558,6 +558,21 @@ def _reset_warm(problem: Problem, effects: tuple[str, ...], shared: np.ndarray, 
             np.where(fl, local, problem.local_init[idx]).astype(np.float32))
 
 
+def _check_record(effect: str, round_no: int, check: str, reduced: tuple[str, ...], ev: Evaluation,
+                  base: Evaluation | None, removed: bool, scores: tuple | None = None) -> dict:
+    """A step of the backward checks: `check` says which simpler set (`reduced`, fitted as `ev`) the
+    effect was held against; `scores` (z, gain, z_fc, gain_fc) where it was cross-validated."""
+    rec = {"effect": effect, "round": round_no, "kind": E.EFFECTS[effect].kind, "check": check, "set": list(reduced),
+           "holdout_rmse_m": ev.holdout_rmse, "forecast_rmse_m": ev.forecast_rmse, "rmse_m": ev.rmse,
+           "accepted": False, "removed": bool(removed)}
+    if scores is None:
+        rec["screened_out"] = True
+    else:
+        rec.update(n_params=ev.n_params, delta_bic=ev.bic - base.bic, paired_z=scores[0], relative_gain=scores[1],
+                   forecast_paired_z=scores[2], forecast_relative_gain=scores[3])
+    return rec
+
+
 def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.ndarray, round_no: int,
            steps: list[dict], log=print) -> Evaluation:
     """Backward check once the forward search has stopped: an effect accepted early can be a
@@ -581,10 +596,8 @@ def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.nd
         close = [k for k, ev in enumerate(screened) if ev.rmse < PRUNE_SCREEN * current.rmse]
         for k, ev in enumerate(screened):
             if k not in close:
-                steps.append({"effect": reduced[k][1], "round": round_no, "kind": E.EFFECTS[reduced[k][1]].kind,
-                              "check": f"{reduced[k][0]} {reduced[k][1]}", "set": list(reduced[k][2]),
-                              "holdout_rmse_m": None, "forecast_rmse_m": None, "rmse_m": ev.rmse,
-                              "accepted": False, "removed": False, "screened_out": True})
+                steps.append(_check_record(reduced[k][1], round_no, f"{reduced[k][0]} {reduced[k][1]}",
+                                           reduced[k][2], ev, None, False))
                 log(f"[sysid] check: {reduced[k][0]} {reduced[k][1]}: in-sample {ev.rmse * 1e3:.1f} mm against "
                     f"{current.rmse * 1e3:.1f} mm: stays")
         if not close:
@@ -600,11 +613,8 @@ def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.nd
             z, gain, z_fc, gain_fc = _compare(ev, now, floor)
             earns = _passes(z, gain, z_fc, gain_fc, config, z_bar=config.confirm_z)
             replace = not earns and ev.bic < now.bic
-            steps.append({"effect": effect, "round": round_no, "kind": E.EFFECTS[effect].kind, "check": f"{how} {effect}",
-                          "set": list(st), "holdout_rmse_m": ev.holdout_rmse, "forecast_rmse_m": ev.forecast_rmse,
-                          "rmse_m": ev.rmse, "n_params": ev.n_params, "delta_bic": ev.bic - now.bic,
-                          "paired_z": z, "relative_gain": gain, "forecast_paired_z": z_fc,
-                          "forecast_relative_gain": gain_fc, "accepted": False, "removed": bool(replace)})
+            steps.append(_check_record(effect, round_no, f"{how} {effect}", st, ev, now, replace,
+                                       (z, gain, z_fc, gain_fc)))
             log(f"[sysid] check: {how} {effect}: held-out {ev.holdout_rmse:.4f} (current {now.holdout_rmse:.4f}), "
                 f"forecast {ev.forecast_rmse:.4f} ({now.forecast_rmse:.4f}); {effect} gain {gain:+.3f} z {z:.1f} "
                 f"BIC of the current set {now.bic - ev.bic:+.0f}{'  <- simpler set taken' if replace else ''}")
@@ -642,12 +652,8 @@ def _recheck_on_all(problem: Problem, config: LoopConfig, current: Evaluation, a
                       warm=[_reset_warm(problem, reduced, all_current.shared, all_current.local, all_idx)])[0]
         z, gain, z_fc, gain_fc = _compare(ev, all_current, floor)
         drop = not _passes(z, gain, z_fc, gain_fc, config)
-        steps.append({"effect": effect, "round": round_no, "kind": E.EFFECTS[effect].kind,
-                      "check": f"{how} {effect} on all {len(all_idx)}", "set": list(reduced),
-                      "holdout_rmse_m": ev.holdout_rmse, "forecast_rmse_m": ev.forecast_rmse, "rmse_m": ev.rmse,
-                      "n_params": ev.n_params, "delta_bic": ev.bic - all_current.bic, "paired_z": z,
-                      "relative_gain": gain, "forecast_paired_z": z_fc, "forecast_relative_gain": gain_fc,
-                      "accepted": False, "removed": bool(drop)})
+        steps.append(_check_record(effect, round_no, f"{how} {effect} on all {len(all_idx)}", reduced, ev,
+                                   all_current, drop, (z, gain, z_fc, gain_fc)))
         log(f"[sysid] check on all {len(all_idx)}: {how} {effect}: held-out {ev.holdout_rmse:.4f} (current "
             f"{all_current.holdout_rmse:.4f}), forecast {ev.forecast_rmse:.4f} ({all_current.forecast_rmse:.4f}); "
             f"{effect} gain {gain:+.3f} z {z:.1f}, forecast gain {gain_fc:+.3f} z {z_fc:.1f}"
