@@ -172,6 +172,23 @@ def test_an_effect_that_a_simpler_one_explains_as_well_is_replaced():
     assert pruned.holdout_rmse <= 1.2 * problem.seg.noise_floor_m
 
 
+def test_an_effect_that_all_trajectories_do_not_support_is_removed():
+    """loop._recheck_on_all, the re-test of an effect the search subset accepted by a small margin:
+    a wind fitted to throws that had none is held against the set without it on every trajectory
+    and removed there, and the forward step that accepted it says so."""
+    traj = _data("control", 7)
+    seg = segment.segment(traj)
+    traj, seg, _ = segment.split_at_unmodelled(traj, seg)
+    problem = loop.prepare(traj, seg, CONFIG)
+    windy = loop.evaluate(problem, [("wind",)], np.arange(problem.traj.n_trajectories), CONFIG)[0]
+    steps = [{"effect": "wind", "accepted": True, "round": 1, "paired_z": 3.5}]
+    current, on_all = loop._recheck_on_all(problem, CONFIG, windy, windy, ["wind"], 2, steps, log=lambda m: None)
+    assert current.effects == () and on_all.effects == ()
+    assert steps[0]["removed_in_round"] == 2
+    assert steps[1]["check"] == f"without wind on all {problem.traj.n_trajectories}" and steps[1]["removed"]
+    assert on_all.holdout_rmse <= 1.2 * problem.seg.noise_floor_m
+
+
 @SLOW
 def test_an_effect_taken_early_as_a_compensation_gives_way_to_the_simpler_one():
     """Three effects at once (wind, restitution 0.94, the table plane 2 cm high) on 40 throws: the
