@@ -573,6 +573,13 @@ def _check_record(effect: str, round_no: int, check: str, reduced: tuple[str, ..
     return rec
 
 
+def _mark_removed(steps: list[dict], gone: set[str], round_no: int) -> None:
+    """The forward steps that accepted the effects a backward check took out say in which round."""
+    for rec in steps:
+        if rec.get("accepted") and rec["effect"] in gone:
+            rec["removed_in_round"] = round_no
+
+
 def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.ndarray, round_no: int,
            steps: list[dict], log=print) -> Evaluation:
     """Backward check once the forward search has stopped: an effect accepted early can be a
@@ -627,9 +634,7 @@ def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.nd
         current, k = min(weaker, key=lambda w: w[0].bic)
         for _, kk in weaker:
             steps[kk]["removed"] = kk == k
-        for rec in steps:           # the forward step that accepted what is gone says so
-            if rec.get("accepted") and rec["effect"] in set(previous) - set(current.effects):
-                rec["removed_in_round"] = round_no
+        _mark_removed(steps, set(previous) - set(current.effects), round_no)
         round_no += 1
     return current
 
@@ -659,10 +664,7 @@ def _recheck_on_all(problem: Problem, config: LoopConfig, current: Evaluation, a
             f"{effect} gain {gain:+.3f} z {z:.1f}, forecast gain {gain_fc:+.3f} z {z_fc:.1f}"
             f"{'  <- removed' if drop else ''} [{time.perf_counter() - t_r:.0f} s]")
         if drop:
-            gone = set(all_current.effects) - set(reduced)
-            for rec in steps:
-                if rec.get("accepted") and rec["effect"] in gone:
-                    rec["removed_in_round"] = round_no
+            _mark_removed(steps, set(all_current.effects) - set(reduced), round_no)
             all_current = current = ev
     return current, all_current
 

@@ -118,8 +118,8 @@ def _outliers(traj: Trajectories) -> np.ndarray:
     # would otherwise leave a window too few inliers to judge the real points between them).
     t, pos, valid = traj.t_s, traj.pos_m, traj.valid
     inlier = valid.copy()
+    w = valid.astype(float)            # the windows hold inliers only: every valid point weighs 1
     for _ in range(OUTLIER_PASSES):
-        w = valid.astype(float)
         errs = []
         for index in _neighbours(inlier, SIDE_WINDOW):
             pred, _, _, _, ok = _window_fit(t, pos, w, index, t, 2)
