@@ -54,3 +54,24 @@ def test_without_net_hits_the_bounces_place_the_table(world):
     assert "net_from_hits" not in info
     hits = segment.table_impact_positions(mseg)
     assert abs(np.median(hits[:, 1]) + C.TABLE_HALF_LENGTH_M / 2) < 0.01
+
+
+def test_serves_are_placed_with_every_bounce_on_the_table_and_the_net_clear():
+    """Serves bounce on both halves: the median bounce lies near the net, and putting it in the
+    middle of the robot half (the placement for throws toward the robot) put the serves' second
+    bounces 0.5 m past the table's end and the net across their first. The placement moves them
+    to where every bounce is on the table and no flight passes under the net's top."""
+    model, params = ball.isr_model()
+    rig = synth.Rig(duration_s=0.8, noise_m=0.0015)
+    world = synth.record(model.replace(integrator="rk4", dt_s=0.002), params, synth.serves(40, 3), rig, 3)
+    lab = _lab(world)
+    moved, mseg, info = frame.to_world(lab, segment.segment(lab))
+    assert "net_from_hits" not in info and abs(info["moved_along_table_m"]) > 0.5
+    hits = segment.table_impact_positions(mseg)
+    hits = hits[np.abs(hits[:, 2] - C.BALL_RADIUS_M) < 0.05]
+    assert len(hits) >= 70 and np.all(np.abs(hits[:, 1]) <= C.TABLE_HALF_LENGTH_M)
+    ok = mseg.inlier & moved.valid
+    at_net = ok & (np.abs(moved.pos_m[..., 1]) < C.BALL_RADIUS_M) & (np.abs(moved.pos_m[..., 0]) < C.NET_HALF_SPAN_M)
+    assert at_net.sum() > 20 and np.all(moved.pos_m[..., 2][at_net] > C.NET_HEIGHT_M + C.BALL_RADIUS_M)
+    dy, dz = _along_table_error(moved, world)
+    assert abs(dy) < 0.25 and abs(dz) < 0.005, (dy, dz)

@@ -22,7 +22,9 @@ MIN_ON_TABLE_FRACTION = 0.5
 
 def to_world(traj: Trajectories, seg: S.Segmentation):
     """Rotate about z so play runs toward -y (the robot end), put the table surface at z = 0 and
-    the median bounce in the middle of the robot half. Returns (traj, seg, description)."""
+    along the table: the net at the data's net hits where they show it, else the median bounce in
+    the middle of the robot half, moved where that puts a bounce off the table or the net across a
+    flight (serves bounce on both halves: _clear_placement). Returns (traj, seg, description)."""
     hits = S.table_impact_positions(seg)
     if len(hits) < 3:
         raise InputError(f"--frame auto needs table bounces to find the table plane; found {len(hits)}",
@@ -47,6 +49,15 @@ def to_world(traj: Trajectories, seg: S.Segmentation):
         info["net_from_hits"] = True
         info["note"] = ("yaw is not observable from ball flight and bounces on the table plane; the net (y) "
                         "is placed at the data's net hits")
+    else:
+        placed = rot @ hits.T + offset[:, None]
+        on_plane = np.abs(placed[2] - C.BALL_RADIUS_M) <= ON_TABLE_TOLERANCE_M
+        shift = _clear_placement(traj.transformed(rot, offset), seg.inlier, placed[:, on_plane])
+        if shift:
+            # The median bounce in the middle of the robot half put bounces off the table or the net
+            # across a flight (serves bounce on both halves): moved to where neither happens.
+            offset[1] += shift
+            info["moved_along_table_m"] = shift
     moved = traj.transformed(rot, offset)
     info["offset_m"] = offset.tolist()
     return moved, S.segment(moved), info
@@ -83,6 +94,50 @@ def _net_hits_y(traj: Trajectories, seg: S.Segmentation, rot: np.ndarray, offset
     med = float(np.median(ys))
     close = np.abs(np.asarray(ys) - med) <= NET_HIT_SPREAD_M
     return float(np.median(np.asarray(ys)[close])) if close.sum() >= MIN_NET_HITS else None
+
+
+PLACEMENT_STEP_M = 0.005      # grid of shifts along the table searched by _clear_placement
+
+
+def _clear_placement(traj: Trajectories, inlier: np.ndarray, hits: np.ndarray) -> float:
+    """Shift along y (m) to add to `traj` (world-like frame, net at y = 0; `hits` (3, M) its table
+    bounces) so that every bounce is on the table and no flight passes the net below its top: 0
+    where the placement already does both; else the middle of the span of such shifts nearest to 0
+    (the net midway in the window the flights leave it); 0 where no shift does both."""
+    r = C.BALL_RADIUS_M
+    ok = inlier & traj.valid
+    p = traj.pos_m
+    low = ok & (p[..., 2] < C.NET_HEIGHT_M + r) & (np.abs(p[..., 0]) < C.NET_HALF_SPAN_M + r)
+    # A net at y (before the shift) meets a flight that is low there: within a radius of a low
+    # sample, or between two successive low samples.
+    lo = [p[..., 1][low] - r]
+    hi = [p[..., 1][low] + r]
+    for i in range(traj.n_trajectories):
+        k = np.flatnonzero(ok[i])
+        pair = low[i, k[:-1]] & low[i, k[1:]]
+        ya, yb = p[i, k[:-1], 1][pair], p[i, k[1:], 1][pair]
+        lo.append(np.minimum(ya, yb) - r)
+        hi.append(np.maximum(ya, yb) + r)
+    lo, hi = np.concatenate(lo), np.concatenate(hi)
+    shifts = np.arange(-C.TABLE_LENGTH_M, C.TABLE_LENGTH_M + PLACEMENT_STEP_M / 2, PLACEMENT_STEP_M)
+    on_table = ((hits[1].min() + shifts >= -C.TABLE_HALF_LENGTH_M) & (hits[1].max() + shifts <= C.TABLE_HALF_LENGTH_M)
+                if hits.shape[1] else np.ones(len(shifts), bool))
+    net_y = -shifts                                  # where the net sits in `traj`'s frame for each shift
+    blocked = np.zeros(len(shifts), bool)
+    for a in range(0, len(lo), 4096):
+        blocked |= np.any((net_y[:, None] >= lo[None, a:a + 4096]) & (net_y[:, None] <= hi[None, a:a + 4096]), axis=1)
+    good = on_table & ~blocked
+    zero = int(np.argmin(np.abs(shifts)))
+    if good[zero] or not good.any():
+        return 0.0
+    # The run of good shifts nearest to 0, and its middle.
+    nearest = int(np.flatnonzero(good)[np.argmin(np.abs(shifts[good]))])
+    a = b = nearest
+    while a > 0 and good[a - 1]:
+        a -= 1
+    while b < len(good) - 1 and good[b + 1]:
+        b += 1
+    return float(0.5 * (shifts[a] + shifts[b]))
 
 
 def check_world(traj: Trajectories, seg: S.Segmentation, file: str) -> None:

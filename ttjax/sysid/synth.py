@@ -47,6 +47,16 @@ def throws(n: int, seed: int, spin_radps: float = 0.0) -> ball.BallState:
                           spin=jnp.asarray(spin, jnp.float32))
 
 
+def serves(n: int, seed: int) -> ball.BallState:
+    """Serves from behind the opponent end (world frame): they bounce on the server's half, clear
+    the net and bounce on the robot half."""
+    rng = np.random.default_rng(seed)
+    pos = np.stack([rng.uniform(-0.3, 0.3, n), rng.uniform(1.35, 1.5, n), rng.uniform(0.25, 0.35, n)], 1)
+    vel = np.stack([rng.uniform(-0.4, 0.4, n), rng.uniform(-4.6, -3.8, n), rng.uniform(-1.6, -1.0, n)], 1)
+    return ball.BallState(pos=jnp.asarray(pos, jnp.float32), vel=jnp.asarray(vel, jnp.float32),
+                          spin=jnp.zeros((n, 3), jnp.float32))
+
+
 def record(model: ball.BallModel, params: ball.BallParams, state0: ball.BallState, rig: Rig,
            seed: int, source: str = "synthetic") -> Trajectories:
     """Simulate each throw with ttjax.ball and sample it the way a detector reports it."""
