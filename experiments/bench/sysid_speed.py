@@ -33,7 +33,7 @@ def main() -> int:
     load0 = os.getloadavg()[0]
 
     t0, c0 = time.perf_counter(), time.process_time()
-    traj = io.load_csv(args.data)
+    traj, _ = io.split_at_gaps(io.load_csv(args.data))        # as `ttjax sysid` does
     seg = segment.segment(traj)
     if args.frame == "auto":
         traj, seg, _ = frame.to_world(traj, seg)

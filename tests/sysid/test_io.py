@@ -33,6 +33,22 @@ def test_good_file_loads(tmp_path):
     assert tr.line[1, 0] == 22
 
 
+def test_a_stream_of_throws_under_one_id_is_cut_at_its_gaps(tmp_path):
+    """One id for a whole session (a rig that does not number its throws): no detection for more
+    than io.FLIGHT_GAP_S means the ball left the view, so each part is a flight of its own; a part
+    too short to fit is dropped and counted."""
+    rows = _good_rows(0) + _good_rows(0, n=15, t0=2.0) + _good_rows(0, n=5, t0=4.0) + _good_rows(0, n=20, t0=5.0)
+    tr = io.load_csv(_write(tmp_path, HEADER + rows + _good_rows(1, t0=0.5)))
+    cut, info = io.split_at_gaps(tr)
+    assert info == {"gaps": 3, "trajectories_cut": 1, "pieces": 4, "pieces_dropped": 1, "points_dropped": 5}
+    assert cut.traj_id == ("0/g0", "0/g1", "0/g3", "1")
+    assert [int(v) for v in cut.valid.sum(1)] == [20, 15, 20, 20] and np.all(cut.t_s[:, 0] == 0.0)
+    np.testing.assert_allclose(cut.t0_s, [0.0, 2.0, 5.0, 0.5])
+    assert cut.line[2, 0] == 2 + 20 + 15 + 5          # CSV lines still name the rows
+    same, none = io.split_at_gaps(cut)
+    assert none["gaps"] == 0 and same is cut
+
+
 @pytest.mark.parametrize("mutate, line, words", [
     (lambda rows: rows.replace("traj_id,t,x,y,z", "traj_id,t,x,y"), 1, "missing column"),
     (lambda rows: rows.replace(",0.01000,", ",abc,", 1), 2, "not a number"),

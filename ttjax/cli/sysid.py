@@ -68,9 +68,14 @@ def run(args) -> int:
                          field="--search-trajectories")
     t0 = time.perf_counter()
     traj = io.load_csv(args.data)
+    traj, gaps = io.split_at_gaps(traj)
+    if gaps["gaps"]:
+        print(f"[sysid] {gaps['gaps']} gaps of more than {io.FLIGHT_GAP_S:g} s without a detection (in "
+              f"{gaps['trajectories_cut']} trajectories): cut there, {gaps['pieces']} trajectories kept, "
+              f"{gaps['pieces_dropped']} short parts ({gaps['points_dropped']} points) dropped", file=sys.stderr)
     if traj.n_trajectories < args.folds:
         raise InputError(f"{traj.n_trajectories} trajectories, need at least --folds = {args.folds}", file=args.data)
-    applied = {"frame": args.frame}
+    applied = {"frame": args.frame, "time_gaps": gaps}
     if args.transform:
         rot, off = _parse_transform(args.transform)
         traj = traj.transformed(rot, off)

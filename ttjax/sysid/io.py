@@ -23,6 +23,9 @@ MAX_PLAUSIBLE_MEDIAN_SPEED_MPS = 100.0
 MAX_PLAUSIBLE_EXTENT_M = 50.0
 # Camera rigs record at >= 20 Hz; a median gap above this is time in milliseconds.
 MAX_PLAUSIBLE_MEDIAN_DT_S = 0.05
+# No detection for this long: the ball has left the view (a stream of throws under one id, or a
+# throw and its return): what comes after is another flight.
+FLIGHT_GAP_S = 0.3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,6 +134,39 @@ def load_csv(path: str | Path, min_points: int = MIN_POINTS_PER_TRAJECTORY) -> T
                              [a[:, 0].astype(np.int64) for a in arrays], [a[0, 1] for a in arrays])
     _check_units(file, traj.t_s, traj.pos_m, traj.valid, traj.line)
     return traj
+
+
+def split_at_gaps(traj: Trajectories, max_gap_s: float = FLIGHT_GAP_S,
+                  min_points: int = MIN_POINTS_PER_TRAJECTORY) -> tuple[Trajectories, dict]:
+    """Cut each trajectory where no detection came for more than `max_gap_s`: each part becomes a
+    trajectory of its own (id "<id>/g<k>", time from its own first detection); parts with fewer
+    than `min_points` detections are dropped. Returns (traj, info dict of counts)."""
+    gap = np.zeros(traj.valid.shape, bool)
+    gap[:, 1:] = traj.valid[:, 1:] & (np.diff(traj.t_s, axis=1) > max_gap_s)
+    info = {"gaps": int(gap.sum()), "trajectories_cut": int(gap.any(1).sum()), "pieces": traj.n_trajectories,
+            "pieces_dropped": 0, "points_dropped": 0}
+    if not gap.any():
+        return traj, info
+    ids, ts, ps, lines, t0 = [], [], [], [], []
+    for i in range(traj.n_trajectories):          # host-side bookkeeping, once per data set
+        piece = np.cumsum(gap[i])
+        for k in range(int(piece[traj.valid[i]].max()) + 1):
+            mask = traj.valid[i] & (piece == k)
+            if mask.sum() < min_points:
+                info["pieces_dropped"] += int(mask.any())
+                info["points_dropped"] += int(mask.sum())
+                continue
+            start = traj.t_s[i][mask][0]
+            ids.append(f"{traj.traj_id[i]}/g{k}" if gap[i].any() else traj.traj_id[i])
+            ts.append(traj.t_s[i][mask] - start)
+            ps.append(traj.pos_m[i][mask])
+            lines.append(traj.line[i][mask])
+            t0.append(traj.t0_s[i] + start)
+    if not ids:
+        raise InputError(f"no part of any trajectory between gaps of more than {max_gap_s:g} s has "
+                         f"{min_points} detections", file=traj.source)
+    info["pieces"] = len(ids)
+    return Trajectories.pack(traj.source, ids, ts, ps, lines, t0), info
 
 
 def _check_units(file: str, t_s, pos, valid, lines) -> None:
