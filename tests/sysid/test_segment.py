@@ -33,6 +33,21 @@ def test_noise_floor_outliers_and_bounce_recovered(simulated):
     assert seg.outliers_rejected <= 0.03 * traj.n_points * 1.5
 
 
+def test_bounces_found_in_noisy_data():
+    """6 mm of detector noise at 125 Hz: the two sides' velocities over 6-sample windows disagree
+    by ~1.7 m/s everywhere, and 6x that hid every bounce (2 of 40 found); the windows grow until
+    the threshold is below a slow bounce's jump, and the bounces are found on the table plane."""
+    model, params = ball.isr_model()
+    rig = synth.Rig(duration_s=0.8, noise_m=0.006)
+    traj = synth.record(model.replace(integrator="rk4", dt_s=0.002), params, synth.throws(40, 7), rig, 7)
+    seg = segment.segment(traj)
+    table = seg.impact_is_table & np.isfinite(seg.impact_t_s)
+    assert table.any(1).mean() >= 0.9
+    z = seg.impact_pos_m[table][:, 2]
+    assert abs(np.median(z) - params_radius()) < 0.01
+    assert np.isclose(seg.noise_floor_m, rig.noise_m * np.sqrt(3), rtol=0.15)
+
+
 def test_false_detections_clustered_at_a_bounce_leave_the_real_points_and_the_bounce():
     """Three false detections within 10 frames before a bounce (a reflection on the table, say):
     each point is judged by windows of its neighbouring inliers, so the real points between the

@@ -22,6 +22,8 @@ OUTLIER_SCALE = 6.0      # x median one-sided prediction error
 OUTLIER_PASSES = 3
 IMPACT_MIN_JUMP_MPS = 1.5
 IMPACT_JUMP_SCALE = 6.0  # x median velocity disagreement between the two sides
+IMPACT_MAX_THRESHOLD_MPS = 4.0   # a jump threshold above this (noisy data) would miss slow bounces:
+IMPACT_WINDOW_GROWTH = (1, 2, 4)  # the side windows grow by these factors until it is below
 MAX_IMPACTS = 4
 TIME_UNIT_S = 0.05       # polynomial time scaling, for well-conditioned normal equations
 MIN_PIECE_POINTS = 12    # a flight cut off by an impact the model cannot make is kept from this many inliers
@@ -132,13 +134,15 @@ def _outliers(traj: Trajectories) -> np.ndarray:
     return inlier
 
 
-def _impacts(traj: Trajectories, inlier: np.ndarray):
+def _impacts(traj: Trajectories, inlier: np.ndarray, side_window: int = SIDE_WINDOW):
+    """Impacts (times, positions, table flags) where the flights on the two sides of a point
+    disagree in velocity by more than the threshold, which is returned too (m/s)."""
     t, pos = traj.t_s, traj.pos_m
     n, length = t.shape
     w = inlier.astype(float)
     # Pair (i, next inlier): left window ends at i, right window starts after it.
-    left = np.arange(length)[:, None] - np.arange(SIDE_WINDOW)[::-1]
-    right = np.arange(length)[:, None] + 1 + np.arange(SIDE_WINDOW)
+    left = np.arange(length)[:, None] - np.arange(side_window)[::-1]
+    right = np.arange(length)[:, None] + 1 + np.arange(side_window)
     t_next = np.concatenate([t[:, 1:], t[:, -1:] + 1.0], axis=1)
     t_mid = 0.5 * (t + t_next)
     pl, vl, _, _, okl = _window_fit(t, pos, w, left, t_mid, 2)
@@ -148,9 +152,9 @@ def _impacts(traj: Trajectories, inlier: np.ndarray):
     usable = okl & okr & inlier & has_next
     jump = np.where(usable, np.linalg.norm(vr - vl, axis=-1), 0.0)
     threshold = max(IMPACT_MIN_JUMP_MPS, IMPACT_JUMP_SCALE * float(np.median(jump[usable])))
-    # Non-maximum suppression over +-SIDE_WINDOW samples: one impact per kink.
-    padded = np.pad(jump, ((0, 0), (SIDE_WINDOW, SIDE_WINDOW)))
-    neighbourhood = np.lib.stride_tricks.sliding_window_view(padded, 2 * SIDE_WINDOW + 1, axis=1)
+    # Non-maximum suppression over +-side_window samples: one impact per kink.
+    padded = np.pad(jump, ((0, 0), (side_window, side_window)))
+    neighbourhood = np.lib.stride_tricks.sliding_window_view(padded, 2 * side_window + 1, axis=1)
     is_peak = (jump > threshold) & (jump >= neighbourhood.max(-1))
     # The kink lies between the last inlier of the left window and the first of the right one;
     # a fine grid search for where the two flights meet finds the impact time inside it.
@@ -175,7 +179,7 @@ def _impacts(traj: Trajectories, inlier: np.ndarray):
     impact_t[rows, rank[rows, cols]] = t_hit[rows, cols]
     impact_p[rows, rank[rows, cols]] = p_hit[rows, cols]
     impact_table[rows, rank[rows, cols]] = is_table[rows, cols]
-    return impact_t, impact_p, impact_table
+    return impact_t, impact_p, impact_table, threshold
 
 
 def _window_acc(t, pos, w, index, t_eval):
@@ -219,7 +223,17 @@ def _noise(traj: Trajectories, inlier: np.ndarray, segment: np.ndarray):
 def segment(traj: Trajectories) -> Segmentation:
     """Inliers, impacts and flight segments of every trajectory, and the sensor noise floor."""
     inlier = _outliers(traj)
-    impact_t, impact_p, impact_table = _impacts(traj, inlier)
+    # Noisy data make the two sides' velocities disagree everywhere: longer windows average the
+    # noise down until a slow bounce stands out (rig_a's threshold is 3.5 m/s at the base window).
+    # (Windows too long for the flights between impacts raise it again: the lowest one is kept.)
+    best = None
+    for growth in IMPACT_WINDOW_GROWTH:
+        found = _impacts(traj, inlier, SIDE_WINDOW * growth)
+        if best is None or found[3] < best[3]:
+            best = found
+        if found[3] <= IMPACT_MAX_THRESHOLD_MPS:
+            break
+    impact_t, impact_p, impact_table, _ = best
     before = np.where(np.isnan(impact_t), np.inf, impact_t)
     seg = (traj.t_s[..., None] > before[:, None, :]).sum(-1)
     sigma, floor, n_noise = _noise(traj, inlier, seg)
