@@ -48,6 +48,34 @@ def test_bounces_found_in_noisy_data():
     assert np.isclose(seg.noise_floor_m, rig.noise_m * np.sqrt(3), rtol=0.15)
 
 
+def test_dense_false_detections_leave_the_real_flight():
+    """10 % of frames false, 15 % missing: several false detections often share a window, which
+    then condemns the real points beside them; rejecting only the worst of a neighbourhood per
+    pass keeps them (all at once, one throw lost its first 28 real points and its bounce, and the
+    set fitted at 13.5 mm against a 2.6 mm floor)."""
+    model, params = ball.isr_model()
+    rig = synth.Rig(duration_s=0.8, noise_m=0.0015, outlier_fraction=0.10, missing_fraction=0.15)
+    traj, false = synth.record(model.replace(integrator="rk4", dt_s=0.002), params, synth.throws(40, 7), rig, 7,
+                               truth=True)
+    seg = segment.segment(traj)
+    real = traj.valid & ~false
+    # False detections that land within a few noise sigmas of the flight are harmless; the rest go.
+    clear = false & (np.abs(traj.pos_m - _true_positions(traj, false)).max(-1) > 0.02)
+    assert (clear & seg.inlier).sum() <= 0.02 * clear.sum()
+    assert (real & ~seg.inlier).sum() <= 0.01 * real.sum()
+    assert (seg.impact_is_table & np.isfinite(seg.impact_t_s)).any(1).mean() >= 0.9
+
+
+def _true_positions(traj, false):
+    """Each point's flight position, interpolated from the real detections of its trajectory."""
+    out = np.zeros_like(traj.pos_m)
+    for i in range(traj.n_trajectories):
+        ok = traj.valid[i] & ~false[i]
+        for a in range(3):
+            out[i, :, a] = np.interp(traj.t_s[i], traj.t_s[i][ok], traj.pos_m[i][ok, a])
+    return out
+
+
 def test_false_detections_clustered_at_a_bounce_leave_the_real_points_and_the_bounce():
     """Three false detections within 10 frames before a bounce (a reflection on the table, say):
     each point is judged by windows of its neighbouring inliers, so the real points between the

@@ -19,7 +19,7 @@ from ttjax.sysid.io import Trajectories
 SIDE_WINDOW = 6          # one-sided quadratic extrapolation for outliers and impacts
 NOISE_HALF_WINDOW = 6    # centred cubic fit (13 samples) for the noise floor
 OUTLIER_SCALE = 6.0      # x median one-sided prediction error
-OUTLIER_PASSES = 3
+OUTLIER_PASSES = 12      # at most; passes stop when no flag changes
 IMPACT_MIN_JUMP_MPS = 1.5
 IMPACT_JUMP_SCALE = 6.0  # x median velocity disagreement between the two sides
 IMPACT_MAX_THRESHOLD_MPS = 4.0   # a jump threshold above this (noisy data) would miss slow bounces:
@@ -129,8 +129,19 @@ def _outliers(traj: Trajectories) -> np.ndarray:
             errs.append(np.where(ok, err, np.inf))
         err = np.minimum(*errs)
         scale = np.median(err[inlier & np.isfinite(err)])
+        bad = np.isfinite(err) & (err > OUTLIER_SCALE * scale)
+        # A false detection spoils the windows of the real points beside it, so of the points an
+        # inlier's windows condemn only the worst within +-SIDE_WINDOW samples goes in a pass (the
+        # next pass judges its neighbours without it); with many false detections close together
+        # (10 % of frames) rejecting them all at once took whole stretches of real flight with them.
+        e = np.where(inlier & np.isfinite(err), err, 0.0)
+        padded = np.pad(e, ((0, 0), (SIDE_WINDOW, SIDE_WINDOW)))
+        worst = e >= np.lib.stride_tricks.sliding_window_view(padded, 2 * SIDE_WINDOW + 1, axis=1).max(-1)
         # A point no side can predict (isolated by gaps) keeps its flag: the fit's robust weights judge it.
-        inlier = valid & np.where(np.isfinite(err), err <= OUTLIER_SCALE * scale, inlier)
+        new = valid & np.where(np.isfinite(err), ~(bad & (worst | ~inlier)), inlier)
+        if np.array_equal(new, inlier):
+            break
+        inlier = new
     return inlier
 
 

@@ -58,8 +58,9 @@ def serves(n: int, seed: int) -> ball.BallState:
 
 
 def record(model: ball.BallModel, params: ball.BallParams, state0: ball.BallState, rig: Rig,
-           seed: int, source: str = "synthetic") -> Trajectories:
-    """Simulate each throw with ttjax.ball and sample it the way a detector reports it."""
+           seed: int, source: str = "synthetic", truth: bool = False):
+    """Simulate each throw with ttjax.ball and sample it the way a detector reports it. With
+    `truth`, also the (N, L) flags of the false detections, aligned with the returned arrays."""
     dt = 1.0 / (rig.rate_hz * rig.substeps)
     n_frames = int(round(rig.duration_s * rig.rate_hz))
     steps = n_frames * rig.substeps
@@ -76,8 +77,14 @@ def record(model: ball.BallModel, params: ball.BallParams, state0: ball.BallStat
     keep[:, 0] = True                      # the first detection defines t = 0
     # CSV line of each kept point, as write_csv would number them (header on line 1)
     lines = 1 + np.cumsum(keep.ravel()).reshape(keep.shape)
-    return Trajectories.pack(source, [str(i) for i in range(n)], [t[k] for k in keep], [pos[i, keep[i]] for i in range(n)],
+    traj = Trajectories.pack(source, [str(i) for i in range(n)], [t[k] for k in keep], [pos[i, keep[i]] for i in range(n)],
                              [lines[i, keep[i]] for i in range(n)], np.zeros(n))
+    if not truth:
+        return traj
+    flags = np.zeros(traj.valid.shape, bool)
+    for i in range(n):
+        flags[i, :keep[i].sum()] = false[i, keep[i]]
+    return traj, flags
 
 
 def write_csv(traj: Trajectories, path) -> None:
