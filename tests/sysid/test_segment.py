@@ -66,6 +66,34 @@ def test_dense_false_detections_leave_the_real_flight():
     assert (seg.impact_is_table & np.isfinite(seg.impact_t_s)).any(1).mean() >= 0.9
 
 
+def test_a_ball_still_in_the_hand_is_not_fitted_as_a_flight():
+    """Recordings that start while the thrower still holds the ball (0.3 s, moving slowly): the
+    throw is an impact no surface of the model makes, and the held part before it, which no
+    ballistic state can fly, is dropped (kept, it took the fit of a set to 6.6x its floor)."""
+    model, params = ball.isr_model()
+    rig = synth.Rig(duration_s=0.6, noise_m=0.0015)
+    thrown = synth.record(model.replace(integrator="rk4", dt_s=0.002), params, synth.throws(12, 5), rig, 5)
+    rng = np.random.default_rng(0)
+    th = np.arange(38) / rig.rate_hz
+    ts, ps, lines = [], [], []
+    for i in range(thrown.n_trajectories):
+        v = thrown.valid[i]
+        p0 = thrown.pos_m[i, 0]
+        hand = p0 + np.stack([0.02 * np.sin(3 * th), 0.05 * (th - th[-1]), 0.03 * np.sin(5 * th)], 1)
+        ts.append(np.concatenate([th, th[-1] + 1 / rig.rate_hz + thrown.t_s[i][v]]))
+        ps.append(np.concatenate([hand + rng.normal(0, rig.noise_m, hand.shape), thrown.pos_m[i][v]]))
+        lines.append(np.arange(len(ts[-1])) + 2)
+    traj = io.Trajectories.pack("held", thrown.traj_id, ts, ps, lines, np.zeros(thrown.n_trajectories))
+    cut, _, info = segment.split_at_unmodelled(traj, segment.segment(traj))
+    assert info["pieces_not_in_free_flight"] == thrown.n_trajectories
+    assert info["points_not_in_free_flight"] >= 0.9 * 38 * thrown.n_trajectories
+    assert cut.n_trajectories == thrown.n_trajectories
+    assert np.all(cut.valid.sum(1) >= thrown.valid.sum(1) - 3)    # each throw kept, whole
+    # The thrown flights themselves are never judged held (rig_a's throws neither: their fast,
+    # lifted flights fall at 2-3 m/s^2).
+    assert segment.split_at_unmodelled(thrown, segment.segment(thrown))[2]["pieces_not_in_free_flight"] == 0
+
+
 def _true_positions(traj, false):
     """Each point's flight position, interpolated from the real detections of its trajectory."""
     out = np.zeros_like(traj.pos_m)

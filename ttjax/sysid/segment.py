@@ -13,6 +13,7 @@ import dataclasses
 import numpy as np
 
 from ttjax import constants as C
+from ttjax.errors import InputError
 from ttjax.sysid.io import Trajectories
 
 # Local-fit windows in samples (not seconds) so the rules hold at any frame rate.
@@ -356,15 +357,44 @@ def modelled_impacts(seg: Segmentation) -> np.ndarray:
     return np.isfinite(seg.impact_t_s) & (table | net | floor)
 
 
+FREE_FLIGHT_MAX_AZ_MPS2 = -C.GRAVITY_MPS2 / 3   # a slow flight falling slower than this is not free...
+FREE_FLIGHT_MAX_SPEED_MPS = 1.5                 # ...slow: under this (held, rolling, lying)
+FREE_FLIGHT_MIN_POINTS = 8                      # inliers a flight segment needs to be judged
+
+
+def _held(traj: Trajectories, seg: Segmentation) -> np.ndarray:
+    """(N, L) bool: points of flight segments (between impacts) that are not in free flight: a
+    parabola through the segment's inliers moves at under FREE_FLIGHT_MAX_SPEED_MPS and falls at
+    under a third of gravity (a ball still in the hand, rolling or lying on the table). A fast
+    ball may fall that slowly (backspin lift, drag on a steep descent: rig_a has throws at 6-8 m/s
+    with a_z -2 to -3 m/s^2), a slow one cannot; segments too short to judge are taken as flying."""
+    held = np.zeros(traj.valid.shape, bool)
+    for k in range(MAX_IMPACTS + 1):
+        w = (seg.inlier & (seg.segment == k)).astype(float)
+        enough = w.sum(1) >= FREE_FLIGHT_MIN_POINTS
+        if not enough.any():
+            continue
+        t_ref = np.sum(w * traj.t_s, 1) / np.maximum(w.sum(1), 1)
+        coef, _ = masked_quadratic((traj.t_s - t_ref[:, None]) / TIME_UNIT_S, traj.pos_m, w)
+        a_z = 2.0 * coef[:, 2, 2] / TIME_UNIT_S ** 2
+        speed = np.linalg.norm(coef[:, 1], axis=-1) / TIME_UNIT_S      # at the segment's mean time
+        slow = enough & (a_z > FREE_FLIGHT_MAX_AZ_MPS2) & (speed < FREE_FLIGHT_MAX_SPEED_MPS)
+        held |= slow[:, None] & (seg.segment == k) & traj.valid
+    return held
+
+
 def split_at_unmodelled(traj: Trajectories, seg: Segmentation, min_points: int = MIN_PIECE_POINTS):
     """Cut every trajectory at the impacts the model cannot make (`modelled_impacts`): each flight
     between two such cuts becomes a trajectory of its own (id "<id>/<k>", time from its own first
     detection), so one ball state and the simulated bounces describe each piece. Pieces with
-    fewer than `min_points` inliers are dropped. Returns (traj, seg (re-segmented), info dict)."""
+    fewer than `min_points` inliers are dropped, and so are pieces whose every flight is not in
+    free flight (`_held`: the ball in the hand before a throw). Returns (traj, seg (re-segmented),
+    info dict)."""
     cut = np.isfinite(seg.impact_t_s) & ~modelled_impacts(seg)
+    held = _held(traj, seg)
     info = {"unmodelled_impacts": int(cut.sum()), "trajectories_cut": int(cut.any(1).sum()),
-            "pieces_dropped": 0, "points_dropped": 0}
-    if not cut.any():
+            "pieces_dropped": 0, "points_dropped": 0, "pieces_not_in_free_flight": 0, "points_not_in_free_flight": 0}
+    if not cut.any() and not held.any():
         return traj, seg, info
     pieces = []                                   # (row, piece index, point mask, split) per kept piece
     for i in range(traj.n_trajectories):          # host-side bookkeeping, once per data set
@@ -372,11 +402,18 @@ def split_at_unmodelled(traj: Trajectories, seg: Segmentation, min_points: int =
         piece_of = np.searchsorted(edges, traj.t_s[i], side="right")
         own = [(piece_of == k) & traj.valid[i] for k in range(len(edges) + 1)]
         for k, mask in enumerate(own):
-            if (mask & seg.inlier[i]).sum() >= min_points:
+            judged = mask & seg.inlier[i]
+            if judged.sum() >= min_points and held[i][judged].all():
+                info["pieces_not_in_free_flight"] += 1
+                info["points_not_in_free_flight"] += int(mask.sum())
+            elif judged.sum() >= min_points:
                 pieces.append((i, k, mask, len(own) > 1))
             elif mask.any():
                 info["pieces_dropped"] += 1
                 info["points_dropped"] += int(mask.sum())
+    if not pieces:
+        raise InputError(f"no flight of {min_points} or more detections in free flight is left after cutting at "
+                         f"the impacts the model cannot make", file=traj.source)
     start = [traj.t_s[i][mask][0] for i, _, mask, _ in pieces]
     out = Trajectories.pack(traj.source, [f"{traj.traj_id[i]}/{k}" if split else traj.traj_id[i] for i, k, _, split in pieces],
                             [traj.t_s[i][mask] - t for (i, _, mask, _), t in zip(pieces, start)],
