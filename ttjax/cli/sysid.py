@@ -94,8 +94,9 @@ def run(args) -> int:
               f"{cuts['trajectories_cut']} trajectories): cut there, {cuts['pieces']} flights kept, "
               f"{cuts['pieces_dropped']} short ones ({cuts['points_dropped']} points) dropped", file=sys.stderr)
     if cuts["pieces_not_in_free_flight"]:
-        print(f"[sysid] {cuts['pieces_not_in_free_flight']} flights not in free flight (falling at under a third "
-              f"of gravity: a ball held or rolling; {cuts['points_not_in_free_flight']} points) dropped", file=sys.stderr)
+        print(f"[sysid] {cuts['pieces_not_in_free_flight']} flights not in free flight (slow and falling at under a "
+              f"third of gravity: a ball held or rolling; {cuts['points_not_in_free_flight']} points) dropped",
+              file=sys.stderr)
     import jax
 
     applied["xla_devices"] = len(jax.local_devices())
