@@ -83,3 +83,11 @@ def test_cli_bad_file_exit_2_and_nothing_written(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "not a number" in err and f"{path}:2" in err
     assert not out.exists() and not any(p.name.startswith(".out") for p in tmp_path.iterdir())
+
+
+def test_cli_bad_fit_step_named(tmp_path, capsys):
+    path = _write(tmp_path, HEADER + _good_rows(0))
+    assert main(["sysid", str(path), "--out", str(tmp_path / "out"), "--fit-step-ms", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--fit-step-ms" in err and "between 1 and 40 ms" in err
+    assert not (tmp_path / "out").exists()

@@ -32,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="trajectories the effect search runs on (final numbers use all)")
     parser.add_argument("--max-rounds", type=int, default=d.max_rounds, help="most effects to add")
     parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--fit-step-ms", type=float, default=1e3 * d.fit_dt_s,
+                        help="integration step of the fit's ball model (ms): halve it for data with many net "
+                             "hits (a 200 Hz set with spin: forecast 110 -> 18 mm at 8 ms), at twice the time")
 
 
 def _parse_transform(text: str):
@@ -61,6 +64,8 @@ def run(args) -> int:
 
     loop.use_compilation_cache()
 
+    if not 1.0 <= args.fit_step_ms <= 40.0:
+        raise InputError(f"must be between 1 and 40 ms, got {args.fit_step_ms:g}", field="--fit-step-ms")
     if args.folds < 2:
         raise InputError(f"must be >= 2, got {args.folds}", field="--folds")
     if args.search_trajectories < 2 * args.folds:
@@ -103,7 +108,7 @@ def run(args) -> int:
     print(f"[sysid] {traj.n_trajectories} trajectories, {traj.n_points} points; {seg.outliers_rejected} false "
           f"detections rejected; noise floor {seg.noise_floor_m * 1e3:.2f} mm "
           f"(per axis {np.round(seg.noise_sigma_m * 1e3, 2).tolist()} mm)", file=sys.stderr)
-    config = loop.LoopConfig(folds=args.folds, search_trajectories=args.search_trajectories,
+    config = loop.LoopConfig(folds=args.folds, search_trajectories=args.search_trajectories, fit_dt_s=args.fit_step_ms / 1000,
                              max_rounds=args.max_rounds, seed=args.seed)
     problem = loop.prepare(traj, seg, config)
     result = loop.search(problem, config, log=lambda m: print(m, file=sys.stderr, flush=True))
