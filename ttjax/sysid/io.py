@@ -71,6 +71,15 @@ class Trajectories:
             t_out[i, :k], p_out[i, :k], valid[i, :k], l_out[i, :k] = t, p, True, ln
         return cls(source, tuple(ids), t_out, p_out, valid, l_out, np.asarray(t0_s, np.float64))
 
+    def pieces(self, parts) -> "Trajectories":
+        """Trajectories made of parts of these: `parts` is (row, point mask, id) per part; each
+        part's time runs from its own first detection (its origin moves into t0_s)."""
+        start = [self.t_s[i][mask][0] for i, mask, _ in parts]
+        return Trajectories.pack(self.source, [tid for _, _, tid in parts],
+                                 [self.t_s[i][mask] - t for (i, mask, _), t in zip(parts, start)],
+                                 [self.pos_m[i][mask] for i, mask, _ in parts], [self.line[i][mask] for i, mask, _ in parts],
+                                 [self.t0_s[i] + t for (i, _, _), t in zip(parts, start)])
+
     def transformed(self, rot: np.ndarray, offset_m: np.ndarray) -> "Trajectories":
         """Positions mapped p -> rot @ p + offset_m (rigid data-frame -> world-frame change)."""
         pos = np.einsum("ij,nlj->nli", rot, self.pos_m) + offset_m
@@ -147,7 +156,7 @@ def split_at_gaps(traj: Trajectories, max_gap_s: float = FLIGHT_GAP_S,
             "pieces_dropped": 0, "points_dropped": 0}
     if not gap.any():
         return traj, info
-    ids, ts, ps, lines, t0 = [], [], [], [], []
+    parts = []
     for i in range(traj.n_trajectories):          # host-side bookkeeping, once per data set
         piece = np.cumsum(gap[i])
         for k in range(int(piece[traj.valid[i]].max()) + 1):
@@ -156,17 +165,12 @@ def split_at_gaps(traj: Trajectories, max_gap_s: float = FLIGHT_GAP_S,
                 info["pieces_dropped"] += int(mask.any())
                 info["points_dropped"] += int(mask.sum())
                 continue
-            start = traj.t_s[i][mask][0]
-            ids.append(f"{traj.traj_id[i]}/g{k}" if gap[i].any() else traj.traj_id[i])
-            ts.append(traj.t_s[i][mask] - start)
-            ps.append(traj.pos_m[i][mask])
-            lines.append(traj.line[i][mask])
-            t0.append(traj.t0_s[i] + start)
-    if not ids:
+            parts.append((i, mask, f"{traj.traj_id[i]}/g{k}" if gap[i].any() else traj.traj_id[i]))
+    if not parts:
         raise InputError(f"no part of any trajectory between gaps of more than {max_gap_s:g} s has "
                          f"{min_points} detections", file=traj.source)
-    info["pieces"] = len(ids)
-    return Trajectories.pack(traj.source, ids, ts, ps, lines, t0), info
+    info["pieces"] = len(parts)
+    return traj.pieces(parts), info
 
 
 def _check_units(file: str, t_s, pos, valid, lines) -> None:

@@ -691,6 +691,15 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         f"[{time.perf_counter() - t0:.0f} s]")
     steps: list[dict] = []
     all_base = all_current = None   # baseline and current set on every trajectory, once a test needs them
+
+    def on_all(current: Evaluation) -> None:
+        """Fit all_base and all_current (the `current` set) on every trajectory where not done yet."""
+        nonlocal all_base, all_current
+        if all_base is None:
+            all_base = evaluate(problem, [()], np.arange(n_all), config)[0]
+        if all_current is None or all_current.effects != current.effects:
+            all_current = _on_all(problem, config, current, all_base.local, idx, log)
+
     for round_no in range(1, config.max_rounds + 1):
         if current.holdout_rmse <= config.floor_stop * floor:
             log(f"[sysid] at the noise floor: stop")
@@ -755,10 +764,7 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
                 # made) is tested again on every trajectory, by the same rule.
                 cand = _simplest(near, config)
                 t_c = time.perf_counter()
-                if all_base is None:
-                    all_base = evaluate(problem, [()], np.arange(n_all), config)[0]
-                if all_current is None or all_current.effects != current.effects:
-                    all_current = _on_all(problem, config, current, all_base.local, idx, log)
+                on_all(current)
                 ev_all = evaluate(problem, [sets[cand[0]]], np.arange(n_all), config,
                                   warm=[(all_current.shared, all_current.local)])[0]
                 z_a, gain_a, zf_a, gf_a = _compare(all_current, ev_all, floor)
@@ -797,10 +803,7 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         # Effects the subset accepted by a small margin are tested again on every trajectory by
         # the acceptance rule itself (a shared wind can win 32 throws' held-out error and lose
         # 90 throws' forecast: a compensation, not an effect).
-        if all_base is None:
-            all_base = evaluate(problem, [()], np.arange(n_all), config)[0]
-        if all_current is None or all_current.effects != current.effects:
-            all_current = _on_all(problem, config, current, all_base.local, idx, log)
+        on_all(current)
         current, all_current = _recheck_on_all(problem, config, current, all_current, weak,
                                                len({s["round"] for s in steps}) + 1, steps, log)
     out = finalize(problem, config, current, baseline_search, idx, log, baseline=all_base,

@@ -101,6 +101,12 @@ def masked_quadratic(tau: np.ndarray, pos: np.ndarray, weight: np.ndarray):
     return coef, rms
 
 
+def _local_max(x: np.ndarray, k: int) -> np.ndarray:
+    """(N, L) bool: x is the largest within +-k samples of its row (ties count as the largest)."""
+    padded = np.pad(x, ((0, 0), (k, k)))
+    return x >= np.lib.stride_tricks.sliding_window_view(padded, 2 * k + 1, axis=1).max(-1)
+
+
 def _neighbours(inlier: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """(N, L, k) indices of each point's k previous and k next inliers (the point itself left out;
     -1 where a side has fewer)."""
@@ -135,9 +141,7 @@ def _outliers(traj: Trajectories) -> np.ndarray:
         # inlier's windows condemn only the worst within +-SIDE_WINDOW samples goes in a pass (the
         # next pass judges its neighbours without it); with many false detections close together
         # (10 % of frames) rejecting them all at once took whole stretches of real flight with them.
-        e = np.where(inlier & np.isfinite(err), err, 0.0)
-        padded = np.pad(e, ((0, 0), (SIDE_WINDOW, SIDE_WINDOW)))
-        worst = e >= np.lib.stride_tricks.sliding_window_view(padded, 2 * SIDE_WINDOW + 1, axis=1).max(-1)
+        worst = _local_max(np.where(inlier & np.isfinite(err), err, 0.0), SIDE_WINDOW)
         # A point no side can predict (isolated by gaps) keeps its flag: the fit's robust weights judge it.
         new = valid & np.where(np.isfinite(err), ~(bad & (worst | ~inlier)), inlier)
         if np.array_equal(new, inlier):
@@ -165,9 +169,7 @@ def _impacts(traj: Trajectories, inlier: np.ndarray, side_window: int = SIDE_WIN
     jump = np.where(usable, np.linalg.norm(vr - vl, axis=-1), 0.0)
     threshold = max(IMPACT_MIN_JUMP_MPS, IMPACT_JUMP_SCALE * float(np.median(jump[usable])))
     # Non-maximum suppression over +-side_window samples: one impact per kink.
-    padded = np.pad(jump, ((0, 0), (side_window, side_window)))
-    neighbourhood = np.lib.stride_tricks.sliding_window_view(padded, 2 * side_window + 1, axis=1)
-    is_peak = (jump > threshold) & (jump >= neighbourhood.max(-1))
+    is_peak = (jump > threshold) & _local_max(jump, side_window)
     # The kink lies between the last inlier of the left window and the first of the right one;
     # a fine grid search for where the two flights meet finds the impact time inside it.
     grid = np.linspace(0.0, 1.0, 33)
@@ -396,7 +398,7 @@ def split_at_unmodelled(traj: Trajectories, seg: Segmentation, min_points: int =
             "pieces_dropped": 0, "points_dropped": 0, "pieces_not_in_free_flight": 0, "points_not_in_free_flight": 0}
     if not cut.any() and not held.any():
         return traj, seg, info
-    pieces = []                                   # (row, piece index, point mask, split) per kept piece
+    pieces = []                                   # (row, point mask, id) per kept piece
     for i in range(traj.n_trajectories):          # host-side bookkeeping, once per data set
         edges = np.sort(seg.impact_t_s[i][cut[i]])
         piece_of = np.searchsorted(edges, traj.t_s[i], side="right")
@@ -407,17 +409,13 @@ def split_at_unmodelled(traj: Trajectories, seg: Segmentation, min_points: int =
                 info["pieces_not_in_free_flight"] += 1
                 info["points_not_in_free_flight"] += int(mask.sum())
             elif judged.sum() >= min_points:
-                pieces.append((i, k, mask, len(own) > 1))
+                pieces.append((i, mask, f"{traj.traj_id[i]}/{k}" if len(own) > 1 else traj.traj_id[i]))
             elif mask.any():
                 info["pieces_dropped"] += 1
                 info["points_dropped"] += int(mask.sum())
     if not pieces:
         raise InputError(f"no flight of {min_points} or more detections in free flight is left after cutting at "
                          f"the impacts the model cannot make", file=traj.source)
-    start = [traj.t_s[i][mask][0] for i, _, mask, _ in pieces]
-    out = Trajectories.pack(traj.source, [f"{traj.traj_id[i]}/{k}" if split else traj.traj_id[i] for i, k, _, split in pieces],
-                            [traj.t_s[i][mask] - t for (i, _, mask, _), t in zip(pieces, start)],
-                            [traj.pos_m[i][mask] for i, _, mask, _ in pieces], [traj.line[i][mask] for i, _, mask, _ in pieces],
-                            [traj.t0_s[i] + t for (i, _, _, _), t in zip(pieces, start)])
+    out = traj.pieces(pieces)
     info["pieces"] = len(pieces)
     return out, segment(out), info
