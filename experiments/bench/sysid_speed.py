@@ -17,6 +17,8 @@ def main() -> int:
     ap.add_argument("--frame", default="world", choices=("world", "auto"))
     ap.add_argument("--search-trajectories", type=int, default=32)
     ap.add_argument("--max-rounds", type=int, default=6)
+    ap.add_argument("--contacts-per-step", type=int, default=None,
+                    help="contacts resolved inside one fit step (default: LoopConfig's choice from the data)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--no-cache", action="store_true",
                     help="no persistent XLA cache (a cold run: every fit kernel compiled)")
@@ -38,7 +40,8 @@ def main() -> int:
     if args.frame == "auto":
         traj, seg, _ = frame.to_world(traj, seg)
     traj, seg, _ = segment.split_at_unmodelled(traj, seg)     # as `ttjax sysid` does
-    config = loop.LoopConfig(search_trajectories=args.search_trajectories, max_rounds=args.max_rounds)
+    config = loop.LoopConfig(search_trajectories=args.search_trajectories, max_rounds=args.max_rounds,
+                             fit_contacts_per_step=args.contacts_per_step)
     problem = loop.prepare(traj, seg, config)
     res = loop.search(problem, config, log=lambda m: print(f"[{time.perf_counter() - t0:6.1f} s] {m}", file=sys.stderr, flush=True))
     out = {

@@ -288,3 +288,25 @@ def test_midpoint_rest_of_a_bounce_step_stays_at_the_rk4_accuracy():
            for name in ("rk2", "isr")}
     assert err["rk2"] < 20e-6, err
     assert err["isr"] > 50e-6, err          # the rest of the step matters: the test can tell
+
+
+def test_net_hit_then_bounce_in_one_fit_step():
+    """A ball low at the net meets the table a few ms after the net: at the sysid fits' 16 ms step both
+    contacts fall in one step. With two contacts per step it flies as a 1 ms reference does; with one
+    the bounce after the net is lost (the ball is held on the table), which is why the fits resolve
+    two wherever the data show impacts at the net (sysid.loop.contacts_per_step)."""
+    model, params = ball.isr_model()
+    model = model.replace(integrator="rk4", post_contact_integrator="rk2")
+    start = ball.BallState.make(np.array([0.1, 0.164, 0.0777], np.float32), np.array([0.0, -4.0, -1.147], np.float32))
+
+    def path(contacts, dt, n):
+        states, events = ball.rollout(model.replace(max_impacts_per_step=contacts), params, start, n, dt)
+        return np.asarray(states.pos, np.float64), jax.tree.map(np.asarray, events)
+
+    ref, ev = path(2, 0.001, 192)
+    k_net, k_table = int(np.argmax(ev.net_hit)), int(np.argmax(ev.table_bounce))
+    assert ev.net_hit.any() and ev.table_bounce.any() and k_net < k_table and k_net // 16 == k_table // 16
+    two, _ = path(2, 0.016, 12)
+    one, _ = path(1, 0.016, 12)
+    assert np.abs(two - ref[::16]).max() < 1e-3
+    assert np.abs(one - ref[::16]).max() > 0.05      # the test can tell

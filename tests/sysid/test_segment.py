@@ -170,3 +170,23 @@ def test_bounce_reads_the_spin(friction):
         best = err.min(1)
         assert np.median(best) < 0.6 * np.median(size), (best, size)
         assert np.median(err[:, 0]) > np.median(best)
+
+
+def test_fits_resolve_two_contacts_per_step_only_where_the_data_show_net_hits():
+    from ttjax.sysid import loop
+
+    model, params = ball.isr_model()
+    model = model.replace(integrator="rk4", dt_s=0.002)
+    rig = synth.Rig(duration_s=0.8, noise_m=0.0015)
+    # Throws from 0.3-0.5 m up bounce on the robot half: none meets the net; the same throws started
+    # 0.2 m lower: 10 of 12 meet it.
+    clear = synth.throws(12, 3)
+    low = clear.replace(pos=clear.pos.at[:, 2].add(-0.2))
+    picks = {}
+    for name, state0 in (("clear", clear), ("low", low)):
+        traj = synth.record(model, params, state0, rig, 3)
+        seg = segment.segment(traj)
+        picks[name] = (int(segment.at_net(seg).any(1).sum()), loop.contacts_per_step(seg, loop.LoopConfig()))
+    assert picks["clear"] == (0, 1), picks
+    assert picks["low"][0] >= 6 and picks["low"][1] == 2, picks
+    assert loop.contacts_per_step(seg, loop.LoopConfig(fit_contacts_per_step=1)) == 1

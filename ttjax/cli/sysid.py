@@ -33,8 +33,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-rounds", type=int, default=d.max_rounds, help="most effects to add")
     parser.add_argument("--seed", type=int, default=d.seed)
     parser.add_argument("--fit-step-ms", type=float, default=1e3 * d.fit_dt_s,
-                        help="integration step of the fit's ball model (ms): halve it for data with many net "
-                             "hits (a 200 Hz set with spin: forecast 110 -> 18 mm at 8 ms), at twice the time")
+                        help="integration step of the fit's ball model (ms); a finer step costs time in proportion")
+    parser.add_argument("--fit-contacts", default="auto", choices=("auto", "1", "2"),
+                        help="contacts the fit resolves inside one step: 'auto' takes 2 where the data show "
+                             "impacts at the net (a net hit and the bounce after it in one step), else 1")
 
 
 def _parse_transform(text: str):
@@ -109,8 +111,11 @@ def run(args) -> int:
           f"detections rejected; noise floor {seg.noise_floor_m * 1e3:.2f} mm "
           f"(per axis {np.round(seg.noise_sigma_m * 1e3, 2).tolist()} mm)", file=sys.stderr)
     config = loop.LoopConfig(folds=args.folds, search_trajectories=args.search_trajectories, fit_dt_s=args.fit_step_ms / 1000,
-                             max_rounds=args.max_rounds, seed=args.seed)
+                             max_rounds=args.max_rounds, seed=args.seed,
+                             fit_contacts_per_step=None if args.fit_contacts == "auto" else int(args.fit_contacts))
     problem = loop.prepare(traj, seg, config)
+    print(f"[sysid] fit step {problem.spec.dt_s * 1e3:g} ms, {problem.spec.model.max_impacts_per_step} contact(s) "
+          f"per step", file=sys.stderr)
     result = loop.search(problem, config, log=lambda m: print(m, file=sys.stderr, flush=True))
     elapsed = time.perf_counter() - t0
     applied["wall_time_s"] = elapsed

@@ -158,7 +158,7 @@ class ModelSpec:
     dt_s: float
 
 
-def superset_model(base_model: ball.BallModel, dt_s: float, duration_s: float) -> ModelSpec:
+def superset_model(base_model: ball.BallModel, dt_s: float, duration_s: float, contacts_per_step: int = 1) -> ModelSpec:
     terms = tuple(dict.fromkeys(base_model.flight_terms + ("gravity", "drag", "magnus", "spin_decay",
                                                           "linear_drag", "spin_drag")))
     # A Coulomb bounce with zero friction is the restitution-only bounce, so one model serves both.
@@ -166,7 +166,7 @@ def superset_model(base_model: ball.BallModel, dt_s: float, duration_s: float) -
     # rest of a step after its contact is flown by the midpoint rule: vmapped over trajectories,
     # every step pays for that flight, and RK4 there doubled the cost of a fit iteration.
     model = base_model.replace(flight_terms=terms, table_impact="coulomb", integrator="rk4", dt_s=dt_s,
-                               max_impacts_per_step=1, post_contact_integrator="rk2")
+                               max_impacts_per_step=contacts_per_step, post_contact_integrator="rk2")
     # Step counts rounded up to a multiple of 16: data sets a few frames longer or shorter share
     # one compiled rollout.
     n_steps = int(math.ceil(duration_s / dt_s)) + 2

@@ -21,7 +21,7 @@ from ttjax.sysid import effects as E
 from ttjax.sysid.fit import Fitter
 from ttjax.sysid.io import Trajectories
 from ttjax.ball.params import shell_inertia_factor
-from ttjax.sysid.segment import Segmentation, bounce_friction, bounce_spin, bounce_velocities, masked_quadratic
+from ttjax.sysid.segment import Segmentation, at_net, bounce_friction, bounce_spin, bounce_velocities, masked_quadratic
 
 # Spin starts from a bounce: the rolling estimate of the slip before it, and a sliding bounce's
 # larger slip in the same direction (segment.bounce_spin).
@@ -44,6 +44,10 @@ class LoopConfig:
     unexplained_ratio: float = 1.3      # held-out above this x floor at the end: say so
     max_rounds: int = 6
     fit_dt_s: float = 0.016             # RK4 step of the fit (the bounce is found inside it)
+    # Contacts resolved inside one fit step: None = 2 where the data show impacts at the net (a net
+    # hit and the table bounce after it often fall in one 16 ms step; with one contact the ball then
+    # lies dead on the table), else 1 (each fit iteration ~25 % cheaper).
+    fit_contacts_per_step: int | None = None
     iterations_full: int = 40
     iterations_screen: int = 4          # all candidates, warm-started from the current optimum: a ranking
     iterations_select: int = 8          # the kept candidates, from their screened fits, before CV + forecast
@@ -124,10 +128,18 @@ def initial_states(traj: Trajectories, seg: Segmentation) -> np.ndarray:
     return local
 
 
+def contacts_per_step(seg: Segmentation, config: LoopConfig) -> int:
+    """Contacts the fit's ball step resolves (LoopConfig.fit_contacts_per_step; None: from the data)."""
+    if config.fit_contacts_per_step is not None:
+        return int(config.fit_contacts_per_step)
+    return 2 if at_net(seg).any() else 1
+
+
 def prepare(traj: Trajectories, seg: Segmentation, config: LoopConfig) -> Problem:
     base_model, base_params = ball.isr_model()
     _, gao_params = ball.gao_model()
-    spec = E.superset_model(base_model, config.fit_dt_s, float(traj.t_s.max()) + config.fit_dt_s)
+    spec = E.superset_model(base_model, config.fit_dt_s, float(traj.t_s.max()) + config.fit_dt_s,
+                            contacts_per_step(seg, config))
     # Magnus strength starts at the Gao preset: with a free spin only k_M w shows in flight (the
     # magnus_strength candidate frees it where bounces pin the spin itself).
     shared0, fixed = E.base_vectors(base_params, float(gao_params.magnus_km))

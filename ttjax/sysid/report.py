@@ -234,6 +234,8 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
             "noise_sigma_m_per_axis": problem.seg.noise_sigma_m.tolist(),
             "search_trajectories": int(len(result["search_idx"])),
             "nonfinite_fits": int(final.nonfinite),
+            "fit_step_s": float(problem.spec.dt_s),
+            "fit_contacts_per_step": int(problem.spec.model.max_impacts_per_step),
             **extra,
         },
     }

@@ -353,10 +353,18 @@ def modelled_impacts(seg: Segmentation) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         table = (seg.impact_is_table & (np.abs(p[..., 2] - (a + b * p[..., 0] + c * p[..., 1])) <= tol)
                  & (np.abs(p[..., 0]) <= C.TABLE_HALF_WIDTH_M + tol) & (np.abs(p[..., 1]) <= C.TABLE_HALF_LENGTH_M + tol))
-        net = ((np.abs(p[..., 1]) <= r + tol) & (np.abs(p[..., 0]) <= C.NET_HALF_SPAN_M + tol)
-               & (p[..., 2] <= C.NET_HEIGHT_M + tol))
         floor = np.abs(p[..., 2] - (C.FLOOR_Z_M + r)) <= tol
-    return np.isfinite(seg.impact_t_s) & (table | net | floor)
+    return np.isfinite(seg.impact_t_s) & (table | at_net(seg) | floor)
+
+
+def at_net(seg: Segmentation) -> np.ndarray:
+    """(N, MAX_IMPACTS) bool: impacts at the net (world frame): the centre within a radius (and the
+    tolerance) of its plane, below its top. A net hit followed by a table bounce a few ms later
+    shows as one impact there."""
+    p, tol = seg.impact_pos_m, SURFACE_TOLERANCE_M
+    with np.errstate(invalid="ignore"):
+        return (np.isfinite(seg.impact_t_s) & (np.abs(p[..., 1]) <= C.BALL_RADIUS_M + tol)
+                & (np.abs(p[..., 0]) <= C.NET_HALF_SPAN_M + tol) & (p[..., 2] <= C.NET_HEIGHT_M + tol))
 
 
 FREE_FLIGHT_MAX_AZ_MPS2 = -C.GRAVITY_MPS2 / 3   # a slow flight falling slower than this is not free...
