@@ -1,5 +1,6 @@
 """Bad detection files are refused with one InputError naming file, line and problem; nothing written."""
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -74,6 +75,13 @@ def test_millimetres_refused(tmp_path):
     path = _write(tmp_path, HEADER + _good_rows(0, scale=1000.0))
     with pytest.raises(InputError, match="millimetres"):
         io.load_csv(path)
+
+
+@pytest.mark.parametrize("factor, unit", [(1e3, "milliseconds"), (1e6, "microseconds"), (1e9, "nanoseconds")])
+def test_time_in_another_unit_refused_with_the_factor(tmp_path, factor, unit):
+    rows = "".join(f"0,{i / 125.0 * factor:.1f},0.0,{1.0 - 0.04 * i:.5f},0.3\n" for i in range(20))
+    with pytest.raises(InputError, match=rf"d.csv:3: field 't'.*looks like {unit}.*divide t by {re.escape(f'{factor:g}')}"):
+        io.load_csv(_write(tmp_path, HEADER + rows))
 
 
 def test_cli_bad_file_exit_2_and_nothing_written(tmp_path, capsys):

@@ -179,8 +179,11 @@ def _check_units(file: str, t_s, pos, valid, lines) -> None:
     step = np.linalg.norm(np.diff(pos, axis=1), axis=-1)[pair]
     median_dt = float(np.median(dt))
     if median_dt > MAX_PLAUSIBLE_MEDIAN_DT_S:
-        raise InputError(f"median time between detections is {median_dt:g}: t looks like milliseconds, "
-                         "expected seconds", file=file, line=int(lines[0, 1]), field="t")
+        # A camera frame is 1-40 ms: which unit gives that?
+        unit = min(((1e3, "milliseconds"), (1e6, "microseconds"), (1e9, "nanoseconds")),
+                   key=lambda u: abs(math.log10(median_dt / u[0] / 0.008)))
+        raise InputError(f"median time between detections is {median_dt:g}: t looks like {unit[1]}, "
+                         f"expected seconds (divide t by {unit[0]:g})", file=file, line=int(lines[0, 1]), field="t")
     speed = float(np.median(step / dt))
     coords = pos[valid]
     extent = float(np.max(np.abs(coords)))
