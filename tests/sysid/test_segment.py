@@ -48,6 +48,19 @@ def test_bounces_found_in_noisy_data():
     assert np.isclose(seg.noise_floor_m, rig.noise_m * np.sqrt(3), rtol=0.15)
 
 
+def test_bounces_found_at_a_low_frame_rate():
+    """30 Hz: six samples a side span 0.2 s and reach across a net hit before the bounce or the
+    recording's end after it, and the threshold (5.1 m/s) hid half the bounces (21 of 40 found);
+    shorter side windows are tried next, and the bounces are found on the table plane."""
+    model, params = ball.isr_model()
+    rig = synth.Rig(rate_hz=30, duration_s=0.8, noise_m=0.002, substeps=16)
+    traj = synth.record(model.replace(integrator="rk4", dt_s=0.002), params, synth.throws(40, 7), rig, 7)
+    seg = segment.segment(traj)
+    table = seg.impact_is_table & np.isfinite(seg.impact_t_s)
+    assert table.any(1).sum() >= 30
+    assert abs(np.median(seg.impact_pos_m[table][:, 2]) - params_radius()) < 0.005
+
+
 def test_dense_false_detections_leave_the_real_flight():
     """10 % of frames false, 15 % missing: several false detections often share a window, which
     then condemns the real points beside them; rejecting only the worst of a neighbourhood per

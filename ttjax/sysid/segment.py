@@ -24,7 +24,10 @@ OUTLIER_PASSES = 12      # at most; passes stop when no flag changes
 IMPACT_MIN_JUMP_MPS = 1.5
 IMPACT_JUMP_SCALE = 6.0  # x median velocity disagreement between the two sides
 IMPACT_MAX_THRESHOLD_MPS = 4.0   # a jump threshold above this (noisy data) would miss slow bounces:
-IMPACT_WINDOW_GROWTH = (1, 2, 4)  # the side windows grow by these factors until it is below
+# The side windows of the impact search, tried in this order until the threshold is below that (the
+# lowest threshold kept): longer ones average noise down; shorter ones serve low frame rates, where six
+# samples (0.2 s at 30 Hz) reach across a neighbouring impact (a net hit before the bounce).
+IMPACT_SIDE_WINDOWS = (SIDE_WINDOW, 2 * SIDE_WINDOW, 4 * SIDE_WINDOW, SIDE_WINDOW - 1, SIDE_WINDOW - 2)
 MAX_IMPACTS = 4
 TIME_UNIT_S = 0.05       # polynomial time scaling, for well-conditioned normal equations
 MIN_PIECE_POINTS = 12    # a flight cut off by an impact the model cannot make is kept from this many inliers
@@ -241,8 +244,8 @@ def segment(traj: Trajectories) -> Segmentation:
     # noise down until a slow bounce stands out (rig_a's threshold is 3.5 m/s at the base window).
     # (Windows too long for the flights between impacts raise it again: the lowest one is kept.)
     best = None
-    for growth in IMPACT_WINDOW_GROWTH:
-        found = _impacts(traj, inlier, SIDE_WINDOW * growth)
+    for side_window in IMPACT_SIDE_WINDOWS:
+        found = _impacts(traj, inlier, side_window)
         if best is None or found[3] < best[3]:
             best = found
         if found[3] <= IMPACT_MAX_THRESHOLD_MPS:
