@@ -153,6 +153,25 @@ def test_a_candidate_near_significance_on_the_subset_is_confirmed_on_all():
     assert res["final"].holdout_rmse <= 1.2 * problem.seg.noise_floor_m
 
 
+@SLOW
+def test_a_wind_at_a_low_frame_rate_is_found_not_a_free_spin():
+    """30 Hz (about 20 frames a throw): from the baseline optimum, whose initial states have bent
+    to absorb the wind, the wind's screen fit took no step (7.1 mm, the baseline's) while a free spin
+    per throw fitted to the floor, so the search named magnus_spin (forecast 8.7 mm against the
+    wind's 4.4 through the CLI). A stalled candidate is screened again from the early-flight states
+    (loop._retry_stalled), and the kept ones start their selection fits from the better of the two
+    (loop._second_starts)."""
+    rig = synth.Rig(rate_hz=30, duration_s=0.8, noise_m=0.002, substeps=16)
+    traj = _data("wind", 7, rig=rig, n=40, wind_mps=0.5)
+    seg = segment.segment(traj)
+    traj, seg, _ = segment.split_at_unmodelled(traj, seg)
+    cfg = loop.LoopConfig(max_rounds=2)       # the CLI's search: 32 of the 40 throws, 4 folds
+    problem = loop.prepare(traj, seg, cfg)
+    res = loop.search(problem, cfg, log=lambda m: None)
+    assert res["final"].effects == ("wind",), [(s["effect"], s.get("holdout_rmse_m")) for s in res["steps"]]
+    assert res["final"].holdout_rmse <= 1.2 * problem.seg.noise_floor_m
+
+
 def test_an_effect_that_a_simpler_one_explains_as_well_is_replaced():
     """The backward check (loop._prune): restitution_speed fitted to throws off a table whose
     restitution does not depend on the speed (e 0.95) fits them no better than table_restitution,

@@ -746,9 +746,11 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
                 warm[i] = (shared_ms, local_ms)
         screened = evaluate(problem, sets, idx, config, warm=warm, cross_validate=False,
                             iterations=config.iterations_screen)
+        stalled = _retry_stalled(problem, config, current, screened, sets, frees_spin, idx)
         order = sorted(range(len(sets)), key=lambda i: screened[i].bic)
         log(f"[sysid] round {round_no} screen (in-sample rmse, best BIC first): "
-            + ", ".join(f"{names[i]} {screened[i].rmse * 1e3:.1f} mm" for i in order))
+            + ", ".join(f"{names[i]} {screened[i].rmse * 1e3:.1f} mm" for i in order)
+            + (f" ({len(stalled)} stalled, screened again from the early-flight states)" if stalled else ""))
         keep = [i for i in order[:config.screen_keep] if screened[i].rmse < current.rmse * (1 - 0.5 * config.min_relative_gain)]
         for i in order:
             if i not in keep:
@@ -756,8 +758,8 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         if not keep:
             log(f"[sysid] round {round_no}: no candidate lowers the in-sample error: stop")
             break
-        evals = evaluate(problem, [sets[i] for i in keep], idx, config,
-                         warm=[(screened[i].shared, screened[i].local) for i in keep],
+        starts = _second_starts(problem, config, current, screened, sets, keep, frees_spin, idx)
+        evals = evaluate(problem, [sets[i] for i in keep], idx, config, warm=starts,
                          iterations=config.iterations_select)
         scored = []
         for i, ev in zip(keep, evals):
@@ -822,6 +824,51 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
                    final=all_current if all_current is not None and all_current.effects == current.effects else None)
     log(f"[sysid] search + final took {time.perf_counter() - t0:.0f} s")
     return {**out, "steps": steps, "search_idx": idx}
+
+
+def _from_early_states(problem: Problem, config: LoopConfig, current: Evaluation, sets: list[tuple[str, ...]],
+                       idx: np.ndarray) -> list[Evaluation]:
+    """Screen-length fits of `sets` from the trajectories' early-flight states (the starting model's
+    fit of each one's flight before its first bounce) under the current shared values. The current
+    optimum's states have bent to absorb what a candidate explains, and from them its fit can stall:
+    a 0.5 m/s wind, 30 Hz throws, took no step in four iterations on one 32-throw subset and stopped at
+    0.41 m/s and 3.5 mm (floor 3.4 mm) on all 40, while from the early states it reached 0.50 m/s and
+    3.2 mm in four."""
+    state = E.free_masks(())[1]
+    early = problem.early_local[idx]
+    local = np.where(state & np.isfinite(early), early, current.local).astype(np.float32)
+    return evaluate(problem, sets, idx, config, warm=[_reset_warm(problem, st, current.shared, local, idx) for st in sets],
+                    cross_validate=False, iterations=config.iterations_screen)
+
+
+def _retry_stalled(problem: Problem, config: LoopConfig, current: Evaluation, screened: list[Evaluation],
+                   sets: list[tuple[str, ...]], skip: list[int], idx: np.ndarray) -> list[int]:
+    """Candidates whose new shared parameters the screen left where they started (no step taken)
+    are screened again from the early-flight states (_from_early_states), the better fit kept.
+    Returns the indices retried. (`skip`: candidates with a start of their own, the spin multistart.)"""
+    new_free = [E.free_masks(st)[0] & ~E.free_masks(current.effects)[0] for st in sets]
+    stalled = [i for i in range(len(sets)) if i not in skip and new_free[i].any()
+               and np.array_equal(screened[i].shared[new_free[i]], current.shared[new_free[i]])]
+    if stalled and problem.early_local is not None:
+        for i, ev in zip(stalled, _from_early_states(problem, config, current, [sets[i] for i in stalled], idx)):
+            if ev.insample_sse.sum() < screened[i].insample_sse.sum():
+                screened[i] = ev
+    return stalled
+
+
+def _second_starts(problem: Problem, config: LoopConfig, current: Evaluation, screened: list[Evaluation],
+                   sets: list[tuple[str, ...]], keep: list[int], skip: list[int], idx: np.ndarray):
+    """Warm starts for the kept candidates before their selection fits: each one's screened fit, or
+    its fit from the early-flight states (_from_early_states), whichever fits better in-sample (a
+    wind that the screen moved only part of the way)."""
+    starts = [(screened[i].shared, screened[i].local) for i in keep]
+    alt = [k for k, i in enumerate(keep) if i not in skip]
+    if not alt or problem.early_local is None:
+        return starts
+    for k, ev in zip(alt, _from_early_states(problem, config, current, [sets[keep[k]] for k in alt], idx)):
+        if ev.insample_sse.sum() < screened[keep[k]].insample_sse.sum():
+            starts[k] = (ev.shared, ev.local)
+    return starts
 
 
 def _on_all(problem: Problem, config: LoopConfig, current: Evaluation, start_local: np.ndarray, idx: np.ndarray,
