@@ -758,7 +758,8 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         if not keep:
             log(f"[sysid] round {round_no}: no candidate lowers the in-sample error: stop")
             break
-        starts = _second_starts(problem, config, current, screened, sets, keep, frees_spin, idx)
+        # (a stalled candidate was refitted from the early-flight states already)
+        starts = _second_starts(problem, config, current, screened, sets, keep, frees_spin + stalled, idx)
         evals = evaluate(problem, [sets[i] for i in keep], idx, config, warm=starts,
                          iterations=config.iterations_select)
         scored = []
@@ -860,7 +861,7 @@ def _second_starts(problem: Problem, config: LoopConfig, current: Evaluation, sc
                    sets: list[tuple[str, ...]], keep: list[int], skip: list[int], idx: np.ndarray):
     """Warm starts for the kept candidates before their selection fits: each one's screened fit, or
     its fit from the early-flight states (_from_early_states), whichever fits better in-sample (a
-    wind that the screen moved only part of the way)."""
+    wind that the screen moved only part of the way). `skip`: candidates with a start of their own."""
     starts = [(screened[i].shared, screened[i].local) for i in keep]
     alt = [k for k, i in enumerate(keep) if i not in skip]
     if not alt or problem.early_local is None:
