@@ -159,8 +159,8 @@ def test_a_wind_at_a_low_frame_rate_is_found_not_a_free_spin():
     to absorb the wind, the wind's screen fit took no step (7.1 mm, the baseline's) while a free spin
     per throw fitted to the floor, so the search named magnus_spin (forecast 8.7 mm against the
     wind's 4.4 through the CLI). A stalled candidate is screened again from the early-flight states
-    (loop._retry_stalled), and the kept ones start their selection fits from the better of the two
-    (loop._second_starts)."""
+    (loop._stalled, loop._refit_from_early_states), and the kept ones start their selection fits
+    from the better of the two."""
     rig = synth.Rig(rate_hz=30, duration_s=0.8, noise_m=0.002, substeps=16)
     traj = _data("wind", 7, rig=rig, n=40, wind_mps=0.5)
     seg = segment.segment(traj)

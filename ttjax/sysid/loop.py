@@ -746,7 +746,9 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
                 warm[i] = (shared_ms, local_ms)
         screened = evaluate(problem, sets, idx, config, warm=warm, cross_validate=False,
                             iterations=config.iterations_screen)
-        stalled = _retry_stalled(problem, config, current, screened, sets, frees_spin, idx)
+        # A stalled candidate is screened again from the early-flight states, the better fit kept.
+        stalled = _stalled(current, screened, sets, frees_spin)
+        _refit_from_early_states(problem, config, current, screened, sets, stalled, idx)
         order = sorted(range(len(sets)), key=lambda i: screened[i].bic)
         log(f"[sysid] round {round_no} screen (in-sample rmse, best BIC first): "
             + ", ".join(f"{names[i]} {screened[i].rmse * 1e3:.1f} mm" for i in order)
@@ -758,9 +760,13 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         if not keep:
             log(f"[sysid] round {round_no}: no candidate lowers the in-sample error: stop")
             break
-        # (a stalled candidate was refitted from the early-flight states already)
-        starts = _second_starts(problem, config, current, screened, sets, keep, frees_spin + stalled, idx)
-        evals = evaluate(problem, [sets[i] for i in keep], idx, config, warm=starts,
+        # The kept ones start their selection fits from the better of their screened fit and one
+        # from the early-flight states (a wind the screen moved only part of the way); stalled
+        # candidates had theirs already, and the spin multistart's have starts of their own.
+        _refit_from_early_states(problem, config, current, screened, sets,
+                                 [i for i in keep if i not in frees_spin + stalled], idx)
+        evals = evaluate(problem, [sets[i] for i in keep], idx, config,
+                         warm=[(screened[i].shared, screened[i].local) for i in keep],
                          iterations=config.iterations_select)
         scored = []
         for i, ev in zip(keep, evals):
@@ -827,49 +833,33 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
     return {**out, "steps": steps, "search_idx": idx}
 
 
-def _from_early_states(problem: Problem, config: LoopConfig, current: Evaluation, sets: list[tuple[str, ...]],
-                       idx: np.ndarray) -> list[Evaluation]:
-    """Screen-length fits of `sets` from the trajectories' early-flight states (the starting model's
-    fit of each one's flight before its first bounce) under the current shared values. The current
-    optimum's states have bent to absorb what a candidate explains, and from them its fit can stall:
-    a 0.5 m/s wind, 30 Hz throws, took no step in four iterations on one 32-throw subset and stopped at
-    0.41 m/s and 3.5 mm (floor 3.4 mm) on all 40, while from the early states it reached 0.50 m/s and
-    3.2 mm in four."""
+def _refit_from_early_states(problem: Problem, config: LoopConfig, current: Evaluation, fits: list[Evaluation],
+                             sets: list[tuple[str, ...]], which: list[int], idx: np.ndarray) -> None:
+    """Screen-length fits of sets[i], i in `which`, from the trajectories' early-flight states (the
+    starting model's fit of each one's flight before its first bounce) under the current shared
+    values; each replaces fits[i] where it fits better in-sample. The current optimum's states have
+    bent to absorb what a candidate explains, and from them its fit can stall: a 0.5 m/s wind, 30 Hz
+    throws, took no step in four iterations on one 32-throw subset and stopped at 0.41 m/s and 3.5 mm
+    (floor 3.4 mm) on all 40, while from the early states it reached 0.50 m/s and 3.2 mm in four."""
+    if not which or problem.early_local is None:
+        return
     state = E.free_masks(())[1]
     early = problem.early_local[idx]
     local = np.where(state & np.isfinite(early), early, current.local).astype(np.float32)
-    return evaluate(problem, sets, idx, config, warm=[_reset_warm(problem, st, current.shared, local, idx) for st in sets],
-                    cross_validate=False, iterations=config.iterations_screen)
+    tried = evaluate(problem, [sets[i] for i in which], idx, config,
+                     warm=[_reset_warm(problem, sets[i], current.shared, local, idx) for i in which],
+                     cross_validate=False, iterations=config.iterations_screen)
+    for i, ev in zip(which, tried):
+        if ev.insample_sse.sum() < fits[i].insample_sse.sum():
+            fits[i] = ev
 
 
-def _retry_stalled(problem: Problem, config: LoopConfig, current: Evaluation, screened: list[Evaluation],
-                   sets: list[tuple[str, ...]], skip: list[int], idx: np.ndarray) -> list[int]:
-    """Candidates whose new shared parameters the screen left where they started (no step taken)
-    are screened again from the early-flight states (_from_early_states), the better fit kept.
-    Returns the indices retried. (`skip`: candidates with a start of their own, the spin multistart.)"""
+def _stalled(current: Evaluation, screened: list[Evaluation], sets: list[tuple[str, ...]], skip: list[int]) -> list[int]:
+    """Candidates whose new shared parameters the screen left where they started (no step taken).
+    (`skip`: candidates with a start of their own, the spin multistart.)"""
     new_free = [E.free_masks(st)[0] & ~E.free_masks(current.effects)[0] for st in sets]
-    stalled = [i for i in range(len(sets)) if i not in skip and new_free[i].any()
-               and np.array_equal(screened[i].shared[new_free[i]], current.shared[new_free[i]])]
-    if stalled and problem.early_local is not None:
-        for i, ev in zip(stalled, _from_early_states(problem, config, current, [sets[i] for i in stalled], idx)):
-            if ev.insample_sse.sum() < screened[i].insample_sse.sum():
-                screened[i] = ev
-    return stalled
-
-
-def _second_starts(problem: Problem, config: LoopConfig, current: Evaluation, screened: list[Evaluation],
-                   sets: list[tuple[str, ...]], keep: list[int], skip: list[int], idx: np.ndarray):
-    """Warm starts for the kept candidates before their selection fits: each one's screened fit, or
-    its fit from the early-flight states (_from_early_states), whichever fits better in-sample (a
-    wind that the screen moved only part of the way). `skip`: candidates with a start of their own."""
-    starts = [(screened[i].shared, screened[i].local) for i in keep]
-    alt = [k for k, i in enumerate(keep) if i not in skip]
-    if not alt or problem.early_local is None:
-        return starts
-    for k, ev in zip(alt, _from_early_states(problem, config, current, [sets[keep[k]] for k in alt], idx)):
-        if ev.insample_sse.sum() < screened[keep[k]].insample_sse.sum():
-            starts[k] = (ev.shared, ev.local)
-    return starts
+    return [i for i in range(len(sets)) if i not in skip and new_free[i].any()
+            and np.array_equal(screened[i].shared[new_free[i]], current.shared[new_free[i]])]
 
 
 def _on_all(problem: Problem, config: LoopConfig, current: Evaluation, start_local: np.ndarray, idx: np.ndarray,
