@@ -75,6 +75,47 @@ def test_table_grip_overshoots_rolling_by_e_t_and_keeps_angular_momentum(grip):
     np.testing.assert_allclose(slip(stepped.vel, stepped.spin), -grip * slip(v, w), atol=1e-4)
 
 
+@pytest.mark.parametrize("mu", [0.05, 2.0])
+def test_table_normal_offset_turns_the_ball_by_its_torque(mu):
+    """The normal force D ahead of the centre (ball.TABLE_NORMAL_OFFSET): the angular momentum about
+    the contact point changes by exactly that force's angular impulse D J_n (t x n) (t along the
+    centre's tangential motion); a sliding bounce loses the rigid shell's speed and leaves with less
+    spin; a rolling one still ends without slip, with more speed lost than the rigid cap 0.4 |u|."""
+    model = ball.BallModel(table_impact="coulomb")
+    _, params = ball.isr_model()
+    offset = 0.003
+    params = params.replace(table_restitution=jnp.float32(0.9), table_friction=jnp.float32(mu))
+    with_offset = params.replace(extra={ball.TABLE_NORMAL_OFFSET: jnp.float32(offset)})
+    v, w = np.array([0.5, -3.4, -3.1]), np.array([-8.0, 20.0, 5.0])
+    rigid = ball.table_impact(model, params, ball.BallState.make((0, 0, R), v, w))
+    out = ball.table_impact(model, with_offset, ball.BallState.make((0, 0, R), v, w))
+    k = ball.shell_inertia_factor()
+    lc = lambda vel, spin: np.cross([0, 0, R], vel)[:2] + k * R * R * np.asarray(spin[:2])
+    t = v[:2] / np.linalg.norm(v[:2])
+    j_n = 1.9 * 3.1
+    np.testing.assert_allclose(lc(out.vel, out.spin) - lc(v, w), offset * j_n * np.array([t[1], -t[0]]), atol=1e-5)
+    assert float(out.spin[2]) == pytest.approx(5.0)
+    np.testing.assert_allclose(out.vel[2], rigid.vel[2], rtol=1e-6)
+    slip = lambda vel, spin: np.asarray(vel[:2]) + R * np.array([-spin[1], spin[0]])
+    u = np.linalg.norm(slip(v, w))
+    if mu < 0.4:  # sliding: the friction impulse of the rigid shell, mu (1 + e) |v_n|
+        np.testing.assert_allclose(np.linalg.norm(out.vel[:2] - v[:2]), np.linalg.norm(rigid.vel[:2] - v[:2]),
+                                   rtol=1e-5)
+        np.testing.assert_allclose(np.linalg.norm(out.vel[:2] - v[:2]), mu * j_n, rtol=1e-5)
+    else:         # rolling: no slip at the end, more speed along the table lost than 0.4 |u|
+        np.testing.assert_allclose(slip(out.vel, out.spin), 0.0, atol=1e-4)
+        assert np.linalg.norm(out.vel[:2] - v[:2]) > 0.4 * u + 0.05
+    # the simulator's step (its own single collide) bounces with the same offset
+    fall = model.replace(flight_terms=("gravity",))
+    start = ball.BallState.make((0.3, 0.5, R + 0.01), v, w)
+    stepped, ev = _grip_step(fall)(with_offset, start, 0.01)
+    stepped_rigid, _ = _grip_step(fall)(params, start, 0.01)
+    assert bool(ev.table_bounce)
+    j_n = 1.9 * (3.1 + float(params.gravity_mps2) * float(ev.table_bounce_time_s))   # (1 + e) |v_n| at the bounce
+    np.testing.assert_allclose(lc(stepped.vel, stepped.spin) - lc(stepped_rigid.vel, stepped_rigid.spin),
+                               offset * j_n * np.array([t[1], -t[0]]), atol=2e-5)
+
+
 @functools.lru_cache(maxsize=None)
 def _grip_step(model):
     return jax.jit(functools.partial(ball.step, model))

@@ -2,7 +2,7 @@
 events). Knows nothing of envs; the simulator and the sysid fit call these same functions."""
 
 from ttjax.ball.events import StepEvents, count_faults, summarize_rollout
-from ttjax.ball.impacts import (TABLE_GRIP, TABLE_RESTITUTION_REF_MPS, TABLE_RESTITUTION_SLOPE, collide, floor_impact, net_impact,
+from ttjax.ball.impacts import (TABLE_GRIP, TABLE_NORMAL_OFFSET, TABLE_RESTITUTION_REF_MPS, TABLE_RESTITUTION_SLOPE, collide, floor_impact, net_impact,
                                 paddle_impact, table_impact, table_restitution)
 from ttjax.ball.integrators import INTEGRATOR_FNS, fly, isr_step, rk4_step
 from ttjax.ball.io import load_model, save_model
@@ -16,6 +16,7 @@ __all__ = [
     "register_flight_term", "derivatives", "validate", "isr_model", "gao_model", "preset_source",
     "paddle_dimensions", "shell_inertia_factor", "step", "rollout", "fly", "isr_step", "rk4_step",
     "INTEGRATOR_FNS", "table_impact", "paddle_impact", "net_impact", "floor_impact", "collide",
-    "table_restitution", "TABLE_RESTITUTION_SLOPE", "TABLE_RESTITUTION_REF_MPS", "TABLE_GRIP", "MAGNUS_SATURATION",
+    "table_restitution", "TABLE_RESTITUTION_SLOPE", "TABLE_RESTITUTION_REF_MPS", "TABLE_GRIP", "TABLE_NORMAL_OFFSET",
+    "MAGNUS_SATURATION",
     "paddle_at", "first_fall_time", "save_model", "load_model", "summarize_rollout", "count_faults",
 ]

@@ -16,6 +16,12 @@ TABLE_RESTITUTION_SLOPE = "table_restitution_slope_s_per_m"
 TABLE_RESTITUTION_REF_MPS = 3.0
 # Tangential restitution of the table (a sysid candidate, `params.extra`): see `collide`'s grip.
 TABLE_GRIP = "table_tangential_restitution"
+# Offset of the table's normal force ahead of the ball's centre (a sysid candidate, `params.extra`):
+# see `collide`'s offset_m.
+TABLE_NORMAL_OFFSET = "table_normal_offset_m"
+# Below this tangential speed (m/s) the offset's direction fades out with the speed (a ball dropped
+# straight down deforms symmetrically).
+_OFFSET_TAPER_MPS = 0.1
 
 
 def table_restitution(params: BallParams, approach_mps):
@@ -28,7 +34,8 @@ def table_restitution(params: BallParams, approach_mps):
     return jnp.clip(params.table_restitution - slope * (approach_mps - TABLE_RESTITUTION_REF_MPS), 0.0, 1.0)
 
 
-def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, inertia_factor=None, grip=0.0):
+def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, inertia_factor=None, grip=0.0,
+            offset_m=0.0):
     """Impact of a thin-shell ball on a surface with outward unit `normal` (toward the ball).
 
     Normal: the relative normal velocity is reversed and scaled by `restitution`.
@@ -41,15 +48,27 @@ def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, ine
     strain and gives it back, so a bounce that reaches rolling overshoots it, the slip reversed
     to -e_t u (e_t < 0: it stops short of rolling); the cap becomes (1 + e_t) alpha_roll |u|
     (e_t = 0: Nakashima's rolling).
+    `offset_m` D is the distance the normal force acts ahead of the ball's centre along its
+    tangential motion (a deforming contact: Cross 2005, "Bounce of a spinning ball near normal
+    incidence"): its angular impulse D J_n opposes the rolling spin friction gives and adds
+    D J_n / (k r) to the slip friction works against, so the ball loses more speed along the
+    surface and leaves with less spin than a rigid shell (D = 0: the rigid contact).
     Does nothing unless the ball approaches the surface. Returns (vel, spin)."""
     k = shell_inertia_factor() if inertia_factor is None else inertia_factor
     alpha_roll = k / (1.0 + k)
     v_rel = vel - surface_vel
     v_n = jnp.sum(v_rel * normal, axis=-1, keepdims=True)
     v_t = v_rel - v_n * normal
+    approach = jnp.maximum(-v_n, 0.0)
+    # The normal force's torque about the centre, per unit mass: (D t) x (J_n n), t the direction of
+    # the centre's tangential motion; the spin it adds moves the contact point along t.
+    # (A Python 0, the rigid contact of envs and paddles, traces nothing.)
+    spin_in = spin
+    if not (isinstance(offset_m, (int, float)) and offset_m == 0):
+        ahead = v_t / jnp.maximum(safe_norm(v_t, keepdims=True), _OFFSET_TAPER_MPS)
+        spin = spin + offset_m * (1.0 + restitution) * approach * jnp.cross(ahead, normal) / (k * radius_m ** 2)
     slip = v_t - radius_m * jnp.cross(spin, normal)
     slip_speed = safe_norm(slip, keepdims=True)
-    approach = jnp.maximum(-v_n, 0.0)
     dv_t = jnp.minimum(friction * (1.0 + restitution) * approach,
                        (1.0 + jnp.clip(grip, -1.0, 1.0)) * alpha_roll * slip_speed)
     slip_dir = slip / jnp.maximum(slip_speed, _TINY)
@@ -57,7 +76,7 @@ def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, ine
     new_vel = vel - (1.0 + restitution) * v_n * normal - impulse_t
     new_spin = spin + jnp.cross(normal, impulse_t) / (k * radius_m)
     hit = v_n < 0
-    return jnp.where(hit, new_vel, vel), jnp.where(hit, new_spin, spin)
+    return jnp.where(hit, new_vel, vel), jnp.where(hit, new_spin, spin_in)
 
 
 def _z_up(state: BallState):
@@ -65,21 +84,23 @@ def _z_up(state: BallState):
 
 
 def table_contact(model: BallModel, params: BallParams):
-    """(friction, grip) of a table bounce: for 'coulomb' the Coulomb friction and the tangential
-    restitution `params.extra[TABLE_GRIP]` (0 where absent), for 'restitution' both zero."""
+    """(friction, grip, normal offset m) of a table bounce: for 'coulomb' the Coulomb friction, the
+    tangential restitution `params.extra[TABLE_GRIP]` and the normal force's offset
+    `params.extra[TABLE_NORMAL_OFFSET]` (0 where absent), for 'restitution' all zero."""
     if model.table_impact != "coulomb":
-        return jnp.zeros_like(params.table_friction), 0.0
-    return params.table_friction, params.extra.get(TABLE_GRIP, 0.0)
+        return jnp.zeros_like(params.table_friction), 0.0, 0.0
+    return params.table_friction, params.extra.get(TABLE_GRIP, 0.0), params.extra.get(TABLE_NORMAL_OFFSET, 0.0)
 
 
 def table_impact(model: BallModel, params: BallParams, state: BallState) -> BallState:
     """The table bounce alone (no position check): 'restitution' reverses v_z scaled by e;
     'coulomb' adds the friction coupling of `collide` (with the tangential restitution
-    `params.extra[TABLE_GRIP]` where present)."""
-    friction, grip = table_contact(model, params)
+    `params.extra[TABLE_GRIP]` and the normal force's offset `params.extra[TABLE_NORMAL_OFFSET]`
+    where present)."""
+    friction, grip, offset = table_contact(model, params)
     e = table_restitution(params, jnp.maximum(-state.vel[..., 2:3], 0.0))
     vel, spin = collide(state.vel, state.spin, _z_up(state), jnp.zeros_like(state.vel), e, friction,
-                        params.radius_m, grip=grip)
+                        params.radius_m, grip=grip, offset_m=offset)
     return state.replace(vel=vel, spin=spin)
 
 

@@ -155,12 +155,13 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
     # O(jerk tau^3), ~10 um at 13 ms), so the next search starts from zero gap.
     zeros = jnp.zeros_like(x)
     z_up = zeros.at[2].set(1.0)
-    table_mu, table_grip = table_contact(model, params)
+    table_mu, table_grip, table_offset = table_contact(model, params)
     normal = jnp.where(is_net, zeros.at[1].set(side_y), z_up)
     restitution = jnp.where(is_table, table_restitution(params, jnp.maximum(-flown.vel[2], 0.0)),
                             jnp.where(is_floor, params.floor_restitution, params.net_restitution))
     friction = jnp.where(is_table, table_mu, jnp.where(is_floor, params.floor_friction, 0.0))
     grip = jnp.where(is_table, table_grip, 0.0)
+    offset = table_offset if isinstance(table_offset, float) else jnp.where(is_table, table_offset, 0.0)
     pos = flown.pos
     pos = jnp.where(is_table, pos.at[2].set(r), pos)
     pos = jnp.where(is_floor, pos.at[2].set(floor_z), pos)
@@ -178,7 +179,8 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
         surface_vel = jnp.where(is_paddle, pad.vel + jnp.cross(pad.ang_vel, contact - pad.pos), surface_vel)
         restitution = jnp.where(is_paddle, params.paddle_restitution, restitution)
         friction = jnp.where(is_paddle, params.paddle_friction, friction)
-    vel, spin = collide(flown.vel, flown.spin, normal, surface_vel, restitution, friction, r, grip=grip)
+    vel, spin = collide(flown.vel, flown.spin, normal, surface_vel, restitution, friction, r, grip=grip,
+                        offset_m=offset)
     out = BallState(pos=pos, vel=jnp.where(hit, vel, flown.vel), spin=jnp.where(hit, spin, flown.spin))
 
     # Centre crossing y = 0 within [0, tau): over (or around) the net.
