@@ -23,7 +23,7 @@ N_TRAJ = 12
 # steps pass over while the 2 ms simulator hits the net (942 mm at the true state); seed 12's throws
 # all fit at the true state (one has no clean bounce reading and starts from zero spin).
 SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5,
-         "friction": 12, "grip": 8, "table_tilt": 21, "sensor_scale": 21, "clock_rate": 21}
+         "friction": 12, "grip": 8, "normal_offset": 8, "table_tilt": 21, "sensor_scale": 21, "clock_rate": 21}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
@@ -71,6 +71,15 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
         model = model.replace(flight_terms=model.flight_terms + ("magnus",), table_impact="coulomb")
         params = params.replace(magnus_km=gao.magnus_km, table_friction=np.float32(1.0),
                                 extra={**params.extra, ball.TABLE_GRIP: np.float32(0.3)})
+    elif kind == "normal_offset":
+        # The table's normal force 3 mm ahead of the ball's centre (ball.TABLE_NORMAL_OFFSET) under
+        # friction 0.25, which these spinless throws' bounces do not bring to rolling: friction alone
+        # fixes the spin a sliding bounce gives by the speed it takes, the offset's torque takes spin
+        # away at the same loss of speed (lift after the bounce, Magnus as in the fit).
+        _, gao = ball.gao_model()
+        model = model.replace(flight_terms=model.flight_terms + ("magnus",), table_impact="coulomb")
+        params = params.replace(magnus_km=gao.magnus_km, table_friction=np.float32(0.25),
+                                extra={**params.extra, ball.TABLE_NORMAL_OFFSET: np.float32(0.003)})
     elif kind == "table_height":
         rig = synth.Rig(sensor_height_m=0.03)
     elif kind == "combo":
@@ -105,8 +114,8 @@ def results():
 
 # Default tier: one effect of flight (wind), sensing (table height) and contact (restitution);
 # the long tier adds per-throw latents (spin, spin_drag, friction with spin), restitution_speed and
-# the table's grip (found after friction, which it needs: two rounds), and the other three sensing
-# errors (a tilted frame, a length scale, a clock rate).
+# the table's grip and its normal force's offset (each found after friction, which it needs: two
+# rounds), and the other three sensing errors (a tilted frame, a length scale, a clock rate).
 @pytest.mark.parametrize("kind, expected", [
     ("wind", {"wind"}),
     pytest.param("spin", {"magnus_spin"}, marks=SLOW),
@@ -116,6 +125,7 @@ def results():
     pytest.param("restitution_speed", {"restitution_speed"}, marks=SLOW),
     pytest.param("friction", {"table_friction"}, marks=SLOW),
     pytest.param("grip", {"table_grip"}, marks=SLOW),
+    pytest.param("normal_offset", {"table_normal_offset"}, marks=SLOW),
     pytest.param("table_tilt", {"table_tilt"}, marks=SLOW),
     pytest.param("sensor_scale", {"sensor_scale"}, marks=SLOW),
     # Timestamps running fast scale every velocity by (1 + c) and every acceleration by (1 + c)^2:

@@ -62,6 +62,9 @@ SHARED_SLOTS = (
     Slot(ball.TABLE_GRIP, 1, SHARED, -1.0, 1.0,
          "tangential restitution of the table (Garwin): a bounce that would reach rolling leaves with "
          "slip -e_t u (e_t > 0 overshoots, < 0 falls short), 1"),
+    Slot(ball.TABLE_NORMAL_OFFSET, 1, SHARED, -0.01, 0.01,
+         "distance the table's normal force acts ahead of the ball's centre along its motion (a "
+         "deforming contact), m"),
 )
 LOCAL_SLOTS = (
     Slot("pos0_m", 3, LOCAL, doc="ball centre at the first detection, m"),
@@ -84,7 +87,7 @@ LOCAL_INDEX, N_LOCAL = _offsets(LOCAL_SLOTS)
 # and its speed-dependent table restitution), and the effect that puts each into the final model.
 EXTRA_SHARED = {"linear_drag_per_s": "linear_drag", "drag_spin_kd_per_m": "spin_drag",
                 ball.TABLE_RESTITUTION_SLOPE: "restitution_speed", ball.MAGNUS_SATURATION: "magnus_saturation",
-                ball.TABLE_GRIP: "table_grip"}
+                ball.TABLE_GRIP: "table_grip", ball.TABLE_NORMAL_OFFSET: "table_normal_offset"}
 # The ttjax.ball flight term each effect puts into the final model (in this order).
 FLIGHT_TERM_OF = {"magnus_spin": "magnus", "spin_decay": "spin_decay", "linear_drag": "linear_drag",
                   "spin_drag": "spin_drag"}
@@ -134,6 +137,11 @@ LIBRARY: tuple[Effect, ...] = (
            doc="tangential restitution of the table (grip-slip, shared): a bounce that reaches rolling "
                "overshoots it, the ball leaves with more spin and less speed along the table than "
                "Coulomb friction allows; with e_t = 0 it is the rolling cap"),
+    Effect("table_normal_offset", "contact", (ball.TABLE_NORMAL_OFFSET,), requires=("table_friction",),
+           doc="the table's normal force acts a distance D ahead of the ball's centre (the contact "
+               "deforms; Cross 2005), shared: its torque opposes the spin friction gives, so a bounce "
+               "takes more speed along the table and leaves less spin than a rigid shell's; with D = 0 "
+               "it is the rigid contact"),
     Effect("table_height", "sensing", ("sensor_height_m",),
            doc="sensor frame offset along z: the table plane is not where the data say"),
     Effect("table_tilt", "sensing", ("sensor_tilt_rad",), doc="sensor frame tilted about x/y"),
