@@ -79,8 +79,8 @@ def test_table_grip_overshoots_rolling_by_e_t_and_keeps_angular_momentum(grip):
 def test_table_normal_offset_turns_the_ball_by_its_torque(mu):
     """The normal force D ahead of the centre (ball.TABLE_NORMAL_OFFSET): the angular momentum about
     the contact point changes by exactly that force's angular impulse D J_n (t x n) (t along the
-    centre's tangential motion); a sliding bounce loses the rigid shell's speed and leaves with less
-    spin; a rolling one still ends without slip, with more speed lost than the rigid cap 0.4 |u|."""
+    centre's tangential motion); a sliding bounce takes the rigid shell's friction impulse; a rolling
+    one still ends without slip, with more speed lost than the rigid cap 0.4 |u|."""
     model = ball.BallModel(table_impact="coulomb")
     _, params = ball.isr_model()
     offset = 0.003

@@ -51,8 +51,9 @@ def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, ine
     `offset_m` D is the distance the normal force acts ahead of the ball's centre along its
     tangential motion (a deforming contact: Cross 2005, "Bounce of a spinning ball near normal
     incidence"): its angular impulse D J_n opposes the rolling spin friction gives and adds
-    D J_n / (k r) to the slip friction works against, so the ball loses more speed along the
-    surface and leaves with less spin than a rigid shell (D = 0: the rigid contact).
+    D J_n / (k r) to the slip friction works against: a sliding bounce takes the same speed and
+    leaves with less spin than a rigid shell's, a rolling one takes more speed than the rigid cap
+    (D = 0: the rigid contact).
     Does nothing unless the ball approaches the surface. Returns (vel, spin)."""
     k = shell_inertia_factor() if inertia_factor is None else inertia_factor
     alpha_roll = k / (1.0 + k)
