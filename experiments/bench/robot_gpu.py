@@ -94,12 +94,11 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     args = parser.parse_args(argv)
-    import contextlib
-
     # mujoco.mjx prints "Failed to import warp" on stdout; keep stdout one JSON object.
-    with contextlib.redirect_stdout(sys.stderr):
-        import mujoco
-        from mujoco import mjx  # noqa: F401
+    from ttjax.robot.model import mjx_module
+
+    mjx_module()
+    import mujoco
     from ttjax.robot.limits import read_limits_file
 
     n_sub = args.substeps or int(read_limits_file()["substeps_per_policy_step"])

@@ -199,3 +199,15 @@ def test_home_pose_is_a_forehand_ready_pose():
     assert float(pos[1]) < -1.37           # behind the end line
     assert 0.1 < float(pos[2]) < 0.6       # above the table, in the height band of incoming balls
     assert float(rot[1, 2]) > 0.9          # face toward the opponent
+
+
+def test_mjx_import_keeps_stdout_clean():
+    """mujoco.mjx prints "Failed to import warp" on stdout where warp is absent; ttjax imports it
+    through ttjax.robot.model.mjx_module, which sends that to stderr, so `--json` output stays one object."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", "from ttjax.robot.model import mjx_module; m = mjx_module(); "
+                          "print('mjx' if hasattr(m, 'put_model') else 'no mjx')"],
+                         capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout == "mjx\n", out.stdout

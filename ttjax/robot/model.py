@@ -16,6 +16,18 @@ from ttjax.errors import InputError
 from ttjax.robot.limits import JOINT_NAMES, SCENE_XML, KinematicChain, read_limits_file
 
 
+def mjx_module():
+    """`mujoco.mjx`, imported with its notices about optional backends ("Failed to import warp")
+    sent to stderr: it prints them on stdout, which would break the `--json` output of the CLI
+    and the benches."""
+    import contextlib
+    import sys
+
+    with contextlib.redirect_stdout(sys.stderr):
+        from mujoco import mjx
+    return mjx
+
+
 def scene_path():
     """Path of assets/scene.xml (table, net, floor, visual ball, robot)."""
     return SCENE_XML
@@ -46,7 +58,7 @@ def load_mjmodel():
 
 def load_mjx(mjmodel=None):
     """The scene as an `mjx.Model` (JAX backend, float32)."""
-    from mujoco import mjx
+    mjx = mjx_module()
 
     return mjx.put_model(mjmodel if mjmodel is not None else _load_cached(), impl="jax")
 
@@ -61,7 +73,7 @@ def _site_ids():
 
 
 def _kinematics(mjx_model, q):
-    from mujoco import mjx
+    mjx = mjx_module()
 
     data = mjx.make_data(mjx_model)
     return mjx.kinematics(mjx_model, data.replace(qpos=jnp.asarray(q, data.qpos.dtype)))

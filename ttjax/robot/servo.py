@@ -75,7 +75,9 @@ def make_dynamics_data(mjx_model, q, qd=None):
     Derived quantities (xpos, site_xpos, ...) are filled by the first `mjx.step`; read the
     paddle from q with `paddle_pose` until then (running `mjx.forward` here would cost a
     second compile of the whole pipeline)."""
-    from mujoco import mjx
+    from ttjax.robot.model import mjx_module
+
+    mjx = mjx_module()
 
     data = mjx.make_data(mjx_model)
     q = jnp.asarray(q, data.qpos.dtype)
@@ -90,7 +92,9 @@ def dynamics_step(mjx_model, mjx_data, qd_cmd, n_substeps: int):
     Returns the new `mjx.Data`; `physics_diverged(data)` tells whether it blew up (envs
     count and end those episodes rather than train on them).
     """
-    from mujoco import mjx
+    from ttjax.robot.model import mjx_module
+
+    mjx = mjx_module()
 
     data = mjx_data.replace(ctrl=jnp.asarray(qd_cmd, mjx_data.ctrl.dtype))
 
