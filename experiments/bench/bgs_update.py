@@ -96,6 +96,9 @@ def main(argv=None) -> int:
            "kinematics": args.kinematics, "env_steps_per_update": steps, "compile_s": compile_s,
            "update_s_median": med, "update_s": times, "env_steps_per_s": steps / med,
            "episode_steps_mean": float(np.mean(metrics["episode_steps"])),
+           # per run (seed x player lane): the steps its while loop needed; vmapped runs share one loop,
+           # which runs for the largest of these
+           "episode_steps_max": np.asarray(metrics["episode_steps_max"]).reshape(-1).astype(int).tolist(),
            "fault_frac": float(np.mean(metrics["fault_frac"])),
            "peak_device_bytes": (d.memory_stats() or {}).get("peak_bytes_in_use") if hasattr(d, "memory_stats") else None}
     line = (f"{med:.3f} s per update ({device}, {args.mode}, {resolved.n_directions}x2x{resolved.n_repeats}x"

@@ -118,3 +118,34 @@ def test_faulted_directions_are_filtered():
         used[filt] = float(metrics["elites_used"])
     # Filtering: elites only from the valid directions; without it all k = 2 are used.
     assert used[True] <= round((1 - frac) * 8) and used[False] == 2
+
+
+def test_compacted_batch_rollout_equals_the_plain_vmap():
+    """es.make_batch_rollout: once at most B / fraction episodes are still playing, those go on in a
+    batch of that size; returns, sparse returns, faults and steps equal the plain vmap's exactly,
+    the observation moments to round-off. Perturbations large enough that the episodes fault at different steps
+    (11-34 of 40): the second loop runs."""
+    env = Reacher(q_limit=0.8)
+    fp = policies.flat(policies.cnn((8, 11), 8), jax.random.PRNGKey(0))
+    b, horizon = 96, 40
+    thetas = fp.theta0 + 0.5 * jax.random.normal(jax.random.PRNGKey(3), (b, fp.dim))
+    keys = jax.random.split(jax.random.PRNGKey(4), b)
+    norm = policies.ObsNorm.create(11)
+    plain = es.make_rollout(env, fp, horizon, jnp.ones(8), 5.0, True)
+    compact = es.make_batch_rollout(env, fp, horizon, jnp.ones(8), 5.0, True, min_batch=1, fraction=8)
+    ref = jax.jit(jax.vmap(plain, in_axes=(0, None, 0)))(thetas, norm, keys)
+    out = jax.jit(compact)(thetas, norm, keys)
+    steps = np.sort(np.asarray(ref.steps))
+    # the whole batch stops once 12 are left playing; the longest of those play on in the small one
+    assert steps[-(b // 8)] < steps[-1] < horizon and len(np.unique(steps)) > 5, steps
+    for name in ("ret", "sparse_ret", "faulted", "steps"):
+        np.testing.assert_array_equal(getattr(out, name), getattr(ref, name), err_msg=name)
+    # the moments' sums of squares are accumulated by a second compiled loop: equal to round-off
+    jax.tree.map(lambda a, r: np.testing.assert_allclose(a, r, rtol=1e-5), out.moments, ref.moments)
+    # runs vmapped over lanes (a sweep's seeds x players): each lane compacts its own batch (the
+    # lane axis is another compiled program: returns to float round-off)
+    lanes = jax.jit(jax.vmap(compact, in_axes=(0, None, 0)))(jnp.stack([thetas, thetas[::-1]]), norm,
+                                                              jnp.stack([keys, keys[::-1]]))
+    np.testing.assert_array_equal(lanes.steps, np.stack([ref.steps, ref.steps[::-1]]))
+    np.testing.assert_array_equal(lanes.faulted, np.stack([ref.faulted, ref.faulted[::-1]]))
+    np.testing.assert_allclose(lanes.ret, np.stack([ref.ret, ref.ret[::-1]]), rtol=1e-6)

@@ -223,6 +223,37 @@ class Rollout(NamedTuple):
     moments: ObsMoments     # observation moments while alive (for ObsNorm)
 
 
+def _episode(env, policy: FlatPolicy, action_scale, obs_clip: float, use_obs_norm: bool, keys: EnvKeys):
+    """(start(key) -> carry, body(theta, obs_norm, carry) -> carry) of one masked episode."""
+    action_scale = jnp.asarray(action_scale, jnp.float32)
+    channels = policy.obs_shape[-1]
+
+    def start(key):
+        z = jnp.zeros((), jnp.float32)
+        return (env.reset(key), z, z, jnp.ones((), jnp.float32), jnp.zeros((), bool), z, ObsMoments.zeros(channels))
+
+    def body(theta, obs_norm: ObsNorm, carry):
+        state, ret, sparse, alive, faulted, steps, moments = carry
+        obs = state.obs
+        obs_ok = jnp.all(jnp.isfinite(obs))
+        moments = moments.add(obs, obs_norm.mean, alive * obs_ok)
+        x = obs_norm.normalize(obs, obs_clip) if use_obs_norm else obs
+        action = policy.apply(theta, jnp.where(obs_ok, x, 0.0), action_scale)
+        nxt = env.step(state, action)
+        reward = jnp.asarray(nxt.reward, jnp.float32)
+        fault = (jnp.asarray(nxt.metrics.get(keys.fault, 0.0)) > 0) | ~jnp.isfinite(reward) \
+            | ~jnp.all(jnp.isfinite(nxt.obs))
+        sparse_r = jnp.asarray(nxt.metrics.get(keys.sparse_reward, 0.0), jnp.float32)
+        ret = ret + alive * jnp.where(jnp.isfinite(reward), reward, 0.0)
+        sparse = sparse + alive * jnp.where(jnp.isfinite(sparse_r), sparse_r, 0.0)
+        faulted = faulted | ((alive > 0) & fault)
+        steps = steps + alive
+        alive = alive * (1.0 - jnp.asarray(nxt.done, jnp.float32))
+        return (nxt, ret, sparse, alive, faulted, steps, moments)
+
+    return start, body
+
+
 def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: float,
                  use_obs_norm: bool, keys: EnvKeys = EnvKeys()) -> Callable:
     """rollout(theta, obs_norm, key) -> Rollout: one episode of at most `horizon` steps.
@@ -231,42 +262,66 @@ def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: 
     lane that is done is frozen and `alive` masks it, so returns, faults and statistics count
     its episode only.
     """
-    action_scale = jnp.asarray(action_scale, jnp.float32)
-    channels = policy.obs_shape[-1]
+    start, body = _episode(env, policy, action_scale, obs_clip, use_obs_norm, keys)
 
     def rollout(theta, obs_norm: ObsNorm, key) -> Rollout:
-        state = env.reset(key)
-
-        def body(carry, _):
-            state, ret, sparse, alive, faulted, steps, moments = carry
-            obs = state.obs
-            obs_ok = jnp.all(jnp.isfinite(obs))
-            moments = moments.add(obs, obs_norm.mean, alive * obs_ok)
-            x = obs_norm.normalize(obs, obs_clip) if use_obs_norm else obs
-            action = policy.apply(theta, jnp.where(obs_ok, x, 0.0), action_scale)
-            nxt = env.step(state, action)
-            reward = jnp.asarray(nxt.reward, jnp.float32)
-            fault = (jnp.asarray(nxt.metrics.get(keys.fault, 0.0)) > 0) | ~jnp.isfinite(reward) \
-                | ~jnp.all(jnp.isfinite(nxt.obs))
-            sparse_r = jnp.asarray(nxt.metrics.get(keys.sparse_reward, 0.0), jnp.float32)
-            ret = ret + alive * jnp.where(jnp.isfinite(reward), reward, 0.0)
-            sparse = sparse + alive * jnp.where(jnp.isfinite(sparse_r), sparse_r, 0.0)
-            faulted = faulted | ((alive > 0) & fault)
-            steps = steps + alive
-            alive = alive * (1.0 - jnp.asarray(nxt.done, jnp.float32))
-            return (nxt, ret, sparse, alive, faulted, steps, moments), None
-
-        z = jnp.zeros((), jnp.float32)
-        init = (state, z, z, jnp.ones((), jnp.float32), jnp.zeros((), bool), z, ObsMoments.zeros(channels))
+        init = start(key)
         # A while loop stops once every episode of the (vmapped) batch is done, instead of
         # stepping finished episodes to the horizon; what it returns equals the masked scan's.
         _, (_, ret, sparse, _, faulted, steps, moments) = jax.lax.while_loop(
             lambda c: (c[0] < horizon) & (c[1][3] > 0),
-            lambda c: (c[0] + 1, body(c[1], None)[0]),
+            lambda c: (c[0] + 1, body(theta, obs_norm, c[1])),
             batching.batched_like(key, (jnp.zeros((), jnp.int32), init)))
         return Rollout(ret, sparse, faulted, steps, moments)
 
     return rollout
+
+
+# Batches of at least this many episodes are compacted once (make_batch_rollout): when no more
+# than 1 / COMPACT_FRACTION of them are still playing, those go on in a batch of that size.
+COMPACT_MIN_BATCH = 1024
+COMPACT_FRACTION = 8
+
+
+def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: float,
+                       use_obs_norm: bool, keys: EnvKeys = EnvKeys(), min_batch: int = COMPACT_MIN_BATCH,
+                       fraction: int = COMPACT_FRACTION) -> Callable:
+    """rollouts(thetas (B, d), obs_norm, keys (B,)) -> Rollout (B,): `make_rollout` over a batch,
+    compacted as its episodes end: the same returns, faults and steps (observation moments to
+    float round-off: a second compiled loop sums them).
+
+    Episodes end at different steps (the rally env's mean is ~70 of at most 200; the longest of
+    6000 ran 150), and a vmapped loop steps every lane until the last one is done. Here the whole
+    batch steps only until at most B / `fraction` episodes are still playing; those are
+    gathered (alive first, a fixed size) and go on alone, then scattered back. Finished lanes are
+    masked in both loops, as in the plain vmap.
+    Batches under `min_batch` (CPU tests, small runs) run the plain vmap: the second loop is a
+    second compiled env step.
+    """
+    start, body = _episode(env, policy, action_scale, obs_clip, use_obs_norm, keys)
+    rollout = make_rollout(env, policy, horizon, action_scale, obs_clip, use_obs_norm, keys)
+    step = jax.vmap(body, in_axes=(0, None, 0))
+
+    def run(t, thetas, obs_norm, carry, limit):
+        def cond(c):
+            return (c[0] < horizon) & (jnp.sum(c[1][3] > 0) > limit)
+
+        return jax.lax.while_loop(cond, lambda c: (c[0] + 1, step(thetas, obs_norm, c[1])), (t, carry))
+
+    def rollouts(thetas, obs_norm: ObsNorm, ep_keys) -> Rollout:
+        b = thetas.shape[0]
+        small = -(-b // fraction)
+        if b < min_batch:
+            return jax.vmap(rollout, in_axes=(0, None, 0))(thetas, obs_norm, ep_keys)
+        t, carry = batching.batched_like(ep_keys[0], (jnp.zeros((), jnp.int32), jax.vmap(start)(ep_keys)))
+        t, carry = run(t, thetas, obs_norm, carry, small)
+        order = jnp.argsort(carry[3] <= 0, stable=True)[:small]      # every episode still playing
+        t, sub = run(t, thetas[order], obs_norm, jax.tree.map(lambda x: x[order], carry), 0)
+        carry = jax.tree.map(lambda x, y: x.at[order].set(y), carry, sub)
+        _, ret, sparse, _, faulted, steps, moments = carry
+        return Rollout(ret, sparse, faulted, steps, moments)
+
+    return rollouts
 
 
 def _sum_moments(m: ObsMoments, weight) -> ObsMoments:
@@ -290,6 +345,9 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
     distributed.check_divisible(cfg.n_directions, mesh, "learner.n_directions")
     strategy = Strategy(cfg)
     rollout = make_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys)
+    # One device: the batch is compacted as episodes end. Over a mesh each device's directions
+    # play in the plain vmap (a compaction would gather across devices).
+    batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys)
     n, m = cfg.n_directions, cfg.n_repeats
     signs = jnp.array([1.0, -1.0], jnp.float32)
 
@@ -309,7 +367,8 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
         thetas = jnp.broadcast_to(thetas[:, :, None], (n, 2, m, thetas.shape[-1])).reshape(n * 2 * m, -1)
         flat_keys = env_keys.reshape(n * 2 * m, env_keys.shape[-1])
         thetas, flat_keys = distributed.shard_leading((thetas, flat_keys), mesh)
-        res = jax.vmap(rollout, in_axes=(0, None, 0))(thetas, state.obs_norm, flat_keys)
+        res = (jax.vmap(rollout, in_axes=(0, None, 0))(thetas, state.obs_norm, flat_keys) if mesh is not None
+               else batch_rollout(thetas, state.obs_norm, flat_keys))
         res = jax.tree.map(lambda x: x.reshape((n, 2, m) + x.shape[1:]), distributed.replicate(res, mesh))
         direction_faulted = res.faulted.any(axis=(1, 2))
         mean_ret = res.ret.mean(axis=2)
@@ -329,6 +388,8 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
             "step_norm": jnp.linalg.norm(info.step),
             "theta_norm": jnp.linalg.norm(new_state.theta),
             "episode_steps": res.steps.mean(),
+            # The longest episode: how many steps the batch's while loop ran.
+            "episode_steps_max": res.steps.max(),
         }
         return new_state, metrics
 
