@@ -298,3 +298,12 @@ def test_table_bounces_stay_modelled_under_a_frame_error():
         seg = segment.segment(traj)
         found = np.isfinite(seg.impact_t_s)
         assert found.sum() >= N_TRAJ and segment.modelled_impacts(seg)[found].all()
+
+
+def test_auto_fit_step_is_fine_for_small_sets_and_coarse_at_the_speed_bar(shared_data):
+    """`ttjax sysid --fit-step-ms auto`: 8 ms where trajectories x duration is at most 150 s (a
+    12-throw simulated set), 16 ms for the 300 one-second throws of rig_a (the speed bar's size)."""
+    from ttjax.sysid import io
+
+    assert loop.auto_fit_step(_data("wind", SEEDS["wind"])) == loop.FIT_STEP_FINE_S == 0.008
+    assert loop.auto_fit_step(io.load_csv(shared_data / "rig_a.csv")) == loop.FIT_STEP_COARSE_S == 0.016

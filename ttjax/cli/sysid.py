@@ -32,8 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="trajectories the effect search runs on (final numbers use all)")
     parser.add_argument("--max-rounds", type=int, default=d.max_rounds, help="most effects to add")
     parser.add_argument("--seed", type=int, default=d.seed)
-    parser.add_argument("--fit-step-ms", type=float, default=1e3 * d.fit_dt_s,
-                        help="integration step of the fit's ball model (ms); a finer step costs time in proportion")
+    parser.add_argument("--fit-step-ms", default="auto",
+                        help="integration step of the fit's ball model (ms), or 'auto': 8 ms where trajectories "
+                             "x duration is at most 150 s, else 16 ms; a finer step costs time in proportion")
     parser.add_argument("--fit-contacts", default="auto", choices=("auto", "1", "2"),
                         help="contacts the fit resolves inside one step: 'auto' takes 2 where the data show "
                              "impacts at the net (a net hit and the bounce after it in one step), else 1")
@@ -66,8 +67,13 @@ def run(args) -> int:
 
     loop.use_compilation_cache()
 
-    if not 1.0 <= args.fit_step_ms <= 40.0:
-        raise InputError(f"must be between 1 and 40 ms, got {args.fit_step_ms:g}", field="--fit-step-ms")
+    if args.fit_step_ms != "auto":
+        try:
+            step_ms = float(args.fit_step_ms)
+        except ValueError:
+            raise InputError(f"must be a number of ms or 'auto', got {args.fit_step_ms!r}", field="--fit-step-ms") from None
+        if not 1.0 <= step_ms <= 40.0:
+            raise InputError(f"must be between 1 and 40 ms, got {step_ms:g}", field="--fit-step-ms")
     if args.folds < 2:
         raise InputError(f"must be >= 2, got {args.folds}", field="--folds")
     if args.search_trajectories < 2 * args.folds:
@@ -110,7 +116,8 @@ def run(args) -> int:
     print(f"[sysid] {traj.n_trajectories} trajectories, {traj.n_points} points; {seg.outliers_rejected} false "
           f"detections rejected; noise floor {seg.noise_floor_m * 1e3:.2f} mm "
           f"(per axis {np.round(seg.noise_sigma_m * 1e3, 2).tolist()} mm)", file=sys.stderr)
-    config = loop.LoopConfig(folds=args.folds, search_trajectories=args.search_trajectories, fit_dt_s=args.fit_step_ms / 1000,
+    fit_dt_s = loop.auto_fit_step(traj) if args.fit_step_ms == "auto" else step_ms / 1000
+    config = loop.LoopConfig(folds=args.folds, search_trajectories=args.search_trajectories, fit_dt_s=fit_dt_s,
                              max_rounds=args.max_rounds, seed=args.seed,
                              fit_contacts_per_step=None if args.fit_contacts == "auto" else int(args.fit_contacts))
     problem = loop.prepare(traj, seg, config)

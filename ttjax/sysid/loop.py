@@ -128,6 +128,23 @@ def initial_states(traj: Trajectories, seg: Segmentation) -> np.ndarray:
     return local
 
 
+# `ttjax sysid --fit-step-ms auto`: the finer step where the whole set at it costs no more than the
+# 300 one-second throws of the speed bar cost at the coarse one (trajectory-seconds per step).
+FIT_STEP_COARSE_S, FIT_STEP_FINE_S = 0.016, 0.008
+FIT_STEP_FINE_BUDGET_S = 300 * 1.0 * FIT_STEP_FINE_S / FIT_STEP_COARSE_S
+
+
+def auto_fit_step(traj: Trajectories) -> float:
+    """The fit's step (s) for a data set: 8 ms where trajectories x their longest duration is at most
+    FIT_STEP_FINE_BUDGET_S (150 trajectory-seconds), else 16 ms. A ball that grazes the net top or meets
+    the table's edge takes a different path through a 16 ms step than through the 2 ms of the
+    simulator or the camera; a simulated 40-throw set with friction, spin and a wind (one such throw
+    606 mm off at its true state) was named friction, spin and a free Magnus strength at 16 ms
+    (1.65x the noise floor) and friction, spin and the wind at 8 ms (0.98x)."""
+    duration = float(np.nanmax(np.where(traj.valid, traj.t_s, np.nan)))
+    return FIT_STEP_FINE_S if traj.n_trajectories * duration <= FIT_STEP_FINE_BUDGET_S else FIT_STEP_COARSE_S
+
+
 def contacts_per_step(seg: Segmentation, config: LoopConfig) -> int:
     """Contacts the fit's ball step resolves (LoopConfig.fit_contacts_per_step; None: from the data)."""
     if config.fit_contacts_per_step is not None:
