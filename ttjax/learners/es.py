@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
@@ -284,7 +285,7 @@ COMPACT_FRACTION = 8
 
 
 def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: float,
-                       use_obs_norm: bool, keys: EnvKeys = EnvKeys(), min_batch: int = COMPACT_MIN_BATCH,
+                       use_obs_norm: bool, keys: EnvKeys = EnvKeys(), min_batch: float = COMPACT_MIN_BATCH,
                        fraction: int = COMPACT_FRACTION) -> Callable:
     """rollouts(thetas (B, d), obs_norm, keys (B,)) -> Rollout (B,): `make_rollout` over a batch,
     compacted as its episodes end: the same returns, faults and steps (observation moments to
@@ -344,10 +345,10 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
     cfg = cfg.resolved()
     distributed.check_divisible(cfg.n_directions, mesh, "learner.n_directions")
     strategy = Strategy(cfg)
-    rollout = make_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys)
     # One device: the batch is compacted as episodes end. Over a mesh each device's directions
     # play in the plain vmap (a compaction would gather across devices).
-    batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys)
+    batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys,
+                                       min_batch=COMPACT_MIN_BATCH if mesh is None else math.inf)
     n, m = cfg.n_directions, cfg.n_repeats
     signs = jnp.array([1.0, -1.0], jnp.float32)
 
@@ -367,8 +368,7 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
         thetas = jnp.broadcast_to(thetas[:, :, None], (n, 2, m, thetas.shape[-1])).reshape(n * 2 * m, -1)
         flat_keys = env_keys.reshape(n * 2 * m, env_keys.shape[-1])
         thetas, flat_keys = distributed.shard_leading((thetas, flat_keys), mesh)
-        res = (jax.vmap(rollout, in_axes=(0, None, 0))(thetas, state.obs_norm, flat_keys) if mesh is not None
-               else batch_rollout(thetas, state.obs_norm, flat_keys))
+        res = batch_rollout(thetas, state.obs_norm, flat_keys)
         res = jax.tree.map(lambda x: x.reshape((n, 2, m) + x.shape[1:]), distributed.replicate(res, mesh))
         direction_faulted = res.faulted.any(axis=(1, 2))
         mean_ret = res.ret.mean(axis=2)
