@@ -2,12 +2,19 @@
 # One lent-GPU call: BGS from the imitation warm start (paper-size update, one seed), then BGS
 # against ARS at a fifth of the population, 3 seeds each vmapped, from the warm start and from
 # scratch. Outputs tarred under $OUT. Run from the repo root after the wheel install line.
-#   STAGE=warm|sweeps|both  UPDATES=N T=s SIGMAS="s1 s2" (warm runs)  SWEEP_UPDATES=N TS=s (each sweep)  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
+#   STAGE=warm|sweeps|both|bench+warm (bench: the paper-size update and 15 runs, JSON under $OUT)  UPDATES=N T=s SIGMAS="s1 s2" (warm runs)  SWEEP_UPDATES=N TS=s (each sweep)  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT" runs
 export PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.cache/jax}
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
 STAGE=${STAGE:-warm}
+if [ "$STAGE" = bench+warm ]; then
+  python3 experiments/bench/bgs_update.py --mode servo --kinematics chain --updates 5 --json \
+      > "$OUT/bgs_update_1run.json" 2> "$OUT/bgs_update_1run.err"; tail -c 600 "$OUT/bgs_update_1run.json"; echo
+  python3 experiments/bench/bgs_update.py --mode servo --kinematics chain --seeds 3 --players 5 --updates 3 --json \
+      > "$OUT/bgs_update_15runs.json" 2> "$OUT/bgs_update_15runs.err"; tail -c 600 "$OUT/bgs_update_15runs.json"; echo
+  STAGE=warm
+fi
 if [ "$STAGE" = warm ] || [ "$STAGE" = both ]; then
   # SIGMAS="0.005 0.01": one run per perturbation std (runs/warm_bgs_s<sigma>); empty: the config's (0.005 since session 7; runs/warm_bgs)
   for sigma in ${SIGMAS:-preset}; do

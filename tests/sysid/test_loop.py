@@ -80,6 +80,18 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
         model = model.replace(flight_terms=model.flight_terms + ("magnus",), table_impact="coulomb")
         params = params.replace(magnus_km=gao.magnus_km, table_friction=np.float32(0.25),
                                 extra={**params.extra, ball.TABLE_NORMAL_OFFSET: np.float32(0.003)})
+    elif kind == "offset_composite":
+        # The normal offset (2 mm) under friction 0.3, +-120 rad/s spins and a 0.4 m/s wind along
+        # the table, 0.8 s flights: once the spins and the wind have bent to a rigid contact, the
+        # offset's neutral 0 is a local minimum (from it the fit stayed at 0.17 mm); only its probe
+        # start (effects.Slot.probe, loop._refit_from_probes) reaches the true basin.
+        _, gao = ball.gao_model()
+        model = model.replace(flight_terms=model.flight_terms + ("magnus",), table_impact="coulomb")
+        params = params.replace(magnus_km=gao.magnus_km, table_friction=np.float32(0.3),
+                                wind_mps=np.asarray([0.0, 0.4, 0.0], np.float32),
+                                extra={**params.extra, ball.TABLE_NORMAL_OFFSET: np.float32(0.002)})
+        spin = 120.0
+        rig = synth.Rig(duration_s=0.8, noise_m=0.0015)
     elif kind == "table_height":
         rig = synth.Rig(sensor_height_m=0.03)
     elif kind == "combo":
@@ -180,6 +192,27 @@ def test_a_wind_at_a_low_frame_rate_is_found_not_a_free_spin():
     res = loop.search(problem, cfg, log=lambda m: None)
     assert res["final"].effects == ("wind",), [(s["effect"], s.get("holdout_rmse_m")) for s in res["steps"]]
     assert res["final"].holdout_rmse <= 1.2 * problem.seg.noise_floor_m
+
+
+@SLOW
+def test_a_contact_law_whose_neutral_value_is_a_local_minimum_is_found_from_its_probe_start():
+    """Four effects at once (friction, free spins, a wind, the normal offset), 40 throws, the CLI's
+    search (6 rounds, 32 searched, 4 folds, its automatic 8 ms step). Before the probe start the
+    offset was screened every round after friction without lowering the in-sample error, and the
+    loop ended at 1.80x the floor with restitution_speed in its place. With it (session 18): round 5
+    takes the offset (screen 4.9 -> 3.5 mm), D 2.003 mm, wind 0.402 m/s, friction 0.2997, held-out
+    0.97x the floor, 208 s on 2 cores."""
+    traj = _data("offset_composite", 11, n=40)
+    seg = segment.segment(traj)
+    traj, seg, _ = segment.split_at_unmodelled(traj, seg)
+    cfg = loop.LoopConfig(fit_dt_s=loop.auto_fit_step(traj))
+    problem = loop.prepare(traj, seg, cfg)
+    res = loop.search(problem, cfg, log=lambda m: None)
+    final = res["final"]
+    assert {"table_friction", "magnus_spin", "wind", "table_normal_offset"} <= set(final.effects), final.effects
+    offset = float(final.shared[loop.E.SHARED_INDEX[ball.TABLE_NORMAL_OFFSET]][0])
+    assert abs(offset - 0.002) < 0.0003, offset
+    assert final.holdout_rmse <= 1.2 * problem.seg.noise_floor_m
 
 
 def test_an_effect_that_a_simpler_one_explains_as_well_is_replaced():

@@ -34,6 +34,10 @@ class Slot:
     lo: float = -math.inf
     hi: float = math.inf
     doc: str = ""
+    # A second screen start at a physical scale, for a slot whose neutral value can be a local
+    # minimum once every trajectory's own quantities have bent to the model without it (None: the
+    # neutral start only). The screen keeps whichever start fits better in-sample.
+    probe: float | None = None
 
 
 SHARED_SLOTS = (
@@ -64,7 +68,7 @@ SHARED_SLOTS = (
          "slip -e_t u (e_t > 0 overshoots, < 0 falls short), 1"),
     Slot(ball.TABLE_NORMAL_OFFSET, 1, SHARED, -0.01, 0.01,
          "distance the table's normal force acts ahead of the ball's centre along its motion (a "
-         "deforming contact), m"),
+         "deforming contact), m", probe=0.002),
 )
 LOCAL_SLOTS = (
     Slot("pos0_m", 3, LOCAL, doc="ball centre at the first detection, m"),

@@ -766,10 +766,12 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         # A stalled candidate is screened again from the early-flight states, the better fit kept.
         stalled = _stalled(current, screened, sets, frees_spin)
         _refit_from_early_states(problem, config, current, screened, sets, stalled, idx)
+        probed = _refit_from_probes(problem, config, current, screened, sets, idx)
         order = sorted(range(len(sets)), key=lambda i: screened[i].bic)
         log(f"[sysid] round {round_no} screen (in-sample rmse, best BIC first): "
             + ", ".join(f"{names[i]} {screened[i].rmse * 1e3:.1f} mm" for i in order)
-            + (f" ({len(stalled)} stalled, screened again from the early-flight states)" if stalled else ""))
+            + (f" ({len(stalled)} stalled, screened again from the early-flight states)" if stalled else "")
+            + (f" ({', '.join(names[i] for i in probed)} from their probe start)" if probed else ""))
         keep = [i for i in order[:config.screen_keep] if screened[i].rmse < current.rmse * (1 - 0.5 * config.min_relative_gain)]
         for i in order:
             if i not in keep:
@@ -869,6 +871,37 @@ def _refit_from_early_states(problem: Problem, config: LoopConfig, current: Eval
     for i, ev in zip(which, tried):
         if ev.insample_sse.sum() < fits[i].insample_sse.sum():
             fits[i] = ev
+
+
+def _refit_from_probes(problem: Problem, config: LoopConfig, current: Evaluation, fits: list[Evaluation],
+                       sets: list[tuple[str, ...]], idx: np.ndarray) -> list[int]:
+    """Screen-length fits of the candidates whose new shared slots have a probe value
+    (effects.Slot.probe), started there instead of at the neutral value; each replaces fits[i]
+    where it fits better in-sample. Returns the indices replaced. Once the spins and states have
+    adapted to a model without it, the neutral value of a contact law can be a local minimum: a
+    2 mm normal-force offset under friction, free spins and a wind stayed at 0.17 mm from 0 and
+    went to 1.57 mm from 2 mm (NOTES.md, the normal force ahead of the centre)."""
+    new_free = {i: E.free_masks(st)[0] & ~E.free_masks(current.effects)[0] for i, st in enumerate(sets)}
+    which, warm = [], []
+    for i, st in enumerate(sets):
+        shared = current.shared.copy()
+        probes = [s for s in E.SHARED_SLOTS if s.probe is not None and new_free[i][E.SHARED_INDEX[s.name]].all()]
+        if not probes:
+            continue
+        for s in probes:
+            shared[E.SHARED_INDEX[s.name]] = s.probe
+        which.append(i)
+        warm.append((shared.astype(np.float32), current.local))
+    if not which:
+        return []
+    tried = evaluate(problem, [sets[i] for i in which], idx, config, warm=warm, cross_validate=False,
+                     iterations=config.iterations_screen)
+    better = []
+    for i, ev in zip(which, tried):
+        if ev.insample_sse.sum() < fits[i].insample_sse.sum():
+            fits[i] = ev
+            better.append(i)
+    return better
 
 
 def _stalled(current: Evaluation, screened: list[Evaluation], sets: list[tuple[str, ...]], skip: list[int]) -> list[int]:
