@@ -201,7 +201,7 @@ def test_a_contact_law_whose_neutral_value_is_a_local_minimum_is_found_from_its_
     offset was screened every round after friction without lowering the in-sample error, and the
     loop ended at 1.80x the floor with restitution_speed in its place. With it (session 18): round 5
     takes the offset (screen 4.9 -> 3.5 mm), D 2.003 mm, wind 0.402 m/s, friction 0.2997, held-out
-    0.97x the floor, 208 s on 2 cores."""
+    0.97x the floor, 208 s through the CLI on 2 cores (650 s in this test, one XLA device)."""
     traj = _data("offset_composite", 11, n=40)
     seg = segment.segment(traj)
     traj, seg, _ = segment.split_at_unmodelled(traj, seg)
