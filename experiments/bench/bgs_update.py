@@ -47,12 +47,21 @@ def main(argv=None) -> int:
                     help="paddle pose by mjx.kinematics or by the plain-array chain (envs.rally)")
     ap.add_argument("--updates", type=int, default=5, help="timed updates (median reported)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--compact", default=None, metavar="FRACTION:STAGES",
+                    help="es.make_batch_rollout: a batch goes on at 1/FRACTION of its size, STAGES times "
+                         "(default es.COMPACT_FRACTION:es.COMPACT_STAGES, 8:1; 2:6 halves a paper-size batch "
+                         "down to 94 episodes)")
     args = ap.parse_args(argv)
 
     from ttjax import policies
     from ttjax.learners import es
     from ttjax.trainers import rally
 
+    if args.compact:
+        try:
+            es.COMPACT_FRACTION, es.COMPACT_STAGES = (int(v) for v in args.compact.split(":"))
+        except ValueError:
+            ap.error(f"--compact: expected FRACTION:STAGES (two integers), got {args.compact!r}")
     overrides = {k: v for k, v in (("n_directions", args.directions), ("n_repeats", args.repeats),
                                    ("horizon", args.horizon)) if v is not None}
     learner = es.ESConfig(preset=args.preset, **overrides)
@@ -93,7 +102,8 @@ def main(argv=None) -> int:
            "n_params": groups[0][0].flat.dim, "n_directions": resolved.n_directions,
            "n_repeats": resolved.n_repeats, "horizon": resolved.horizon, "seeds": len(seeds),
            "players": len(players), "players_vmapped": batch is not None,
-           "kinematics": args.kinematics, "env_steps_per_update": steps, "compile_s": compile_s,
+           "kinematics": args.kinematics, "compact": f"{es.COMPACT_FRACTION}:{es.COMPACT_STAGES}",
+           "env_steps_per_update": steps, "compile_s": compile_s,
            "update_s_median": med, "update_s": times, "env_steps_per_s": steps / med,
            "episode_steps_mean": float(np.mean(metrics["episode_steps"])),
            # per run (seed x player lane): the steps its while loop needed; vmapped runs share one loop,

@@ -9,10 +9,17 @@ export PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
 STAGE=${STAGE:-warm}
 if [ "$STAGE" = bench+warm ]; then
-  python3 experiments/bench/bgs_update.py --mode servo --kinematics chain --updates 5 --json \
-      > "$OUT/bgs_update_1run.json" 2> "$OUT/bgs_update_1run.err"; tail -c 600 "$OUT/bgs_update_1run.json"; echo
-  python3 experiments/bench/bgs_update.py --mode servo --kinematics chain --seeds 3 --players 5 --updates 3 --json \
-      > "$OUT/bgs_update_15runs.json" 2> "$OUT/bgs_update_15runs.err"; tail -c 600 "$OUT/bgs_update_15runs.json"; echo
+  # the paper-size update, one run and 15 (5 players x 3 seeds), with the default single compaction
+  # at 1/8 and with six halvings (--compact 2:6)
+  for c in default 2:6; do
+    for runs in "1 1" "3 5"; do
+      set -- $runs; tag=${c/:/_}_$(( $1 * $2 ))runs; opt=(); [ "$c" != default ] && opt=(--compact "$c")
+      python3 experiments/bench/bgs_update.py --mode servo --kinematics chain --seeds $1 --players $2 \
+          --updates $([ $1 = 1 ] && echo 5 || echo 3) "${opt[@]}" --json \
+          > "$OUT/bgs_update_$tag.json" 2> "$OUT/bgs_update_$tag.err"
+      python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(d['compact'], d['line'], 'max steps', max(d['episode_steps_max']))" "$OUT/bgs_update_$tag.json"
+    done
+  done
   STAGE=warm
 fi
 if [ "$STAGE" = warm ] || [ "$STAGE" = both ]; then

@@ -121,8 +121,8 @@ def test_faulted_directions_are_filtered():
 
 
 def test_compacted_batch_rollout_equals_the_plain_vmap():
-    """es.make_batch_rollout: once at most B / fraction episodes are still playing, those go on in a
-    batch of that size; returns, sparse returns, faults and steps equal the plain vmap's exactly,
+    """es.make_batch_rollout: once at most 1 / fraction of a stage's episodes are still playing, those
+    go on in a batch of that size, stage after stage; returns, sparse returns, faults and steps equal the plain vmap's exactly,
     the observation moments to round-off. Perturbations large enough that the episodes fault at different steps
     (11-34 of 40): the second loop runs."""
     env = Reacher(q_limit=0.8)
@@ -132,12 +132,14 @@ def test_compacted_batch_rollout_equals_the_plain_vmap():
     keys = jax.random.split(jax.random.PRNGKey(4), b)
     norm = policies.ObsNorm.create(11)
     plain = es.make_rollout(env, fp, horizon, jnp.ones(8), 5.0, True)
-    compact = es.make_batch_rollout(env, fp, horizon, jnp.ones(8), 5.0, True, min_batch=1, fraction=8)
+    # stages of 96, 48, 24, 12 episodes (three halvings)
+    assert es.compact_stages(b, 2, 3) == [96, 48, 24, 12] and es.compact_stages(6000) == [6000, 750]
+    compact = es.make_batch_rollout(env, fp, horizon, jnp.ones(8), 5.0, True, min_batch=1, fraction=2, stages=3)
     ref = jax.jit(jax.vmap(plain, in_axes=(0, None, 0)))(thetas, norm, keys)
     out = jax.jit(compact)(thetas, norm, keys)
     steps = np.sort(np.asarray(ref.steps))
-    # the whole batch stops once 12 are left playing; the longest of those play on in the small one
-    assert steps[-(b // 8)] < steps[-1] < horizon and len(np.unique(steps)) > 5, steps
+    # each stage stops once half of it is left playing; the longest 12 play on in the last one
+    assert steps[-(b // 2)] < steps[-(b // 4)] < steps[-(b // 8)] < steps[-1] < horizon, steps
     for name in ("ret", "sparse_ret", "faulted", "steps"):
         np.testing.assert_array_equal(getattr(out, name), getattr(ref, name), err_msg=name)
     # the moments' sums of squares are accumulated by a second compiled loop: equal to round-off

@@ -278,26 +278,40 @@ def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: 
     return rollout
 
 
-# Batches of at least this many episodes are compacted once (make_batch_rollout): when no more
-# than 1 / COMPACT_FRACTION of them are still playing, those go on in a batch of that size.
+# Batches of at least this many episodes are compacted as their episodes end (make_batch_rollout):
+# once no more than 1 / COMPACT_FRACTION of the batch is still playing, those go on in a batch of
+# that size, COMPACT_STAGES times over.
 COMPACT_MIN_BATCH = 1024
 COMPACT_FRACTION = 8
+COMPACT_STAGES = 1
+
+
+def compact_stages(b: int, fraction: int = COMPACT_FRACTION, stages: int = COMPACT_STAGES) -> list[int]:
+    """Batch sizes the compaction plays a batch of `b` episodes in: b, ceil(b / f), ... (`stages`
+    compactions, fewer where a stage would hold a single episode)."""
+    sizes = [b]
+    while len(sizes) <= stages and fraction > 1 and sizes[-1] > 1:
+        sizes.append(-(-sizes[-1] // fraction))
+    return sizes
 
 
 def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: float,
                        use_obs_norm: bool, keys: EnvKeys = EnvKeys(), min_batch: float = COMPACT_MIN_BATCH,
-                       fraction: int = COMPACT_FRACTION) -> Callable:
+                       fraction: int = COMPACT_FRACTION, stages: int = COMPACT_STAGES) -> Callable:
     """rollouts(thetas (B, d), obs_norm, keys (B,)) -> Rollout (B,): `make_rollout` over a batch,
     compacted as its episodes end: the same returns, faults and steps (observation moments to
-    float round-off: a second compiled loop sums them).
+    float round-off: other compiled loops sum them).
 
     Episodes end at different steps (the rally env's mean is ~70 of at most 200; the longest of
-    6000 ran 150), and a vmapped loop steps every lane until the last one is done. Here the whole
-    batch steps only until at most B / `fraction` episodes are still playing; those are
-    gathered (alive first, a fixed size) and go on alone, then scattered back. Finished lanes are
-    masked in both loops, as in the plain vmap.
-    Batches under `min_batch` (CPU tests, small runs) run the plain vmap: the second loop is a
-    second compiled env step.
+    6000 ran 115-150), and a vmapped loop steps every lane until the last one is done. Here a batch
+    steps only until at most 1 / `fraction` of its episodes are still playing; those are gathered
+    (alive first, a fixed size) and go on in a batch of that size, `stages` times (the last batch
+    plays to the end); each stage's episodes are scattered back. Finished lanes are masked in every
+    loop, as in the plain vmap. Each stage is one more compiled env step: on the CPU (2-core VM,
+    paper-size update, back to back) one compaction at 1/8 took 28.7 s per update (compile 71 s),
+    two at 1/4 28.1 s (88 s), six halvings 25.5 s (164 s); session 17's plain vmap took 21.7 / 14.8 s
+    against 11.3 / 9.6 s for one compaction on a faster VM.
+    Batches under `min_batch` (CPU tests, small runs) run the plain vmap.
     """
     start, body = _episode(env, policy, action_scale, obs_clip, use_obs_norm, keys)
     rollout = make_rollout(env, policy, horizon, action_scale, obs_clip, use_obs_norm, keys)
@@ -311,15 +325,21 @@ def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_
 
     def rollouts(thetas, obs_norm: ObsNorm, ep_keys) -> Rollout:
         b = thetas.shape[0]
-        small = -(-b // fraction)
         if b < min_batch:
             return jax.vmap(rollout, in_axes=(0, None, 0))(thetas, obs_norm, ep_keys)
+        sizes = compact_stages(b, fraction, stages)
         t, carry = batching.batched_like(ep_keys[0], (jnp.zeros((), jnp.int32), jax.vmap(start)(ep_keys)))
-        t, carry = run(t, thetas, obs_norm, carry, small)
-        order = jnp.argsort(carry[3] <= 0, stable=True)[:small]      # every episode still playing
-        t, sub = run(t, thetas[order], obs_norm, jax.tree.map(lambda x: x[order], carry), 0)
-        carry = jax.tree.map(lambda x, y: x.at[order].set(y), carry, sub)
-        _, ret, sparse, _, faulted, steps, moments = carry
+        full, where = carry, jnp.arange(b)           # every episode's state; the stage's rows in it
+        for k, size in enumerate(sizes):
+            nxt = sizes[k + 1] if k + 1 < len(sizes) else 0
+            t, carry = run(t, thetas, obs_norm, carry, nxt)
+            full = jax.tree.map(lambda x, y: x.at[where].set(y), full, carry)
+            if not nxt:
+                break
+            order = jnp.argsort(carry[3] <= 0, stable=True)[:nxt]     # every episode still playing
+            where, thetas = where[order], thetas[order]
+            carry = jax.tree.map(lambda x: x[order], carry)
+        _, ret, sparse, _, faulted, steps, moments = full
         return Rollout(ret, sparse, faulted, steps, moments)
 
     return rollouts
@@ -348,7 +368,8 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
     # One device: the batch is compacted as episodes end. Over a mesh each device's directions
     # play in the plain vmap (a compaction would gather across devices).
     batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys,
-                                       min_batch=COMPACT_MIN_BATCH if mesh is None else math.inf)
+                                       min_batch=COMPACT_MIN_BATCH if mesh is None else math.inf,
+                                       fraction=COMPACT_FRACTION, stages=COMPACT_STAGES)
     n, m = cfg.n_directions, cfg.n_repeats
     signs = jnp.array([1.0, -1.0], jnp.float32)
 
