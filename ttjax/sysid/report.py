@@ -187,6 +187,37 @@ def _params_table(ev: Evaluation) -> dict:
     return out
 
 
+COMMON_SPIN_Z = 3.0           # a mean spin this many standard errors off zero is common to the throws
+HEADING_SPREAD_DEG = 15.0     # throws whose horizontal headings spread less fly "in one direction"
+
+
+def common_spin(spin_radps: np.ndarray, vel_mps: np.ndarray, magnus_km: float, drag_kd_per_m: float) -> dict:
+    """What the fitted per-trajectory spins share. spin_radps, vel_mps (N, 3) in the fit's frame
+    (z up, the table's normal). A mean spin about the table's normal that is significantly off zero is
+    a sidespin common to the throws; where they all fly one way, a wind across them pushes them the
+    same way (Magnus k_M w_z |v_h| against the drag Kd |v| w_perp, both proportional to the speed), and
+    the table's friction leaves the spin about its normal alone, so neither flight nor bounce tells
+    the two apart: `equivalent_cross_wind_mps` is the wind that would do what the common sidespin does."""
+    n = len(spin_radps)
+    mean = spin_radps.mean(0)
+    se = spin_radps.std(0, ddof=1) / math.sqrt(n) if n > 1 else np.full(3, np.inf)
+    heading = np.arctan2(vel_mps[:, 1], vel_mps[:, 0])
+    r = np.hypot(np.cos(heading).mean(), np.sin(heading).mean())
+    spread = float(np.degrees(math.sqrt(-2.0 * math.log(max(r, 1e-12)))))      # circular std
+    out = {"mean_radps": mean.tolist(), "standard_error_radps": se.tolist(), "heading_spread_deg": spread}
+    if abs(mean[2]) > COMMON_SPIN_Z * se[2] and spread < HEADING_SPREAD_DEG and drag_kd_per_m > 0:
+        v = vel_mps.mean(0)
+        v_h = np.array([v[0], v[1], 0.0]) / max(math.hypot(v[0], v[1]), 1e-9)
+        speed_ratio = float(np.mean(np.hypot(vel_mps[:, 0], vel_mps[:, 1]) / np.linalg.norm(vel_mps, axis=1)))
+        wind = magnus_km * mean[2] * speed_ratio / drag_kd_per_m * np.cross([0.0, 0.0, 1.0], v_h)
+        out["equivalent_cross_wind_mps"] = wind.tolist()
+        out["note"] = (f"the throws share a sidespin of {mean[2]:+.1f} +- {se[2]:.1f} rad/s about the table's normal and "
+                       f"fly within {spread:.0f} deg of one heading: a wind of {np.linalg.norm(wind):.2f} m/s across "
+                       f"them would look the same (spin and wind cannot be told apart from these throws; "
+                       f"throws in several directions could)")
+    return out
+
+
 def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> dict:
     base, final = result["baseline"], result["final"]
     floor = problem.seg.noise_floor_m
@@ -209,6 +240,13 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
     else:
         summary = (f"the starting model is at the noise floor (held-out {final.holdout_rmse * 1e3:.1f} mm, "
                    f"{holdout_ratio:.2f}x): nothing added")
+    shared_spin = None
+    if "magnus_spin" in final.effects:
+        shared_spin = common_spin(final.local[:, E.LOCAL_INDEX["spin0_radps"]], final.local[:, E.LOCAL_INDEX["vel0_mps"]],
+                                  float(final.shared[E.SHARED_INDEX["magnus_km"]][0]),
+                                  float(final.shared[E.SHARED_INDEX["drag_kd_per_m"]][0]))
+        if "note" in shared_spin:
+            summary += "; " + shared_spin["note"]
     terms = lambda ev: {"flight_terms": list(E.final_ball_model(problem.spec, problem.base_model, ev.effects).flight_terms),
                         "table_impact": E.final_ball_model(problem.spec, problem.base_model, ev.effects).table_impact,
                         "effects": list(ev.effects)}
@@ -231,6 +269,7 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
             "forecast_reduction": (1.0 - final.forecast_rmse / base.forecast_rmse) if base.forecast_rmse else None,
             "runner_up": [{k: s.get(k) for k in ("round", "effect", "holdout_rmse_m", "forecast_rmse_m",
                                                   "relative_gain", "paired_z", "delta_bic")} for s in runner_up[:5]],
+            **({"common_spin": shared_spin} if shared_spin is not None else {}),
             "noise_sigma_m_per_axis": problem.seg.noise_sigma_m.tolist(),
             "search_trajectories": int(len(result["search_idx"])),
             "nonfinite_fits": int(final.nonfinite),

@@ -1,0 +1,34 @@
+"""report.common_spin: a sidespin the fitted spins share, and the cross wind that would look the same."""
+
+import numpy as np
+
+from ttjax.sysid import report
+
+KM, KD = 0.0036, 0.141          # Magnus k_M (1/rad) and drag Kd (1/m) of the Gao / i-S2R presets
+
+
+def _throws(n, heading_spread_rad, spin_z_mean, seed=0):
+    rng = np.random.default_rng(seed)
+    heading = -np.pi / 2 + heading_spread_rad * rng.standard_normal(n)       # along -y
+    vel = np.stack([5.0 * np.cos(heading), 5.0 * np.sin(heading), np.full(n, 1.0)], 1)
+    spin = np.stack([60.0 * rng.standard_normal(n), 8.0 * rng.standard_normal(n),
+                     spin_z_mean + 15.0 * rng.standard_normal(n)], 1)
+    return spin, vel
+
+
+def test_a_common_sidespin_of_throws_flying_one_way_is_named_with_its_equivalent_wind():
+    spin, vel = _throws(40, np.radians(3), 13.4)
+    out = report.common_spin(spin, vel, KM, KD)
+    wind = np.asarray(out["equivalent_cross_wind_mps"])
+    # positive spin about z turns a ball flying along -y towards +x: so does a wind along +x
+    expected = KM * spin[:, 2].mean() / KD * np.mean(np.hypot(vel[:, 0], vel[:, 1]) / np.linalg.norm(vel, axis=1))
+    assert wind[0] > 0 and abs(wind[0] - expected) < 0.02 and abs(wind[1]) < 0.03 and wind[2] == 0.0, wind
+    assert "cannot be told apart" in out["note"] and out["heading_spread_deg"] < 5
+
+
+def test_no_note_without_a_common_sidespin_or_when_the_throws_fly_many_ways():
+    spin, vel = _throws(40, np.radians(3), 0.0)
+    assert "note" not in report.common_spin(spin, vel, KM, KD)
+    spin, vel = _throws(40, np.radians(60), 13.4)
+    out = report.common_spin(spin, vel, KM, KD)
+    assert "note" not in out and out["heading_spread_deg"] > report.HEADING_SPREAD_DEG
