@@ -197,7 +197,8 @@ def common_spin(spin_radps: np.ndarray, vel_mps: np.ndarray, magnus_km: float, d
     a sidespin common to the throws; where they all fly one way, a wind across them pushes them the
     same way (Magnus k_M w_z |v_h| against the drag Kd |v| w_perp, both proportional to the speed), and
     the table's friction leaves the spin about its normal alone, so neither flight nor bounce tells
-    the two apart: `equivalent_cross_wind_mps` is the wind that would do what the common sidespin does."""
+    the two apart: `equivalent_cross_wind_mps` is the wind that would do what the common sidespin does
+    (under the quadratic drag Kd; a spin-dependent drag term would make it a little smaller)."""
     n = len(spin_radps)
     mean = spin_radps.mean(0)
     se = spin_radps.std(0, ddof=1) / math.sqrt(n) if n > 1 else np.full(3, np.inf)
