@@ -7,6 +7,7 @@ throw's speed, on one player's throws; a heatmap PNG and a JSON beside it.
 
 Reads the run folder's policy (`ttjax train` output); the throws are the run's player's unless
 --player says otherwise. Every robot turn is one episode of the rally env (make_turn_runner).
+--scripted plays the scripted controller (the warm start's teacher) on the same throws instead.
 """
 
 from __future__ import annotations
@@ -31,6 +32,44 @@ from ttjax.runs import plt, save_figure, write_json  # noqa: E402
 from ttjax.trainers import rally  # noqa: E402
 
 
+def _scripted_runner(env, horizon: int, fault_metric: str, sparse_metric: str):
+    """make_turn_runner's outcomes for the scripted controller (plans from the throw's launch state)."""
+    import jax.numpy as jnp
+
+    from ttjax import batching, scripted
+
+    def one(key):
+        state = env.reset(key)
+        throw = state.info["throw"]
+        plan = scripted.plan(env, throw)
+
+        def body(carry, _):
+            s, alive, hit, sparse, fault, in_xy, in_found = carry
+            nxt = env.step(s, scripted.action(env, s, plan))
+            m = nxt.metrics
+            hit = hit | ((alive > 0) & (m["hit"] > 0))
+            sparse = sparse + alive * jnp.nan_to_num(m[sparse_metric])
+            fault = fault | ((alive > 0) & (m[fault_metric] > 0))
+            pos = nxt.data.ball.pos
+            new_in = (pos[2] < ev.LOW_Z_M) & (alive > 0) & ~hit & ~in_found & (pos[1] < 0)
+            in_xy = jnp.where(new_in, pos[:2], in_xy)
+            alive = alive * (1.0 - jnp.asarray(nxt.done, jnp.float32))
+            return (nxt, alive, hit, sparse, fault, in_xy, in_found | new_in), None
+
+        f = jnp.zeros((), bool)
+        nan2 = jnp.full(2, jnp.nan, jnp.float32)
+        init = (state, jnp.ones((), jnp.float32), f, jnp.zeros((), jnp.float32), f, nan2, f)
+        (_, _, hit, sparse, fault, in_xy, _), _ = jax.lax.scan(body, batching.batched_like(key, init), None,
+                                                              length=horizon)
+        sparse = jnp.where(fault, -2.0, sparse)
+        return {"valid": throw.valid & ~fault, "hit": hit & ~fault, "returned": sparse >= 2.0, "fault": fault,
+                "start_xy_m": throw.pos_m[:2], "in_land_xy_m": in_xy, "return_xy_m": nan2 + 0 * in_xy,
+                "sparse_reward": sparse}
+
+    run = jax.jit(jax.vmap(one))
+    return lambda theta, norm, keys: run(keys)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run", help="rally run folder")
@@ -39,6 +78,8 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", default=None, help="folder for miss_map.json and miss_map.png")
+    p.add_argument("--scripted", action="store_true",
+                   help="play the scripted controller (ttjax.scripted, the imitation's teacher) instead of the policy")
     a = p.parse_args(argv)
     cfg, theta, norm, _ = ev.load_run(a.run)
     player = a.player or cfg.player
@@ -49,6 +90,8 @@ def main(argv=None) -> int:
     flat = policies.flat(pol, jax.random.PRNGKey(0))
     run = ev.make_turn_runner(env, flat, es_cfg.horizon, rally.action_scale(env), cfg.policy.obs_clip,
                               es_cfg.obs_norm, cfg.fault_metric, cfg.sparse_metric)
+    if a.scripted:
+        run = _scripted_runner(env, es_cfg.horizon, cfg.fault_metric, cfg.sparse_metric)
     t0 = time.perf_counter()
     key, parts = jax.random.PRNGKey(a.seed), []
     for _ in range(-(-a.turns // a.batch)):
@@ -69,7 +112,7 @@ def main(argv=None) -> int:
         if m.any():
             hit[c], ret[c] = t.hit[m].mean(), t.returned[m].mean()
     no_bounce = valid & (cell < 0)
-    out = {"run": str(a.run), "player": player, "turns": int(len(t)), "valid": int(valid.sum()),
+    out = {"run": str(a.run), "controller": "scripted" if a.scripted else "policy", "player": player, "turns": int(len(t)), "valid": int(valid.sum()),
            "hit_rate": float(t.hit[valid].mean()), "return_rate": float(t.returned[valid].mean()),
            "fault_rate": float(t.fault.mean()),
            "no_bounce_on_robot_half": {"share_pct": float(100 * no_bounce.sum() / max(valid.sum(), 1)),
@@ -99,7 +142,7 @@ def main(argv=None) -> int:
             ax.set_xticks(range(grid), ["-x", "centre", "+x"])
             ax.set_yticks(range(grid), ["net", "mid", "end"])
             fig.colorbar(im, ax=ax, shrink=0.8)
-        fig.suptitle(f"{Path(a.run).name}: where the incoming ball bounces on the robot half, {player}, "
+        fig.suptitle(f"{'scripted controller' if a.scripted else Path(a.run).name}: where the incoming ball bounces on the robot half, {player}, "
                      f"{out['valid']} throws (hits {out['hit_rate']:.1%})", fontsize=9)
         save_figure(fig, d / "miss_map.png")
         print(f"outputs in {d}/: miss_map.json, miss_map.png")
