@@ -8,6 +8,7 @@
 Results in NOTES.md (sessions of 2026-12-19 and -20).
 """
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -16,7 +17,8 @@ import numpy as np
 from ttjax import ball
 from ttjax.sysid import synth
 
-KINDS = ("offset_composite", "offset_control", "grip_wind", "spindrag_tilt", "restitution_speed_height")
+KINDS = ("offset_composite", "offset_control", "grip_wind", "spindrag_tilt", "restitution_speed_height",
+         "clock_tilt_spin", "friction_height_60hz")
 
 
 def make(kind: str):
@@ -52,12 +54,27 @@ def make(kind: str):
         extra[ball.TABLE_RESTITUTION_SLOPE] = np.float32(0.08)
         params = params.replace(drag_kd_per_m=params.drag_kd_per_m * np.float32(1.2))
         rig = synth.Rig(duration_s=0.8, noise_m=0.0015, sensor_height_m=0.02)
+    elif kind == "clock_tilt_spin":
+        # timestamps 3 % fast, the frame tilted 0.02 rad about x, +-100 rad/s spins with Magnus
+        model = model.replace(flight_terms=model.flight_terms + ("magnus",))
+        params = params.replace(magnus_km=gao.magnus_km)
+        spin = 100.0
+    elif kind == "friction_height_60hz":
+        # friction 0.4 with +-100 rad/s spins, the table plane 1.5 cm off, a 60 Hz camera with 2.5 mm noise
+        model = model.replace(flight_terms=model.flight_terms + ("magnus",), table_impact="coulomb")
+        params = params.replace(magnus_km=gao.magnus_km, table_friction=np.float32(0.4))
+        spin = 100.0
+        rig = synth.Rig(rate_hz=60.0, duration_s=0.8, noise_m=0.0025, substeps=8, sensor_height_m=0.015)
     else:
         raise SystemExit(f"composite_probes.py: unknown kind {kind!r} (one of {', '.join(KINDS)})")
     traj = synth.record(model, params.replace(extra=extra), synth.throws(40, seed, spin), rig, seed)
     if kind == "spindrag_tilt":
         c, s = np.cos(0.02), np.sin(0.02)
         traj = traj.transformed(np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]), np.zeros(3))
+    elif kind == "clock_tilt_spin":
+        c, s = np.cos(0.02), np.sin(0.02)
+        traj = traj.transformed(np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]), np.zeros(3))
+        traj = dataclasses.replace(traj, t_s=traj.t_s / 1.03)          # true time = t (1 + 0.03)
     return traj
 
 
