@@ -212,12 +212,14 @@ LOW_Z_M = constants.BALL_RADIUS_M + 0.05
 
 
 def make_turn_runner(env, flat_policy, horizon: int, action_scale, obs_clip: float, use_obs_norm: bool = True,
-                     fault_metric: str = "physics_fault", sparse_metric: str = "sparse_reward"):
+                     fault_metric: str = "physics_fault", sparse_metric: str = "sparse_reward", controller=None):
     """run(theta, obs_norm, keys (B, 2)) -> dict of (B,) arrays: one robot turn per key.
 
     Reads the rally env's state: `info['throw']` (the sampled throw, `valid`), `data.ball.pos`
     (to find where the incoming ball bounced and where the return came down) and the metrics
     `hit`, `sparse_reward`, `physics_fault`. `jax.vmap` over keys, `lax.scan` over steps.
+    `controller`: (plan(env_state) -> ctx, act(env_state, ctx) -> action) played instead of the
+    policy (e.g. ttjax.scripted's plan and action; theta and obs_norm are then unused).
     """
     import jax
     import jax.numpy as jnp
@@ -229,12 +231,16 @@ def make_turn_runner(env, flat_policy, horizon: int, action_scale, obs_clip: flo
     def one(theta, obs_norm, key):
         state = env.reset(key)
         throw = state.info["throw"]
+        ctx = controller[0](state) if controller is not None else None
 
         def body(carry, _):
             s, alive, hit, sparse, fault, in_xy, in_found, ret_xy, ret_found = carry
-            obs = s.obs
-            x = obs_norm.normalize(obs, obs_clip) if use_obs_norm else obs
-            action = flat_policy.apply(theta, jnp.where(jnp.isfinite(x), x, 0.0), scale)
+            if controller is not None:
+                action = controller[1](s, ctx)
+            else:
+                obs = s.obs
+                x = obs_norm.normalize(obs, obs_clip) if use_obs_norm else obs
+                action = flat_policy.apply(theta, jnp.where(jnp.isfinite(x), x, 0.0), scale)
             nxt = env.step(s, action)
             m = nxt.metrics
             hit_now = hit | ((alive > 0) & (m["hit"] > 0))

@@ -32,44 +32,6 @@ from ttjax.runs import plt, save_figure, write_json  # noqa: E402
 from ttjax.trainers import rally  # noqa: E402
 
 
-def _scripted_runner(env, horizon: int, fault_metric: str, sparse_metric: str):
-    """make_turn_runner's outcomes for the scripted controller (plans from the throw's launch state)."""
-    import jax.numpy as jnp
-
-    from ttjax import batching, scripted
-
-    def one(key):
-        state = env.reset(key)
-        throw = state.info["throw"]
-        plan = scripted.plan(env, throw)
-
-        def body(carry, _):
-            s, alive, hit, sparse, fault, in_xy, in_found = carry
-            nxt = env.step(s, scripted.action(env, s, plan))
-            m = nxt.metrics
-            hit = hit | ((alive > 0) & (m["hit"] > 0))
-            sparse = sparse + alive * jnp.nan_to_num(m[sparse_metric])
-            fault = fault | ((alive > 0) & (m[fault_metric] > 0))
-            pos = nxt.data.ball.pos
-            new_in = (pos[2] < ev.LOW_Z_M) & (alive > 0) & ~hit & ~in_found & (pos[1] < 0)
-            in_xy = jnp.where(new_in, pos[:2], in_xy)
-            alive = alive * (1.0 - jnp.asarray(nxt.done, jnp.float32))
-            return (nxt, alive, hit, sparse, fault, in_xy, in_found | new_in), None
-
-        f = jnp.zeros((), bool)
-        nan2 = jnp.full(2, jnp.nan, jnp.float32)
-        init = (state, jnp.ones((), jnp.float32), f, jnp.zeros((), jnp.float32), f, nan2, f)
-        (_, _, hit, sparse, fault, in_xy, _), _ = jax.lax.scan(body, batching.batched_like(key, init), None,
-                                                              length=horizon)
-        sparse = jnp.where(fault, -2.0, sparse)
-        return {"valid": throw.valid & ~fault, "hit": hit & ~fault, "returned": sparse >= 2.0, "fault": fault,
-                "start_xy_m": throw.pos_m[:2], "in_land_xy_m": in_xy, "return_xy_m": nan2 + 0 * in_xy,
-                "sparse_reward": sparse}
-
-    run = jax.jit(jax.vmap(one))
-    return lambda theta, norm, keys: run(keys)
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run", help="rally run folder")
@@ -88,10 +50,13 @@ def main(argv=None) -> int:
     es_cfg = cfg.learner.resolved()
     pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
     flat = policies.flat(pol, jax.random.PRNGKey(0))
-    run = ev.make_turn_runner(env, flat, es_cfg.horizon, rally.action_scale(env), cfg.policy.obs_clip,
-                              es_cfg.obs_norm, cfg.fault_metric, cfg.sparse_metric)
+    controller = None
     if a.scripted:
-        run = _scripted_runner(env, es_cfg.horizon, cfg.fault_metric, cfg.sparse_metric)
+        from ttjax import scripted
+
+        controller = (lambda s: scripted.plan(env, s.info["throw"]), lambda s, plan: scripted.action(env, s, plan))
+    run = ev.make_turn_runner(env, flat, es_cfg.horizon, rally.action_scale(env), cfg.policy.obs_clip,
+                              es_cfg.obs_norm, cfg.fault_metric, cfg.sparse_metric, controller=controller)
     t0 = time.perf_counter()
     key, parts = jax.random.PRNGKey(a.seed), []
     for _ in range(-(-a.turns // a.batch)):

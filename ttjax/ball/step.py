@@ -161,7 +161,10 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
                             jnp.where(is_floor, params.floor_restitution, params.net_restitution))
     friction = jnp.where(is_table, table_mu, jnp.where(is_floor, params.floor_friction, 0.0))
     grip = jnp.where(is_table, table_grip, 0.0)
-    offset = table_offset if isinstance(table_offset, float) else jnp.where(is_table, table_offset, 0.0)
+    # The offset acts on table contacts only; a Python 0 (no offset in the model) stays one, so
+    # collide traces nothing for it.
+    offset = 0.0 if isinstance(table_offset, (int, float)) and table_offset == 0 else \
+        jnp.where(is_table, table_offset, 0.0)
     pos = flown.pos
     pos = jnp.where(is_table, pos.at[2].set(r), pos)
     pos = jnp.where(is_floor, pos.at[2].set(floor_z), pos)

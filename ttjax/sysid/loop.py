@@ -865,12 +865,29 @@ def _refit_from_early_states(problem: Problem, config: LoopConfig, current: Eval
     state = E.free_masks(())[1]
     early = problem.early_local[idx]
     local = np.where(state & np.isfinite(early), early, current.local).astype(np.float32)
-    tried = evaluate(problem, [sets[i] for i in which], idx, config,
-                     warm=[_reset_warm(problem, sets[i], current.shared, local, idx) for i in which],
-                     cross_validate=False, iterations=config.iterations_screen)
+    _screen_again(problem, config, fits, sets, which,
+                  [_reset_warm(problem, sets[i], current.shared, local, idx) for i in which], idx)
+
+
+def _screen_again(problem: Problem, config: LoopConfig, fits: list[Evaluation], sets: list[tuple[str, ...]],
+                  which: list[int], warm: list, idx: np.ndarray) -> list[int]:
+    """Screen-length fits of sets[i], i in `which`, from the starts `warm`; each replaces fits[i]
+    where it fits better in-sample. Returns the indices replaced."""
+    if not which:
+        return []
+    tried = evaluate(problem, [sets[i] for i in which], idx, config, warm=warm, cross_validate=False,
+                     iterations=config.iterations_screen)
+    better = [i for i, ev in zip(which, tried) if ev.insample_sse.sum() < fits[i].insample_sse.sum()]
     for i, ev in zip(which, tried):
-        if ev.insample_sse.sum() < fits[i].insample_sse.sum():
+        if i in better:
             fits[i] = ev
+    return better
+
+
+def _new_shared(current: Evaluation, sets: list[tuple[str, ...]]) -> list[np.ndarray]:
+    """Per set, the shared parameters it frees that the current set does not."""
+    now = E.free_masks(current.effects)[0]
+    return [E.free_masks(st)[0] & ~now for st in sets]
 
 
 def _refit_from_probes(problem: Problem, config: LoopConfig, current: Evaluation, fits: list[Evaluation],
@@ -881,33 +898,23 @@ def _refit_from_probes(problem: Problem, config: LoopConfig, current: Evaluation
     adapted to a model without it, the neutral value of a contact law can be a local minimum: a
     2 mm normal-force offset under friction, free spins and a wind stayed at 0.17 mm from 0 and
     went to 1.57 mm from 2 mm (NOTES.md, the normal force ahead of the centre)."""
-    new_free = {i: E.free_masks(st)[0] & ~E.free_masks(current.effects)[0] for i, st in enumerate(sets)}
     which, warm = [], []
-    for i, st in enumerate(sets):
-        shared = current.shared.copy()
-        probes = [s for s in E.SHARED_SLOTS if s.probe is not None and new_free[i][E.SHARED_INDEX[s.name]].all()]
+    for i, new in enumerate(_new_shared(current, sets)):
+        probes = [s for s in E.SHARED_SLOTS if s.probe is not None and new[E.SHARED_INDEX[s.name]].all()]
         if not probes:
             continue
+        shared = current.shared.copy()
         for s in probes:
             shared[E.SHARED_INDEX[s.name]] = s.probe
         which.append(i)
         warm.append((shared.astype(np.float32), current.local))
-    if not which:
-        return []
-    tried = evaluate(problem, [sets[i] for i in which], idx, config, warm=warm, cross_validate=False,
-                     iterations=config.iterations_screen)
-    better = []
-    for i, ev in zip(which, tried):
-        if ev.insample_sse.sum() < fits[i].insample_sse.sum():
-            fits[i] = ev
-            better.append(i)
-    return better
+    return _screen_again(problem, config, fits, sets, which, warm, idx)
 
 
 def _stalled(current: Evaluation, screened: list[Evaluation], sets: list[tuple[str, ...]], skip: list[int]) -> list[int]:
     """Candidates whose new shared parameters the screen left where they started (no step taken).
     (`skip`: candidates with a start of their own, the spin multistart.)"""
-    new_free = [E.free_masks(st)[0] & ~E.free_masks(current.effects)[0] for st in sets]
+    new_free = _new_shared(current, sets)
     return [i for i in range(len(sets)) if i not in skip and new_free[i].any()
             and np.array_equal(screened[i].shared[new_free[i]], current.shared[new_free[i]])]
 
