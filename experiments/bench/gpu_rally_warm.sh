@@ -2,6 +2,7 @@
 # One lent-GPU call: BGS from the imitation warm start (paper-size update, one seed), then BGS
 # against ARS at a fifth of the population, 3 seeds each vmapped, from the warm start and from
 # scratch. Outputs tarred under $OUT. Run from the repo root after the wheel install line.
+#   DEADLINE=s (warm runs stop by then, counted from the script's start; the call's limit less the tar)
 #   STAGE=warm|sweeps|both|bench+warm (bench: the paper-size update and 15 runs, JSON under $OUT)  UPDATES=N T=s SIGMAS="s1 s2" (warm runs)  SWEEP_UPDATES=N TS=s (each sweep)  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT" runs
@@ -27,7 +28,8 @@ if [ "$STAGE" = warm ] || [ "$STAGE" = both ]; then
   for sigma in ${SIGMAS:-preset}; do
     run=runs/warm_bgs; extra=()
     [ "$sigma" != preset ] && { run=runs/warm_bgs_s$sigma; extra=(--set learner.sigma=$sigma); }
-    timeout ${T:-420} python3 -m ttjax.cli train experiments/rally_oracle_warm.yaml \
+    t=${T:-420}; [ -n "${DEADLINE:-}" ] && t=$(( DEADLINE - SECONDS < t ? DEADLINE - SECONDS : t ))
+    timeout $t python3 -m ttjax.cli train experiments/rally_oracle_warm.yaml \
         --set updates=${UPDATES:-2000} "${extra[@]}" --out $run ${RESUME:+--resume $run} 2>&1 \
         | grep -v -i warp | awk 'NR%10==1' | tail -n 12
     # the last checkpoints (976 parameters + normaliser, a few kB) travel back so a later call can --resume
