@@ -23,7 +23,8 @@ N_TRAJ = 12
 # steps pass over while the 2 ms simulator hits the net (942 mm at the true state); seed 12's throws
 # all fit at the true state (one has no clean bounce reading and starts from zero spin).
 SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5,
-         "friction": 12, "grip": 8, "normal_offset": 8, "table_tilt": 21, "sensor_scale": 21, "clock_rate": 21}
+         "friction": 12, "grip": 8, "normal_offset": 8, "table_tilt": 21, "sensor_scale": 21, "clock_rate": 21,
+         "sensor_strain": 21}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
@@ -106,6 +107,9 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
         traj = traj.transformed(np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]), np.zeros(3))
     elif kind == "sensor_scale":
         traj = traj.transformed(1.06 * np.eye(3), np.zeros(3))
+    elif kind == "sensor_strain":
+        # a stereo calibration's axes sheared: z read as z + 0.02 y, half a strain, half a tilt
+        traj = traj.transformed(np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.02, 1.0]]), np.zeros(3))
     elif kind == "clock_rate":
         traj = dataclasses.replace(traj, t_s=traj.t_s / 1.04)     # true time = t (1 + 0.04)
     return traj
@@ -127,7 +131,8 @@ def results():
 # Default tier: one effect of flight (wind), sensing (table height) and contact (restitution);
 # the long tier adds per-throw latents (spin, spin_drag, friction with spin), restitution_speed and
 # the table's grip and its normal force's offset (each found after friction, which it needs: two
-# rounds), and the other three sensing errors (a tilted frame, a length scale, a clock rate).
+# rounds), and the other four sensing errors (a tilted frame, a length scale, skewed axes, a
+# clock rate).
 @pytest.mark.parametrize("kind, expected", [
     ("wind", {"wind"}),
     pytest.param("spin", {"magnus_spin"}, marks=SLOW),
@@ -140,6 +145,9 @@ def results():
     pytest.param("normal_offset", {"table_normal_offset"}, marks=SLOW),
     pytest.param("table_tilt", {"table_tilt"}, marks=SLOW),
     pytest.param("sensor_scale", {"sensor_scale"}, marks=SLOW),
+    # Skewed axes (z read as z + 0.02 y): without sensor_strain a tilt and a wind fitted them at
+    # 1.18x the floor, flagged unexplained (experiments/sysid/diag/NOTES.md).
+    pytest.param("sensor_strain", {"sensor_strain"}, marks=SLOW),
     # Timestamps running fast scale every velocity by (1 + c) and every acceleration by (1 + c)^2:
     # quadratic drag (Kd in 1/m), Magnus with its free spin and the bounce look the same, gravity
     # looks (1 + c)^2 stronger, so a free gravity is an equal explanation of a clock rate.

@@ -52,6 +52,9 @@ SHARED_SLOTS = (
     Slot("sensor_height_m", 1, SHARED, -0.5, 0.5, "sensor frame z offset (table plane height error), m"),
     Slot("sensor_tilt_rad", 2, SHARED, -0.2, 0.2, "sensor frame rotation about x and y (table tilt), rad"),
     Slot("sensor_scale", 1, SHARED, 0.8, 1.25, "sensor length scale (calibration error), 1"),
+    Slot("sensor_strain", 5, SHARED, -0.05, 0.05,
+         "traceless symmetric strain E of the sensor frame (e_xx, e_yy, e_xy, e_xz, e_yz; e_zz = "
+         "-e_xx - e_yy): axes read at unequal scales or skewed (a stereo calibration), 1"),
     Slot("clock_rate_error", 1, SHARED, -0.05, 0.05,
          "timestamps run slow/fast: true time = t (1 + c), s per s"),
     Slot("drag_spin_kd_per_m", 1, SHARED, -1.0, 2.0,
@@ -150,6 +153,10 @@ LIBRARY: tuple[Effect, ...] = (
            doc="sensor frame offset along z: the table plane is not where the data say"),
     Effect("table_tilt", "sensing", ("sensor_tilt_rad",), doc="sensor frame tilted about x/y"),
     Effect("sensor_scale", "sensing", ("sensor_scale",), doc="sensor length scale error"),
+    Effect("sensor_strain", "sensing", ("sensor_scale", "sensor_strain"),
+           doc="sensor frame stretched unequally along its axes or skewed: sensed = scale (I + E) R p, "
+               "E symmetric and traceless (with E = 0 it is sensor_scale); the antisymmetric half of a "
+               "skew is a rotation (table_tilt)"),
     Effect("clock_rate", "sensing", ("clock_rate_error",),
            doc="timestamps run fast/slow (latency growing along the flight)"),
 )
@@ -254,7 +261,9 @@ def make_predict(spec: ModelSpec, fixed: ball.BallParams):
         rot = _rotation(shared[SHARED_INDEX["sensor_tilt_rad"]])
         scale = shared[SHARED_INDEX["sensor_scale"]][0]
         offset = jnp.zeros(3).at[2].set(shared[SHARED_INDEX["sensor_height_m"]][0])
-        sensed = scale * pos @ rot.T + offset
+        e = shared[SHARED_INDEX["sensor_strain"]]
+        strain = jnp.array([[e[0], e[2], e[3]], [e[2], e[1], e[4]], [e[3], e[4], -e[0] - e[1]]])
+        sensed = scale * (pos @ rot.T) @ (jnp.eye(3) + strain) + offset
         step_start = jnp.arange(n_steps, dtype=t_s.dtype) * dt
         bounce_at = jnp.where(events.table_bounce, step_start + events.table_bounce_time_s, jnp.inf)
         first_bounce_s = jnp.min(bounce_at) / (1.0 + shared[SHARED_INDEX["clock_rate_error"]][0])

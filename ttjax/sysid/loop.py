@@ -536,6 +536,28 @@ def _passes(z: float, gain: float, z_fc: float, gain_fc: float, config: LoopConf
     return z > (config.significance_z if z_bar is None else z_bar) and gain > config.min_relative_gain and not_worse
 
 
+# A sensing effect fitted within this fraction of its range from a bound is a stand-in: no frame,
+# scale or clock of a working rig is off by the most the library allows (on the MPI launcher data
+# sensor_strain went to a 5 % along-table stretch, its bound, in place of a flight the model
+# cannot fly). Bounds of flight and contact laws are physical limits (restitution <= 1) and a
+# value there can be the answer, so the rule is for sensing effects alone.
+AT_BOUND = 0.02
+
+
+def _at_bound(problem: Problem, ev: Evaluation, effect: str) -> bool:
+    e = E.EFFECTS[effect]
+    if e.kind != "sensing":
+        return False
+    for slot in e.slots:
+        sl = E.SHARED_INDEX.get(slot)
+        if sl is not None:
+            v, lo, hi = ev.shared[sl], problem.lo[sl], problem.hi[sl]
+            tol = AT_BOUND * (hi - lo)
+            if np.any((v - lo < tol) | (hi - v < tol)):
+                return True
+    return False
+
+
 def _simplest(scored: list, config: LoopConfig):
     """Of scored candidates (index, Evaluation, z, gain, ...), the simplest of those that explain
     about as well as the best (held-out gain within `equal_margin`): the lowest BIC, which favours
@@ -706,20 +728,26 @@ def _step_record(ev: Evaluation, base: Evaluation, round_no: int, effect: str, a
     return rec
 
 
-def search(problem: Problem, config: LoopConfig, log=print) -> dict:
-    """Greedy forward selection; returns baseline/final evaluations on all trajectories and the steps."""
+def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None = None) -> dict:
+    """Greedy forward selection; returns baseline/final evaluations on all trajectories and the steps.
+    Where the final fit on every trajectory takes a sensing effect to a bound of its range
+    (_at_bound: a stand-in), the search goes on again from the round that accepted it, without it."""
     n_all = problem.traj.n_trajectories
     rng = np.random.default_rng(config.seed + 1)
     idx = np.sort(rng.choice(n_all, min(n_all, config.search_trajectories), replace=False))
     floor = problem.seg.noise_floor_m
     t0 = time.perf_counter()
-    current = evaluate(problem, [()], idx, config)[0]
-    baseline_search = current
-    log(f"[sysid] baseline on {len(idx)} trajectories: rmse {current.rmse:.4f} m, held-out "
-        f"{current.holdout_rmse:.4f} m, forecast {current.forecast_rmse:.4f} m (noise floor {floor:.4f} m) "
-        f"[{time.perf_counter() - t0:.0f} s]")
-    steps: list[dict] = []
-    all_base = all_current = None   # baseline and current set on every trajectory, once a test needs them
+    if _resume is None:
+        current = evaluate(problem, [()], idx, config)[0]
+        log(f"[sysid] baseline on {len(idx)} trajectories: rmse {current.rmse:.4f} m, held-out "
+            f"{current.holdout_rmse:.4f} m, forecast {current.forecast_rmse:.4f} m (noise floor {floor:.4f} m) "
+            f"[{time.perf_counter() - t0:.0f} s]")
+        baseline_search, steps, first_round, banned, all_base = current, [], 1, (), None
+    else:
+        current, baseline_search, steps = _resume["current"], _resume["baseline_search"], _resume["steps"]
+        first_round, banned, all_base = _resume["round"], _resume["banned"], _resume["all_base"]
+    history = {}                    # round -> (the set it started from, the steps before it)
+    all_current = None              # the current set on every trajectory, once a test needs it
 
     def on_all(current: Evaluation) -> None:
         """Fit all_base and all_current (the `current` set) on every trajectory where not done yet."""
@@ -729,11 +757,12 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         if all_current is None or all_current.effects != current.effects:
             all_current = _on_all(problem, config, current, all_base.local, idx, log)
 
-    for round_no in range(1, config.max_rounds + 1):
+    for round_no in range(first_round, config.max_rounds + 1):
+        history[round_no] = (current, list(steps))
         if current.holdout_rmse <= config.floor_stop * floor:
             log(f"[sysid] at the noise floor: stop")
             break
-        names = _candidates(current.effects)
+        names = [n for n in _candidates(current.effects) if n not in banned]
         if not names:
             break
         sets = [current.effects + (name,) for name in names]
@@ -787,17 +816,19 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
         evals = evaluate(problem, [sets[i] for i in keep], idx, config,
                          warm=[(screened[i].shared, screened[i].local) for i in keep],
                          iterations=config.iterations_select)
+        at_bound = {i for i, ev in zip(keep, evals) if _at_bound(problem, ev, names[i])}
         scored = []
         for i, ev in zip(keep, evals):
             z, gain, z_fc, gain_fc = _compare(current, ev, floor)
             # The held-out error must fall significantly; the forecast (which per-trajectory
             # freedom cannot game: it sees only the flight before the bounce) must not get worse.
-            significant = _passes(z, gain, z_fc, gain_fc, config)
+            significant = _passes(z, gain, z_fc, gain_fc, config) and i not in at_bound
             scored.append((i, ev, z, gain, significant, z_fc, gain_fc))
         good = [s for s in scored if s[4]]
         confirmed = None
         if not good and len(idx) < n_all:
-            near = [s for s in scored if _passes(s[2], s[3], s[5], s[6], config, z_bar=config.confirm_z)]
+            near = [s for s in scored if s[0] not in at_bound
+                    and _passes(s[2], s[3], s[5], s[6], config, z_bar=config.confirm_z)]
             if near:
                 # The subset lacks the power to tell (a few trajectories carry a small effect): the
                 # simplest of the best such candidates (as a choice between significant ones is
@@ -808,7 +839,7 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
                 ev_all = evaluate(problem, [sets[cand[0]]], np.arange(n_all), config,
                                   warm=[(all_current.shared, all_current.local)])[0]
                 z_a, gain_a, zf_a, gf_a = _compare(all_current, ev_all, floor)
-                ok = _passes(z_a, gain_a, zf_a, gf_a, config)
+                ok = _passes(z_a, gain_a, zf_a, gf_a, config) and not _at_bound(problem, ev_all, names[cand[0]])
                 confirmed = {"effect": names[cand[0]], "n_trajectories": n_all, "paired_z": float(z_a),
                              "relative_gain": float(gain_a), "forecast_paired_z": float(zf_a),
                              "forecast_relative_gain": float(gf_a), "holdout_rmse_m": float(ev_all.holdout_rmse),
@@ -825,11 +856,14 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
             choice = _simplest(good, config)
         for i, ev, z, gain, significant, z_fc, gain_fc in scored:
             extra = {"on_all_trajectories": confirmed} if confirmed and confirmed["effect"] == names[i] else {}
+            if i in at_bound:
+                extra["at_bound"] = True
             steps.append(_step_record(ev, current, round_no, names[i], choice is not None and i == choice[0],
                                       paired_z=z, relative_gain=gain, forecast_paired_z=z_fc,
                                       forecast_relative_gain=gain_fc, significant=significant, **extra))
             log(f"[sysid] round {round_no}: {names[i]:<18} held-out {ev.holdout_rmse:.4f} forecast "
                 f"{ev.forecast_rmse:.4f} gain {gain:+.3f} z {z:.1f} forecast gain {gain_fc:+.3f} z {z_fc:.1f} dBIC {ev.bic - current.bic:.0f}"
+                f"{'  (at a bound of its range: a stand-in, not taken)' if i in at_bound else ''}"
                 f"{'  <- accepted' if choice is not None and i == choice[0] else ''}")
         if choice is None:
             log(f"[sysid] round {round_no}: no candidate lowers held-out/forecast error significantly: stop")
@@ -848,6 +882,21 @@ def search(problem: Problem, config: LoopConfig, log=print) -> dict:
                                                len({s["round"] for s in steps}) + 1, steps, log)
     out = finalize(problem, config, current, baseline_search, idx, log, baseline=all_base,
                    final=all_current if all_current is not None and all_current.effects == current.effects else None)
+    stand_ins = [e for e in out["final"].effects if _at_bound(problem, out["final"], e)]
+    accepted_in = {s["effect"]: s["round"] for s in steps if s.get("accepted") and s["effect"] in stand_ins}
+    if stand_ins and min(accepted_in.values(), default=0) in history:
+        r = min(accepted_in.values())
+        start, before = history[r]
+        for effect in stand_ins:
+            sl = [E.SHARED_INDEX[x] for x in E.EFFECTS[effect].slots if x in E.SHARED_INDEX]
+            rec = next(s for s in steps if s.get("accepted") and s["effect"] == effect)
+            before.append({**rec, "accepted": False, "at_bound_on_all": True, "removed_in_round": r,
+                           "values_on_all": [np.asarray(out["final"].shared[x]).tolist() for x in sl]})
+        log(f"[sysid] final: {', '.join(stand_ins)} at a bound of its range on all {n_all} trajectories "
+            f"(held-out {out['final'].holdout_rmse:.4f} m): a stand-in; the search goes on from round {r} without it")
+        return search(problem, config, log, _resume={
+            "current": start, "baseline_search": baseline_search, "steps": before, "round": r,
+            "banned": banned + tuple(stand_ins), "all_base": out["baseline"]})
     log(f"[sysid] search + final took {time.perf_counter() - t0:.0f} s")
     return {**out, "steps": steps, "search_idx": idx}
 

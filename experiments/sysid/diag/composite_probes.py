@@ -18,7 +18,7 @@ from ttjax import ball
 from ttjax.sysid import synth
 
 KINDS = ("offset_composite", "offset_control", "grip_wind", "spindrag_tilt", "restitution_speed_height",
-         "clock_tilt_spin", "friction_height_60hz")
+         "clock_tilt_spin", "friction_height_60hz", "axis_scales", "axis_skew")
 
 
 def make(kind: str):
@@ -65,6 +65,10 @@ def make(kind: str):
         params = params.replace(magnus_km=gao.magnus_km, table_friction=np.float32(0.4))
         spin = 100.0
         rig = synth.Rig(rate_hz=60.0, duration_s=0.8, noise_m=0.0025, substeps=8, sensor_height_m=0.015)
+    elif kind in ("axis_scales", "axis_skew"):
+        # a stereo calibration error and nothing else: axes read at 1.00, 1.03, 0.98, or z read as
+        # z + 0.02 y (the cameras' frames sheared)
+        seed = 5
     else:
         raise SystemExit(f"composite_probes.py: unknown kind {kind!r} (one of {', '.join(KINDS)})")
     traj = synth.record(model, params.replace(extra=extra), synth.throws(40, seed, spin), rig, seed)
@@ -75,6 +79,10 @@ def make(kind: str):
         c, s = np.cos(0.02), np.sin(0.02)
         traj = traj.transformed(np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]), np.zeros(3))
         traj = dataclasses.replace(traj, t_s=traj.t_s / 1.03)          # true time = t (1 + 0.03)
+    elif kind == "axis_scales":
+        traj = traj.transformed(np.diag([1.00, 1.03, 0.98]), np.zeros(3))
+    elif kind == "axis_skew":
+        traj = traj.transformed(np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.02, 1.0]]), np.zeros(3))
     return traj
 
 
