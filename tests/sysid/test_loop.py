@@ -273,8 +273,10 @@ def test_an_effect_taken_early_as_a_compensation_gives_way_to_the_simpler_one():
     problem = loop.prepare(traj, seg, cfg)
     res = loop.search(problem, cfg, log=lambda m: None)
     assert set(res["final"].effects) == {"wind", "table_restitution", "table_height"}, res["final"].effects
-    gone = [s for s in res["steps"] if s.get("removed_in_round")]
-    assert [s["effect"] for s in gone] == ["restitution_speed"] and gone[0]["round"] == 1
+    gone = {s["effect"]: s for s in res["steps"] if s.get("removed_in_round")}
+    assert "restitution_speed" in gone and gone["restitution_speed"]["round"] == 1, list(gone)
+    # a sensor strain taken on the way as a stand-in (session 19) may go too; nothing gone comes back
+    assert set(gone) <= {"restitution_speed", "sensor_strain"} and not set(gone) & set(res["final"].effects)
     assert res["final"].holdout_rmse <= 1.2 * problem.seg.noise_floor_m
 
 

@@ -919,13 +919,13 @@ def _refit_from_early_states(problem: Problem, config: LoopConfig, current: Eval
 
 
 def _screen_again(problem: Problem, config: LoopConfig, fits: list[Evaluation], sets: list[tuple[str, ...]],
-                  which: list[int], warm: list, idx: np.ndarray) -> list[int]:
-    """Screen-length fits of sets[i], i in `which`, from the starts `warm`; each replaces fits[i]
-    where it fits better in-sample. Returns the indices replaced."""
+                  which: list[int], warm: list, idx: np.ndarray, iterations: int | None = None) -> list[int]:
+    """Screen-length fits (or `iterations` long) of sets[i], i in `which`, from the starts `warm`;
+    each replaces fits[i] where it fits better in-sample. Returns the indices replaced."""
     if not which:
         return []
     tried = evaluate(problem, [sets[i] for i in which], idx, config, warm=warm, cross_validate=False,
-                     iterations=config.iterations_screen)
+                     iterations=iterations or config.iterations_screen)
     better = [i for i, ev in zip(which, tried) if ev.insample_sse.sum() < fits[i].insample_sse.sum()]
     for i, ev in zip(which, tried):
         if i in better:
@@ -957,7 +957,10 @@ def _refit_from_probes(problem: Problem, config: LoopConfig, current: Evaluation
             shared[E.SHARED_INDEX[s.name]] = s.probe
         which.append(i)
         warm.append((shared.astype(np.float32), current.local))
-    return _screen_again(problem, config, fits, sets, which, warm, idx)
+    # A selection-length fit: from a probe start far from the current optimum, four LM steps can
+    # stop short of the basin they are in (the composite's offset in round 5: 4.9 mm at four steps
+    # in one run, 3.5 mm in another whose earlier rounds differed only by round-off).
+    return _screen_again(problem, config, fits, sets, which, warm, idx, iterations=config.iterations_select)
 
 
 def _stalled(current: Evaluation, screened: list[Evaluation], sets: list[tuple[str, ...]], skip: list[int]) -> list[int]:
