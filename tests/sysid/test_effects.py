@@ -29,8 +29,6 @@ def test_sensor_strain_maps_world_positions_through_a_traceless_symmetric_strain
     e = np.array([[strain[0], strain[2], strain[3]], [strain[2], strain[1], strain[4]],
                   [strain[3], strain[4], -strain[0] - strain[1]]])
     np.testing.assert_allclose(np.asarray(sensed), 1.02 * np.asarray(world) @ (np.eye(3) + e), atol=2e-6)
-    # the volume is the scale's alone to first order (E traceless), and E = 0 is the neutral value
-    assert abs(np.trace(e)) < 1e-7
     assert "sensor_strain" in E.EFFECTS and set(E.EFFECTS["sensor_strain"].slots) == {"sensor_scale", "sensor_strain"}
 
 
