@@ -66,7 +66,6 @@ returns either).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import functools
 import json
 import sys
@@ -84,7 +83,7 @@ from ttjax import ball, constants, latency, robot  # noqa: E402
 from ttjax import eval as ev  # noqa: E402
 from ttjax.cli.bench import device_name  # noqa: E402
 from ttjax.runs import plt, save_figure, write_json  # noqa: E402
-from ttjax.trainers import rally  # noqa: E402
+from miss_map import load, play, scripted_controller, turn_keys  # noqa: E402  (experiments/bench)
 
 GRID = ev.GRID
 INFORMED_FRAMES = 2        # policy frames needed, after the first delayed ball observation, to see the velocity
@@ -96,23 +95,6 @@ BLOCK_TOL_M = 0.01         # validation controller: IK position error it accepts
 BLOCK_BRAKE_SHARE = 0.6    # ... its braking acceleration share of qdd_max (as ttjax.scripted)
 BLOCK_PLAN_SHARE = 0.8     # ... the acceleration share its stop-there planning box assumes
 BLOCK_MARGIN_S = 0.04      # ... and time margin for the servo lag (~33 ms)
-
-
-# ------------------------------------------------------------------ throws, as miss_map.py draws them
-def make_env(run_dir, player=None):
-    cfg, theta, norm, _ = ev.load_run(run_dir)
-    player = player or cfg.player
-    cfg = dataclasses.replace(cfg, player=player, env={**dict(cfg.env), "ball_distribution": player})
-    return cfg, theta, norm, rally.make_env(cfg, player), player
-
-
-def turn_keys(seed: int, turns: int, batch: int):
-    """The keys miss_map.py hands make_turn_runner, as a list of (batch, 2) arrays."""
-    key, out = jax.random.PRNGKey(seed), []
-    for _ in range(-(-turns // batch)):
-        key, k = jax.random.split(key)
-        out.append(jax.random.split(k, batch))
-    return out
 
 
 # ------------------------------------------------------------------ workspace envelope
@@ -301,26 +283,6 @@ def run_flat(fn, b, lo, hi, keys, chunk: int, only):
     return err
 
 
-# ------------------------------------------------------------------ controllers on the same throws
-def controller_hits(env, cfg, theta, norm, key_batches, which):
-    """miss_map.py's turn runner on the given keys; which: "policy", "scripted" or a (plan, act) pair."""
-    from ttjax import policies
-
-    es_cfg = cfg.learner.resolved()
-    pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
-    flat = policies.flat(pol, jax.random.PRNGKey(0))
-    controller = None if which == "policy" else which
-    if which == "scripted":
-        from ttjax import scripted
-
-        controller = (lambda s: scripted.plan(env, s.info["throw"]), lambda s, plan: scripted.action(env, s, plan))
-    run = ev.make_turn_runner(env, flat, es_cfg.horizon, rally.action_scale(env), cfg.policy.obs_clip,
-                              es_cfg.obs_norm, cfg.fault_metric, cfg.sparse_metric, controller=controller)
-    parts = [ev.Outcomes(**{n: np.asarray(v) for n, v in jax.device_get(run(theta, norm, k)).items()})
-             for k in key_batches]
-    return ev.Outcomes.concat(parts)
-
-
 # ------------------------------------------------------------------ reporting
 def per_cell(cell, valid, x):
     out = np.full(GRID * GRID, np.nan)
@@ -358,7 +320,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="folder for hit_ceiling.json and hit_ceiling.png")
     a = p.parse_args(argv)
     t_start = time.perf_counter()
-    cfg, theta, norm, env, player = make_env(a.run, a.player)
+    cfg, theta, norm, env, player = load(a.run, a.player)
     horizon = cfg.learner.resolved().horizon
     n_steps = horizon * env.n_substeps
     tol = float(env.paddle_radius_m) - a.margin
@@ -416,11 +378,11 @@ def main(argv=None) -> int:
     # Controllers on the same keys.
     ctl = {}
     if not a.no_controllers:
-        for name, which in (("policy", "policy"), ("scripted", "scripted"), ("block", block_ctl)):
+        for name, controller in (("policy", None), ("scripted", scripted_controller(env)), ("block", block_ctl)):
             if name == "block" and a.no_block:
                 continue
             t0 = time.perf_counter()
-            ctl[name] = controller_hits(env, cfg, theta, norm, key_batches, which)
+            ctl[name] = play(env, cfg, theta, norm, key_batches, controller)
             timing[f"rerun_{name}_s"] = time.perf_counter() - t0
     # Cells: where the incoming ball bounced, as miss_map.py records it (first 75 Hz step below 7 cm on
     # the robot half) when the controllers ran, else the exact bounce of our rollout.

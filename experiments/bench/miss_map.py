@@ -32,6 +32,41 @@ from ttjax.runs import plt, save_figure, write_json  # noqa: E402
 from ttjax.trainers import rally  # noqa: E402
 
 
+def load(run_dir, player=None):
+    """(config, theta, normaliser, rally env, player) of a run folder, on `player`'s throws."""
+    cfg, theta, norm, _ = ev.load_run(run_dir)
+    player = player or cfg.player
+    cfg = dataclasses.replace(cfg, player=player, env={**dict(cfg.env), "ball_distribution": player})
+    return cfg, theta, norm, rally.make_env(cfg, player), player
+
+
+def turn_keys(seed: int, turns: int, batch: int) -> list:
+    """The episode keys, one (batch, 2) array per batch: the same throws for every script that asks."""
+    key, out = jax.random.PRNGKey(seed), []
+    for _ in range(-(-turns // batch)):
+        key, k = jax.random.split(key)
+        out.append(jax.random.split(k, batch))
+    return out
+
+
+def scripted_controller(env):
+    """ttjax.scripted as make_turn_runner's (plan, act) controller."""
+    from ttjax import scripted
+
+    return (lambda s: scripted.plan(env, s.info["throw"]), lambda s, plan: scripted.action(env, s, plan))
+
+
+def play(env, cfg, theta, norm, key_batches, controller=None) -> ev.Outcomes:
+    """One robot turn per key (eval.make_turn_runner): the run's policy, or `controller`."""
+    es_cfg = cfg.learner.resolved()
+    pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
+    flat = policies.flat(pol, jax.random.PRNGKey(0))
+    run = ev.make_turn_runner(env, flat, es_cfg.horizon, rally.action_scale(env), cfg.policy.obs_clip,
+                              es_cfg.obs_norm, cfg.fault_metric, cfg.sparse_metric, controller=controller)
+    return ev.Outcomes.concat([ev.Outcomes(**{n: np.asarray(v) for n, v in jax.device_get(run(theta, norm, k)).items()})
+                               for k in key_batches])
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run", help="rally run folder")
@@ -43,27 +78,10 @@ def main(argv=None) -> int:
     p.add_argument("--scripted", action="store_true",
                    help="play the scripted controller (ttjax.scripted, the imitation's teacher) instead of the policy")
     a = p.parse_args(argv)
-    cfg, theta, norm, _ = ev.load_run(a.run)
-    player = a.player or cfg.player
-    cfg = dataclasses.replace(cfg, player=player, env={**dict(cfg.env), "ball_distribution": player})
-    env = rally.make_env(cfg, player)
-    es_cfg = cfg.learner.resolved()
-    pol = policies.make(cfg.policy, tuple(env.observation_size), int(env.action_size))
-    flat = policies.flat(pol, jax.random.PRNGKey(0))
-    controller = None
-    if a.scripted:
-        from ttjax import scripted
-
-        controller = (lambda s: scripted.plan(env, s.info["throw"]), lambda s, plan: scripted.action(env, s, plan))
-    run = ev.make_turn_runner(env, flat, es_cfg.horizon, rally.action_scale(env), cfg.policy.obs_clip,
-                              es_cfg.obs_norm, cfg.fault_metric, cfg.sparse_metric, controller=controller)
+    cfg, theta, norm, env, player = load(a.run, a.player)
     t0 = time.perf_counter()
-    key, parts = jax.random.PRNGKey(a.seed), []
-    for _ in range(-(-a.turns // a.batch)):
-        key, k = jax.random.split(key)
-        parts.append(ev.Outcomes(**{n: np.asarray(v) for n, v in jax.device_get(
-            run(theta, norm, jax.random.split(k, a.batch))).items()}))
-    t = ev.Outcomes.concat(parts)
+    t = play(env, cfg, theta, norm, turn_keys(a.seed, a.turns, a.batch),
+             scripted_controller(env) if a.scripted else None)
     wall = time.perf_counter() - t0
     valid = t.valid
     cell = ev._cell(t.in_land_xy_m, 0.0, constants.TABLE_HALF_LENGTH_M)
