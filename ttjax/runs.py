@@ -117,9 +117,14 @@ class RunDir:
         self.path.mkdir(parents=True, exist_ok=True)
         self.metrics_path = self.path / "metrics.csv"
         self._rows: list[dict] = []
+        self._keys: list[str] = []       # metrics.csv's columns, in order of first appearance
+        self._written = 0                # rows of _rows that metrics.csv holds
         if resume and self.metrics_path.exists():
             with open(self.metrics_path) as fh:
                 self._rows = [{k: _num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+            for r in self._rows:
+                self._keys.extend(k for k in r if k not in self._keys)
+            self._written = len(self._rows)
         self._tb = None
         if tensorboard:
             try:
@@ -136,7 +141,7 @@ class RunDir:
     def truncate(self, step_key: str, last_step: int) -> None:
         """Drop rows past `last_step` (resume from a checkpoint older than the CSV)."""
         self._rows = [r for r in self._rows if r.get(step_key, 0) <= last_step]
-        self._flush()
+        self._rewrite()
 
     def log(self, row: Mapping[str, float], step_key: str = "update") -> None:
         row = {k: (float(v) if hasattr(v, "__float__") and not isinstance(v, (int, str)) else v)
@@ -150,16 +155,34 @@ class RunDir:
         self._flush()
 
     def _flush(self) -> None:
-        keys: list[str] = []
-        for r in self._rows:
-            keys.extend(k for k in r if k not in keys)
+        """Append the rows metrics.csv lacks; rewrite it (atomically) only when a row brings a new
+        column. Rewriting it on every row cost O(rows): 0.26 s per update at 11,400 rows (2-core VM),
+        more than the GPU's update itself."""
+        new = self._rows[self._written:]
+        fresh = [k for r in new for k in r if k not in self._keys]
+        if fresh or not self.metrics_path.exists():
+            self._rewrite()
+            return
         import io
 
         buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=keys)
+        csv.DictWriter(buf, fieldnames=self._keys, restval="").writerows(new)
+        with open(self.metrics_path, "a") as fh:   # one write per flush: a kill leaves whole rows
+            fh.write(buf.getvalue())
+        self._written = len(self._rows)
+
+    def _rewrite(self) -> None:
+        self._keys = []
+        for r in self._rows:
+            self._keys.extend(k for k in r if k not in self._keys)
+        import io
+
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=self._keys, restval="")
         w.writeheader()
         w.writerows(self._rows)
         atomic_write_text(self.metrics_path, buf.getvalue())
+        self._written = len(self._rows)
 
     def learning_curve(self, x: str, ys: Iterable[str], name: str = "learning_curve.png",
                        title: str | None = None) -> Path:

@@ -51,6 +51,12 @@ def main(argv=None) -> int:
                     help="es.make_batch_rollout: a batch goes on at 1/FRACTION of its size, STAGES times "
                          "(default es.COMPACT_FRACTION:es.COMPACT_STAGES, 8:1; 2:6 halves a paper-size batch "
                          "down to 94 episodes)")
+    ap.add_argument("--init-from", default="", metavar="RUN",
+                    help="start every lane from this rally run folder's policy and normaliser (a trained "
+                         "policy plays longer episodes than the random init, so its update costs more)")
+    ap.add_argument("--profile", default="", metavar="DIR",
+                    help="after the timed updates, trace 2 more with jax.profiler into DIR and add the "
+                         "device's kernel summary (per update: launches, busy time, the top kernels)")
     args = ap.parse_args(argv)
 
     from ttjax import policies
@@ -78,7 +84,7 @@ def main(argv=None) -> int:
         built = [(rally.build_group(cfg, p, learner), seeds) for p in players]
     groups, states, compile_s = [], [], []
     for g, lanes in built:
-        st = rally.init_states(g, lanes)
+        st = rally.init_states(g, lanes, args.init_from)
         keys = rally.seed_keys(lanes)["train"]
         t0 = time.perf_counter()
         st, _ = g.update(st, keys)
@@ -95,6 +101,13 @@ def main(argv=None) -> int:
         jax.block_until_ready([s.theta for s in states])
         times.append(time.perf_counter() - t0)
     med = statistics.median(times)
+    prof = None
+    if args.profile:
+        def traced():
+            for i, (g, keys) in enumerate(groups):
+                states[i], _ = g.update(states[i], keys)
+            jax.block_until_ready([s.theta for s in states])
+        prof = profile_summary(traced, args.profile, repeats=2)
     d = jax.devices()[0]
     device = getattr(d, "device_kind", d.platform) if d.platform != "cpu" else f"CPU, {os.cpu_count()} cores"
     steps = resolved.env_steps_per_update * len(seeds) * len(players)
@@ -110,6 +123,7 @@ def main(argv=None) -> int:
            # which runs for the largest of these
            "episode_steps_max": np.asarray(metrics["episode_steps_max"]).reshape(-1).astype(int).tolist(),
            "fault_frac": float(np.mean(metrics["fault_frac"])),
+           "init_from": args.init_from or None, "profile": prof,
            "peak_device_bytes": (d.memory_stats() or {}).get("peak_bytes_in_use") if hasattr(d, "memory_stats") else None}
     line = (f"{med:.3f} s per update ({device}, {args.mode}, {resolved.n_directions}x2x{resolved.n_repeats}x"
             f"{resolved.horizon} = {steps} env steps, seeds {len(seeds)}, players {len(players)}, "
@@ -120,6 +134,45 @@ def main(argv=None) -> int:
         print(line)
         print(f"compile {compile_s} s; {steps / med:.3e} env steps/s", file=sys.stderr)
     return 0
+
+
+def profile_summary(fn, log_dir: str, repeats: int = 2, top: int = 25) -> dict:
+    """Run `fn` `repeats` times under jax.profiler (a Perfetto trace in `log_dir`) and summarise the
+    device's events: per call, the kernel launches and the busy time (sum of kernel durations; the
+    union over streams is not taken), and the `top` kernels by total time with their counts."""
+    import collections
+    import glob
+    import gzip
+
+    t0 = time.perf_counter()
+    with jax.profiler.trace(log_dir, create_perfetto_trace=True):
+        for _ in range(repeats):
+            fn()
+    wall = (time.perf_counter() - t0) / repeats
+    paths = sorted(glob.glob(os.path.join(log_dir, "**", "perfetto_trace.json.gz"), recursive=True))
+    if not paths:
+        return {"error": f"no perfetto_trace.json.gz under {log_dir}", "wall_s_per_call": wall}
+    with gzip.open(paths[-1], "rt") as f:
+        trace = json.load(f)
+    events = trace["traceEvents"] if isinstance(trace, dict) else trace
+    names = {e["pid"]: e.get("args", {}).get("name", "") for e in events
+             if e.get("ph") == "M" and e.get("name") == "process_name"}
+    device = {pid for pid, n in names.items() if "/device:" in n and "CPU" not in n.upper()}
+    kernels = [e for e in events if e.get("ph") == "X" and e.get("pid") in device]
+    by = collections.defaultdict(lambda: [0, 0.0])
+    for e in kernels:
+        k = by[e.get("name", "?")]
+        k[0] += 1
+        k[1] += float(e.get("dur", 0.0))
+    busy_us = sum(v[1] for v in by.values())
+    rows = sorted(by.items(), key=lambda kv: -kv[1][1])[:top]
+    return {"trace": paths[-1], "processes": sorted(set(names.values()))[:40],
+            "device_processes": sorted(names[p] for p in device),
+            "wall_s_per_call": wall, "launches_per_call": len(kernels) / repeats,
+            "busy_s_per_call": busy_us / 1e6 / repeats,
+            "mean_kernel_us": busy_us / max(len(kernels), 1),
+            "top": [{"name": n[:120], "per_call": c / repeats, "s_per_call": t / 1e6 / repeats,
+                     "mean_us": t / max(c, 1)} for n, (c, t) in rows]}
 
 
 if __name__ == "__main__":

@@ -293,15 +293,13 @@ def _train_batch(cfg: RallyConfig, group: Group, seeds: list[int], logs: list[Ru
     progress = Progress(cfg.updates, every_s=cfg.progress_every_s)
     t0 = time.perf_counter()
     t_last, u_last = t0, start
-    for u in range(start, cfg.updates):
-        state, metrics = group.update(state, keys["train"])
-        m = jax.device_get(metrics)
-        done = u + 1
+
+    def record(done, metrics, ev):
+        nonlocal t_last, u_last
+        m = jax.device_get(metrics)   # waits for that update only: the next one is already queued
+        ev = None if ev is None else jax.device_get(ev)
         now = time.perf_counter()
         wall = wall0 + now - t0
-        ev = None
-        if cfg.eval_every and done % cfg.eval_every == 0 and done < cfg.updates:
-            ev = jax.device_get(group.evaluate(state.theta, state.obs_norm, keys["eval"]))
         for log in logs:
             row = {"update": done, "env_steps": done * steps_per_update, "wall_s": wall}
             row.update({k: float(np.mean(v[log.lanes])) for k, v in m.items()})
@@ -316,8 +314,26 @@ def _train_batch(cfg: RallyConfig, group: Group, seeds: list[int], logs: list[Ru
                                                  "return": float(np.mean(m["return_mean"])),
                                                  **({"run": label} if label else {})})
             t_last, u_last = now, done
+        return wall
+
+    # Update u + 1 is dispatched before update u's metrics are fetched and logged, so the host's
+    # logging overlaps the device's next update (the same updates, in the same order).
+    pending = None
+    for u in range(start, cfg.updates):
+        state, metrics = group.update(state, keys["train"])
+        done = u + 1
+        ev = None
+        if cfg.eval_every and done % cfg.eval_every == 0 and done < cfg.updates:
+            ev = group.evaluate(state.theta, state.obs_norm, keys["eval"])
+        if pending is not None:
+            record(*pending)
+        pending = (done, metrics, ev)
         if done % cfg.checkpoint_every == 0 or done == cfg.updates:
+            wall = record(*pending)
+            pending = None
             ckpt.save(done, state, {**meta, "update": done, "wall_s": wall})
+    if pending is not None:
+        record(*pending)
     meta = {**meta, "update": cfg.updates, "wall_s": wall0 + time.perf_counter() - t0}
     return state, meta
 

@@ -1,0 +1,32 @@
+"""ttjax.runs.RunDir: metrics.csv grows by appended rows and is rewritten only for a new column."""
+
+import csv
+
+from ttjax.runs import RunDir
+
+
+def _read(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_metrics_append_new_column_resume_truncate(tmp_path):
+    run = RunDir(tmp_path, tensorboard=False)
+    for u in range(1, 4):
+        run.log({"update": u, "loss": 0.5 / u})
+    size = (tmp_path / "metrics.csv").stat().st_size
+    run.log({"update": 4, "loss": 0.1, "eval_hit_rate": 0.25})     # a new column: header rewritten
+    run.log({"update": 5, "loss": 0.05})
+    rows = _read(tmp_path / "metrics.csv")
+    assert [r["update"] for r in rows] == ["1", "2", "3", "4", "5"]
+    assert rows[3]["eval_hit_rate"] == "0.25" and rows[4]["eval_hit_rate"] == "" and rows[0]["eval_hit_rate"] == ""
+    assert (tmp_path / "metrics.csv").stat().st_size > size
+
+    again = RunDir(tmp_path, resume=True, tensorboard=False)     # a resumed run appends after the rows
+    again.truncate("update", 4)
+    again.log({"update": 5, "loss": 0.07})
+    again.log({"update": 6, "loss": 0.06, "eval_hit_rate": 0.5})
+    rows = _read(tmp_path / "metrics.csv")
+    assert [(r["update"], r["loss"], r["eval_hit_rate"]) for r in rows[3:]] == [
+        ("4", "0.1", "0.25"), ("5", "0.07", ""), ("6", "0.06", "0.5")]
+    assert len(rows) == 6 and [r["update"] for r in again.rows] == [1, 2, 3, 4, 5, 6]
