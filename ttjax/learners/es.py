@@ -18,6 +18,7 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 from flax import struct
+from jax.custom_batching import sequential_vmap
 
 from ttjax import batching, config, distributed
 from ttjax.errors import InputError
@@ -94,6 +95,12 @@ def preset(name: str, **overrides) -> ESConfig:
 
 
 # ------------------------------------------------------------------ perturbations
+# A QR per matrix, also under vmap (a sweep's runs, blocks): batched, XLA's GPU QR is an unblocked
+# kernel (geqr2_batch) that took 73 ms of a 15-run paper-size update's 385 ms on an H200, where one
+# run's QR does not show among its kernels.
+_qr_reduced = sequential_vmap(lambda g: jnp.linalg.qr(g, mode="reduced"))
+
+
 def orthogonal_directions(key, n: int, d: int) -> jax.Array:
     """(n, d) Gaussian directions, pairwise orthogonal within blocks of at most d (REFERENCE.md).
 
@@ -107,7 +114,7 @@ def orthogonal_directions(key, n: int, d: int) -> jax.Array:
 
     def one_block(k):
         g = jax.random.normal(k, (d, block), jnp.float32)
-        q, r = jnp.linalg.qr(g, mode="reduced")
+        q, r = _qr_reduced(g)
         q = q * jnp.where(jnp.diagonal(r) < 0, -1.0, 1.0)[None, :]
         return q.T
 
