@@ -51,6 +51,9 @@ def main(argv=None) -> int:
                     help="es.make_batch_rollout: a batch goes on at 1/FRACTION of its size, STAGES times "
                          "(default es.COMPACT_FRACTION:es.COMPACT_STAGES, 8:1; 2:6 halves a paper-size batch "
                          "down to 94 episodes)")
+    ap.add_argument("--no-group", action="store_true",
+                    help="the first stage steps every episode with its own weights (es.COMPACT_GROUP off; "
+                         "default: the m repeats of one perturbation as a group)")
     ap.add_argument("--init-from", default="", metavar="RUN",
                     help="start every lane from this rally run folder's policy and normaliser (a trained "
                          "policy plays longer episodes than the random init, so its update costs more)")
@@ -68,6 +71,8 @@ def main(argv=None) -> int:
             es.COMPACT_FRACTION, es.COMPACT_STAGES = (int(v) for v in args.compact.split(":"))
         except ValueError:
             ap.error(f"--compact: expected FRACTION:STAGES (two integers), got {args.compact!r}")
+    if args.no_group:
+        es.COMPACT_GROUP = False
     overrides = {k: v for k, v in (("n_directions", args.directions), ("n_repeats", args.repeats),
                                    ("horizon", args.horizon)) if v is not None}
     learner = es.ESConfig(preset=args.preset, **overrides)
@@ -115,7 +120,7 @@ def main(argv=None) -> int:
            "n_params": groups[0][0].flat.dim, "n_directions": resolved.n_directions,
            "n_repeats": resolved.n_repeats, "horizon": resolved.horizon, "seeds": len(seeds),
            "players": len(players), "players_vmapped": batch is not None,
-           "kinematics": args.kinematics, "compact": f"{es.COMPACT_FRACTION}:{es.COMPACT_STAGES}",
+           "kinematics": args.kinematics, "compact": f"{es.COMPACT_FRACTION}:{es.COMPACT_STAGES}", "group": es.COMPACT_GROUP,
            "env_steps_per_update": steps, "compile_s": compile_s,
            "update_s_median": med, "update_s": times, "env_steps_per_s": steps / med,
            "episode_steps_mean": float(np.mean(metrics["episode_steps"])),

@@ -151,3 +151,26 @@ def test_compacted_batch_rollout_equals_the_plain_vmap():
     np.testing.assert_array_equal(lanes.steps, np.stack([ref.steps, ref.steps[::-1]]))
     np.testing.assert_array_equal(lanes.faulted, np.stack([ref.faulted, ref.faulted[::-1]]))
     np.testing.assert_allclose(lanes.ret, np.stack([ref.ret, ref.ret[::-1]]), rtol=1e-6)
+
+
+def test_grouped_first_stage_equals_the_plain_vmap():
+    """make_batch_rollout(group=m): runs of m equal thetas (the repeats of one perturbation) step as
+    one policy per group in the first stage; the episodes are those of the plain vmap."""
+    env = Reacher(q_limit=0.8)
+    fp = policies.flat(policies.cnn((8, 11), 8), jax.random.PRNGKey(0))
+    b, m, horizon = 96, 4, 40
+    distinct = fp.theta0 + 0.5 * jax.random.normal(jax.random.PRNGKey(3), (b // m, fp.dim))
+    thetas = jnp.repeat(distinct, m, axis=0)
+    keys = jax.random.split(jax.random.PRNGKey(4), b)
+    norm = policies.ObsNorm.create(11)
+    plain = es.make_rollout(env, fp, horizon, jnp.ones(8), 5.0, True)
+    grouped = es.make_batch_rollout(env, fp, horizon, jnp.ones(8), 5.0, True, min_batch=1, fraction=2,
+                                    stages=2, group=m)
+    ref = jax.jit(jax.vmap(plain, in_axes=(0, None, 0)))(thetas, norm, keys)
+    out = jax.jit(grouped)(thetas, norm, keys)
+    assert np.sort(np.asarray(ref.steps))[b // 2] < horizon    # the first stage ends before the horizon
+    np.testing.assert_array_equal(out.steps, ref.steps)
+    np.testing.assert_array_equal(out.faulted, ref.faulted)
+    np.testing.assert_allclose(out.ret, ref.ret, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(out.sparse_ret, ref.sparse_ret, rtol=1e-5, atol=1e-6)
+    jax.tree.map(lambda a, r: np.testing.assert_allclose(a, r, rtol=1e-5), out.moments, ref.moments)

@@ -291,6 +291,8 @@ def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: 
 COMPACT_MIN_BATCH = 1024
 COMPACT_FRACTION = 8
 COMPACT_STAGES = 1
+# The first stage steps the m repeats of one perturbed policy as a group (make_batch_rollout `group`).
+COMPACT_GROUP = True
 
 
 def compact_stages(b: int, fraction: int = COMPACT_FRACTION, stages: int = COMPACT_STAGES) -> list[int]:
@@ -304,7 +306,8 @@ def compact_stages(b: int, fraction: int = COMPACT_FRACTION, stages: int = COMPA
 
 def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: float,
                        use_obs_norm: bool, keys: EnvKeys = EnvKeys(), min_batch: float = COMPACT_MIN_BATCH,
-                       fraction: int = COMPACT_FRACTION, stages: int = COMPACT_STAGES) -> Callable:
+                       fraction: int = COMPACT_FRACTION, stages: int = COMPACT_STAGES,
+                       group: int = 1) -> Callable:
     """rollouts(thetas (B, d), obs_norm, keys (B,)) -> Rollout (B,): `make_rollout` over a batch,
     compacted as its episodes end: the same returns, faults and steps (observation moments to
     float round-off: other compiled loops sum them).
@@ -319,16 +322,30 @@ def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_
     two at 1/4 28.1 s (88 s), six halvings 25.5 s (164 s); session 17's plain vmap took 21.7 / 14.8 s
     against 11.3 / 9.6 s for one compaction on a faster VM.
     Batches under `min_batch` (CPU tests, small runs) run the plain vmap.
+
+    `group`: the rows of `thetas` come in runs of `group` equal rows (the m repeats of one
+    perturbed policy). The first stage then steps the batch as (B / group, group) episodes, the
+    policy's weights batched over the B / group policies only, so each is read once per step for
+    its group (per-episode weights make every conv a tiny batched GEMM per episode). Later stages
+    hold episodes of any group and take per-episode weights.
     """
     start, body = _episode(env, policy, action_scale, obs_clip, use_obs_norm, keys)
     rollout = make_rollout(env, policy, horizon, action_scale, obs_clip, use_obs_norm, keys)
     step = jax.vmap(body, in_axes=(0, None, 0))
+    grouped_step = jax.vmap(jax.vmap(body, in_axes=(None, None, 0)), in_axes=(0, None, 0))
 
-    def run(t, thetas, obs_norm, carry, limit):
+    def run(t, thetas, obs_norm, carry, limit, step=step):
         def cond(c):
             return (c[0] < horizon) & (jnp.sum(c[1][3] > 0) > limit)
 
         return jax.lax.while_loop(cond, lambda c: (c[0] + 1, step(thetas, obs_norm, c[1])), (t, carry))
+
+    def run_grouped(t, thetas, obs_norm, carry, limit):
+        b = thetas.shape[0]
+        split = lambda x: x.reshape((b // group, group) + x.shape[1:])
+        t, carry = run(t, thetas.reshape(b // group, group, -1)[:, 0], obs_norm, jax.tree.map(split, carry),
+                       limit, step=grouped_step)
+        return t, jax.tree.map(lambda x: x.reshape((b,) + x.shape[2:]), carry)
 
     def rollouts(thetas, obs_norm: ObsNorm, ep_keys) -> Rollout:
         b = thetas.shape[0]
@@ -339,7 +356,8 @@ def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_
         full, where = carry, jnp.arange(b)           # every episode's state; the stage's rows in it
         for k, size in enumerate(sizes):
             nxt = sizes[k + 1] if k + 1 < len(sizes) else 0
-            t, carry = run(t, thetas, obs_norm, carry, nxt)
+            grouped = k == 0 and group > 1 and b % group == 0
+            t, carry = (run_grouped if grouped else run)(t, thetas, obs_norm, carry, nxt)
             full = jax.tree.map(lambda x, y: x.at[where].set(y), full, carry)
             if not nxt:
                 break
@@ -376,7 +394,8 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
     # play in the plain vmap (a compaction would gather across devices).
     batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys,
                                        min_batch=COMPACT_MIN_BATCH if mesh is None else math.inf,
-                                       fraction=COMPACT_FRACTION, stages=COMPACT_STAGES)
+                                       fraction=COMPACT_FRACTION, stages=COMPACT_STAGES,
+                                       group=cfg.n_repeats if COMPACT_GROUP else 1)
     n, m = cfg.n_directions, cfg.n_repeats
     signs = jnp.array([1.0, -1.0], jnp.float32)
 
