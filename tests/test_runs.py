@@ -30,3 +30,21 @@ def test_metrics_append_new_column_resume_truncate(tmp_path):
     assert [(r["update"], r["loss"], r["eval_hit_rate"]) for r in rows[3:]] == [
         ("4", "0.1", "0.25"), ("5", "0.07", ""), ("6", "0.06", "0.5")]
     assert len(rows) == 6 and [r["update"] for r in again.rows] == [1, 2, 3, 4, 5, 6]
+
+
+def test_progress_rate_counts_only_this_process_units():
+    """A resumed run (start=50) reports the rate of the units it did itself, not all since update 0."""
+    import io
+    import re
+    import time
+
+    from ttjax.runs import Progress
+
+    buf = io.StringIO()
+    t0 = time.perf_counter()
+    bar = Progress(100, stream=buf, start=50)
+    time.sleep(0.2)
+    bar.update(60, force=True)
+    elapsed = time.perf_counter() - t0
+    rate = float(re.search(r"\] +([0-9.]+) updates/s", buf.getvalue()).group(1))
+    assert 9.0 < rate * elapsed < 15.0, (rate, elapsed, buf.getvalue())    # 10 units, not 60

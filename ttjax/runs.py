@@ -76,8 +76,10 @@ def plt():
 class Progress:
     """One line per report: done/total, rate, ETA and the latest numbers."""
 
-    def __init__(self, total: int, unit: str = "updates", stream=None, every_s: float = 2.0):
-        self.total, self.unit = int(total), unit
+    def __init__(self, total: int, unit: str = "updates", stream=None, every_s: float = 2.0, start: int = 0):
+        """`start`: units done before this process began (a resumed run); the rate and ETA count
+        only this process's."""
+        self.total, self.unit, self.start = int(total), unit, int(start)
         self.stream = stream or sys.stderr
         self.every_s = every_s
         self.t0 = time.perf_counter()
@@ -89,7 +91,7 @@ class Progress:
             return
         self._last = now
         elapsed = now - self.t0
-        rate = done / elapsed if elapsed > 0 else 0.0
+        rate = (done - self.start) / elapsed if elapsed > 0 else 0.0
         eta = (self.total - done) / rate if rate > 0 else float("nan")
         extra = "  ".join(f"{k}={_fmt(v)}" for k, v in numbers.items())
         print(f"[{done:>{len(str(self.total))}}/{self.total} {self.unit}] {rate:8.2f} {self.unit}/s "

@@ -290,7 +290,7 @@ def _train_batch(cfg: RallyConfig, group: Group, seeds: list[int], logs: list[Ru
     steps_per_update = group.es_cfg.env_steps_per_update
     start = int(np.asarray(state.update)[0])
     wall0 = float(meta.get("wall_s", 0.0))
-    progress = Progress(cfg.updates, every_s=cfg.progress_every_s)
+    progress = Progress(cfg.updates, every_s=cfg.progress_every_s, start=start)
     t0 = time.perf_counter()
     t_last, u_last = t0, start
 

@@ -138,7 +138,7 @@ def run(cfg: StrokeTrainConfig, out_dir, *, resume=None, progress=True, init_sta
         done = rundir.rows
         wall_before = float(done[-1].get("wall_s", 0.0)) if done else 0.0  # the interrupted run's share
     block = jax.jit(jax.vmap(run_epochs, in_axes=(0, 0, 0, None)))  # first epoch unbatched
-    bar = Progress(cfg.algo.epochs, unit="epochs") if progress else None
+    bar = Progress(cfg.algo.epochs, unit="epochs", start=first_epoch) if progress else None
     t0 = time.perf_counter()
     compile_s = 0.0
     compiled = {}
