@@ -54,6 +54,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-group", action="store_true",
                     help="the first stage steps every episode with its own weights (es.COMPACT_GROUP off; "
                          "default: the m repeats of one perturbation as a group)")
+    ap.add_argument("--unroll-impacts", action="store_true",
+                    help="unroll the ball step's loop over contacts (ttjax.ball.step.UNROLL_IMPACTS)")
     ap.add_argument("--init-from", default="", metavar="RUN",
                     help="start every lane from this rally run folder's policy and normaliser (a trained "
                          "policy plays longer episodes than the random init, so its update costs more)")
@@ -73,6 +75,10 @@ def main(argv=None) -> int:
             ap.error(f"--compact: expected FRACTION:STAGES (two integers), got {args.compact!r}")
     if args.no_group:
         es.COMPACT_GROUP = False
+    if args.unroll_impacts:
+        from ttjax.ball import step as ball_step
+
+        ball_step.UNROLL_IMPACTS = True
     overrides = {k: v for k, v in (("n_directions", args.directions), ("n_repeats", args.repeats),
                                    ("horizon", args.horizon)) if v is not None}
     learner = es.ESConfig(preset=args.preset, **overrides)
@@ -121,6 +127,7 @@ def main(argv=None) -> int:
            "n_repeats": resolved.n_repeats, "horizon": resolved.horizon, "seeds": len(seeds),
            "players": len(players), "players_vmapped": batch is not None,
            "kinematics": args.kinematics, "compact": f"{es.COMPACT_FRACTION}:{es.COMPACT_STAGES}", "group": es.COMPACT_GROUP,
+           "unroll_impacts": args.unroll_impacts,
            "env_steps_per_update": steps, "compile_s": compile_s,
            "update_s_median": med, "update_s": times, "env_steps_per_s": steps / med,
            "episode_steps_mean": float(np.mean(metrics["episode_steps"])),

@@ -28,6 +28,10 @@ _INF = jnp.inf
 # Newton steps then find the root inside the bracket.
 _PADDLE_SAMPLES = 4
 _PADDLE_NEWTON_STEPS = 3
+# Unroll the loop over a step's contacts (max_impacts_per_step > 1)? Off: one compiled pass body.
+# A bench knob (experiments/bench/bgs_update.py --unroll-impacts): on a GPU each loop pass is its
+# own kernels and loop control; unrolled, the passes can fuse, at more compile time.
+UNROLL_IMPACTS = False
 
 
 def first_fall_time(g0, g1, g2, t_max, max_depth):
@@ -227,7 +231,8 @@ def step(model: BallModel, params: BallParams, state: BallState, dt_s=None,
         t, ev = batched_like(state.pos, (t, ev))
         state, t, ev = jax.lax.fori_loop(
             0, model.max_impacts_per_step,
-            lambda _, c: _segment(model, params, c[0], c[1], dt, paddle, c[2]), (state, t, ev))
+            lambda _, c: _segment(model, params, c[0], c[1], dt, paddle, c[2]), (state, t, ev),
+            unroll=bool(UNROLL_IMPACTS))
     remaining = dt - t
     before = state
     state = fly(model, params, state, remaining, model.post_contact_integrator)
