@@ -3,7 +3,8 @@
 # against ARS at a fifth of the population, 3 seeds each vmapped, from the warm start and from
 # scratch. Outputs tarred under $OUT. Run from the repo root after the wheel install line.
 #   DEADLINE=s (warm runs stop by then, counted from the script's start; the call's limit less the tar)
-#   STAGE=warm|sweeps|both|bench+warm (bench: the paper-size update and 15 runs, JSON under $OUT)  UPDATES=N T=s SIGMAS="s1 s2" (warm runs)  SWEEP_UPDATES=N TS=s (each sweep)  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
+#   STAGE=warm|sweeps|both|bench+warm|ab+warm (bench: the paper-size update and 15 runs, JSON under $OUT;
+#   ab: the same from the trained policy in runs/warm_bgs, default / --no-group / --unroll-impacts)  UPDATES=N T=s SIGMAS="s1 s2" (warm runs)  SWEEP_UPDATES=N TS=s (each sweep)  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT" runs
 export PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.cache/jax}
@@ -19,6 +20,20 @@ if [ "$STAGE" = bench+warm ]; then
           --updates $([ $1 = 1 ] && echo 5 || echo 3) "${opt[@]}" --json \
           > "$OUT/bgs_update_$tag.json" 2> "$OUT/bgs_update_$tag.err"
       python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(d['compact'], d['line'], 'max steps', max(d['episode_steps_max']))" "$OUT/bgs_update_$tag.json"
+    done
+  done
+  STAGE=warm
+fi
+if [ "$STAGE" = ab+warm ]; then
+  # the update from the trained policy (runs/warm_bgs), one run and 15, A/B of the session-20 knobs:
+  # default (repeats grouped, contact loop rolled), --no-group, --unroll-impacts; JSON under $OUT
+  for v in default no-group unroll-impacts; do
+    for runs in "1 1" "3 5"; do
+      set -- $runs; tag=${v}_$(( $1 * $2 ))runs; opt=(); [ "$v" != default ] && opt=(--$v)
+      python3 experiments/bench/bgs_update.py --mode servo --kinematics chain --seeds $1 --players $2 \
+          --updates 5 --init-from runs/warm_bgs "${opt[@]}" --json > "$OUT/bgs_update_$tag.json" 2> /tmp/bgs_update_$tag.err \
+          || tail -3 /tmp/bgs_update_$tag.err
+      python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[2], d['line'], 'compile', d['compile_s'])" "$OUT/bgs_update_$tag.json" $tag
     done
   done
   STAGE=warm
