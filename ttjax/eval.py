@@ -133,6 +133,17 @@ def table8_stats(length) -> dict:
             "max": float(x.max())}
 
 
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a rate (z = 1.96: 95 %): how far a hit rate measured on n throws
+    can be from the policy's own."""
+    if n <= 0:
+        return (float("nan"), float("nan"))
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (float(max(0.0, centre - half)), float(min(1.0, centre + half)))
+
+
 def normalized(length, mean: float, std: float) -> np.ndarray:
     """Seed 000 App. J, Eq. 6: (x - mu_x) / sigma_x."""
     return (np.asarray(length, float) - mean) / max(std, 1e-9)

@@ -97,6 +97,8 @@ def main(argv=None) -> int:
     no_bounce = valid & (cell < 0)
     out = {"run": str(a.run), "controller": "scripted" if a.scripted else "policy", "player": player, "turns": int(len(t)), "valid": int(valid.sum()),
            "hit_rate": float(t.hit[valid].mean()), "return_rate": float(t.returned[valid].mean()),
+           "hit_rate_ci95": ev.wilson_interval(int(t.hit[valid].sum()), int(valid.sum())),
+           "return_rate_ci95": ev.wilson_interval(int(t.returned[valid].sum()), int(valid.sum())),
            "fault_rate": float(t.fault.mean()),
            "no_bounce_on_robot_half": {"share_pct": float(100 * no_bounce.sum() / max(valid.sum(), 1)),
                                        "hit_rate": float(t.hit[no_bounce].mean()) if no_bounce.any() else None},

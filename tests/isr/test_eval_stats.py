@@ -63,3 +63,11 @@ def test_heatmaps_shares_and_rates(tmp_path):
     assert np.nanmean(maps["fig16"]["return_rate"]) == pytest.approx(0.5, abs=0.1)
     p = ev.heatmap_figure(maps, tmp_path / "h.png", "test")
     assert p.stat().st_size > 10_000
+
+
+def test_wilson_interval_known_values():
+    """Wilson score intervals (95 %) of 0/10, 5/10 and 786/1024, as tabulated."""
+    assert ev.wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert ev.wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    lo, hi = ev.wilson_interval(786, 1024)
+    assert lo < 786 / 1024 < hi and hi - lo == pytest.approx(0.0515, abs=2e-3)
