@@ -9,6 +9,7 @@ half-written JSON or PNG behind.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -165,8 +166,6 @@ class RunDir:
         if fresh or not self.metrics_path.exists():
             self._rewrite()
             return
-        import io
-
         buf = io.StringIO()
         csv.DictWriter(buf, fieldnames=self._keys, restval="").writerows(new)
         with open(self.metrics_path, "a") as fh:   # one write per flush: a kill leaves whole rows
@@ -177,8 +176,6 @@ class RunDir:
         self._keys = []
         for r in self._rows:
             self._keys.extend(k for k in r if k not in self._keys)
-        import io
-
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=self._keys, restval="")
         w.writeheader()

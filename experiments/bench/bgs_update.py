@@ -104,21 +104,20 @@ def main(argv=None) -> int:
         groups.append((g, keys))
         states.append(st)
 
+    def one_update():
+        """One update of every group (the sweep's runs), waited for; the last group's metrics."""
+        for i, (g, keys) in enumerate(groups):
+            states[i], m = g.update(states[i], keys)
+        jax.block_until_ready([s.theta for s in states])
+        return m
+
     times, metrics = [], None
     for _ in range(args.updates):
         t0 = time.perf_counter()
-        for i, (g, keys) in enumerate(groups):
-            states[i], metrics = g.update(states[i], keys)
-        jax.block_until_ready([s.theta for s in states])
+        metrics = one_update()
         times.append(time.perf_counter() - t0)
     med = statistics.median(times)
-    prof = None
-    if args.profile:
-        def traced():
-            for i, (g, keys) in enumerate(groups):
-                states[i], _ = g.update(states[i], keys)
-            jax.block_until_ready([s.theta for s in states])
-        prof = profile_summary(traced, args.profile, repeats=2)
+    prof = profile_summary(one_update, args.profile, repeats=2) if args.profile else None
     d = jax.devices()[0]
     device = getattr(d, "device_kind", d.platform) if d.platform != "cpu" else f"CPU, {os.cpu_count()} cores"
     steps = resolved.env_steps_per_update * len(seeds) * len(players)

@@ -10,31 +10,33 @@ OUT=${OUT:-runs/gpu}; mkdir -p "$OUT" runs
 export PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.cache/jax}
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
 STAGE=${STAGE:-warm}
+bench_update() {
+  # TAG SEEDS PLAYERS UPDATES [bgs_update.py options]: the paper-size update (servo, chain), JSON to
+  # $OUT/bgs_update_TAG.json (its stderr in /tmp: $OUT returns a few files only), one line printed
+  local tag=$1 seeds=$2 players=$3 updates=$4; shift 4
+  python3 experiments/bench/bgs_update.py --mode servo --kinematics chain --seeds "$seeds" --players "$players" \
+      --updates "$updates" "$@" --json > "$OUT/bgs_update_$tag.json" 2> "/tmp/bgs_update_$tag.err" \
+      || tail -3 "/tmp/bgs_update_$tag.err"
+  python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[2], d['line'], 'compile', d['compile_s'], 'max steps', max(d['episode_steps_max']))" \
+      "$OUT/bgs_update_$tag.json" "$tag"
+}
 if [ "$STAGE" = bench+warm ]; then
-  # the paper-size update, one run and 15 (5 players x 3 seeds), with the default single compaction
-  # at 1/8 and with six halvings (--compact 2:6)
+  # one run and 15 (5 players x 3 seeds), with the default single compaction at 1/8 and with six
+  # halvings (--compact 2:6)
   for c in default 2:6; do
-    for runs in "1 1" "3 5"; do
-      set -- $runs; tag=${c/:/_}_$(( $1 * $2 ))runs; opt=(); [ "$c" != default ] && opt=(--compact "$c")
-      python3 experiments/bench/bgs_update.py --mode servo --kinematics chain --seeds $1 --players $2 \
-          --updates $([ $1 = 1 ] && echo 5 || echo 3) "${opt[@]}" --json \
-          > "$OUT/bgs_update_$tag.json" 2> "$OUT/bgs_update_$tag.err"
-      python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(d['compact'], d['line'], 'max steps', max(d['episode_steps_max']))" "$OUT/bgs_update_$tag.json"
-    done
+    opt=(); [ "$c" != default ] && opt=(--compact "$c")
+    bench_update "${c/:/_}_1runs" 1 1 5 "${opt[@]}"
+    bench_update "${c/:/_}_15runs" 3 5 3 "${opt[@]}"
   done
   STAGE=warm
 fi
 if [ "$STAGE" = ab+warm ]; then
-  # the update from the trained policy (runs/warm_bgs), one run and 15, A/B of the session-20 knobs:
-  # default (repeats grouped, contact loop rolled), --no-group, --unroll-impacts; JSON under $OUT
+  # the same from the trained policy (runs/warm_bgs), A/B of the session-20 knobs: default (repeats
+  # grouped, contact loop rolled), --no-group, --unroll-impacts
   for v in default no-group unroll-impacts; do
-    for runs in "1 1" "3 5"; do
-      set -- $runs; tag=${v}_$(( $1 * $2 ))runs; opt=(); [ "$v" != default ] && opt=(--$v)
-      python3 experiments/bench/bgs_update.py --mode servo --kinematics chain --seeds $1 --players $2 \
-          --updates 5 --init-from runs/warm_bgs "${opt[@]}" --json > "$OUT/bgs_update_$tag.json" 2> /tmp/bgs_update_$tag.err \
-          || tail -3 /tmp/bgs_update_$tag.err
-      python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[2], d['line'], 'compile', d['compile_s'])" "$OUT/bgs_update_$tag.json" $tag
-    done
+    opt=(--init-from runs/warm_bgs); [ "$v" != default ] && opt+=(--$v)
+    bench_update "${v}_1runs" 1 1 5 "${opt[@]}"
+    bench_update "${v}_15runs" 3 5 5 "${opt[@]}"
   done
   STAGE=warm
 fi
