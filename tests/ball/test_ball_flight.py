@@ -132,3 +132,42 @@ def test_magnus_saturation_scales_the_lift_by_one_over_one_plus_c_s():
     s_ratio = float(params.radius_m) * np.linalg.norm(state.spin) / np.linalg.norm(state.vel - params.wind_mps)
     np.testing.assert_allclose(sat, np.asarray(lin) / (1 + 1.5 * s_ratio), rtol=1e-5)
     assert np.linalg.norm(lin) > 0.5
+
+
+def test_a_wind_field_is_the_local_wind_to_every_air_term_and_uniform_at_zero_gradient():
+    """ball.WIND_GRADIENT G: the air at p moves at wind + G p, and drag, Magnus, linear drag and
+    spin drag all act on the velocity relative to it; G = 0 is the uniform wind to the last bit.
+    Flown from a lob, the field's drift matches solve_ivp's to 1 mm."""
+    model, params = ball.gao_model()
+    model = model.replace(flight_terms=model.flight_terms + ("linear_drag", "spin_drag"))
+    extra = {"linear_drag_per_s": jnp.float32(0.05), "drag_spin_kd_per_m": jnp.float32(0.1)}
+    params = params.replace(wind_mps=jnp.asarray([0.2, -0.3, 0.0], jnp.float32), extra=extra)
+    state = ball.BallState.make((0.4, 1.1, 0.5), (0.5, -4.5, 1.0), (80.0, -30.0, 10.0))
+    gradient = np.array([[0.0, 1.0, 0.0], [0.0, -0.5, 0.2], [0.1, 0.0, 0.0]], np.float32)
+    local = params.replace(wind_mps=params.wind_mps + jnp.asarray(gradient @ np.asarray(state.pos), jnp.float32))
+    field = params.replace(extra={**extra, ball.WIND_GRADIENT: jnp.asarray(gradient.reshape(-1))})
+    zero = params.replace(extra={**extra, ball.WIND_GRADIENT: jnp.zeros(9, jnp.float32)})
+    for name in model.flight_terms:
+        np.testing.assert_allclose(ball.FLIGHT_TERMS[name](field, state)[0],
+                                   ball.FLIGHT_TERMS[name](local, state)[0], rtol=1e-5, atol=1e-6, err_msg=name)
+        np.testing.assert_array_equal(ball.FLIGHT_TERMS[name](zero, state)[0], ball.FLIGHT_TERMS[name](params, state)[0])
+    assert np.linalg.norm(ball.derivatives(model, field, state)[0] - ball.derivatives(model, params, state)[0]) > 0.3
+
+    isr, p0 = ball.isr_model()
+    rk4 = isr.replace(integrator="rk4", dt_s=RK4_DT_S, flight_terms=ALL_TERMS)    # spinless: drag acts
+    g2 = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])    # a cross wind turning over along y
+    pf = p0.replace(extra={ball.WIND_GRADIENT: jnp.asarray(g2.reshape(-1), jnp.float32)})
+    n = round(1.5 / RK4_DT_S)
+    pos = np.asarray(_rollout(rk4, n)(pf, _batch(P0, V0), RK4_DT_S).pos, np.float64)
+    g, kd = float(p0.gravity_mps2), float(p0.drag_kd_per_m)
+
+    def f(_, y):
+        v_rel = y[3:] - g2 @ y[:3]
+        return np.concatenate([y[3:], [0, 0, -g] - kd * np.linalg.norm(v_rel) * v_rel])
+
+    t = RK4_DT_S * np.arange(n + 1)
+    for i in range(len(P0)):
+        ref = solve_ivp(f, (0, t[-1]), np.concatenate([P0[i], V0[i]]), t_eval=t, method="DOP853",
+                        rtol=1e-10, atol=1e-12).y[:3].T
+        assert np.abs(pos[i] - ref).max() < 1e-3, i
+        assert np.abs(pos[i] - _reference(p0, np.array(P0[i]), np.array(V0[i]), t)).max() > 0.02, i

@@ -24,7 +24,7 @@ N_TRAJ = 12
 # all fit at the true state (one has no clean bounce reading and starts from zero spin).
 SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5,
          "friction": 12, "grip": 8, "normal_offset": 8, "table_tilt": 21, "sensor_scale": 21, "clock_rate": 21,
-         "sensor_strain": 21}
+         "sensor_strain": 21, "wind_field": 1}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
@@ -93,6 +93,12 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
                                 extra={**params.extra, ball.TABLE_NORMAL_OFFSET: np.float32(0.002)})
         spin = 120.0
         rig = synth.Rig(duration_s=0.8, noise_m=0.0015)
+    elif kind == "wind_field":
+        # Air moving unevenly: a cross wind that falls off along the table, w_x = 1.0 m/s + 0.6 1/s
+        # * y (1.7 m/s where the throws start, 1.0 m/s at the net, 0.7 m/s where they bounce): a
+        # uniform wind (round 1) is most of it, not all.
+        params = params.replace(wind_mps=np.asarray([1.0, 0.0, 0.0], np.float32), extra={
+            **params.extra, ball.WIND_GRADIENT: np.asarray([0.0, 0.6, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], np.float32)})
     elif kind == "table_height":
         rig = synth.Rig(sensor_height_m=0.03)
     elif kind == "combo":
@@ -135,6 +141,7 @@ def results():
 # clock rate).
 @pytest.mark.parametrize("kind, expected", [
     ("wind", {"wind"}),
+    pytest.param("wind_field", {"wind_field"}, marks=SLOW),
     pytest.param("spin", {"magnus_spin"}, marks=SLOW),
     ("table_height", {"table_height"}),
     ("restitution", {"table_restitution"}),

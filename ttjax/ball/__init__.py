@@ -9,7 +9,8 @@ from ttjax.ball.io import load_model, save_model
 from ttjax.ball.params import gao_model, isr_model, paddle_dimensions, preset_source, shell_inertia_factor, validate
 from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
 from ttjax.ball.step import first_fall_time, paddle_at, rollout, step
-from ttjax.ball.terms import FLIGHT_TERMS, MAGNUS_SATURATION, derivatives, register_flight_term
+from ttjax.ball.terms import (FLIGHT_TERMS, MAGNUS_SATURATION, WIND_GRADIENT, air_velocity, derivatives,
+                              register_flight_term)
 
 __all__ = [
     "BallModel", "BallParams", "BallState", "Paddle", "StepEvents", "FLIGHT_TERMS",
@@ -17,6 +18,6 @@ __all__ = [
     "paddle_dimensions", "shell_inertia_factor", "step", "rollout", "fly", "isr_step", "rk4_step",
     "INTEGRATOR_FNS", "table_impact", "paddle_impact", "net_impact", "floor_impact", "collide",
     "table_restitution", "TABLE_RESTITUTION_SLOPE", "TABLE_RESTITUTION_REF_MPS", "TABLE_GRIP", "TABLE_NORMAL_OFFSET",
-    "MAGNUS_SATURATION",
+    "MAGNUS_SATURATION", "WIND_GRADIENT", "air_velocity",
     "paddle_at", "first_fall_time", "save_model", "load_model", "summarize_rollout", "count_faults",
 ]

@@ -45,9 +45,29 @@ def gravity(params: BallParams, state: BallState):
     return g, _zeros(state)
 
 
+# Air whose velocity changes over the room (a sysid candidate, `params.extra`): a draught, a fan's or
+# a ball launcher's jet, to first order about the world origin. wind(p) = wind_mps + G p, G (3, 3)
+# row-major in 1/s.
+WIND_GRADIENT = "wind_gradient_per_s"
+
+
+def air_velocity(params: BallParams, state: BallState) -> jnp.ndarray:
+    """The air's velocity at the ball, m/s: `params.wind_mps`, plus G pos where
+    `params.extra[WIND_GRADIENT]` holds G (absent: the same everywhere)."""
+    g = params.extra.get(WIND_GRADIENT)
+    if g is None:
+        return params.wind_mps
+    return params.wind_mps + jnp.einsum("ij,...j->...i", jnp.reshape(g, (3, 3)), state.pos)
+
+
+def relative_velocity(params: BallParams, state: BallState) -> jnp.ndarray:
+    """The ball's velocity relative to the air at it, m/s (what drag and lift act on)."""
+    return state.vel - air_velocity(params, state)
+
+
 def drag(params: BallParams, state: BallState):
     """Quadratic drag on the velocity relative to the air: a = -Kd |v - wind| (v - wind)."""
-    v_rel = state.vel - params.wind_mps
+    v_rel = relative_velocity(params, state)
     return -params.drag_kd_per_m * safe_norm(v_rel, keepdims=True) * v_rel, _zeros(state)
 
 
@@ -60,7 +80,7 @@ def magnus(params: BallParams, state: BallState):
     lift saturates with the spin ratio S = r |w| / |v - wind|: a = k_M (w x v_rel) / (1 + c S), so
     the lift coefficient C_L, proportional to S for slow spin, levels off toward a maximum for
     fast spin, as measured for spinning spheres and table-tennis balls (absent: c = 0, linear)."""
-    v_rel = state.vel - params.wind_mps
+    v_rel = relative_velocity(params, state)
     lift = params.magnus_km * jnp.cross(state.spin, v_rel)
     c = params.extra.get(MAGNUS_SATURATION)
     if c is not None:
@@ -77,7 +97,7 @@ def spin_decay(params: BallParams, state: BallState):
 def linear_drag(params: BallParams, state: BallState):
     """Viscous drag a = -c (v - wind), c = params.extra['linear_drag_per_s'] in 1/s (absent: 0)."""
     c = params.extra.get("linear_drag_per_s", jnp.zeros((), state.vel.dtype))
-    return -c * (state.vel - params.wind_mps), _zeros(state)
+    return -c * relative_velocity(params, state), _zeros(state)
 
 
 def spin_drag(params: BallParams, state: BallState):
@@ -85,7 +105,7 @@ def spin_drag(params: BallParams, state: BallState):
     drag's Kd becomes Kd + K_S S, i.e. a = -K_S r |w| v_rel on top of `drag`;
     K_S = params.extra['drag_spin_kd_per_m'] in 1/m (absent: 0, no spin dependence)."""
     k = params.extra.get("drag_spin_kd_per_m", jnp.zeros((), state.vel.dtype))
-    return -k * params.radius_m * safe_norm(state.spin, keepdims=True) * (state.vel - params.wind_mps), \
+    return -k * params.radius_m * safe_norm(state.spin, keepdims=True) * relative_velocity(params, state), \
         _zeros(state)
 
 

@@ -72,6 +72,9 @@ SHARED_SLOTS = (
     Slot(ball.TABLE_NORMAL_OFFSET, 1, SHARED, -0.01, 0.01,
          "distance the table's normal force acts ahead of the ball's centre along its motion (a "
          "deforming contact), m", probe=0.002),
+    Slot(ball.WIND_GRADIENT, 9, SHARED, -5.0, 5.0,
+         "air velocity changing over the room, to first order: wind(p) = wind + G p (p in the world "
+         "frame, m), G row-major 3 x 3 in 1/s"),
 )
 LOCAL_SLOTS = (
     Slot("pos0_m", 3, LOCAL, doc="ball centre at the first detection, m"),
@@ -94,7 +97,8 @@ LOCAL_INDEX, N_LOCAL = _offsets(LOCAL_SLOTS)
 # and its speed-dependent table restitution), and the effect that puts each into the final model.
 EXTRA_SHARED = {"linear_drag_per_s": "linear_drag", "drag_spin_kd_per_m": "spin_drag",
                 ball.TABLE_RESTITUTION_SLOPE: "restitution_speed", ball.MAGNUS_SATURATION: "magnus_saturation",
-                ball.TABLE_GRIP: "table_grip", ball.TABLE_NORMAL_OFFSET: "table_normal_offset"}
+                ball.TABLE_GRIP: "table_grip", ball.TABLE_NORMAL_OFFSET: "table_normal_offset",
+                ball.WIND_GRADIENT: "wind_field"}
 # The ttjax.ball flight term each effect puts into the final model (in this order).
 FLIGHT_TERM_OF = {"magnus_spin": "magnus", "spin_decay": "spin_decay", "linear_drag": "linear_drag",
                   "spin_drag": "spin_drag"}
@@ -134,6 +138,11 @@ LIBRARY: tuple[Effect, ...] = (
            doc="Magnus lift saturating with the spin ratio, k_M / (1 + c S), c shared: the lift coefficient "
                "of a fast-spinning ball levels off (a bounce spins a ball up far more than a launcher or "
                "a stroke's follow-through may); with c = 0 it is the linear lift"),
+    Effect("wind_field", "flight", (ball.WIND_GRADIENT,), requires=("wind",),
+           doc="air moving unevenly over the room (a draught, a fan's or a ball launcher's jet): the "
+               "wind varies linearly with position, wind(p) = wind + G p, G (3 x 3) shared; with G = 0 "
+               "it is the uniform wind. Screened once a uniform wind is in: with its 9 numbers free "
+               "from the start it stood in for the table's friction on the MPI throws"),
     Effect("table_restitution", "contact", ("table_restitution",), doc="free normal restitution (shared)"),
     Effect("restitution_speed", "contact", ("table_restitution", ball.TABLE_RESTITUTION_SLOPE),
            doc="table restitution linear in the approach speed (harder bounces lose more), e0 and the "
@@ -218,7 +227,8 @@ def ball_params(fixed: ball.BallParams, shared) -> ball.BallParams:
               else shared[SHARED_INDEX[name]] for name in BALL_SHARED}
     extra = dict(fixed.extra)
     for name in EXTRA_SHARED:
-        extra[name] = shared[SHARED_INDEX[name]].reshape(())
+        block = shared[SHARED_INDEX[name]]
+        extra[name] = block.reshape(()) if block.shape[-1] == 1 else block
     return fixed.replace(**values, extra=extra)
 
 
