@@ -4,7 +4,7 @@
 # scratch. Outputs tarred under $OUT. Run from the repo root after the wheel install line.
 #   DEADLINE=s (warm runs stop by then, counted from the script's start; the call's limit less the tar)
 #   STAGE=warm|sweeps|both|bench+warm|ab+warm (bench: the paper-size update and 15 runs, JSON under $OUT;
-#   ab: the same from the trained policy in runs/warm_bgs, default / --no-group / --unroll-impacts)  UPDATES=N T=s SIGMAS="s1 s2" (warm runs)  SWEEP_UPDATES=N TS=s (each sweep)  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
+#   ab: the same from the trained policy in runs/warm_bgs, default / --no-group / --unroll-impacts)  UPDATES=N T=s SIGMAS="s1 s2" (warm runs)  SWEEP_UPDATES=N TS=s (each sweep) SWEEP_CONFIG=yaml (default the fifth-size sweep_bgs_vs_ars_small.yaml; sweep_bgs_vs_ars.yaml is Table 3 size) INITS="scratch warm"  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT" runs
 export PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.cache/jax}
@@ -54,9 +54,9 @@ if [ "$STAGE" = warm ] || [ "$STAGE" = both ]; then
   done
 fi
 if [ "$STAGE" = sweeps ] || [ "$STAGE" = both ]; then
-  for init in scratch warm; do
+  for init in ${INITS:-scratch warm}; do
     extra=(); [ "$init" = warm ] && extra=(--set init_from=experiments/results/pretrain_long)
-    timeout ${TS:-200} python3 -m ttjax.cli sweep experiments/sweep_bgs_vs_ars_small.yaml \
+    timeout ${TS:-200} python3 -m ttjax.cli sweep ${SWEEP_CONFIG:-experiments/sweep_bgs_vs_ars_small.yaml} \
         --set updates=${SWEEP_UPDATES:-1500} "${extra[@]}" --out runs/bgs_vs_ars_$init 2>&1 \
         | grep -v -i warp | awk 'NR%20==1' | tail -n 20
     tar czf "$OUT/bgs_vs_ars_$init.tgz" --exclude=tb --exclude=checkpoints runs/bgs_vs_ars_$init
