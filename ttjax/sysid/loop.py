@@ -42,7 +42,7 @@ class LoopConfig:
     equal_margin: float = 0.05          # "explain about equally": prefer the lower BIC
     floor_stop: float = 1.05            # stop when held-out RMSE <= this x noise floor
     unexplained_ratio: float = 1.3      # held-out above this x floor at the end: say so
-    max_rounds: int = 6
+    max_rounds: int = 8
     fit_dt_s: float = 0.016             # RK4 step of the fit (the bounce is found inside it)
     # Contacts resolved inside one fit step: None = 2 where the data show impacts at the net (a net
     # hit and the table bounce after it often fall in one 16 ms step; with one contact the ball then
@@ -825,37 +825,50 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
             significant = _passes(z, gain, z_fc, gain_fc, config) and i not in at_bound
             scored.append((i, ev, z, gain, significant, z_fc, gain_fc))
         good = [s for s in scored if s[4]]
-        confirmed = None
+        confirmed = {}
         if not good and len(idx) < n_all:
+            # Near significance: the held-out error falls by the rule at the lower bar, or the
+            # forecast gains by it while the held-out error does not rise (a contact law whose
+            # cross-validated subset fits go elsewhere can still forecast the flights after a bounce).
             near = [s for s in scored if s[0] not in at_bound
-                    and _passes(s[2], s[3], s[5], s[6], config, z_bar=config.confirm_z)]
+                    and (_passes(s[2], s[3], s[5], s[6], config, z_bar=config.confirm_z)
+                         or (s[5] > config.confirm_z and s[6] > config.min_relative_gain and s[3] > 0))]
             if near:
-                # The subset lacks the power to tell (a few trajectories carry a small effect): the
-                # simplest of the best such candidates (as a choice between significant ones is
-                # made) is tested again on every trajectory, by the same rule.
-                cand = _simplest(near, config)
+                # The subset lacks the power to tell (a few trajectories carry a small effect): every
+                # such candidate is tested again on all trajectories by the same rule, and of those
+                # that pass the simplest of the best is taken, as a choice between significant ones
+                # is made. Testing them all, not the subset's favourite alone, keeps the path from
+                # hanging on the round-off of a 32-trajectory fit.
                 t_c = time.perf_counter()
                 on_all(current)
-                ev_all = evaluate(problem, [sets[cand[0]]], np.arange(n_all), config,
-                                  warm=[(all_current.shared, all_current.local)])[0]
-                z_a, gain_a, zf_a, gf_a = _compare(all_current, ev_all, floor)
-                ok = _passes(z_a, gain_a, zf_a, gf_a, config) and not _at_bound(problem, ev_all, names[cand[0]])
-                confirmed = {"effect": names[cand[0]], "n_trajectories": n_all, "paired_z": float(z_a),
-                             "relative_gain": float(gain_a), "forecast_paired_z": float(zf_a),
-                             "forecast_relative_gain": float(gf_a), "holdout_rmse_m": float(ev_all.holdout_rmse),
-                             "forecast_rmse_m": float(ev_all.forecast_rmse), "significant": bool(ok)}
-                log(f"[sysid] round {round_no}: {names[cand[0]]} near significance on the {len(idx)}-trajectory "
-                    f"subset (z {cand[2]:.1f}); on all {n_all}: held-out {all_current.holdout_rmse:.4f} -> "
-                    f"{ev_all.holdout_rmse:.4f} gain {gain_a:+.3f} z {z_a:.1f}, forecast gain {gf_a:+.3f} z {zf_a:.1f}"
-                    f"{'  <- significant' if ok else ''} [{time.perf_counter() - t_c:.0f} s]")
-                if ok:
-                    good = [cand]
-                    all_current = ev_all      # the new set on every trajectory: finalize's, if it stays
+                evs_all = evaluate(problem, [sets[c[0]] for c in near], np.arange(n_all), config,
+                                   warm=[(all_current.shared, all_current.local)] * len(near))
+                passed = []
+                for cand, ev_all in zip(near, evs_all):
+                    z_a, gain_a, zf_a, gf_a = _compare(all_current, ev_all, floor)
+                    ok = _passes(z_a, gain_a, zf_a, gf_a, config) and not _at_bound(problem, ev_all, names[cand[0]])
+                    confirmed[names[cand[0]]] = {
+                        "effect": names[cand[0]], "n_trajectories": n_all, "paired_z": float(z_a),
+                        "relative_gain": float(gain_a), "forecast_paired_z": float(zf_a),
+                        "forecast_relative_gain": float(gf_a), "holdout_rmse_m": float(ev_all.holdout_rmse),
+                        "forecast_rmse_m": float(ev_all.forecast_rmse), "significant": bool(ok)}
+                    log(f"[sysid] round {round_no}: {names[cand[0]]} near significance on the {len(idx)}-trajectory "
+                        f"subset (z {cand[2]:.1f}, forecast z {cand[5]:.1f}); on all {n_all}: held-out "
+                        f"{all_current.holdout_rmse:.4f} -> {ev_all.holdout_rmse:.4f} gain {gain_a:+.3f} z {z_a:.1f}, "
+                        f"forecast gain {gf_a:+.3f} z {zf_a:.1f}{'  <- significant' if ok else ''}")
+                    if ok:
+                        passed.append((cand, (cand[0], ev_all, z_a, gain_a, ok, zf_a, gf_a)))
+                log(f"[sysid] round {round_no}: {len(near)} near-significant candidate(s) tested on all {n_all} "
+                    f"[{time.perf_counter() - t_c:.0f} s]")
+                if passed:
+                    pick = _simplest([p[1] for p in passed], config)
+                    good = [next(c for c, p in passed if p is pick)]
+                    all_current = pick[1]     # the new set on every trajectory: finalize's, if it stays
         choice = None
         if good:
             choice = _simplest(good, config)
         for i, ev, z, gain, significant, z_fc, gain_fc in scored:
-            extra = {"on_all_trajectories": confirmed} if confirmed and confirmed["effect"] == names[i] else {}
+            extra = {"on_all_trajectories": confirmed[names[i]]} if names[i] in confirmed else {}
             if i in at_bound:
                 extra["at_bound"] = True
             steps.append(_step_record(ev, current, round_no, names[i], choice is not None and i == choice[0],
