@@ -134,6 +134,10 @@ def register_flight_term(name: str, fn: FlightTerm, *, replace: bool = False) ->
 
 def derivatives(model: BallModel, params: BallParams, state: BallState):
     """(lin_acc_mps2, spin_rate_radps2): the sum of the model's flight terms."""
+    if params.extra.get(WIND_GRADIENT) is not None:
+        # The air's velocity at the ball once for all terms (each would compute G p again).
+        params = params.replace(wind_mps=air_velocity(params, state),
+                                extra={k: v for k, v in params.extra.items() if k != WIND_GRADIENT})
     acc = jnp.zeros_like(state.vel)
     spin_rate = jnp.zeros_like(state.spin)
     for name in model.flight_terms:
