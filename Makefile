@@ -19,15 +19,19 @@ run: install
 	$(BIN)/ttjax quickstart --out $(OUT)
 
 # Two workers, one test file each (module-scoped compiled fixtures stay within a worker):
-# XLA compiles are mostly single-threaded, so this halves the wall time on 2 cores.
+# XLA compiles are mostly single-threaded, so this halves the wall time on 2 cores. The heaviest
+# files go first (pytest drops the repeats in `tests`) so that no long file starts last: on the
+# 2-core VM of session 21, 616 s in collection order, 588 s this way (the files' times sum to 1133 s).
+HEAVY_FIRST = tests/sysid/test_loop.py tests/envs/test_pretrain.py tests/stroke/test_env.py \
+	tests/test_train_cli.py tests/stroke/test_td3.py tests/learners/test_es_policy.py
 test: install
-	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -n 2 --dist loadfile --durations=15 tests
+	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -n 2 --dist loadfile --durations=15 $(HEAVY_FIRST) tests
 
 # Everything, the long tier included (TTJAX_SLOW_TESTS=1: more sysid hidden effects, the
 # end-to-end i-S2R loop, the sweep's player batch); its four sysid cases alone took 438 s on
 # the slow 2-core VM of experiments/bench/RESULTS.md.
 test-all: install
-	TTJAX_SLOW_TESTS=1 JAX_PLATFORMS=cpu $(BIN)/python -m pytest -n 2 --dist loadfile --durations=15 tests
+	TTJAX_SLOW_TESTS=1 JAX_PLATFORMS=cpu $(BIN)/python -m pytest -n 2 --dist loadfile --durations=15 $(HEAVY_FIRST) tests
 
 clean:
 	rm -rf $(VENV) runs .cache
