@@ -1,8 +1,11 @@
 """ttjax.runs.RunDir: metrics.csv grows by appended rows and is rewritten only for a new column."""
 
 import csv
+import io
+import re
+import time
 
-from ttjax.runs import RunDir
+from ttjax.runs import Progress, RunDir
 
 
 def _read(path):
@@ -34,12 +37,6 @@ def test_metrics_append_new_column_resume_truncate(tmp_path):
 
 def test_progress_rate_counts_only_this_process_units():
     """A resumed run (start=50) reports the rate of the units it did itself, not all since update 0."""
-    import io
-    import re
-    import time
-
-    from ttjax.runs import Progress
-
     buf = io.StringIO()
     t0 = time.perf_counter()
     bar = Progress(100, stream=buf, start=50)

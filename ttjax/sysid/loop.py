@@ -857,12 +857,12 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
                         f"{all_current.holdout_rmse:.4f} -> {ev_all.holdout_rmse:.4f} gain {gain_a:+.3f} z {z_a:.1f}, "
                         f"forecast gain {gf_a:+.3f} z {zf_a:.1f}{'  <- significant' if ok else ''}")
                     if ok:
-                        passed.append((cand, (cand[0], ev_all, z_a, gain_a, ok, zf_a, gf_a)))
+                        passed.append((cand[0], ev_all, z_a, gain_a, ok, zf_a, gf_a))
                 log(f"[sysid] round {round_no}: {len(near)} near-significant candidate(s) tested on all {n_all} "
                     f"[{time.perf_counter() - t_c:.0f} s]")
                 if passed:
-                    pick = _simplest([p[1] for p in passed], config)
-                    good = [next(c for c, p in passed if p is pick)]
+                    pick = _simplest(passed, config)
+                    good = [next(c for c in near if c[0] == pick[0])]    # its subset fit goes on
                     all_current = pick[1]     # the new set on every trajectory: finalize's, if it stays
         choice = None
         if good:
