@@ -47,13 +47,17 @@ def main(argv=None) -> int:
                     help="paddle pose by mjx.kinematics or by the plain-array chain (envs.rally)")
     ap.add_argument("--updates", type=int, default=5, help="timed updates (median reported)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--compact", default=None, metavar="FRACTION:STAGES",
-                    help="es.make_batch_rollout: a batch goes on at 1/FRACTION of its size, STAGES times "
-                         "(default es.COMPACT_FRACTION:es.COMPACT_STAGES, 8:1; 2:6 halves a paper-size batch "
-                         "down to 94 episodes)")
+    ap.add_argument("--compact", default=None, metavar="FRACTION:STAGES[:MORE_ABOVE]",
+                    help="es.make_batch_rollout: a batch goes on at 1/FRACTION of its size, STAGES times, and "
+                         "once more while a stage holds MORE_ABOVE episodes or more (default es.COMPACT_FRACTION:"
+                         "es.COMPACT_STAGES:es.COMPACT_MORE_ABOVE, 8:1:8192; 2:6 halves a paper-size batch "
+                         "down to 94 episodes; 8:1:inf is one compaction whatever the batch)")
     ap.add_argument("--no-group", action="store_true",
                     help="the first stage steps every episode with its own weights (es.COMPACT_GROUP off; "
                          "default: the m repeats of one perturbation as a group)")
+    ap.add_argument("--vmap-lanes", action="store_true",
+                    help="runs (seeds, players) as a vmap of the one-run update (rally.LANES_ONE_BATCH off; "
+                         "default: their episodes in one batch, es.make_lanes_update)")
     ap.add_argument("--unroll-impacts", action="store_true",
                     help="unroll the ball step's loop over contacts (ttjax.ball.step.UNROLL_IMPACTS)")
     ap.add_argument("--init-from", default="", metavar="RUN",
@@ -70,11 +74,19 @@ def main(argv=None) -> int:
 
     if args.compact:
         try:
-            es.COMPACT_FRACTION, es.COMPACT_STAGES = (int(v) for v in args.compact.split(":"))
+            parts = args.compact.split(":")
+            if len(parts) not in (2, 3):
+                raise ValueError
+            es.COMPACT_FRACTION, es.COMPACT_STAGES = int(parts[0]), int(parts[1])
+            if len(parts) == 3:
+                es.COMPACT_MORE_ABOVE = float(parts[2])
         except ValueError:
-            ap.error(f"--compact: expected FRACTION:STAGES (two integers), got {args.compact!r}")
+            ap.error(f"--compact: expected FRACTION:STAGES[:MORE_ABOVE] (integers; MORE_ABOVE may be inf), "
+                     f"got {args.compact!r}")
     if args.no_group:
         es.COMPACT_GROUP = False
+    if args.vmap_lanes:
+        rally.LANES_ONE_BATCH = False
     if args.unroll_impacts:
         from ttjax.ball import step as ball_step
 
@@ -125,7 +137,8 @@ def main(argv=None) -> int:
            "n_params": groups[0][0].flat.dim, "n_directions": resolved.n_directions,
            "n_repeats": resolved.n_repeats, "horizon": resolved.horizon, "seeds": len(seeds),
            "players": len(players), "players_vmapped": batch is not None,
-           "kinematics": args.kinematics, "compact": f"{es.COMPACT_FRACTION}:{es.COMPACT_STAGES}", "group": es.COMPACT_GROUP,
+           "kinematics": args.kinematics, "compact": f"{es.COMPACT_FRACTION}:{es.COMPACT_STAGES}:{es.COMPACT_MORE_ABOVE:g}", "group": es.COMPACT_GROUP,
+           "lanes_one_batch": rally.LANES_ONE_BATCH,
            "unroll_impacts": args.unroll_impacts,
            "env_steps_per_update": steps, "compile_s": compile_s,
            "update_s_median": med, "update_s": times, "env_steps_per_s": steps / med,

@@ -134,6 +134,7 @@ def test_compacted_batch_rollout_equals_the_plain_vmap():
     plain = es.make_rollout(env, fp, horizon, jnp.ones(8), 5.0, True)
     # stages of 96, 48, 24, 12 episodes (three halvings)
     assert es.compact_stages(b, 2, 3) == [96, 48, 24, 12] and es.compact_stages(6000) == [6000, 750]
+    assert es.compact_stages(90000) == [90000, 11250, 1407]   # a sweep's 15 runs: once more
     compact = es.make_batch_rollout(env, fp, horizon, jnp.ones(8), 5.0, True, min_batch=1, fraction=2, stages=3)
     ref = jax.jit(jax.vmap(plain, in_axes=(0, None, 0)))(thetas, norm, keys)
     out = jax.jit(compact)(thetas, norm, keys)
@@ -174,3 +175,46 @@ def test_grouped_first_stage_equals_the_plain_vmap():
     np.testing.assert_allclose(out.ret, ref.ret, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(out.sparse_ret, ref.sparse_ret, rtol=1e-5, atol=1e-6)
     jax.tree.map(lambda a, r: np.testing.assert_allclose(a, r, rtol=1e-5), out.moments, ref.moments)
+
+
+def test_lanes_update_is_the_vmapped_update_per_lane(monkeypatch):
+    """es.make_lanes_update: three runs (their own states, seeds and env params: a target offset
+    per lane, as players' throw boxes) in one compacted batch of 3 x 8 x 2 x 2 episodes give each
+    run the update `jax.vmap(make_update)` gives it."""
+    monkeypatch.setattr(es, "COMPACT_MIN_BATCH", 1)      # compact even this small batch, in both
+    monkeypatch.setattr(es, "COMPACT_FRACTION", 2)
+    base = Reacher(q_limit=0.8)
+
+    class Shifted(Reacher):
+        def __init__(self, offset):
+            super().__init__(q_limit=0.8)
+            self.offset = offset
+
+        def reset(self, key):
+            s = super().reset(key)
+            target = s.data["target"] + self.offset
+            return s.replace(data={**s.data, "target": target}, obs=s.obs.at[:, :3].add(self.offset))
+
+    fp = policies.flat(policies.cnn((8, 11), 8), jax.random.PRNGKey(0))
+    # no fault filter: the faults (at different steps) end episodes early but still move theta
+    cfg = es.preset("bgs_sim", n_directions=8, n_repeats=2, horizon=40, sigma=0.3, step_size=0.05,
+                    filter_faults=False)
+    offsets = jnp.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.1], [-0.4, 0.2, 0.0]])
+    strategy = es.Strategy(cfg)
+    thetas0 = fp.theta0 + 0.1 * jax.random.normal(jax.random.PRNGKey(1), (3, fp.dim))
+    states = jax.vmap(lambda th: strategy.init(None, th, 11))(thetas0)
+    seed_keys = jax.random.split(jax.random.PRNGKey(2), 3)
+    ref_update = jax.jit(jax.vmap(lambda o, s, k: es.make_update(Shifted(o), fp, cfg, jnp.ones(8))(s, k)))
+    lanes_update = jax.jit(es.make_lanes_update(base, fp, cfg, jnp.ones(8), env_for=Shifted, lane_params=offsets))
+    ref, out = (offsets, states), states
+    for _ in range(2):   # the second update starts from merged observation statistics
+        ref_state, ref_m = ref_update(ref[0], ref[1], seed_keys)
+        out, out_m = lanes_update(out, seed_keys)
+        ref = (offsets, ref_state)
+    np.testing.assert_array_equal(out_m["episode_steps_max"], ref_m["episode_steps_max"])
+    # episodes of different lengths (faults), so the first stage ends before the last episode
+    assert float(np.max(ref_m["episode_steps"])) + 5 < float(np.min(ref_m["episode_steps_max"])), ref_m
+    np.testing.assert_allclose(out_m["return_mean"], ref_m["return_mean"], rtol=1e-5)
+    np.testing.assert_allclose(out.theta, ref_state.theta, rtol=1e-4, atol=1e-6)
+    jax.tree.map(lambda a, r: np.testing.assert_allclose(a, r, rtol=1e-4), out.obs_norm, ref_state.obs_norm)
+    assert bool(np.all(out_m["step_norm"] > 0)) and not np.allclose(out.obs_norm.mean[0], out.obs_norm.mean[1])

@@ -101,11 +101,23 @@ def preset(name: str, **overrides) -> ESConfig:
 _qr_reduced = sequential_vmap(lambda g: jnp.linalg.qr(g, mode="reduced"))
 
 
+def _cholesky_qr2(g):
+    """Q of the QR of a tall g (d, b) with diag R > 0, by CholeskyQR2 (Fukaya et al. 2014): twice
+    Q = g R^-1 with R = chol(g^T g). GEMMs, a b x b Cholesky and a triangular solve, which batch
+    well (a sweep's runs) where the Householder QR does not. Accurate to round-off while
+    cond(g)^2 eps << 1: a Gaussian d x b has cond ~ (sqrt d + sqrt b) / (sqrt d - sqrt b),
+    <= 5.8 for d >= 2 b (2.6 for the 976 x 200 blocks of the paper-size update)."""
+    def once(a):
+        r = jnp.linalg.cholesky(a.T @ a).T                        # upper, positive diagonal
+        return jax.scipy.linalg.solve_triangular(r, a.T, trans="T", lower=False).T
+    return once(once(g))
+
+
 def orthogonal_directions(key, n: int, d: int) -> jax.Array:
     """(n, d) Gaussian directions, pairwise orthogonal within blocks of at most d (REFERENCE.md).
 
     Per block: reduced QR of a d x b Gaussian, column signs fixed by sign(diag R) so Q is Haar
-    distributed, each row rescaled by the norm of an independent N(0, I_d) vector, so every
+    distributed (by CholeskyQR2 where d >= 2 b, else Householder), each row rescaled by the norm of an independent N(0, I_d) vector, so every
     direction has the chi_d norm of a plain Gaussian (E||delta||^2 = d).
     """
     block = min(n, d)
@@ -114,6 +126,8 @@ def orthogonal_directions(key, n: int, d: int) -> jax.Array:
 
     def one_block(k):
         g = jax.random.normal(k, (d, block), jnp.float32)
+        if d >= 2 * block:       # well conditioned: the same Q (diag R > 0) by CholeskyQR2
+            return _cholesky_qr2(g).T
         q, r = _qr_reduced(g)
         q = q * jnp.where(jnp.diagonal(r) < 0, -1.0, 1.0)[None, :]
         return q.T
@@ -231,14 +245,24 @@ class Rollout(NamedTuple):
     moments: ObsMoments     # observation moments while alive (for ObsNorm)
 
 
-def _episode(env, policy: FlatPolicy, action_scale, obs_clip: float, use_obs_norm: bool, keys: EnvKeys):
-    """(start(key) -> carry, body(theta, obs_norm, carry) -> carry) of one masked episode."""
+def _episode(env, policy: FlatPolicy, action_scale, obs_clip: float, use_obs_norm: bool, keys: EnvKeys,
+             env_for: Callable | None = None):
+    """(start(key, params) -> carry, body(theta, obs_norm, carry) -> carry) of one masked episode.
+
+    `env_for(params)`: the env an episode with those (per-episode) params resets in, e.g. one
+    player's throw boxes (ttjax.trainers.rally.build_player_batch); steps are `env`'s. Without it
+    every episode resets in `env` and params is None.
+    """
     action_scale = jnp.asarray(action_scale, jnp.float32)
     channels = policy.obs_shape[-1]
+    # `alive` masks everything a finished episode would add, so an env's step without its
+    # absorbing freeze (a select of the whole state per step) serves, where the env has one.
+    env_step = getattr(env, "step_unfrozen", env.step)
 
-    def start(key):
+    def start(key, params=None):
         z = jnp.zeros((), jnp.float32)
-        return (env.reset(key), z, z, jnp.ones((), jnp.float32), jnp.zeros((), bool), z, ObsMoments.zeros(channels))
+        e = env if env_for is None or params is None else env_for(params)
+        return (e.reset(key), z, z, jnp.ones((), jnp.float32), jnp.zeros((), bool), z, ObsMoments.zeros(channels))
 
     def body(theta, obs_norm: ObsNorm, carry):
         state, ret, sparse, alive, faulted, steps, moments = carry
@@ -247,7 +271,7 @@ def _episode(env, policy: FlatPolicy, action_scale, obs_clip: float, use_obs_nor
         moments = moments.add(obs, obs_norm.mean, alive * obs_ok)
         x = obs_norm.normalize(obs, obs_clip) if use_obs_norm else obs
         action = policy.apply(theta, jnp.where(obs_ok, x, 0.0), action_scale)
-        nxt = env.step(state, action)
+        nxt = env_step(state, action)
         reward = jnp.asarray(nxt.reward, jnp.float32)
         fault = (jnp.asarray(nxt.metrics.get(keys.fault, 0.0)) > 0) | ~jnp.isfinite(reward) \
             | ~jnp.all(jnp.isfinite(nxt.obs))
@@ -263,17 +287,18 @@ def _episode(env, policy: FlatPolicy, action_scale, obs_clip: float, use_obs_nor
 
 
 def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: float,
-                 use_obs_norm: bool, keys: EnvKeys = EnvKeys()) -> Callable:
-    """rollout(theta, obs_norm, key) -> Rollout: one episode of at most `horizon` steps.
+                 use_obs_norm: bool, keys: EnvKeys = EnvKeys(), env_for: Callable | None = None) -> Callable:
+    """rollout(theta, obs_norm, key, params=None) -> Rollout: one episode of at most `horizon` steps
+    (`params`: its env's, see `_episode`).
 
     Under vmap the loop runs until the last episode of the batch is done (or the horizon); a
     lane that is done is frozen and `alive` masks it, so returns, faults and statistics count
     its episode only.
     """
-    start, body = _episode(env, policy, action_scale, obs_clip, use_obs_norm, keys)
+    start, body = _episode(env, policy, action_scale, obs_clip, use_obs_norm, keys, env_for)
 
-    def rollout(theta, obs_norm: ObsNorm, key) -> Rollout:
-        init = start(key)
+    def rollout(theta, obs_norm: ObsNorm, key, params=None) -> Rollout:
+        init = start(key, params)
         # A while loop stops once every episode of the (vmapped) batch is done, instead of
         # stepping finished episodes to the horizon; what it returns equals the masked scan's.
         _, (_, ret, sparse, _, faulted, steps, moments) = jax.lax.while_loop(
@@ -291,15 +316,22 @@ def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: 
 COMPACT_MIN_BATCH = 1024
 COMPACT_FRACTION = 8
 COMPACT_STAGES = 1
+# ... and once more while a stage still holds at least this many episodes: a sweep's 15 paper-size
+# runs (90,000 episodes) play 90,000 -> 11,250 -> 1,407; one run 6,000 -> 750. H100, from the trained
+# policy (experiments/bench/bgs_update_h100_s22_*.json): 15 runs 0.295 s per update with one stage,
+# 0.288 s with two; one run 0.088 s with one, 0.092 s with two at 1/4.
+COMPACT_MORE_ABOVE = 8192
 # The first stage steps the m repeats of one perturbed policy as a group (make_batch_rollout `group`).
 COMPACT_GROUP = True
 
 
-def compact_stages(b: int, fraction: int = COMPACT_FRACTION, stages: int = COMPACT_STAGES) -> list[int]:
+def compact_stages(b: int, fraction: int = COMPACT_FRACTION, stages: int = COMPACT_STAGES,
+                   more_above: float = COMPACT_MORE_ABOVE) -> list[int]:
     """Batch sizes the compaction plays a batch of `b` episodes in: b, ceil(b / f), ... (`stages`
-    compactions, fewer where a stage would hold a single episode)."""
+    compactions, more while the last stage holds at least `more_above` episodes, fewer where a
+    stage would hold a single episode)."""
     sizes = [b]
-    while len(sizes) <= stages and fraction > 1 and sizes[-1] > 1:
+    while (len(sizes) <= stages or sizes[-1] >= more_above) and fraction > 1 and sizes[-1] > 1:
         sizes.append(-(-sizes[-1] // fraction))
     return sizes
 
@@ -307,10 +339,14 @@ def compact_stages(b: int, fraction: int = COMPACT_FRACTION, stages: int = COMPA
 def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: float,
                        use_obs_norm: bool, keys: EnvKeys = EnvKeys(), min_batch: float = COMPACT_MIN_BATCH,
                        fraction: int = COMPACT_FRACTION, stages: int = COMPACT_STAGES,
-                       group: int = 1) -> Callable:
-    """rollouts(thetas (B, d), obs_norm, keys (B,)) -> Rollout (B,): `make_rollout` over a batch,
-    compacted as its episodes end: the same returns, faults and steps (observation moments to
-    float round-off: other compiled loops sum them).
+                       group: int = 1, per_episode: bool = False, env_for: Callable | None = None) -> Callable:
+    """rollouts(thetas (B, d), obs_norm, keys (B,), params=None) -> Rollout (B,): `make_rollout`
+    over a batch, compacted as its episodes end: the same returns, faults and steps (observation
+    moments to float round-off: other compiled loops sum them).
+
+    `per_episode`: obs_norm (and `params`, for `env_for`) come with a leading axis B, one per
+    episode: the episodes of several runs (a sweep's seeds x players, `make_lanes_update`) in
+    one batch, so one compaction serves them all and no loop runs under a batched predicate.
 
     Episodes end at different steps (the rally env's mean is ~70 of at most 200; the longest of
     6000 ran 115-150), and a vmapped loop steps every lane until the last one is done. Here a batch
@@ -329,10 +365,11 @@ def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_
     its group (per-episode weights make every conv a tiny batched GEMM per episode). Later stages
     hold episodes of any group and take per-episode weights.
     """
-    start, body = _episode(env, policy, action_scale, obs_clip, use_obs_norm, keys)
-    rollout = make_rollout(env, policy, horizon, action_scale, obs_clip, use_obs_norm, keys)
-    step = jax.vmap(body, in_axes=(0, None, 0))
-    grouped_step = jax.vmap(jax.vmap(body, in_axes=(None, None, 0)), in_axes=(0, None, 0))
+    start, body = _episode(env, policy, action_scale, obs_clip, use_obs_norm, keys, env_for)
+    rollout = make_rollout(env, policy, horizon, action_scale, obs_clip, use_obs_norm, keys, env_for)
+    ax = 0 if per_episode else None
+    step = jax.vmap(body, in_axes=(0, ax, 0))
+    grouped_step = jax.vmap(jax.vmap(body, in_axes=(None, None, 0)), in_axes=(0, ax, 0))
 
     def run(t, thetas, obs_norm, carry, limit, step=step):
         def cond(c):
@@ -343,16 +380,17 @@ def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_
     def run_grouped(t, thetas, obs_norm, carry, limit):
         b = thetas.shape[0]
         split = lambda x: x.reshape((b // group, group) + x.shape[1:])
-        t, carry = run(t, thetas.reshape(b // group, group, -1)[:, 0], obs_norm, jax.tree.map(split, carry),
-                       limit, step=grouped_step)
+        first = lambda x: x.reshape((b // group, group) + x.shape[1:])[:, 0]   # one row per group
+        t, carry = run(t, first(thetas), jax.tree.map(first, obs_norm) if per_episode else obs_norm,
+                       jax.tree.map(split, carry), limit, step=grouped_step)
         return t, jax.tree.map(lambda x: x.reshape((b,) + x.shape[2:]), carry)
 
-    def rollouts(thetas, obs_norm: ObsNorm, ep_keys) -> Rollout:
+    def rollouts(thetas, obs_norm: ObsNorm, ep_keys, params=None) -> Rollout:
         b = thetas.shape[0]
         if b < min_batch:
-            return jax.vmap(rollout, in_axes=(0, None, 0))(thetas, obs_norm, ep_keys)
-        sizes = compact_stages(b, fraction, stages)
-        t, carry = batching.batched_like(ep_keys[0], (jnp.zeros((), jnp.int32), jax.vmap(start)(ep_keys)))
+            return jax.vmap(rollout, in_axes=(0, ax, 0, 0))(thetas, obs_norm, ep_keys, params)
+        sizes = compact_stages(b, fraction, stages, COMPACT_MORE_ABOVE)
+        t, carry = batching.batched_like(ep_keys[0], (jnp.zeros((), jnp.int32), jax.vmap(start)(ep_keys, params)))
         full, where = carry, jnp.arange(b)           # every episode's state; the stage's rows in it
         for k, size in enumerate(sizes):
             nxt = sizes[k + 1] if k + 1 < len(sizes) else 0
@@ -363,6 +401,8 @@ def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_
                 break
             order = jnp.argsort(carry[3] <= 0, stable=True)[:nxt]     # every episode still playing
             where, thetas = where[order], thetas[order]
+            if per_episode:
+                obs_norm = jax.tree.map(lambda x: x[order], obs_norm)
             carry = jax.tree.map(lambda x: x[order], carry)
         _, ret, sparse, _, faulted, steps, moments = full
         return Rollout(ret, sparse, faulted, steps, moments)
@@ -376,30 +416,17 @@ def _sum_moments(m: ObsMoments, weight) -> ObsMoments:
                       (m.sumsq * w[..., None]).reshape(-1, m.sumsq.shape[-1]).sum(0))
 
 
-def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: float = 5.0,
-                keys: EnvKeys = EnvKeys(), mesh=None) -> Callable:
-    """update(state, seed_key) -> (state, metrics): ask, N x 2 x m rollouts, tell, obs stats.
+def _update_parts(cfg: ESConfig, strategy: "Strategy"):
+    """(prepare, finish) of one update, around its N x 2 x m rollouts (make_update, make_lanes_update).
 
-    The update's randomness is fold_in(seed_key, state.update), so a resumed run draws the same
-    directions and throws as an uninterrupted one. The observation statistics are merged after
-    tell: every rollout of one update (both signs) saw the same normalization.
-
-    `mesh` (ttjax.distributed): the N directions' rollouts are split over its devices and their
-    results all-gathered before ranking and tell, so the update is the single-device one.
+    prepare(state, seed_key) -> (state after ask, thetas (N 2 m, d), env keys (N 2 m,)), rows
+    direction-major, then sign, then repeat (so a mesh splits them by direction and the m repeats
+    of one perturbation are adjacent rows); finish(asked state, Rollout (N 2 m,)) -> (state, metrics).
     """
-    cfg = cfg.resolved()
-    distributed.check_divisible(cfg.n_directions, mesh, "learner.n_directions")
-    strategy = Strategy(cfg)
-    # One device: the batch is compacted as episodes end. Over a mesh each device's directions
-    # play in the plain vmap (a compaction would gather across devices).
-    batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys,
-                                       min_batch=COMPACT_MIN_BATCH if mesh is None else math.inf,
-                                       fraction=COMPACT_FRACTION, stages=COMPACT_STAGES,
-                                       group=cfg.n_repeats if COMPACT_GROUP else 1)
     n, m = cfg.n_directions, cfg.n_repeats
     signs = jnp.array([1.0, -1.0], jnp.float32)
 
-    def update(state: ESState, seed_key):
+    def prepare(state: ESState, seed_key):
         k_dir, k_env = jax.random.split(jax.random.fold_in(seed_key, state.update))
         state, pert = strategy.ask(state, k_dir)
         if cfg.common_env_keys:  # + and - of one repeat face the same throw: a paired difference
@@ -407,16 +434,15 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
             env_keys = jnp.broadcast_to(env_keys, (n, 2, m, env_keys.shape[-1]))
         else:
             env_keys = jax.random.split(k_env, n * 2 * m).reshape(n, 2, m, -1)
-
-        # All N x 2 x m rollouts under one flat vmap (direction-major, so a mesh splits them by
-        # direction): nested vmaps give the same numbers but trace the episode's while loop once
-        # per level, and tracing it is most of the update's compile time on CPU.
+        # All N x 2 x m rollouts under one flat vmap: nested vmaps give the same numbers but trace
+        # the episode's while loop once per level, and tracing it is most of the update's compile
+        # time on CPU.
         thetas = state.theta + signs[None, :, None] * pert[:, None, :]             # (N, 2, d)
         thetas = jnp.broadcast_to(thetas[:, :, None], (n, 2, m, thetas.shape[-1])).reshape(n * 2 * m, -1)
-        flat_keys = env_keys.reshape(n * 2 * m, env_keys.shape[-1])
-        thetas, flat_keys = distributed.shard_leading((thetas, flat_keys), mesh)
-        res = batch_rollout(thetas, state.obs_norm, flat_keys)
-        res = jax.tree.map(lambda x: x.reshape((n, 2, m) + x.shape[1:]), distributed.replicate(res, mesh))
+        return state, thetas, env_keys.reshape(n * 2 * m, env_keys.shape[-1])
+
+    def finish(state: ESState, res: Rollout):
+        res = jax.tree.map(lambda x: x.reshape((n, 2, m) + x.shape[1:]), res)
         direction_faulted = res.faulted.any(axis=(1, 2))
         mean_ret = res.ret.mean(axis=2)
         new_state, info = strategy.tell_info(state, mean_ret[:, 0], mean_ret[:, 1], ~direction_faulted)
@@ -439,6 +465,71 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
             "episode_steps_max": res.steps.max(),
         }
         return new_state, metrics
+
+    return prepare, finish
+
+
+def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: float = 5.0,
+                keys: EnvKeys = EnvKeys(), mesh=None) -> Callable:
+    """update(state, seed_key) -> (state, metrics): ask, N x 2 x m rollouts, tell, obs stats.
+
+    The update's randomness is fold_in(seed_key, state.update), so a resumed run draws the same
+    directions and throws as an uninterrupted one. The observation statistics are merged after
+    tell: every rollout of one update (both signs) saw the same normalization.
+
+    `mesh` (ttjax.distributed): the N directions' rollouts are split over its devices and their
+    results all-gathered before ranking and tell, so the update is the single-device one.
+    Several runs on one device: `make_lanes_update` (one batch for all) rather than a vmap of this.
+    """
+    cfg = cfg.resolved()
+    distributed.check_divisible(cfg.n_directions, mesh, "learner.n_directions")
+    prepare, finish = _update_parts(cfg, Strategy(cfg))
+    # One device: the batch is compacted as episodes end. Over a mesh each device's directions
+    # play in the plain vmap (a compaction would gather across devices).
+    batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys,
+                                       min_batch=COMPACT_MIN_BATCH if mesh is None else math.inf,
+                                       fraction=COMPACT_FRACTION, stages=COMPACT_STAGES,
+                                       group=cfg.n_repeats if COMPACT_GROUP else 1)
+
+    def update(state: ESState, seed_key):
+        state, thetas, flat_keys = prepare(state, seed_key)
+        thetas, flat_keys = distributed.shard_leading((thetas, flat_keys), mesh)
+        res = distributed.replicate(batch_rollout(thetas, state.obs_norm, flat_keys), mesh)
+        return finish(state, res)
+
+    return update
+
+
+def make_lanes_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: float = 5.0,
+                      keys: EnvKeys = EnvKeys(), env_for: Callable | None = None, lane_params=None) -> Callable:
+    """update(states (L,), seed_keys (L,)) -> (states, metrics (L,)): L runs' updates (a sweep's
+    seeds x players) on one device, their L x N x 2 x m episodes played as one batch.
+
+    Per lane the numbers are `jax.vmap(make_update(...))`'s (returns to float round-off: another
+    compiled program), but the batch is compacted as a whole, and its while loops run on one
+    scalar condition: a vmapped loop with a per-lane condition steps every lane until the last
+    is done and selects every lane's whole carry at every step.
+
+    `env_for(p)`, `lane_params` (leading axis L): lane l's episodes reset in `env_for(lane_params[l])`
+    (players that differ in their throws); without them every lane plays `env`.
+    """
+    cfg = cfg.resolved()
+    strategy = Strategy(cfg)
+    prepare, finish = _update_parts(cfg, strategy)
+    batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys,
+                                       min_batch=COMPACT_MIN_BATCH, fraction=COMPACT_FRACTION, stages=COMPACT_STAGES,
+                                       group=cfg.n_repeats if COMPACT_GROUP else 1, per_episode=True,
+                                       env_for=env_for if lane_params is not None else None)
+
+    def update(states: ESState, seed_keys):
+        states, thetas, flat_keys = jax.vmap(prepare)(states, seed_keys)
+        lanes, per_lane = thetas.shape[:2]
+        flat = lambda x: x.reshape((lanes * per_lane,) + x.shape[2:])
+        spread = lambda x: flat(jnp.broadcast_to(x[:, None], (lanes, per_lane) + x.shape[1:]))
+        params = None if lane_params is None else jax.tree.map(spread, lane_params)
+        res = batch_rollout(flat(thetas), jax.tree.map(spread, states.obs_norm), flat(flat_keys), params)
+        res = jax.tree.map(lambda x: x.reshape((lanes, per_lane) + x.shape[1:]), res)
+        return jax.vmap(finish)(states, res)
 
     return update
 

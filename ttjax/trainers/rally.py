@@ -127,6 +127,12 @@ def action_scale(env) -> jax.Array:
     return jnp.asarray(scale, jnp.float32)
 
 
+# One device: a group's runs (seeds, or players x seeds) update as one batch of episodes
+# (es.make_lanes_update); False: a vmap of the one-run update (each run's loops under a per-run
+# condition). Over a mesh always the vmap.
+LANES_ONE_BATCH = True
+
+
 @dataclasses.dataclass
 class Group:
     """Compiled pieces of one (player, learner) training over a batch of seeds."""
@@ -135,7 +141,7 @@ class Group:
     policy: policies.Policy
     flat: policies.FlatPolicy
     es_cfg: es.ESConfig
-    update: Any          # jit(vmap(update)): (states, train_keys) -> (states, metrics)
+    update: Any          # jitted: (states, train_keys) -> (states, metrics), a leading run axis
     evaluate: Any        # jit(vmap(evaluate)): (theta, obs_norm, eval_keys) -> dict
     eval_episodes: int
 
@@ -154,11 +160,14 @@ def _learner_parts(cfg: RallyConfig, env, learner: es.ESConfig):
 def build_group(cfg: RallyConfig, player: str, learner: es.ESConfig, file: str | None = None) -> Group:
     env = make_env(cfg, player, file)
     pol, fp, es_cfg, scale, keys, n_eval = _learner_parts(cfg, env, learner)
-    update = es.make_update(env, fp, es_cfg, scale, cfg.policy.obs_clip, keys,
-                            distributed.mesh_for(es_cfg.n_directions))
+    mesh = distributed.mesh_for(es_cfg.n_directions)
+    if mesh is None and LANES_ONE_BATCH:
+        update = es.make_lanes_update(env, fp, es_cfg, scale, cfg.policy.obs_clip, keys)
+    else:
+        update = jax.vmap(es.make_update(env, fp, es_cfg, scale, cfg.policy.obs_clip, keys, mesh))
     evaluate = es.make_evaluate(env, fp, es_cfg.horizon, scale, n_eval, cfg.policy.obs_clip,
                                 es_cfg.obs_norm, keys)
-    return Group(env, pol, fp, es_cfg, jax.jit(jax.vmap(update)), jax.jit(jax.vmap(evaluate)), n_eval)
+    return Group(env, pol, fp, es_cfg, jax.jit(update), jax.jit(jax.vmap(evaluate)), n_eval)
 
 
 def _throw_hook(env):
@@ -212,9 +221,14 @@ def build_player_batch(cfg: RallyConfig, players, n_seeds: int, learner: es.ESCo
         return es.make_evaluate(env_with(b), fp, es_cfg.horizon, scale, n_eval, cfg.policy.obs_clip,
                                 es_cfg.obs_norm, keys)(theta, norm, key)
 
-    upd, ev = jax.jit(jax.vmap(update)), jax.jit(jax.vmap(evaluate))
-    return Group(env, pol, fp, es_cfg, lambda st, k: upd(stacked, st, k),
-                 lambda th, n, k: ev(stacked, th, n, k), n_eval)
+    if mesh is None and LANES_ONE_BATCH:
+        lanes_update = jax.jit(es.make_lanes_update(env, fp, es_cfg, scale, cfg.policy.obs_clip, keys,
+                                                    env_for=env_with, lane_params=stacked))
+    else:
+        upd = jax.jit(jax.vmap(update))
+        lanes_update = lambda st, k: upd(stacked, st, k)
+    ev = jax.jit(jax.vmap(evaluate))
+    return Group(env, pol, fp, es_cfg, lanes_update, lambda th, n, k: ev(stacked, th, n, k), n_eval)
 
 
 def seed_keys(seeds) -> dict[str, jax.Array]:
