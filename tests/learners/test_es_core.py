@@ -22,6 +22,19 @@ def test_orthogonal_within_block_and_chi_norms():
     assert np.abs(unit[:64] @ unit[64:128].T).max() > 0.2
 
 
+def test_tall_blocks_by_cholesky_qr_are_the_householder_q():
+    """d >= 2 b: the block's Q comes from CholeskyQR2; it is the sign-fixed Householder Q of the
+    same Gaussian (so the same Haar directions), orthonormal to float round-off."""
+    d, n = 300, 120
+    deltas = np.asarray(es.orthogonal_directions(jax.random.PRNGKey(3), n, d))
+    unit = deltas / np.linalg.norm(deltas, axis=1, keepdims=True)
+    np.testing.assert_allclose(unit @ unit.T, np.eye(n), atol=2e-5)
+    g = jax.random.normal(jax.random.split(jax.random.split(jax.random.PRNGKey(3))[0], 1)[0], (d, n))
+    q, r = np.linalg.qr(np.asarray(g, np.float64))
+    q = q * np.sign(np.diag(r))[None, :]
+    np.testing.assert_allclose(unit, q.T, atol=1e-5)
+
+
 def test_direction_norms_have_gaussian_moments():
     d, n, draws = 32, 96, 40
     keys = jax.random.split(jax.random.PRNGKey(1), draws)
