@@ -277,6 +277,18 @@ class RallyEnv(Env):
                             obs_line=obs_line), ev
 
     def step(self, state: State, action: jax.Array) -> State:
+        """One policy step; a finished episode (done) is absorbing: it stays as it was, pays nothing."""
+        nxt = self.step_unfrozen(state, action)
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        frozen = state.replace(reward=jnp.zeros_like(state.reward),
+                               metrics=jax.tree_util.tree_map(jnp.zeros_like, state.metrics)
+                               | {"episode_done": f32(1.0)})
+        return jax.tree_util.tree_map(lambda a, b_: jnp.where(state.done > 0, b_, a), nxt, frozen)
+
+    def step_unfrozen(self, state: State, action: jax.Array) -> State:
+        """`step` without the absorbing freeze: a finished episode steps on. For callers that mask
+        finished episodes themselves (es rollouts): the freeze selects every field of the state at
+        every step, a pass over memory that 90,000 batched episodes feel."""
         data, info = state.data, state.info
         dt_policy = self.dt
         action = jnp.where(jnp.isfinite(action), action, 0.0).astype(jnp.float32)
@@ -342,9 +354,4 @@ class RallyEnv(Env):
         metrics.update({f"r_{n}": terms[i] for i, n in enumerate(rewards.TERMS)})
         info = dict(info, accum=acc_new, own_bounces=own_bounces, step=t,
                     physics_fault=info["physics_fault"] | fault, key=key)
-        nxt = State(data=new, obs=obs, reward=reward, done=f32(done), metrics=metrics, info=info)
-        # Finished episodes are absorbing: a stepped done state stays as it was, pays nothing.
-        frozen = state.replace(reward=jnp.zeros_like(state.reward),
-                               metrics=jax.tree_util.tree_map(jnp.zeros_like, state.metrics)
-                               | {"episode_done": f32(1.0)})
-        return jax.tree_util.tree_map(lambda a, b_: jnp.where(state.done > 0, b_, a), nxt, frozen)
+        return State(data=new, obs=obs, reward=reward, done=f32(done), metrics=metrics, info=info)

@@ -115,12 +115,27 @@ def _axial(skew):
 
 
 # ---------------------------------------------------------------- plain-array chain
+# The chain's 3 x 3 products as broadcast multiply-adds, not `@`: on a GPU a batch of tiny dots
+# becomes one small GEMM kernel each (the safety layer alone evaluates the chain six times a
+# step), where elementwise arithmetic fuses into the step's other kernels. H100, paper-size BGS
+# update (experiments/bench/RESULTS.md, session 22): the GEMM kernels of such dots were ~55 ms of a
+# 15-run update's 295 ms.
+def _mm(a, b):
+    """a @ b for (3, 3) matrices, as a broadcast sum (numpy or jax arrays)."""
+    return (a[:, :, None] * b[None, :, :]).sum(axis=1)
+
+
+def _mv(a, v):
+    """a @ v for a (3, 3) matrix and a (3,) vector, as a broadcast sum."""
+    return (a * v[None, :]).sum(axis=1)
+
+
 def _axis_angle(xp, axis, angle):
     """Rodrigues' rotation about unit `axis` by `angle` (rad)."""
     x, y, z = axis[0], axis[1], axis[2]
     zero = 0.0 * x
     k = xp.stack([xp.stack([zero, -z, y]), xp.stack([z, zero, -x]), xp.stack([-y, x, zero])])
-    return xp.eye(3) + xp.sin(angle) * k + (1.0 - xp.cos(angle)) * (k @ k)
+    return xp.eye(3) + xp.sin(angle) * k + (1.0 - xp.cos(angle)) * _mm(k, k)
 
 
 def chain_frames(chain: KinematicChain, q, xp=jnp):
@@ -132,30 +147,30 @@ def chain_frames(chain: KinematicChain, q, xp=jnp):
     pos = xp.zeros(3)
     rot = xp.eye(3)
     for i in range(len(JOINT_NAMES)):
-        pos = pos + rot @ chain.joint_pos[i]
-        rot = rot @ chain.joint_rot[i]
+        pos = pos + _mv(rot, chain.joint_pos[i])
+        rot = _mm(rot, chain.joint_rot[i])
         if chain.joint_is_slide[i]:
-            pos = pos + rot @ (chain.joint_axis[i] * q[i])
+            pos = pos + _mv(rot, chain.joint_axis[i] * q[i])
         else:
-            rot = rot @ _axis_angle(xp, chain.joint_axis[i], q[i])
+            rot = _mm(rot, _axis_angle(xp, chain.joint_axis[i], q[i]))
     return pos, rot
 
 
 def chain_paddle_pose(chain: KinematicChain, q, xp=jnp):
     """Paddle centre and rotation by the plain-array chain (agrees with `paddle_pose`)."""
     pos, rot = chain_frames(chain, q, xp)
-    return pos + rot @ chain.paddle_pos, rot @ chain.paddle_rot
+    return pos + _mv(rot, chain.paddle_pos), _mm(rot, chain.paddle_rot)
 
 
 def chain_paddle_velocity(chain: KinematicChain, q, qd):
     """`paddle_velocity` on the plain-array chain (JAX only): cheaper to compile."""
     (_, rot), (vel, rot_dot) = jax.jvp(lambda x: chain_paddle_pose(chain, x), (q,), (qd,))
-    return vel, _axial(rot_dot @ rot.T)
+    return vel, _axial(_mm(rot_dot, rot.T))
 
 
 def chain_flange_pose(chain: KinematicChain, q, xp=jnp):
     pos, rot = chain_frames(chain, q, xp)
-    return pos + rot @ chain.flange_pos, rot @ chain.flange_rot
+    return pos + _mv(rot, chain.flange_pos), _mm(rot, chain.flange_rot)
 
 
 def paddle_lowest_z(limits, pos, rot, xp=jnp):
