@@ -3,7 +3,7 @@
 # against ARS at a fifth of the population, 3 seeds each vmapped, from the warm start and from
 # scratch. Outputs tarred under $OUT. Run from the repo root after the wheel install line.
 #   DEADLINE=s (warm runs stop by then, counted from the script's start; the call's limit less the tar)
-#   STAGE=warm|sweeps|both|bench+warm|ab+warm (bench: the paper-size update and 15 runs, JSON under $OUT;
+#   STAGE=warm|sweeps|both|bench+warm|ab+warm|prof|lanes+sweeps (lanes+sweeps: 1 and 15 runs from runs/warm_bgs, then the sweeps; prof: profile and compaction variants from runs/warm_bgs, see below; bench: the paper-size update and 15 runs, JSON under $OUT;
 #   ab: the same from the trained policy in runs/warm_bgs, default / --no-group / --unroll-impacts)  UPDATES=N T=s SIGMAS="s1 s2" (warm runs)  SWEEP_UPDATES=N TS=s (each sweep) SWEEP_CONFIG=yaml (default the fifth-size sweep_bgs_vs_ars_small.yaml; sweep_bgs_vs_ars.yaml is Table 3 size) INITS="scratch warm"  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT" runs
@@ -39,6 +39,28 @@ if [ "$STAGE" = ab+warm ]; then
     bench_update "${v}_15runs" 3 5 5 "${opt[@]}"
   done
   STAGE=warm
+fi
+if [ "$STAGE" = lanes+sweeps ]; then
+  # from the trained policy (runs/warm_bgs): one run and 15 with the defaults, then the sweeps
+  bench_update "default_1runs" 1 1 5 --init-from runs/warm_bgs
+  bench_update "default_15runs" 3 5 5 --init-from runs/warm_bgs
+  STAGE=sweeps
+fi
+if [ "$STAGE" = prof ]; then
+  # from the trained policy (runs/warm_bgs): 15 runs profiled (kernel summary in the JSON, the update's
+  # optimised HLO tarred so the fusion names can be read), then compaction variants for 15 runs and 1
+  # the runs' episodes in one batch (default) against the vmap of the one-run update
+  for v in default vmap-lanes; do
+    opt=(--init-from runs/warm_bgs); [ "$v" != default ] && opt+=(--$v)
+    bench_update "${v}_1runs" 1 1 5 "${opt[@]}"
+    bench_update "${v}_15runs" 3 5 5 "${opt[@]}"
+  done
+  for c in 8:2 4:2; do bench_update "c${c/:/_}_15runs" 3 5 5 --init-from runs/warm_bgs --compact $c; done
+  bench_update "c4_2_1runs" 1 1 5 --init-from runs/warm_bgs --compact 4:2
+  XLA_FLAGS="--xla_dump_to=/tmp/hlo --xla_dump_hlo_as_text --xla_dump_hlo_module_re=.*update.*" \
+      bench_update default_15runs_prof 3 5 5 --init-from runs/warm_bgs --profile /tmp/prof
+  tar czf "$OUT/hlo_15runs.tgz" -C /tmp/hlo $(cd /tmp/hlo && ls | grep after_optimizations.txt)
+  STAGE=none
 fi
 if [ "$STAGE" = warm ] || [ "$STAGE" = both ]; then
   # SIGMAS="0.005 0.01": one run per perturbation std (runs/warm_bgs_s<sigma>); empty: the config's (0.005 since session 7; runs/warm_bgs)
