@@ -5,9 +5,11 @@ task: rally
 updates: 1000
 checkpoint_every: 100
 eval_every: 100
+eval_episodes: 200
 env_class: envs.rally:RallyEnv
 env:
   robot_mode: servo
+  kinematics: chain
 policy:
   kind: cnn
 learner:
