@@ -58,6 +58,9 @@ def main(argv=None) -> int:
     ap.add_argument("--vmap-lanes", action="store_true",
                     help="runs (seeds, players) as a vmap of the one-run update (rally.LANES_ONE_BATCH off; "
                          "default: their episodes in one batch, es.make_lanes_update)")
+    ap.add_argument("--chain-matmul", action="store_true",
+                    help="the robot chain's 3x3 products by `@` on any backend (default: broadcast sums "
+                         "off the CPU, ttjax.robot.model._broadcast_products)")
     ap.add_argument("--unroll-impacts", action="store_true",
                     help="unroll the ball step's loop over contacts (ttjax.ball.step.UNROLL_IMPACTS)")
     ap.add_argument("--init-from", default="", metavar="RUN",
@@ -85,6 +88,10 @@ def main(argv=None) -> int:
                      f"got {args.compact!r}")
     if args.no_group:
         es.COMPACT_GROUP = False
+    if args.chain_matmul:
+        from ttjax.robot import model as robot_model
+
+        robot_model._broadcast_products = lambda: False
     if args.vmap_lanes:
         rally.LANES_ONE_BATCH = False
     if args.unroll_impacts:
@@ -138,7 +145,7 @@ def main(argv=None) -> int:
            "n_repeats": resolved.n_repeats, "horizon": resolved.horizon, "seeds": len(seeds),
            "players": len(players), "players_vmapped": batch is not None,
            "kinematics": args.kinematics, "compact": f"{es.COMPACT_FRACTION}:{es.COMPACT_STAGES}:{es.COMPACT_MORE_ABOVE:g}", "group": es.COMPACT_GROUP,
-           "lanes_one_batch": rally.LANES_ONE_BATCH,
+           "lanes_one_batch": rally.LANES_ONE_BATCH, "chain_matmul": args.chain_matmul,
            "unroll_impacts": args.unroll_impacts,
            "env_steps_per_update": steps, "compile_s": compile_s,
            "update_s_median": med, "update_s": times, "env_steps_per_s": steps / med,

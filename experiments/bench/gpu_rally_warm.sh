@@ -3,7 +3,7 @@
 # against ARS at a fifth of the population, 3 seeds each vmapped, from the warm start and from
 # scratch. Outputs tarred under $OUT. Run from the repo root after the wheel install line.
 #   DEADLINE=s (warm runs stop by then, counted from the script's start; the call's limit less the tar)
-#   STAGE=warm|sweeps|both|bench+warm|ab+warm|prof|lanes+sweeps (lanes+sweeps: 1 and 15 runs from runs/warm_bgs, then the sweeps; prof: profile and compaction variants from runs/warm_bgs, see below; bench: the paper-size update and 15 runs, JSON under $OUT;
+#   STAGE=warm|sweeps|both|bench+warm|ab+warm|prof|lanes+sweeps (lanes+sweeps: 1 and 15 runs from runs/warm_bgs, with and without --chain-matmul, then the sweeps (NEXT=none: not); prof: profile and compaction variants from runs/warm_bgs, see below; bench: the paper-size update and 15 runs, JSON under $OUT;
 #   ab: the same from the trained policy in runs/warm_bgs, default / --no-group / --unroll-impacts)  UPDATES=N T=s SIGMAS="s1 s2" (warm runs)  SWEEP_UPDATES=N TS=s (each sweep) SWEEP_CONFIG=yaml (default the fifth-size sweep_bgs_vs_ars_small.yaml; sweep_bgs_vs_ars.yaml is Table 3 size) INITS="scratch warm"  (see experiments/rally_oracle_warm.yaml, sweep_bgs_vs_ars_small.yaml)
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT" runs
@@ -44,7 +44,9 @@ if [ "$STAGE" = lanes+sweeps ]; then
   # from the trained policy (runs/warm_bgs): one run and 15 with the defaults, then the sweeps
   bench_update "default_1runs" 1 1 5 --init-from runs/warm_bgs
   bench_update "default_15runs" 3 5 5 --init-from runs/warm_bgs
-  STAGE=sweeps
+  bench_update "chain-matmul_15runs" 3 5 5 --init-from runs/warm_bgs --chain-matmul
+  bench_update "chain-matmul_1runs" 1 1 5 --init-from runs/warm_bgs --chain-matmul
+  STAGE=${NEXT:-sweeps}
 fi
 if [ "$STAGE" = prof ]; then
   # from the trained policy (runs/warm_bgs): 15 runs profiled (kernel summary in the JSON, the update's

@@ -115,19 +115,24 @@ def _axial(skew):
 
 
 # ---------------------------------------------------------------- plain-array chain
-# The chain's 3 x 3 products as broadcast multiply-adds, not `@`: on a GPU a batch of tiny dots
-# becomes one small GEMM kernel each (the safety layer alone evaluates the chain six times a
-# step), where elementwise arithmetic fuses into the step's other kernels. H100, paper-size BGS
-# update (experiments/bench/RESULTS.md, session 22): the GEMM kernels of such dots were ~55 ms of a
-# 15-run update's 295 ms.
+# The chain's 3 x 3 products on an accelerator as broadcast multiply-adds, not `@`: on a GPU a batch
+# of tiny dots becomes one small GEMM kernel each (the safety layer alone evaluates the chain six
+# times a step), where elementwise arithmetic fuses into the step's other kernels. H100, paper-size
+# BGS update (experiments/bench/RESULTS.md, session 22): the GEMM kernels of such dots were ~55 ms of
+# a 15-run update's 295 ms. On the CPU `@` is faster (2-core VM, 20 steps of 6000 rally envs:
+# 1.43 s with `@`, 2.40 s broadcast), so it stays there.
+def _broadcast_products() -> bool:
+    return jax.default_backend() != "cpu"
+
+
 def _mm(a, b):
-    """a @ b for (3, 3) matrices, as a broadcast sum (numpy or jax arrays)."""
-    return (a[:, :, None] * b[None, :, :]).sum(axis=1)
+    """a @ b for (3, 3) matrices (numpy or jax arrays)."""
+    return (a[:, :, None] * b[None, :, :]).sum(axis=1) if _broadcast_products() else a @ b
 
 
 def _mv(a, v):
-    """a @ v for a (3, 3) matrix and a (3,) vector, as a broadcast sum."""
-    return (a * v[None, :]).sum(axis=1)
+    """a @ v for a (3, 3) matrix and a (3,) vector."""
+    return (a * v[None, :]).sum(axis=1) if _broadcast_products() else a @ v
 
 
 def _axis_angle(xp, axis, angle):
