@@ -218,3 +218,32 @@ def test_lanes_update_is_the_vmapped_update_per_lane(monkeypatch):
     np.testing.assert_allclose(out.theta, ref_state.theta, rtol=1e-4, atol=1e-6)
     jax.tree.map(lambda a, r: np.testing.assert_allclose(a, r, rtol=1e-4), out.obs_norm, ref_state.obs_norm)
     assert bool(np.all(out_m["step_norm"] > 0)) and not np.allclose(out.obs_norm.mean[0], out.obs_norm.mean[1])
+
+
+def test_rollouts_step_the_env_without_its_freeze():
+    """An env with an absorbing `step` and a `step_unfrozen` (envs.rally.RallyEnv): the rollouts
+    take the unfrozen step, and `alive` masking makes the episodes those of the frozen one."""
+    class Frozen(Reacher):
+        def step(self, state, action):
+            nxt = Reacher.step(self, state, action)
+            return jax.tree.map(lambda a, b: jnp.where(state.done > 0, b, a), nxt, state)
+
+    class WithUnfrozen(Frozen):
+        traced = False
+
+        def step_unfrozen(self, state, action):
+            WithUnfrozen.traced = True
+            return Reacher.step(self, state, action)
+
+    fp = policies.flat(policies.cnn((8, 11), 8), jax.random.PRNGKey(0))
+    thetas = fp.theta0 + 0.1 * jax.random.normal(jax.random.PRNGKey(3), (32, fp.dim))
+    keys = jax.random.split(jax.random.PRNGKey(4), 32)
+    norm = policies.ObsNorm.create(11)
+    out = {}
+    for cls in (Frozen, WithUnfrozen):
+        roll = es.make_rollout(cls(q_limit=1.0), fp, 40, jnp.ones(8), 5.0, True)
+        out[cls] = jax.jit(jax.vmap(roll, in_axes=(0, None, 0)))(thetas, norm, keys)
+    assert WithUnfrozen.traced
+    assert 0 < float(out[Frozen].faulted.mean()) < 1     # some episodes end early, then step on
+    for a, b in zip(jax.tree.leaves(out[WithUnfrozen]), jax.tree.leaves(out[Frozen])):
+        np.testing.assert_array_equal(a, b)
