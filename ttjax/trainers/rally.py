@@ -2,7 +2,9 @@
 evaluation, and sweeps over players x learners with the seeds of each vmapped in one training.
 
 `train` follows ttjax/trainers/__init__.py. One code path for both: `_train_group` trains a batch
-of seeds of one (player, learner) as `jit(vmap(update))`; `train` is a group of one seed.
+of seeds of one (player, learner), or of players x seeds, as one jitted update of all its runs
+(on one device `es.make_lanes_update`: every run's episodes in one batch; over a mesh a vmap of
+the one-run update); `train` is a group of one seed.
 """
 
 from __future__ import annotations
