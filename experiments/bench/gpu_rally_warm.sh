@@ -49,9 +49,9 @@ if [ "$STAGE" = lanes+sweeps ]; then
   STAGE=${NEXT:-sweeps}
 fi
 if [ "$STAGE" = prof ]; then
-  # from the trained policy (runs/warm_bgs): 15 runs profiled (kernel summary in the JSON, the update's
-  # optimised HLO tarred so the fusion names can be read), then compaction variants for 15 runs and 1
-  # the runs' episodes in one batch (default) against the vmap of the one-run update
+  # from the trained policy (runs/warm_bgs): the runs' episodes in one batch (default) against the
+  # vmap of the one-run update, compaction variants, then 15 runs profiled (kernel summary in the
+  # JSON, the update's optimised HLO tarred so the fusion names can be read)
   for v in default vmap-lanes; do
     opt=(--init-from runs/warm_bgs); [ "$v" != default ] && opt+=(--$v)
     bench_update "${v}_1runs" 1 1 5 "${opt[@]}"
@@ -61,7 +61,9 @@ if [ "$STAGE" = prof ]; then
   bench_update "c4_2_1runs" 1 1 5 --init-from runs/warm_bgs --compact 4:2
   XLA_FLAGS="--xla_dump_to=/tmp/hlo --xla_dump_hlo_as_text --xla_dump_hlo_module_re=.*update.*" \
       bench_update default_15runs_prof 3 5 5 --init-from runs/warm_bgs --profile /tmp/prof
-  tar czf "$OUT/hlo_15runs.tgz" -C /tmp/hlo $(cd /tmp/hlo && ls | grep after_optimizations.txt)
+  # one file back ($OUT returns a few files only): the JSONs and the HLO
+  (cd "$OUT" && tar czf prof.tgz bgs_update_*.json -C /tmp/hlo $(cd /tmp/hlo && ls | grep after_optimizations.txt) \
+      && rm bgs_update_*.json)
   STAGE=none
 fi
 if [ "$STAGE" = warm ] || [ "$STAGE" = both ]; then

@@ -116,9 +116,10 @@ def _cholesky_qr2(g):
 def orthogonal_directions(key, n: int, d: int) -> jax.Array:
     """(n, d) Gaussian directions, pairwise orthogonal within blocks of at most d (REFERENCE.md).
 
-    Per block: reduced QR of a d x b Gaussian, column signs fixed by sign(diag R) so Q is Haar
-    distributed (by CholeskyQR2 where d >= 2 b, else Householder), each row rescaled by the norm of an independent N(0, I_d) vector, so every
-    direction has the chi_d norm of a plain Gaussian (E||delta||^2 = d).
+    Per block: reduced QR of a d x b Gaussian (CholeskyQR2 where d >= 2 b, else Householder),
+    column signs fixed by sign(diag R) so Q is Haar distributed, each row rescaled by the norm of
+    an independent N(0, I_d) vector, so every direction has the chi_d norm of a plain Gaussian
+    (E||delta||^2 = d).
     """
     block = min(n, d)
     n_blocks = -(-n // block)
@@ -292,8 +293,8 @@ def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: 
     (`params`: its env's, see `_episode`).
 
     Under vmap the loop runs until the last episode of the batch is done (or the horizon); a
-    lane that is done is frozen and `alive` masks it, so returns, faults and statistics count
-    its episode only.
+    lane that is done steps on (by the env's `step_unfrozen` where it has one) and `alive` masks
+    it, so returns, faults and statistics count its episode only.
     """
     start, body = _episode(env, policy, action_scale, obs_clip, use_obs_norm, keys, env_for)
 
@@ -514,8 +515,7 @@ def make_lanes_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_
     (players that differ in their throws); without them every lane plays `env`.
     """
     cfg = cfg.resolved()
-    strategy = Strategy(cfg)
-    prepare, finish = _update_parts(cfg, strategy)
+    prepare, finish = _update_parts(cfg, Strategy(cfg))
     batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys,
                                        min_batch=COMPACT_MIN_BATCH, fraction=COMPACT_FRACTION, stages=COMPACT_STAGES,
                                        group=cfg.n_repeats if COMPACT_GROUP else 1, per_episode=True,
