@@ -279,10 +279,9 @@ class RallyEnv(Env):
     def step(self, state: State, action: jax.Array) -> State:
         """One policy step; a finished episode (done) is absorbing: it stays as it was, pays nothing."""
         nxt = self.step_unfrozen(state, action)
-        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
         frozen = state.replace(reward=jnp.zeros_like(state.reward),
                                metrics=jax.tree_util.tree_map(jnp.zeros_like, state.metrics)
-                               | {"episode_done": f32(1.0)})
+                               | {"episode_done": jnp.ones((), jnp.float32)})
         return jax.tree_util.tree_map(lambda a, b_: jnp.where(state.done > 0, b_, a), nxt, frozen)
 
     def step_unfrozen(self, state: State, action: jax.Array) -> State:

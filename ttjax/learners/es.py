@@ -340,7 +340,8 @@ def compact_stages(b: int, fraction: int = COMPACT_FRACTION, stages: int = COMPA
 def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: float,
                        use_obs_norm: bool, keys: EnvKeys = EnvKeys(), min_batch: float = COMPACT_MIN_BATCH,
                        fraction: int = COMPACT_FRACTION, stages: int = COMPACT_STAGES,
-                       group: int = 1, per_episode: bool = False, env_for: Callable | None = None) -> Callable:
+                       group: int = 1, per_episode: bool = False, env_for: Callable | None = None,
+                       more_above: float = COMPACT_MORE_ABOVE) -> Callable:
     """rollouts(thetas (B, d), obs_norm, keys (B,), params=None) -> Rollout (B,): `make_rollout`
     over a batch, compacted as its episodes end: the same returns, faults and steps (observation
     moments to float round-off: other compiled loops sum them).
@@ -381,7 +382,7 @@ def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_
     def run_grouped(t, thetas, obs_norm, carry, limit):
         b = thetas.shape[0]
         split = lambda x: x.reshape((b // group, group) + x.shape[1:])
-        first = lambda x: x.reshape((b // group, group) + x.shape[1:])[:, 0]   # one row per group
+        first = lambda x: split(x)[:, 0]                 # one row per group
         t, carry = run(t, first(thetas), jax.tree.map(first, obs_norm) if per_episode else obs_norm,
                        jax.tree.map(split, carry), limit, step=grouped_step)
         return t, jax.tree.map(lambda x: x.reshape((b,) + x.shape[2:]), carry)
@@ -390,7 +391,7 @@ def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_
         b = thetas.shape[0]
         if b < min_batch:
             return jax.vmap(rollout, in_axes=(0, ax, 0, 0))(thetas, obs_norm, ep_keys, params)
-        sizes = compact_stages(b, fraction, stages, COMPACT_MORE_ABOVE)
+        sizes = compact_stages(b, fraction, stages, more_above)
         t, carry = batching.batched_like(ep_keys[0], (jnp.zeros((), jnp.int32), jax.vmap(start)(ep_keys, params)))
         full, where = carry, jnp.arange(b)           # every episode's state; the stage's rows in it
         for k, size in enumerate(sizes):
@@ -490,7 +491,7 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
     batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys,
                                        min_batch=COMPACT_MIN_BATCH if mesh is None else math.inf,
                                        fraction=COMPACT_FRACTION, stages=COMPACT_STAGES,
-                                       group=cfg.n_repeats if COMPACT_GROUP else 1)
+                                       group=cfg.n_repeats if COMPACT_GROUP else 1, more_above=COMPACT_MORE_ABOVE)
 
     def update(state: ESState, seed_key):
         state, thetas, flat_keys = prepare(state, seed_key)
@@ -519,7 +520,8 @@ def make_lanes_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_
     batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys,
                                        min_batch=COMPACT_MIN_BATCH, fraction=COMPACT_FRACTION, stages=COMPACT_STAGES,
                                        group=cfg.n_repeats if COMPACT_GROUP else 1, per_episode=True,
-                                       env_for=env_for if lane_params is not None else None)
+                                       env_for=env_for if lane_params is not None else None,
+                                       more_above=COMPACT_MORE_ABOVE)
 
     def update(states: ESState, seed_keys):
         states, thetas, flat_keys = jax.vmap(prepare)(states, seed_keys)
