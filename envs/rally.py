@@ -133,6 +133,13 @@ class RallyEnv(Env):
         self.cmd_rows = latency.line_length(max_delay, self._sim_dt, hold=config.substeps)
         self.sample_throw = _sampler(config.ball_distribution, self.ball_model, self.ball_params,
                                      config.throw_candidates)
+        # A fitted model whose bounces do not repeat (sysid's bounce_scatter) carries the mean and the
+        # spread of the table's contact-normal tilt: each episode draws its own tilt from them (None:
+        # every bounce the same).
+        scatter = self.ball_params.extra.get(ball.TABLE_NORMAL_SCATTER)
+        self.bounce_scatter_rad = None if scatter is None else jnp.asarray(scatter, jnp.float32).reshape(2)
+        self.bounce_tilt_mean_rad = jnp.asarray(self.ball_params.extra.get(ball.TABLE_NORMAL_TILT, jnp.zeros(2)),
+                                                jnp.float32).reshape(2)
         # Every episode starts at home: its paddle pose (and MJX data) are computed once, here.
         self.home_paddle = jax.tree_util.tree_map(np.asarray, jax.jit(self._paddle_pose)(self.q_home))
         self.home_mjx_data = (jax.jit(robot.make_dynamics_data)(self.mjx_model, self.q_home)
@@ -215,6 +222,9 @@ class RallyEnv(Env):
             "just_reset": jnp.zeros((), bool),
             "key": k_next,
         }
+        if self.bounce_scatter_rad is not None:
+            info["bounce_tilt_rad"] = self.bounce_tilt_mean_rad + self.bounce_scatter_rad * jax.random.normal(
+                jax.random.fold_in(k_next, 1), (2,), jnp.float32)
         frame = self._frame(data, info, k_obs)
         obs = jnp.broadcast_to(frame, (N_FRAMES, N_CHANNELS))
         metrics = self._metrics_zero()
@@ -229,6 +239,9 @@ class RallyEnv(Env):
         dt = self._sim_dt
         S = self.config.substeps
         dynamics = self.config.robot_mode == "dynamics"
+        ball_params = self.ball_params
+        if "bounce_tilt_rad" in info:
+            ball_params = ball_params.replace(extra={**ball_params.extra, ball.TABLE_NORMAL_TILT: info["bounce_tilt_rad"]})
 
         def body(carry, j):
             q, qd, mjd, b, ppos, prot, obs_line, ev = carry
@@ -244,7 +257,7 @@ class RallyEnv(Env):
             paddle = ball.Paddle(pos=ppos, rot=prot, vel=(ppos2 - ppos) / dt,
                                  ang_vel=_vee_over_dt(prot, prot2, dt),
                                  radius_m=self.paddle_radius_m, half_thickness_m=self.paddle_half_thickness_m)
-            b2, e = ball.step(self.ball_model, self.ball_params, b, dt, paddle)
+            b2, e = ball.step(self.ball_model, ball_params, b, dt, paddle)
             obs_line = latency.push(obs_line, jnp.concatenate([b2.pos, q2]))
             first_bounce = e.table_bounce & ~ev["bounce"]
             ev = {

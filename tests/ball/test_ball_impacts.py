@@ -129,6 +129,31 @@ def test_restitution_only_table_keeps_tangential_and_spin():
     np.testing.assert_allclose(out.spin, s.spin)
 
 
+def test_a_tilted_contact_normal_reflects_the_bounce_about_its_own_plane():
+    """ball.TABLE_NORMAL_TILT turns the table's normal (the sysid bounce_scatter latent, the envs'
+    per-episode scatter): a frictionless elastic bounce reflects the velocity about the tilted plane
+    (speed kept, the normal component reversed), in `table_impact` and in a rollout step alike."""
+    model, params = ball.isr_model()
+    params = params.replace(table_restitution=jnp.float32(1.0), drag_kd_per_m=jnp.float32(0.0))
+    tilt = np.array([0.02, -0.01])
+    n = np.array([tilt[1], -tilt[0], 1.0]) / np.linalg.norm([tilt[1], -tilt[0], 1.0])
+    v = np.array([0.5, -4.0, -3.0])
+    tilted = params.replace(extra={**params.extra, ball.TABLE_NORMAL_TILT: jnp.asarray(tilt, jnp.float32)})
+    out = ball.table_impact(model, tilted, ball.BallState.make((0.1, -0.3, R), v, (0, 0, 0)))
+    np.testing.assert_allclose(out.vel, v - 2 * np.dot(v, n) * n, atol=1e-5)
+    assert np.linalg.norm(out.vel) == pytest.approx(np.linalg.norm(v), rel=1e-6)
+    # a rollout: the step's own impact takes the same normal; with no tilt in the params, +z exactly
+    s0 = ball.BallState.make((0.1, -0.3, 0.3), (0.5, -4.0, 0.0))
+    roll = jax.jit(lambda p: ball.rollout(model, p, s0, 200, 0.002))
+    (st_t, ev_t), (st_0, ev_0) = roll(tilted), roll(params)
+    k = int(np.flatnonzero(np.asarray(ev_t.table_bounce))[0])
+    assert k == int(np.flatnonzero(np.asarray(ev_0.table_bounce))[0])
+    v_in = np.asarray(st_0.vel[k + 1]) * np.array([1, 1, -1])      # the untilted step reflects v_z alone
+    # (both flew the rest of the step after the bounce under gravity: a few mm/s apart in v_z)
+    np.testing.assert_allclose(st_t.vel[k + 1], v_in - 2 * np.dot(v_in, n) * n, atol=5e-3)
+    assert np.abs(np.asarray(st_t.vel[k + 1]) - np.asarray(st_0.vel[k + 1])).max() > 0.05
+
+
 @pytest.fixture(scope="module")
 def run():
     """i-S2R model at 0.5 ms, 0.6 s, a batch of balls; params traced (vacuum = Kd 0)."""

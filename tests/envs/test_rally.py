@@ -141,3 +141,31 @@ def test_bad_env_config_is_one_line_input_error(tmp_path):
     f.write_text("ball_distribution: player7_M0\n")
     with pytest.raises(InputError, match="unknown ball distribution"):
         RallyEnv(config.load(RallyConfig, f))
+
+
+def test_a_fitted_bounce_scatter_is_drawn_per_episode_and_turns_the_bounce(tmp_path):
+    """A ball model whose bounces do not repeat (sysid's bounce_scatter: the mean tilt of the table's
+    contact normal and its spread in its extra) gives each episode its own tilt, drawn from them,
+    and the env's bounce turns about it."""
+    from ttjax import ball
+
+    model, params = ball.isr_model()
+    scatter = np.array([0.015, 0.01], np.float32)
+    path = tmp_path / "ball_model.json"
+    mean = np.array([0.004, -0.002], np.float32)
+    ball.save_model(path, model, params.replace(extra={ball.TABLE_NORMAL_SCATTER: jnp.asarray(scatter),
+                                                       ball.TABLE_NORMAL_TILT: jnp.asarray(mean)}))
+    env = RallyEnv(RallyConfig(kinematics="chain", ball_model=str(path)))
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), 256))
+    tilt = np.asarray(states.info["bounce_tilt_rad"])
+    np.testing.assert_allclose(tilt.std(0), scatter, rtol=0.15)
+    assert np.all(np.abs(tilt.mean(0) - mean) < 3 * scatter / 16)
+    # one policy step that meets the table: the same state with no tilt and with one
+    s = jax.tree_util.tree_map(lambda a: a[0], states)
+    s = s.replace(data=s.data.replace(ball=ball.BallState.make((0.1, -0.5, 0.03), (0.0, -4.0, -3.0))))
+    step = jax.jit(env.step)
+    flat, tilted = (step(s.replace(info={**s.info, "bounce_tilt_rad": jnp.asarray(a, jnp.float32)}), jnp.zeros(8))
+                    for a in ([0.0, 0.0], [0.05, 0.0]))
+    v0, v1 = np.asarray(flat.data.ball.vel), np.asarray(tilted.data.ball.vel)
+    assert v0[2] > 0 and v1[2] > 0                       # both bounced
+    assert v1[1] < v0[1] - 0.1                           # the normal tilted toward -y sends it on faster along -y

@@ -10,7 +10,7 @@ import pytest
 
 from ttjax import ball
 from ttjax.cli import main
-from ttjax.sysid import loop, segment, synth
+from ttjax.sysid import effects as E, loop, segment, synth
 
 # Long tier (`make test-all`): cases that repeat a capability the default tier covers with
 # another input, kept out of `make test` so it stays within its time budget on 2 cores.
@@ -24,8 +24,13 @@ N_TRAJ = 12
 # all fit at the true state (one has no clean bounce reading and starts from zero spin).
 SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5,
          "friction": 12, "grip": 8, "normal_offset": 8, "table_tilt": 21, "sensor_scale": 21, "clock_rate": 21,
-         "sensor_strain": 21, "wind_field": 1}
+         "sensor_strain": 21, "wind_field": 1, "bounce_scatter": 6}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
+
+
+def _hidden_tilts(seed: int, n: int) -> np.ndarray:
+    """The bounce_scatter case's per-throw tilts of the table's contact normal (rad, about x and y)."""
+    return np.random.default_rng(seed + 100).normal(0.0, 0.015, (n, 2))
 
 
 def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
@@ -105,7 +110,14 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
         # One effect of each kind at once: a wind, a livelier table, a table plane 2 cm off.
         params = params.replace(wind_mps=np.asarray([0.4, 0.0, 0.0], np.float32), table_restitution=np.float32(0.94))
         rig = synth.Rig(duration_s=0.8, noise_m=0.0015, sensor_height_m=0.02)
-    traj = synth.record(model, params, synth.throws(n, seed, spin), rig, seed)
+    tilt = None
+    if kind == "bounce_scatter":
+        # Bounces that do not repeat: each throw's table bounce turns about its own tilt of the
+        # contact normal (15 mrad per axis, as the MPI launcher's bounces scatter), a zero-mean
+        # scatter that no shared law carries; flights long enough after the bounce to show it.
+        tilt = _hidden_tilts(seed, n)
+        rig = synth.Rig(duration_s=0.9, noise_m=0.001)
+    traj = synth.record(model, params, synth.throws(n, seed, spin), rig, seed, normal_tilt_rad=tilt)
     # Sensing errors of the data's frame and clock (the other sensing candidates): a frame tilted
     # 0.03 rad about x, lengths read 6 % long, timestamps running 4 % fast.
     if kind == "table_tilt":
@@ -145,6 +157,9 @@ def results():
     pytest.param("spin", {"magnus_spin"}, marks=SLOW),
     ("table_height", {"table_height"}),
     ("restitution", {"table_restitution"}),
+    # A scatter of each bounce (per-throw normal tilts): nothing deterministic explains it, so the
+    # explanation of last resort, screened once the laws have nothing left, is found.
+    ("bounce_scatter", {"bounce_scatter"}),
     pytest.param("spin_drag", {"spin_drag"}, marks=SLOW),
     pytest.param("restitution_speed", {"restitution_speed"}, marks=SLOW),
     pytest.param("friction", {"table_friction"}, marks=SLOW),
@@ -167,6 +182,15 @@ def test_finds_the_hidden_effect(kind, expected):
     assert accepted & expected, (kind, accepted, [(s["effect"], s["holdout_rmse_m"]) for s in res["steps"]])
     assert res["final"].holdout_rmse <= 1.2 * floor, (res["final"].holdout_rmse, floor)
     assert res["baseline"].holdout_rmse > 1.5 * floor
+    if kind == "bounce_scatter":
+        # the spread read back (the hidden tilts' RMS per axis, 12.7 and 9.3 mrad of a 15 mrad draw)
+        # goes into the ball model for the envs
+        final = res["final"]
+        spread = E.normal_scatter(final.local, final.local_sd)
+        np.testing.assert_allclose(spread, np.sqrt(np.mean(_hidden_tilts(SEEDS[kind], N_TRAJ) ** 2, 0)), rtol=0.1)
+        params = E.final_ball_params(problem.base_params, problem.fixed, final.shared, final.effects, final.local,
+                                     final.local_sd)
+        np.testing.assert_allclose(params.extra[ball.TABLE_NORMAL_SCATTER], spread, rtol=1e-5)
 
 
 @SLOW

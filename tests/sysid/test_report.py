@@ -32,3 +32,14 @@ def test_no_note_without_a_common_sidespin_or_when_the_throws_fly_many_ways():
     spin, vel = _throws(40, np.radians(60), 13.4)
     out = report.common_spin(spin, vel, KM, KD)
     assert "note" not in out and out["heading_spread_deg"] > report.HEADING_SPREAD_DEG
+
+
+def test_bounce_tilts_that_follow_the_incoming_ball_are_told_from_a_scatter():
+    """report._r2_on: tilts that an affine function of the initial velocity gives score near 1 (a law the
+    library lacks), a scatter near 0."""
+    rng = np.random.default_rng(3)
+    vel = rng.normal([0.0, -4.5, 1.0], [0.3, 0.4, 0.2], (60, 3))
+    law = np.stack([0.02 * (vel[:, 1] + 4.5), -0.01 * vel[:, 0]], 1) + rng.normal(0, 1e-4, (60, 2))
+    scatter = rng.normal(0.0, 0.015, (60, 2))
+    assert min(report._r2_on(law, vel)) > 0.95
+    assert max(report._r2_on(scatter, vel)) < 0.2

@@ -2,8 +2,9 @@
 events). Knows nothing of envs; the simulator and the sysid fit call these same functions."""
 
 from ttjax.ball.events import StepEvents, count_faults, summarize_rollout
-from ttjax.ball.impacts import (TABLE_GRIP, TABLE_NORMAL_OFFSET, TABLE_RESTITUTION_REF_MPS, TABLE_RESTITUTION_SLOPE, collide, floor_impact, net_impact,
-                                paddle_impact, table_impact, table_restitution)
+from ttjax.ball.impacts import (TABLE_GRIP, TABLE_NORMAL_OFFSET, TABLE_NORMAL_SCATTER, TABLE_NORMAL_TILT,
+                                TABLE_RESTITUTION_REF_MPS, TABLE_RESTITUTION_SLOPE, collide, floor_impact, net_impact,
+                                paddle_impact, table_impact, table_normal, table_restitution)
 from ttjax.ball.integrators import INTEGRATOR_FNS, fly, isr_step, rk4_step
 from ttjax.ball.io import load_model, save_model
 from ttjax.ball.params import gao_model, isr_model, paddle_dimensions, preset_source, shell_inertia_factor, validate
@@ -17,7 +18,8 @@ __all__ = [
     "register_flight_term", "derivatives", "validate", "isr_model", "gao_model", "preset_source",
     "paddle_dimensions", "shell_inertia_factor", "step", "rollout", "fly", "isr_step", "rk4_step",
     "INTEGRATOR_FNS", "table_impact", "paddle_impact", "net_impact", "floor_impact", "collide",
-    "table_restitution", "TABLE_RESTITUTION_SLOPE", "TABLE_RESTITUTION_REF_MPS", "TABLE_GRIP", "TABLE_NORMAL_OFFSET",
+    "table_restitution", "TABLE_RESTITUTION_SLOPE", "TABLE_RESTITUTION_REF_MPS", "TABLE_GRIP", "TABLE_NORMAL_OFFSET", "TABLE_NORMAL_TILT", "TABLE_NORMAL_SCATTER",
+    "table_normal",
     "MAGNUS_SATURATION", "WIND_GRADIENT", "air_velocity",
     "paddle_at", "first_fall_time", "save_model", "load_model", "summarize_rollout", "count_faults",
 ]

@@ -19,6 +19,13 @@ TABLE_GRIP = "table_tangential_restitution"
 # Offset of the table's normal force ahead of the ball's centre (a sysid candidate, `params.extra`):
 # see `collide`'s offset_m.
 TABLE_NORMAL_OFFSET = "table_normal_offset_m"
+# Tilt of the table's effective contact normal at a bounce (a sysid latent, `params.extra`): 2 angles
+# (rad) about x and about y, n = (a_y, -a_x, 1) / |...|. A ball that is not quite round, its seam, a
+# table's surface unevenness turn each bounce's normal a little; the sysid fit reads one per flight.
+TABLE_NORMAL_TILT = "table_normal_tilt_rad"
+# The spread of that tilt over bounces (2 standard deviations, rad, about x and y) where a fitted model
+# found the bounce not to repeat: the envs draw each episode's tilt from it (`params.extra`).
+TABLE_NORMAL_SCATTER = "table_normal_scatter_rad"
 # Below this tangential speed (m/s) the offset's direction fades out with the speed (a ball dropped
 # straight down deforms symmetrically).
 _OFFSET_TAPER_MPS = 0.1
@@ -84,6 +91,17 @@ def _z_up(state: BallState):
     return jnp.zeros_like(state.pos).at[..., 2].set(1.0)
 
 
+def table_normal(params: BallParams, state: BallState):
+    """The table's contact normal at a bounce: +z, turned by `params.extra[TABLE_NORMAL_TILT]` (angles
+    about x and y, rad; per ball where the params are batched) where present."""
+    tilt = params.extra.get(TABLE_NORMAL_TILT)
+    if tilt is None:
+        return _z_up(state)
+    tilt = jnp.asarray(tilt, state.pos.dtype)
+    n = jnp.stack([tilt[..., 1], -tilt[..., 0], jnp.ones_like(tilt[..., 0])], axis=-1)
+    return jnp.broadcast_to(n / safe_norm(n, keepdims=True), state.pos.shape)
+
+
 def table_contact(model: BallModel, params: BallParams):
     """(friction, grip, normal offset m) of a table bounce: for 'coulomb' the Coulomb friction, the
     tangential restitution `params.extra[TABLE_GRIP]` and the normal force's offset
@@ -97,10 +115,11 @@ def table_impact(model: BallModel, params: BallParams, state: BallState) -> Ball
     """The table bounce alone (no position check): 'restitution' reverses v_z scaled by e;
     'coulomb' adds the friction coupling of `collide` (with the tangential restitution
     `params.extra[TABLE_GRIP]` and the normal force's offset `params.extra[TABLE_NORMAL_OFFSET]`
-    where present)."""
+    where present); the normal is `table_normal`'s."""
     friction, grip, offset = table_contact(model, params)
-    e = table_restitution(params, jnp.maximum(-state.vel[..., 2:3], 0.0))
-    vel, spin = collide(state.vel, state.spin, _z_up(state), jnp.zeros_like(state.vel), e, friction,
+    normal = table_normal(params, state)
+    e = table_restitution(params, jnp.maximum(-jnp.sum(state.vel * normal, axis=-1, keepdims=True), 0.0))
+    vel, spin = collide(state.vel, state.spin, normal, jnp.zeros_like(state.vel), e, friction,
                         params.radius_m, grip=grip, offset_m=offset)
     return state.replace(vel=vel, spin=spin)
 

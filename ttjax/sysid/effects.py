@@ -80,6 +80,8 @@ LOCAL_SLOTS = (
     Slot("pos0_m", 3, LOCAL, doc="ball centre at the first detection, m"),
     Slot("vel0_mps", 3, LOCAL, doc="velocity at the first detection, m/s"),
     Slot("spin0_radps", 3, LOCAL, -1500.0, 1500.0, "angular velocity at the first detection, rad/s"),
+    Slot(ball.TABLE_NORMAL_TILT, 2, LOCAL, -0.1, 0.1,
+         "tilt of the table's effective contact normal at this trajectory's table bounces, about x and y, rad"),
 )
 
 
@@ -117,6 +119,10 @@ class Effect:
     slots: tuple[str, ...]
     requires: tuple[str, ...] = ()
     doc: str = ""
+    # A random quantity of each event (a bounce that does not repeat), free per trajectory and tied
+    # to nothing else: the explanation of last resort, screened only in a round where no other
+    # candidate passes (any deterministic law, shared or per trajectory, is preferred).
+    last_resort: bool = False
 
 
 LIBRARY: tuple[Effect, ...] = (
@@ -158,6 +164,12 @@ LIBRARY: tuple[Effect, ...] = (
                "deforms; Cross 2005), shared: its torque opposes the spin friction gives, so a bounce "
                "takes more speed along the table and leaves less spin than a rigid shell's; with D = 0 "
                "it is the rigid contact"),
+    Effect("bounce_scatter", "contact", (ball.TABLE_NORMAL_TILT,), last_resort=True,
+           doc="the bounce does not repeat: each trajectory's table bounces turn about their own tilt of "
+               "the contact normal (2 angles per trajectory; a ball not quite round, its seam, an uneven "
+               "table), so the rebound's direction scatters from throw to throw while its speed keeps to the "
+               "law. Nothing before a bounce shows it, so the forecast keeps the mean law; the fitted spread "
+               "goes into the ball model for the envs to randomise"),
     Effect("table_height", "sensing", ("sensor_height_m",),
            doc="sensor frame offset along z: the table plane is not where the data say"),
     Effect("table_tilt", "sensing", ("sensor_tilt_rad",), doc="sensor frame tilted about x/y"),
@@ -248,6 +260,7 @@ def make_predict(spec: ModelSpec, fixed: ball.BallParams):
 
     def predict(shared, local, t_s):
         params = ball_params(fixed, shared)
+        params = params.replace(extra={**params.extra, ball.TABLE_NORMAL_TILT: local[LOCAL_INDEX[ball.TABLE_NORMAL_TILT]]})
         state0 = ball.BallState(pos=local[LOCAL_INDEX["pos0_m"]], vel=local[LOCAL_INDEX["vel0_mps"]],
                                 spin=local[LOCAL_INDEX["spin0_radps"]])
         states, events = ball.rollout(model, params, state0, n_steps, dt)
@@ -323,11 +336,30 @@ def final_ball_model(spec: ModelSpec, base_model: ball.BallModel, effects: tuple
     return base_model.replace(flight_terms=tuple(dict.fromkeys(terms)), table_impact=impact)
 
 
+def normal_scatter(local, local_sd) -> np.ndarray:
+    """The spread (2,) rad of the per-trajectory contact-normal tilts (bounce_scatter) about the laws'
+    normal (tilt 0): their root mean square over the trajectories whose bounce fixed them (a fit sd
+    under 10 mrad), less what each one's own fit uncertainty adds."""
+    sl = LOCAL_INDEX[ball.TABLE_NORMAL_TILT]
+    tilt = np.asarray(local, np.float64)[:, sl]
+    noise = np.asarray(local_sd, np.float64)[:, sl] if local_sd is not None else np.zeros_like(tilt)
+    noise = np.where(np.isfinite(noise), noise, np.inf)
+    seen = np.all(noise < 0.01, axis=1)
+    if not seen.any():
+        return np.zeros(tilt.shape[1])
+    return np.sqrt(np.clip(np.mean(tilt[seen] ** 2, 0) - np.mean(noise[seen] ** 2, 0), 0.0, None))
+
+
 def final_ball_params(base_params: ball.BallParams, fixed: ball.BallParams, shared,
-                      effects: tuple[str, ...]) -> ball.BallParams:
-    """Fitted physical values in BallParams; terms not accepted keep the starting model's values."""
+                      effects: tuple[str, ...], local=None, local_sd=None) -> ball.BallParams:
+    """Fitted physical values in BallParams; terms not accepted keep the starting model's values.
+    With bounce_scatter, `local` (and `local_sd`) give the bounces' normal tilts about the laws: the
+    model carries their spread as TABLE_NORMAL_SCATTER, for the envs to draw each episode's bounce
+    from (about the fitted laws, which the forecast tested)."""
     params = ball_params(fixed, jnp.asarray(shared))
     extra = {name: params.extra[name] for name, effect in EXTRA_SHARED.items() if effect in effects}
+    if "bounce_scatter" in effects and local is not None:
+        extra[ball.TABLE_NORMAL_SCATTER] = jnp.asarray(normal_scatter(local, local_sd), jnp.float32)
     if "magnus_spin" not in effects:
         params = params.replace(magnus_km=base_params.magnus_km)
     if "table_friction" not in effects:

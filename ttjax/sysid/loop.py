@@ -43,6 +43,7 @@ class LoopConfig:
     floor_stop: float = 1.05            # stop when held-out RMSE <= this x noise floor
     unexplained_ratio: float = 1.3      # held-out above this x floor at the end: say so
     max_rounds: int = 8
+    bounce_tilt_prior_rad: float = 0.01  # sd of the random-effect prior on bounce_scatter's tilts
     fit_dt_s: float = 0.016             # RK4 step of the fit (the bounce is found inside it)
     # Contacts resolved inside one fit step: None = 2 where the data show impacts at the net (a net
     # hit and the table bounce after it often fall in one 16 ms step; with one contact the ball then
@@ -193,6 +194,7 @@ class Evaluation:
     forecast_count: np.ndarray | None = None
     n_params: int = 0
     nonfinite: int = 0
+    law_local: np.ndarray | None = None   # with an explanation of last resort: the laws' stage's own (n, p)
 
     @property
     def rmse(self) -> float:
@@ -224,13 +226,24 @@ def _sse(problem: Problem, rows_traj, shared_rows, local_rows, mask_rows):
 
 def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarray, config: LoopConfig,
              warm: list[tuple[np.ndarray, np.ndarray]] | None = None, cross_validate: bool = True,
-             iterations: int | None = None) -> list[Evaluation]:
+             iterations: int | None = None, fixed_laws: bool = False) -> list[Evaluation]:
     """Fit each effect set on trajectories `idx` (all at once), then optionally its k-fold
-    held-out and forecast errors. `warm`: per set (shared (q,), local (n, p)) to start from."""
+    held-out and forecast errors. `warm`: per set (shared (q,), local (n, p)) to start from.
+    `fixed_laws`: the laws' stage of a set with an explanation of last resort keeps `warm` as it is
+    (the current set's fit: the round that screens such explanations compares them with it alone)."""
     c_sets, n = len(effect_sets), len(idx)
     masks = [E.free_masks(s) for s in effect_sets]
     fs = np.stack([m[0] for m in masks])
     fl = np.stack([m[1] for m in masks])
+    # A set with an explanation of last resort (a scatter of each event) is fitted in two stages:
+    # its laws (shared values and the trajectories' other quantities) without the scatter, then the
+    # trajectories' own quantities with the scatter, given the laws. The scatter describes what the
+    # laws leave; it may not bend them (a per-throw tilt of the bounce's normal traded against the
+    # restitution's speed law on the MPI throws and made their forecast worse). The laws' stage keeps
+    # its own quantities (Evaluation.law_local): a later fit warm from the set (`_warm`) starts its
+    # laws there, where the laws' optimum is.
+    fl_law = np.stack([E.free_masks(tuple(e for e in s if not E.EFFECTS[e].last_resort))[1] for s in effect_sets])
+    scatter = np.any(fl & ~fl_law, axis=1)             # (sets,): which sets have a second stage
     if warm is None:
         # Cold start in two stages: each trajectory's own state from its flight before the first
         # bounce (an easy, bounce-free problem), then everything; a guess that puts the simulated
@@ -249,16 +262,31 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     inl = problem.inlier[rows_traj]
     f = problem.fitter
     kw = dict(lo=problem.lo, hi=problem.hi, local_lo=problem.local_lo, local_hi=problem.local_hi)
-    full = f.fit(np.stack([w[0] for w in warm]), np.concatenate([w[1] for w in warm]), data, fs, fl,
-                 np.ones(len(rows_traj)), inl, problem.seg.noise_floor_m, group=group,
-                 max_iterations=iterations or config.iterations_full, **kw)
+    start_local = np.concatenate([w[1] for w in warm])
+    start_local = np.where((fl & ~fl_law)[group], 0.0, start_local)     # the laws see no scatter
+    law = f.fit(np.stack([w[0] for w in warm]), start_local, data, fs, fl_law,
+                np.ones(len(rows_traj)), inl, problem.seg.noise_floor_m, group=group,
+                max_iterations=0 if fixed_laws else iterations or config.iterations_full, **kw)
+    full = law
+    if scatter.any():
+        rows = scatter[group]
+        tilt_prior = _tilt_prior(fl[group][rows], problem.seg.noise_floor_m, config)
+        sub = {k: v[rows] for k, v in data.items()}
+        second = f.fit(law.shared[group][rows], law.local[rows], sub, np.zeros(E.N_SHARED, bool), fl[group][rows],
+                       np.zeros(int(rows.sum())), inl[rows], problem.seg.noise_floor_m,
+                       group=np.arange(int(rows.sum())), max_iterations=iterations or config.iterations_full,
+                       local_prior=tilt_prior, **kw)
+        local, local_sd, cost = law.local.copy(), law.local_sd.copy(), law.cost.copy()
+        local[rows], local_sd[rows], cost[rows] = second.local, second.local_sd, second.cost
+        full = dataclasses.replace(law, local=local, local_sd=local_sd, cost=cost)
     sse, cnt = _sse(problem, rows_traj, full.shared[group], full.local, inl)
     out = []
     for c, s in enumerate(effect_sets):
         sl = slice(c * n, (c + 1) * n)
         out.append(Evaluation(s, full.shared[c], full.shared_cov[c], full.local[sl], full.local_sd[sl],
                               sse[sl], cnt[sl], n_params=E.n_parameters(s, n),
-                              nonfinite=int((~np.isfinite(full.cost[sl])).sum())))
+                              nonfinite=int((~np.isfinite(full.cost[sl])).sum()),
+                              law_local=law.local[sl] if scatter[c] else None))
     if not cross_validate:
         return out
 
@@ -268,7 +296,7 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     # Cross-validation: problem (set c, fold k) estimates theta on the other folds (one
     # Gauss-Newton step of that problem from the all-trajectory optimum: the influence of fold k
     # taken out), then fits the held-out trajectories' own quantities given it.
-    theta_cv = f.fold_shared(full.shared, full.local, data, fs, fl, inl, problem.seg.noise_floor_m, group,
+    theta_cv = f.fold_shared(law.shared, law.local, data, fs, fl_law, inl, problem.seg.noise_floor_m, group,
                              fold_rows, k_folds, lo=problem.lo, hi=problem.hi)
     group_fc = group * k_folds + fold_rows
     theta_fc = theta_cv[group_fc]
@@ -276,21 +304,25 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     fl_cv = np.repeat(fl, k_folds, 0)
     cv = f.fit(theta_cv, full.local, data, frozen, fl_cv, np.zeros(len(rows_traj)), inl,
                problem.seg.noise_floor_m, group=group_fc, max_iterations=config.iterations_cv,
-               uncertainties=False, **kw)
+               uncertainties=False, local_prior=_tilt_prior(fl[group], problem.seg.noise_floor_m, config), **kw)
     sse_cv, _ = _sse(problem, rows_traj, theta_fc, cv.local, inl)
 
     # Forecast: each trajectory with the theta of the fold that held it out, its own
     # quantities fitted from scratch on the points before its first bounce only.
     # They start from the trajectory's early-flight fit under the starting model where there is
     # one (it saw the same early points only), spin at the prior's mean.
-    prior = _spin_axis_prior(problem, full.local, rows_traj, group, fold)
+    prior = _spin_axis_prior(problem, law.local, rows_traj, group, fold)
     start = problem.local_init[rows_traj].copy()
     if problem.early_local is not None:
         known = np.all(np.isfinite(problem.early_local[rows_traj]), axis=1)
         start[known] = problem.early_local[rows_traj][known]
     spin = E.LOCAL_INDEX["spin0_radps"]
     start[:, spin] = np.where(fl[group][:, spin], prior[0][:, spin], 0.0)
-    fc = f.fit(theta_cv, start, data, frozen, fl_cv, np.zeros(len(rows_traj)),
+    # A scatter of the bounce (bounce_scatter's normal tilt) is not known before the bounce: it stays at
+    # the laws' own 0 (not freed, even where the fit's bounce comes before the data's), so a set's
+    # forecast is its laws'.
+    start[:, E.LOCAL_INDEX[ball.TABLE_NORMAL_TILT]] = 0.0
+    fc = f.fit(theta_cv, start, data, frozen, np.repeat(fl_law, k_folds, 0), np.zeros(len(rows_traj)),
                problem.early[rows_traj], problem.seg.noise_floor_m, group=group_fc,
                max_iterations=config.iterations_forecast, uncertainties=False, local_prior=prior, **kw)
     late = (problem.late[rows_traj] & problem.forecast_ok[rows_traj][:, None]).astype(np.float32)
@@ -300,6 +332,28 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
         ev.holdout_sse = sse_cv[sl]
         ev.forecast_sse, ev.forecast_count = sse_fc[sl], cnt_fc[sl]
     return out
+
+
+def _warm(ev: Evaluation) -> tuple[np.ndarray, np.ndarray]:
+    """(shared, local) to start a fit from `ev`: with an explanation of last resort in it, the laws'
+    stage's own quantities (the scatter at 0), where a laws' fit finds its optimum again."""
+    return ev.shared, ev.local if ev.law_local is None else ev.law_local
+
+
+def _tilt_prior(free_local_rows: np.ndarray, floor: float, config: LoopConfig):
+    """Gaussian prior (mean 0, sd config.bounce_tilt_prior_rad) on the bounce's normal tilt of rows
+    where it is free (bounce_scatter), in the fit's cost units; None where no row frees it. A
+    random effect's prior: a throw's own tilt is pinned by the flight after its bounce (~mrad) long
+    before it matters; a flight without a bounce seen keeps its tilt at the laws' 0."""
+    tilt = E.LOCAL_INDEX[ball.TABLE_NORMAL_TILT]
+    on = free_local_rows[:, tilt].any(axis=1)
+    if not on.any():
+        return None
+    rows = len(free_local_rows)
+    prec = np.zeros((rows, E.N_LOCAL, E.N_LOCAL))
+    idx = np.arange(tilt.start, tilt.stop)
+    prec[np.ix_(np.flatnonzero(on), idx, idx)] = (floor ** 2 / 3.0) / config.bounce_tilt_prior_rad ** 2 * np.eye(len(idx))
+    return np.zeros((rows, E.N_LOCAL)), prec
 
 
 def _flight_frames(vel: np.ndarray) -> np.ndarray:
@@ -373,7 +427,9 @@ def _own_quantities(problem: Problem, config: LoopConfig, current: Evaluation, s
     f = problem.fitter
     n_all = problem.traj.n_trajectories
     floor = problem.seg.noise_floor_m
-    fs, fl = E.free_masks(current.effects)
+    # The laws' own quantities (an explanation of last resort is fitted by `evaluate`, given them).
+    fs, fl = E.free_masks(tuple(e for e in current.effects if not E.EFFECTS[e].last_resort))
+    cur_local = _warm(current)[1]
     frozen = np.zeros(E.N_SHARED, bool)
     kw = dict(local_lo=problem.local_lo, local_hi=problem.local_hi, uncertainties=False)
     spin = E.LOCAL_INDEX["spin0_radps"]
@@ -382,8 +438,8 @@ def _own_quantities(problem: Problem, config: LoopConfig, current: Evaluation, s
     local = np.asarray(start_local, np.float32).copy()
     comp = None
     if spin_free:
-        comp = np.einsum("rij,ri->rj", _flight_frames(current.local[:, vel].astype(np.float64)),
-                         current.local[:, spin].astype(np.float64))
+        comp = np.einsum("rij,ri->rj", _flight_frames(cur_local[:, vel].astype(np.float64)),
+                         cur_local[:, spin].astype(np.float64))
         frames = _flight_frames(local[:, vel].astype(np.float64))
         prior = _spin_prior(comp, frames, floor)
         early = f.fit(current.shared, local, problem.data, frozen, fl, np.zeros(n_all), problem.early, floor,
@@ -394,9 +450,9 @@ def _own_quantities(problem: Problem, config: LoopConfig, current: Evaluation, s
     local = own.local.copy()
     cost = _robust(problem, np.arange(n_all), current.shared, local)
     # The search's own fits of its trajectories are starts too (its shared values are these).
-    c_srch = _robust(problem, idx, current.shared, current.local)
+    c_srch = _robust(problem, idx, current.shared, cur_local)
     better = c_srch < cost[idx]
-    local[idx[better]], cost[idx[better]] = current.local[better], c_srch[better]
+    local[idx[better]], cost[idx[better]] = cur_local[better], c_srch[better]
     sse, cnt = _sse(problem, np.arange(n_all), np.broadcast_to(current.shared, (n_all, E.N_SHARED)), local,
                     problem.inlier)
     per = np.sqrt(sse / np.maximum(cnt, 1))
@@ -646,7 +702,7 @@ def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.nd
         if not reduced:
             break
         t_p = time.perf_counter()
-        warm = [_reset_warm(problem, r[2], current.shared, current.local, idx) for r in reduced]
+        warm = [_reset_warm(problem, r[2], *_warm(current), idx) for r in reduced]
         # A screen first: a simpler set whose in-sample error stays well above the current one's
         # (by PRUNE_SCREEN) leaves the effect its place without cross-validating it.
         screened = evaluate(problem, [r[2] for r in reduced], idx, config, warm=warm, cross_validate=False,
@@ -663,8 +719,8 @@ def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.nd
             break
         reduced = [reduced[k] for k in close]
         sets = [current.effects] + [r[2] for r in reduced]
-        evs = evaluate(problem, sets, idx, config, warm=[(current.shared, current.local)] + [
-            (screened[k].shared, screened[k].local) for k in close], iterations=config.iterations_full)
+        evs = evaluate(problem, sets, idx, config, warm=[_warm(current)] + [
+            _warm(screened[k]) for k in close], iterations=config.iterations_full)
         now, simpler = evs[0], evs[1:]
         weaker = []
         for (how, effect, st), ev in zip(reduced, simpler):
@@ -705,7 +761,7 @@ def _recheck_on_all(problem: Problem, config: LoopConfig, current: Evaluation, a
         how, _, reduced = next(r for r in _reduced_sets(all_current.effects) if r[0] == "without" and r[1] == effect)
         t_r = time.perf_counter()
         ev = evaluate(problem, [reduced], all_idx, config,
-                      warm=[_reset_warm(problem, reduced, all_current.shared, all_current.local, all_idx)])[0]
+                      warm=[_reset_warm(problem, reduced, *_warm(all_current), all_idx)])[0]
         z, gain, z_fc, gain_fc = _compare(ev, all_current, floor)
         drop = not _passes(z, gain, z_fc, gain_fc, config)
         steps.append(_check_record(effect, round_no, f"{how} {effect} on all {len(all_idx)}", reduced, ev,
@@ -757,16 +813,33 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
         if all_current is None or all_current.effects != current.effects:
             all_current = _on_all(problem, config, current, all_base.local, idx, log)
 
-    for round_no in range(first_round, config.max_rounds + 1):
+    last_resort = False             # this round screens the explanations of last resort alone
+
+    def go_on_to_last_resort(why: str) -> bool:
+        """At a stop: whether a round of last-resort candidates (Effect.last_resort) comes next."""
+        nonlocal last_resort
+        left = [n for n in _candidates(current.effects) if n not in banned and E.EFFECTS[n].last_resort]
+        if last_resort or not left:
+            return False
+        last_resort = True
+        log(f"[sysid] round {round_no}: {why}; next, the explanations of last resort ({', '.join(left)}): "
+            f"a scatter of each event that no law carries")
+        return True
+
+    round_no = first_round - 1
+    while round_no < config.max_rounds + (1 if last_resort else 0):
+        round_no += 1
         history[round_no] = (current, list(steps))
         if current.holdout_rmse <= config.floor_stop * floor:
             log(f"[sysid] at the noise floor: stop")
             break
-        names = [n for n in _candidates(current.effects) if n not in banned]
+        names = [n for n in _candidates(current.effects) if n not in banned and E.EFFECTS[n].last_resort == last_resort]
         if not names:
+            if go_on_to_last_resort("no candidate left"):
+                continue
             break
         sets = [current.effects + (name,) for name in names]
-        warm = [(current.shared, current.local)] * len(sets)
+        warm = [_warm(current)] * len(sets)
         frees_spin = [i for i, st in enumerate(sets) if _spin_meets_bounce(st) and not _spin_meets_bounce(current.effects)]
         if frees_spin:
             # A free spin that the bounce now feels (friction) starts from the current fit and from
@@ -791,11 +864,12 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
             for i in frees_spin:
                 warm[i] = (shared_ms, local_ms)
         screened = evaluate(problem, sets, idx, config, warm=warm, cross_validate=False,
-                            iterations=config.iterations_screen)
-        # A stalled candidate is screened again from the early-flight states, the better fit kept.
-        stalled = _stalled(current, screened, sets, frees_spin)
+                            iterations=config.iterations_screen, fixed_laws=last_resort)
+        # A stalled candidate is screened again from the early-flight states, the better fit kept
+        # (not an explanation of last resort: its laws stay the current fit's).
+        stalled = [] if last_resort else _stalled(current, screened, sets, frees_spin)
         _refit_from_early_states(problem, config, current, screened, sets, stalled, idx)
-        probed = _refit_from_probes(problem, config, current, screened, sets, idx)
+        probed = [] if last_resort else _refit_from_probes(problem, config, current, screened, sets, idx)
         order = sorted(range(len(sets)), key=lambda i: screened[i].bic)
         log(f"[sysid] round {round_no} screen (in-sample rmse, best BIC first): "
             + ", ".join(f"{names[i]} {screened[i].rmse * 1e3:.1f} mm" for i in order)
@@ -806,16 +880,19 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
             if i not in keep:
                 steps.append(_step_record(screened[i], current, round_no, names[i], False, screened_out=True))
         if not keep:
+            if go_on_to_last_resort("no candidate lowers the in-sample error"):
+                continue
             log(f"[sysid] round {round_no}: no candidate lowers the in-sample error: stop")
             break
         # The kept ones start their selection fits from the better of their screened fit and one
         # from the early-flight states (a wind the screen moved only part of the way); stalled
         # candidates had theirs already, and the spin multistart's have starts of their own.
-        _refit_from_early_states(problem, config, current, screened, sets,
-                                 [i for i in keep if i not in frees_spin + stalled], idx)
+        if not last_resort:
+            _refit_from_early_states(problem, config, current, screened, sets,
+                                     [i for i in keep if i not in frees_spin + stalled], idx)
         evals = evaluate(problem, [sets[i] for i in keep], idx, config,
-                         warm=[(screened[i].shared, screened[i].local) for i in keep],
-                         iterations=config.iterations_select)
+                         warm=[_warm(current) if last_resort else _warm(screened[i]) for i in keep],
+                         iterations=config.iterations_select, fixed_laws=last_resort)
         at_bound = {i for i, ev in zip(keep, evals) if _at_bound(problem, ev, names[i])}
         scored = []
         for i, ev in zip(keep, evals):
@@ -842,7 +919,7 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
                 t_c = time.perf_counter()
                 on_all(current)
                 evs_all = evaluate(problem, [sets[c[0]] for c in near], np.arange(n_all), config,
-                                   warm=[(all_current.shared, all_current.local)] * len(near))
+                                   warm=[_warm(all_current)] * len(near))
                 passed = []
                 for cand, ev_all in zip(near, evs_all):
                     z_a, gain_a, zf_a, gf_a = _compare(all_current, ev_all, floor)
@@ -879,9 +956,12 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
                 f"{'  (at a bound of its range: a stand-in, not taken)' if i in at_bound else ''}"
                 f"{'  <- accepted' if choice is not None and i == choice[0] else ''}")
         if choice is None:
+            if go_on_to_last_resort("no candidate lowers held-out/forecast error significantly"):
+                continue
             log(f"[sysid] round {round_no}: no candidate lowers held-out/forecast error significantly: stop")
             break
         current = choice[1]
+        last_resort = False         # with it in, the laws are screened again
     if current.effects:
         current = _prune(problem, config, current, idx, len({s["round"] for s in steps}) + 1, steps, log)
     weak = [s["effect"] for s in steps if s.get("accepted") and s["effect"] in current.effects

@@ -184,7 +184,31 @@ def _params_table(ev: Evaluation) -> dict:
         spin = ev.local[:, E.LOCAL_INDEX["spin0_radps"]]
         out["spin0_radps_per_trajectory"] = {"mean": spin.mean(0).tolist(), "std": spin.std(0).tolist(),
                                              "median_sd": np.median(ev.local_sd[:, E.LOCAL_INDEX["spin0_radps"]], 0).tolist()}
+    tilt = E.LOCAL_INDEX[ball.TABLE_NORMAL_TILT]
+    if fl[tilt].any():
+        out[ball.TABLE_NORMAL_TILT + "_per_trajectory"] = {
+            "mean": ev.local[:, tilt].mean(0).tolist(), "std": ev.local[:, tilt].std(0).tolist(),
+            "median_sd": np.median(ev.local_sd[:, tilt], 0).tolist(),
+            "scatter": E.normal_scatter(ev.local, ev.local_sd).tolist(),
+            "r2_on_initial_velocity": _r2_on(ev.local[:, tilt], ev.local[:, E.LOCAL_INDEX["vel0_mps"]]),
+            "doc": "each trajectory's tilt of the table's contact normal (rad, about x and y); 'scatter' is the "
+                   "spread over trajectories less the fits' own uncertainty, which ball_model.json carries as "
+                   f"{ball.TABLE_NORMAL_SCATTER} for the envs; 'r2_on_initial_velocity', per angle, the share of "
+                   "their variance an affine function of the throw's initial velocity explains (near 1: a law "
+                   "of the incoming ball, not a scatter)"}
     return out
+
+
+def _r2_on(y: np.ndarray, x: np.ndarray) -> list[float]:
+    """Per column of y (N, k), the share of its variance a least-squares affine function of x (N, m) explains."""
+    y, x = np.asarray(y, np.float64), np.asarray(x, np.float64)
+    d = np.c_[x, np.ones(len(x))]
+    if len(y) <= d.shape[1] + 1:
+        return [float("nan")] * y.shape[1]
+    coef, *_ = np.linalg.lstsq(d, y, rcond=None)
+    res = y - d @ coef
+    var = y.var(0)
+    return [float(1.0 - r.var() / v) if v > 0 else 0.0 for r, v in zip(res.T, var)]
 
 
 COMMON_SPIN_Z = 3.0           # a mean spin this many standard errors off zero is common to the throws
@@ -248,6 +272,12 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
                                   float(final.shared[E.SHARED_INDEX["drag_kd_per_m"]][0]))
         if "note" in shared_spin:
             summary += "; " + shared_spin["note"]
+    if "bounce_scatter" in final.effects:
+        sx, sy = (1e3 * E.normal_scatter(final.local, final.local_sd)).tolist()
+        summary += (f"; the bounces do not repeat: each throw's contact normal is turned its own way, by {sx:.1f} and "
+                    f"{sy:.1f} mrad (spread about x and y) from throw to throw, which nothing before a bounce shows, so "
+                    f"a forecast across a bounce keeps that scatter; ball_model.json carries the spread "
+                    f"({ball.TABLE_NORMAL_SCATTER}) for the envs to draw each episode's bounce from")
     terms = lambda ev: {"flight_terms": list(E.final_ball_model(problem.spec, problem.base_model, ev.effects).flight_terms),
                         "table_impact": E.final_ball_model(problem.spec, problem.base_model, ev.effects).table_impact,
                         "effects": list(ev.effects)}
@@ -385,7 +415,8 @@ def write(out_dir: str | Path, problem: Problem, result: dict, config: LoopConfi
     gao_model, _ = ball.gao_model()
     # The fit ran RK4; the file keeps RK4 at the ball module's own RK4 step (gao preset).
     model = model.replace(integrator="rk4", dt_s=gao_model.dt_s)
-    params = E.final_ball_params(problem.base_params, problem.fixed, final.shared, final.effects)
+    params = E.final_ball_params(problem.base_params, problem.fixed, final.shared, final.effects, final.local,
+                                 final.local_sd)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:

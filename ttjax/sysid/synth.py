@@ -58,13 +58,22 @@ def serves(n: int, seed: int) -> ball.BallState:
 
 
 def record(model: ball.BallModel, params: ball.BallParams, state0: ball.BallState, rig: Rig,
-           seed: int, source: str = "synthetic", truth: bool = False):
+           seed: int, source: str = "synthetic", truth: bool = False, normal_tilt_rad=None):
     """Simulate each throw with ttjax.ball and sample it the way a detector reports it. With
-    `truth`, also the (N, L) flags of the false detections, aligned with the returned arrays."""
+    `truth`, also the (N, L) flags of the false detections, aligned with the returned arrays.
+    `normal_tilt_rad` (N, 2): each throw's tilt of the table's contact normal (ball.TABLE_NORMAL_TILT),
+    a bounce that does not repeat."""
     dt = 1.0 / (rig.rate_hz * rig.substeps)
     n_frames = int(round(rig.duration_s * rig.rate_hz))
     steps = n_frames * rig.substeps
-    states, _ = jax.vmap(lambda s: ball.rollout(model, params, s, steps, dt, rig.paddle))(state0)
+    n = state0.pos.shape[0]
+    tilt = jnp.zeros((n, 2), jnp.float32) if normal_tilt_rad is None else jnp.asarray(normal_tilt_rad, jnp.float32)
+
+    def one(s, a):
+        p = params if normal_tilt_rad is None else params.replace(extra={**params.extra, ball.TABLE_NORMAL_TILT: a})
+        return ball.rollout(model, p, s, steps, dt, rig.paddle)
+
+    states, _ = jax.vmap(one)(state0, tilt)
     pos = np.asarray(states.pos[:, ::rig.substeps][:, :n_frames], np.float64)
     n = pos.shape[0]
     rng = np.random.default_rng(seed)
