@@ -133,9 +133,9 @@ class RallyEnv(Env):
         self.cmd_rows = latency.line_length(max_delay, self._sim_dt, hold=config.substeps)
         self.sample_throw = _sampler(config.ball_distribution, self.ball_model, self.ball_params,
                                      config.throw_candidates)
-        # A fitted model whose bounces do not repeat (sysid's bounce_scatter) carries the mean and the
-        # spread of the table's contact-normal tilt: each episode draws its own tilt from them (None:
-        # every bounce the same).
+        # A fitted model whose bounces do not repeat (sysid's bounce_scatter) carries the spread of the
+        # table's contact-normal tilt (and a model file may give a mean tilt too): each episode draws its
+        # own tilt from them (None: every bounce the same).
         scatter = self.ball_params.extra.get(ball.TABLE_NORMAL_SCATTER)
         self.bounce_scatter_rad = None if scatter is None else jnp.asarray(scatter, jnp.float32).reshape(2)
         self.bounce_tilt_mean_rad = jnp.asarray(self.ball_params.extra.get(ball.TABLE_NORMAL_TILT, jnp.zeros(2)),

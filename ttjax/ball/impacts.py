@@ -23,8 +23,8 @@ TABLE_NORMAL_OFFSET = "table_normal_offset_m"
 # (rad) about x and about y, n = (a_y, -a_x, 1) / |...|. A ball that is not quite round, its seam, a
 # table's surface unevenness turn each bounce's normal a little; the sysid fit reads one per flight.
 TABLE_NORMAL_TILT = "table_normal_tilt_rad"
-# The spread of that tilt over bounces (2 standard deviations, rad, about x and y) where a fitted model
-# found the bounce not to repeat: the envs draw each episode's tilt from it (`params.extra`).
+# The spread of that tilt over bounces (2 values, rad: about x and about y) where a fitted model found
+# the bounce not to repeat: the envs draw each episode's tilt from it (`params.extra`).
 TABLE_NORMAL_SCATTER = "table_normal_scatter_rad"
 # Below this tangential speed (m/s) the offset's direction fades out with the speed (a ball dropped
 # straight down deforms symmetrically).
