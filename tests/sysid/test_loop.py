@@ -114,9 +114,9 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
     if kind == "bounce_scatter":
         # Bounces that do not repeat: each throw's table bounce turns about its own tilt of the
         # contact normal (15 mrad per axis, as the MPI launcher's bounces scatter), a zero-mean
-        # scatter that no shared law carries; flights long enough after the bounce to show it.
+        # scatter that no shared law carries; 1 mm noise, so the 0.64 s flights show it.
         tilt = _hidden_tilts(seed, n)
-        rig = synth.Rig(duration_s=0.9, noise_m=0.001)
+        rig = synth.Rig(noise_m=0.001)
     traj = synth.record(model, params, synth.throws(n, seed, spin), rig, seed, normal_tilt_rad=tilt)
     # Sensing errors of the data's frame and clock (the other sensing candidates): a frame tilted
     # 0.03 rad about x, lengths read 6 % long, timestamps running 4 % fast.
@@ -183,7 +183,7 @@ def test_finds_the_hidden_effect(kind, expected):
     assert res["final"].holdout_rmse <= 1.2 * floor, (res["final"].holdout_rmse, floor)
     assert res["baseline"].holdout_rmse > 1.5 * floor
     if kind == "bounce_scatter":
-        # the spread read back (the hidden tilts' RMS per axis, 12.7 and 9.3 mrad of a 15 mrad draw)
+        # the spread read back (the hidden tilts' RMS per axis, 12.7 and 9.35 mrad of a 15 mrad draw)
         # goes into the ball model for the envs
         final = res["final"]
         spread = E.normal_scatter(final.local, final.local_sd)
