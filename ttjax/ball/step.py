@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from ttjax import constants as C
 from ttjax.batching import batched_like
 from ttjax.ball.events import StepEvents
-from ttjax.ball.impacts import TABLE_NORMAL_TILT, collide, table_contact, table_normal, table_restitution
+from ttjax.ball.impacts import collide, table_contact, table_normal, table_restitution
 from ttjax.ball.integrators import fly
 from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
 from ttjax.ball.terms import derivatives, safe_norm
@@ -160,9 +160,7 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
     zeros = jnp.zeros_like(x)
     z_up = zeros.at[2].set(1.0)
     table_mu, table_grip, table_offset = table_contact(model, params)
-    table_n = z_up
-    if TABLE_NORMAL_TILT in params.extra:       # a bounce's own contact normal (a sysid latent, the envs' scatter)
-        table_n = table_normal(params, flown)
+    table_n = table_normal(params, flown)       # +z, or a bounce's own tilt (a sysid latent, the envs' scatter)
     normal = jnp.where(is_net, zeros.at[1].set(side_y), jnp.where(is_table, table_n, z_up))
     restitution = jnp.where(is_table, table_restitution(params, jnp.maximum(-jnp.dot(flown.vel, table_n), 0.0)),
                             jnp.where(is_floor, params.floor_restitution, params.net_restitution))

@@ -306,6 +306,11 @@ def make_residual(spec: ModelSpec, fixed: ball.BallParams):
     return residual
 
 
+def law_effects(effects: tuple[str, ...]) -> tuple[str, ...]:
+    """`effects` without its explanations of last resort (Effect.last_resort): the laws they describe."""
+    return tuple(e for e in effects if not EFFECTS[e].last_resort)
+
+
 def free_masks(effects: tuple[str, ...]):
     """(free_shared (N_SHARED,), free_local (N_LOCAL,)) bool for a set of accepted effects."""
     fs = np.zeros(N_SHARED, bool)

@@ -242,7 +242,7 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     # restitution's speed law on the MPI throws and made their forecast worse). The laws' stage keeps
     # its own quantities (Evaluation.law_local): a later fit warm from the set (`_warm`) starts its
     # laws there, where the laws' optimum is.
-    fl_law = np.stack([E.free_masks(tuple(e for e in s if not E.EFFECTS[e].last_resort))[1] for s in effect_sets])
+    fl_law = np.stack([E.free_masks(E.law_effects(s))[1] for s in effect_sets])
     scatter = np.any(fl & ~fl_law, axis=1)             # (sets,): which sets have a second stage
     if warm is None:
         # Cold start in two stages: each trajectory's own state from its flight before the first
@@ -268,14 +268,14 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
                 np.ones(len(rows_traj)), inl, problem.seg.noise_floor_m, group=group,
                 max_iterations=0 if fixed_laws else iterations or config.iterations_full, **kw)
     full = law
+    tilt_prior = _tilt_prior(fl[group], problem.seg.noise_floor_m, config)    # None without a scatter
     if scatter.any():
         rows = scatter[group]
-        tilt_prior = _tilt_prior(fl[group][rows], problem.seg.noise_floor_m, config)
         sub = {k: v[rows] for k, v in data.items()}
         second = f.fit(law.shared[group][rows], law.local[rows], sub, np.zeros(E.N_SHARED, bool), fl[group][rows],
                        np.zeros(int(rows.sum())), inl[rows], problem.seg.noise_floor_m,
                        group=np.arange(int(rows.sum())), max_iterations=iterations or config.iterations_full,
-                       local_prior=tilt_prior, **kw)
+                       local_prior=(tilt_prior[0][rows], tilt_prior[1][rows]), **kw)
         local, local_sd, cost = law.local.copy(), law.local_sd.copy(), law.cost.copy()
         local[rows], local_sd[rows], cost[rows] = second.local, second.local_sd, second.cost
         full = dataclasses.replace(law, local=local, local_sd=local_sd, cost=cost)
@@ -304,7 +304,7 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     fl_cv = np.repeat(fl, k_folds, 0)
     cv = f.fit(theta_cv, full.local, data, frozen, fl_cv, np.zeros(len(rows_traj)), inl,
                problem.seg.noise_floor_m, group=group_fc, max_iterations=config.iterations_cv,
-               uncertainties=False, local_prior=_tilt_prior(fl[group], problem.seg.noise_floor_m, config), **kw)
+               uncertainties=False, local_prior=tilt_prior, **kw)
     sse_cv, _ = _sse(problem, rows_traj, theta_fc, cv.local, inl)
 
     # Forecast: each trajectory with the theta of the fold that held it out, its own
@@ -319,9 +319,8 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     spin = E.LOCAL_INDEX["spin0_radps"]
     start[:, spin] = np.where(fl[group][:, spin], prior[0][:, spin], 0.0)
     # A scatter of the bounce (bounce_scatter's normal tilt) is not known before the bounce: it stays at
-    # the laws' own 0 (not freed, even where the fit's bounce comes before the data's), so a set's
-    # forecast is its laws'.
-    start[:, E.LOCAL_INDEX[ball.TABLE_NORMAL_TILT]] = 0.0
+    # the laws' own 0 (the starts hold no tilt, and it is not freed even where the fit's bounce comes
+    # before the data's), so a set's forecast is its laws'.
     fc = f.fit(theta_cv, start, data, frozen, np.repeat(fl_law, k_folds, 0), np.zeros(len(rows_traj)),
                problem.early[rows_traj], problem.seg.noise_floor_m, group=group_fc,
                max_iterations=config.iterations_forecast, uncertainties=False, local_prior=prior, **kw)
@@ -428,7 +427,7 @@ def _own_quantities(problem: Problem, config: LoopConfig, current: Evaluation, s
     n_all = problem.traj.n_trajectories
     floor = problem.seg.noise_floor_m
     # The laws' own quantities (an explanation of last resort is fitted by `evaluate`, given them).
-    fs, fl = E.free_masks(tuple(e for e in current.effects if not E.EFFECTS[e].last_resort))
+    fs, fl = E.free_masks(E.law_effects(current.effects))
     cur_local = _warm(current)[1]
     frozen = np.zeros(E.N_SHARED, bool)
     kw = dict(local_lo=problem.local_lo, local_hi=problem.local_hi, uncertainties=False)
