@@ -106,6 +106,13 @@ def _vee_over_dt(rot0, rot1, dt):
     return 0.5 * jnp.stack([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]]) / dt
 
 
+# A bounce that does not repeat, as a fitted ball model carries it: (the latent's `params.extra` key, its
+# spread's key, size, the State.info key of the episode's draw).
+_BOUNCE_DRAWS = ((ball.TABLE_NORMAL_TILT, ball.TABLE_NORMAL_SCATTER, 2, "bounce_tilt_rad"),
+                 (ball.TABLE_RESTITUTION_KICK, ball.TABLE_RESTITUTION_SCATTER, 1, "bounce_restitution_kick"),
+                 (ball.TABLE_SPIN_KICK, ball.TABLE_SPIN_SCATTER, 3, "bounce_spin_kick_radps"))
+
+
 class RallyEnv(Env):
     """reset(key) -> State; step(state, action) -> State; pure, jit- and vmap-able."""
 
@@ -133,13 +140,16 @@ class RallyEnv(Env):
         self.cmd_rows = latency.line_length(max_delay, self._sim_dt, hold=config.substeps)
         self.sample_throw = _sampler(config.ball_distribution, self.ball_model, self.ball_params,
                                      config.throw_candidates)
-        # A fitted model whose bounces do not repeat (sysid's bounce_scatter) carries the spread of the
-        # table's contact-normal tilt (and a model file may give a mean tilt too): each episode draws its
-        # own tilt from them (None: every bounce the same).
-        scatter = self.ball_params.extra.get(ball.TABLE_NORMAL_SCATTER)
-        self.bounce_scatter_rad = None if scatter is None else jnp.asarray(scatter, jnp.float32).reshape(2)
-        self.bounce_tilt_mean_rad = jnp.asarray(self.ball_params.extra.get(ball.TABLE_NORMAL_TILT, jnp.zeros(2)),
-                                                jnp.float32).reshape(2)
+        # A fitted model whose bounces do not repeat (sysid's bounce_scatter, bounce_spin_scatter) carries
+        # the spreads of the table's contact-normal tilt, restitution change and spin change (and a model
+        # file may give their means too): each episode draws its own from them (none: every bounce the same).
+        # (latent key, info key, mean, spread) per drawn latent:
+        self.bounce_draws = []
+        for latent, spread_key, size, info_key in _BOUNCE_DRAWS:
+            spread = self.ball_params.extra.get(spread_key)
+            if spread is not None:
+                mean = jnp.asarray(self.ball_params.extra.get(latent, jnp.zeros(size)), jnp.float32).reshape(size)
+                self.bounce_draws.append((latent, info_key, mean, jnp.asarray(spread, jnp.float32).reshape(size)))
         # Every episode starts at home: its paddle pose (and MJX data) are computed once, here.
         self.home_paddle = jax.tree_util.tree_map(np.asarray, jax.jit(self._paddle_pose)(self.q_home))
         self.home_mjx_data = (jax.jit(robot.make_dynamics_data)(self.mjx_model, self.q_home)
@@ -222,9 +232,9 @@ class RallyEnv(Env):
             "just_reset": jnp.zeros((), bool),
             "key": k_next,
         }
-        if self.bounce_scatter_rad is not None:
-            info["bounce_tilt_rad"] = self.bounce_tilt_mean_rad + self.bounce_scatter_rad * jax.random.normal(
-                jax.random.fold_in(k_next, 1), (2,), jnp.float32)
+        for k, (_, info_key, mean, spread) in enumerate(self.bounce_draws):
+            draw = mean + spread * jax.random.normal(jax.random.fold_in(k_next, 1 + k), mean.shape, jnp.float32)
+            info[info_key] = draw if len(mean) > 1 else draw[0]
         frame = self._frame(data, info, k_obs)
         obs = jnp.broadcast_to(frame, (N_FRAMES, N_CHANNELS))
         metrics = self._metrics_zero()
@@ -240,8 +250,9 @@ class RallyEnv(Env):
         S = self.config.substeps
         dynamics = self.config.robot_mode == "dynamics"
         ball_params = self.ball_params
-        if "bounce_tilt_rad" in info:
-            ball_params = ball_params.replace(extra={**ball_params.extra, ball.TABLE_NORMAL_TILT: info["bounce_tilt_rad"]})
+        own = {latent: info[info_key] for latent, _, _, info_key in _BOUNCE_DRAWS if info_key in info}
+        if own:
+            ball_params = ball_params.replace(extra={**ball_params.extra, **own})
 
         def body(carry, j):
             q, qd, mjd, b, ppos, prot, obs_line, ev = carry

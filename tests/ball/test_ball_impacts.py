@@ -154,6 +154,37 @@ def test_a_tilted_contact_normal_reflects_the_bounce_about_its_own_plane():
     assert np.abs(np.asarray(st_t.vel[k + 1]) - np.asarray(st_0.vel[k + 1])).max() > 0.05
 
 
+def test_a_bounce_s_own_restitution_and_spin_change_add_to_the_law_s():
+    """ball.TABLE_RESTITUTION_KICK and ball.TABLE_SPIN_KICK (the sysid bounce_scatter and
+    bounce_spin_scatter latents, the envs' per-episode scatter): a bounce's normal speed is kept to
+    e + kick and its spin leaves with the law's plus the kick, in `table_impact` and in a rollout step
+    alike; a ball that is not approaching the table keeps its state."""
+    model, params = ball.isr_model()
+    model = model.replace(table_impact="coulomb")
+    kick_e, kick_w = np.float32(-0.05), np.array([10.0, -20.0, 5.0], np.float32)
+    own = params.replace(extra={**params.extra, ball.TABLE_RESTITUTION_KICK: jnp.asarray(kick_e),
+                                ball.TABLE_SPIN_KICK: jnp.asarray(kick_w)})
+    s = ball.BallState.make((0.1, -0.3, R), (0.5, -4.0, -3.0), (30.0, 0.0, 0.0))
+    law, out = ball.table_impact(model, params, s), ball.table_impact(model, own, s)
+    e = float(params.table_restitution)
+    assert float(law.vel[2]) == pytest.approx(3.0 * e, rel=1e-6)
+    assert float(out.vel[2]) == pytest.approx(3.0 * (e + kick_e), rel=1e-6)
+    only_e = params.replace(extra={**params.extra, ball.TABLE_RESTITUTION_KICK: jnp.asarray(kick_e)})
+    # (the restitution change moves the friction impulse of a sliding bounce too: the spin kick is on top)
+    np.testing.assert_allclose(out.spin, np.asarray(ball.table_impact(model, only_e, s).spin) + kick_w, rtol=1e-5)
+    up = s.replace(vel=jnp.asarray([0.5, -4.0, 3.0], jnp.float32))
+    np.testing.assert_allclose(ball.table_impact(model, own, up).spin, up.spin)
+    # a rollout: the step's own bounce takes the same changes
+    s0 = ball.BallState.make((0.1, -0.3, 0.3), (0.5, -4.0, 0.0), (30.0, 0.0, 0.0))
+    roll = jax.jit(lambda p: ball.rollout(model, p, s0, 200, 0.002))
+    (st_k, ev_k), (st_e, _), (st_0, ev_0) = roll(own), roll(only_e), roll(params)
+    k = int(np.flatnonzero(np.asarray(ev_k.table_bounce))[0])
+    assert k == int(np.flatnonzero(np.asarray(ev_0.table_bounce))[0])
+    np.testing.assert_allclose(np.asarray(st_k.spin[k + 1]) - np.asarray(st_e.spin[k + 1]), kick_w, atol=0.5)
+    v_in = float(st_0.vel[k + 1][2]) / e          # the law's rebound, back to the approach speed
+    assert float(st_e.vel[k + 1][2]) == pytest.approx(v_in * (e + kick_e), abs=0.02)
+
+
 @pytest.fixture(scope="module")
 def run():
     """i-S2R model at 0.5 ms, 0.6 s, a batch of balls; params traced (vacuum = Kd 0)."""

@@ -153,13 +153,21 @@ def test_a_fitted_bounce_scatter_is_drawn_per_episode_and_turns_the_bounce(tmp_p
     scatter = np.array([0.015, 0.01], np.float32)
     path = tmp_path / "ball_model.json"
     mean = np.array([0.004, -0.002], np.float32)
+    spin_scatter, e_scatter = np.array([20.0, 5.0, 10.0], np.float32), np.float32(0.01)
     ball.save_model(path, model, params.replace(extra={ball.TABLE_NORMAL_SCATTER: jnp.asarray(scatter),
-                                                       ball.TABLE_NORMAL_TILT: jnp.asarray(mean)}))
+                                                       ball.TABLE_NORMAL_TILT: jnp.asarray(mean),
+                                                       ball.TABLE_SPIN_SCATTER: jnp.asarray(spin_scatter),
+                                                       ball.TABLE_RESTITUTION_SCATTER: jnp.asarray(e_scatter)}))
     env = RallyEnv(RallyConfig(kinematics="chain", ball_model=str(path)))
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), 256))
     tilt = np.asarray(states.info["bounce_tilt_rad"])
     np.testing.assert_allclose(tilt.std(0), scatter, rtol=0.15)
     assert np.all(np.abs(tilt.mean(0) - mean) < 3 * scatter / 16)
+    # the restitution and spin changes of bounce_scatter / bounce_spin_scatter, drawn about 0 the same way
+    kick, de = np.asarray(states.info["bounce_spin_kick_radps"]), np.asarray(states.info["bounce_restitution_kick"])
+    np.testing.assert_allclose(kick.std(0), spin_scatter, rtol=0.15)
+    assert de.shape == (256,) and de.std() == pytest.approx(e_scatter, rel=0.15)
+    assert abs(np.corrcoef(kick[:, 0], tilt[:, 0])[0, 1]) < 0.2          # independent draws
     # one policy step that meets the table: the same state with no tilt and with one
     s = jax.tree_util.tree_map(lambda a: a[0], states)
     s = s.replace(data=s.data.replace(ball=ball.BallState.make((0.1, -0.5, 0.03), (0.0, -4.0, -3.0))))
@@ -169,3 +177,8 @@ def test_a_fitted_bounce_scatter_is_drawn_per_episode_and_turns_the_bounce(tmp_p
     v0, v1 = np.asarray(flat.data.ball.vel), np.asarray(tilted.data.ball.vel)
     assert v0[2] > 0 and v1[2] > 0                       # both bounced
     assert v1[1] < v0[1] - 0.1                           # the normal tilted toward -y sends it on faster along -y
+    # the episode's spin change is added to the spin the bounce leaves with
+    spun = step(s.replace(info={**s.info, "bounce_tilt_rad": jnp.zeros(2), "bounce_spin_kick_radps": jnp.asarray(
+        s.info["bounce_spin_kick_radps"]) + jnp.asarray([0.0, 0.0, 50.0])}), jnp.zeros(8))
+    flat = step(s.replace(info={**s.info, "bounce_tilt_rad": jnp.zeros(2)}), jnp.zeros(8))
+    assert float(spun.data.ball.spin[2] - flat.data.ball.spin[2]) == pytest.approx(50.0, abs=1.0)

@@ -24,13 +24,18 @@ N_TRAJ = 12
 # all fit at the true state (one has no clean bounce reading and starts from zero spin).
 SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5,
          "friction": 12, "grip": 8, "normal_offset": 8, "table_tilt": 21, "sensor_scale": 21, "clock_rate": 21,
-         "sensor_strain": 21, "wind_field": 1, "bounce_scatter": 6}
+         "sensor_strain": 21, "wind_field": 1, "bounce_scatter": 6, "bounce_spin_scatter": 2}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
 def _hidden_tilts(seed: int, n: int) -> np.ndarray:
     """The bounce_scatter case's per-throw tilts of the table's contact normal (rad, about x and y)."""
     return np.random.default_rng(seed + 100).normal(0.0, 0.015, (n, 2))
+
+
+def _hidden_spin_kicks(seed: int, n: int) -> np.ndarray:
+    """The bounce_spin_scatter case's per-throw spin changes at the table bounce (rad/s, world frame)."""
+    return np.random.default_rng(seed + 200).normal(0.0, 30.0, (n, 3))
 
 
 def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
@@ -40,7 +45,7 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
     rig = rig or synth.Rig()
     if kind == "wind":
         params = params.replace(wind_mps=np.asarray([wind_mps, 0.0, 0.0], np.float32))
-    elif kind in ("spin", "spin_drag"):
+    elif kind in ("spin", "spin_drag", "bounce_spin_scatter"):
         _, gao = ball.gao_model()
         model = model.replace(flight_terms=model.flight_terms + ("magnus",))
         params = params.replace(magnus_km=gao.magnus_km)
@@ -110,14 +115,19 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
         # One effect of each kind at once: a wind, a livelier table, a table plane 2 cm off.
         params = params.replace(wind_mps=np.asarray([0.4, 0.0, 0.0], np.float32), table_restitution=np.float32(0.94))
         rig = synth.Rig(duration_s=0.8, noise_m=0.0015, sensor_height_m=0.02)
-    tilt = None
+    tilt, bounce = None, None
+    if kind == "bounce_spin_scatter":
+        # Spinning throws whose bounces add their own spin (30 rad/s per axis): the lift after each
+        # bounce scatters from throw to throw; 1 mm noise.
+        bounce = {ball.TABLE_SPIN_KICK: _hidden_spin_kicks(seed, n)}
+        rig = synth.Rig(noise_m=0.001)
     if kind == "bounce_scatter":
         # Bounces that do not repeat: each throw's table bounce turns about its own tilt of the
         # contact normal (15 mrad per axis, as the MPI launcher's bounces scatter), a zero-mean
         # scatter that no shared law carries; 1 mm noise, so the 0.64 s flights show it.
         tilt = _hidden_tilts(seed, n)
         rig = synth.Rig(noise_m=0.001)
-    traj = synth.record(model, params, synth.throws(n, seed, spin), rig, seed, normal_tilt_rad=tilt)
+    traj = synth.record(model, params, synth.throws(n, seed, spin), rig, seed, normal_tilt_rad=tilt, bounce=bounce)
     # Sensing errors of the data's frame and clock (the other sensing candidates): a frame tilted
     # 0.03 rad about x, lengths read 6 % long, timestamps running 4 % fast.
     if kind == "table_tilt":
@@ -160,6 +170,9 @@ def results():
     # A scatter of each bounce (per-throw normal tilts): nothing deterministic explains it, so the
     # explanation of last resort, screened once the laws have nothing left, is found.
     ("bounce_scatter", {"bounce_scatter"}),
+    # The same for the spin a bounce leaves with (per-throw spin changes, on spinning throws): found
+    # after the throws' own spins.
+    pytest.param("bounce_spin_scatter", {"bounce_spin_scatter"}, marks=SLOW),
     pytest.param("spin_drag", {"spin_drag"}, marks=SLOW),
     pytest.param("restitution_speed", {"restitution_speed"}, marks=SLOW),
     pytest.param("friction", {"table_friction"}, marks=SLOW),
@@ -191,6 +204,16 @@ def test_finds_the_hidden_effect(kind, expected):
         params = E.final_ball_params(problem.base_params, problem.fixed, final.shared, final.effects, final.local,
                                      final.local_sd)
         np.testing.assert_allclose(params.extra[ball.TABLE_NORMAL_SCATTER], spread, rtol=1e-5)
+    if kind == "bounce_spin_scatter":
+        final = res["final"]
+        spread = E.scatter(final.local, final.local_sd, ball.TABLE_SPIN_KICK)
+        hidden = np.sqrt(np.mean(_hidden_spin_kicks(SEEDS[kind], N_TRAJ) ** 2, 0))
+        # the components across the flight and about the normal show in the lift after the bounce;
+        # the one along the flight (y) gives none
+        np.testing.assert_allclose(spread[[0, 2]], hidden[[0, 2]], rtol=0.2)
+        params = E.final_ball_params(problem.base_params, problem.fixed, final.shared, final.effects, final.local,
+                                     final.local_sd)
+        np.testing.assert_allclose(params.extra[ball.TABLE_SPIN_SCATTER], spread, rtol=1e-5)
 
 
 @SLOW

@@ -23,6 +23,19 @@ TABLE_NORMAL_OFFSET = "table_normal_offset_m"
 # (rad) about x and about y, n = (a_y, -a_x, 1) / |...|. A ball that is not quite round, its seam, a
 # table's surface unevenness turn each bounce's normal a little; the sysid fit reads one per flight.
 TABLE_NORMAL_TILT = "table_normal_tilt_rad"
+# A change of the table's normal restitution at a bounce (a sysid latent, `params.extra`): added to the
+# law's e (a ball's own shell, where on it the bounce falls); one per flight, with the normal's tilt.
+TABLE_RESTITUTION_KICK = "table_restitution_kick"
+# Its spread over bounces (1 value) where a fitted model found the rebound's speed not to repeat.
+TABLE_RESTITUTION_SCATTER = "table_restitution_scatter"
+# A change of the ball's spin at a table bounce beyond the contact law's (a sysid latent, `params.extra`):
+# 3 components (rad/s, world frame) added to the spin each table bounce leaves with. The spin a ball
+# takes from a contact depends on where its seam and the table's surface meet it; the sysid fit reads
+# one per flight where the flight after the bounce shows it.
+TABLE_SPIN_KICK = "table_spin_kick_radps"
+# The spread of that kick over bounces (3 values, rad/s) where a fitted model found the bounce's spin
+# not to repeat: the envs draw each episode's kick from it (`params.extra`).
+TABLE_SPIN_SCATTER = "table_spin_scatter_radps"
 # The spread of that tilt over bounces (2 values, rad: about x and about y) where a fitted model found
 # the bounce not to repeat: the envs draw each episode's tilt from it (`params.extra`).
 TABLE_NORMAL_SCATTER = "table_normal_scatter_rad"
@@ -36,9 +49,13 @@ def table_restitution(params: BallParams, approach_mps):
     constant `table_restitution`, or, when `params.extra` carries TABLE_RESTITUTION_SLOPE (s/m),
     linear in the approach speed about TABLE_RESTITUTION_REF_MPS and clipped to [0, 1]."""
     slope = params.extra.get(TABLE_RESTITUTION_SLOPE)
-    if slope is None:
-        return params.table_restitution
-    return jnp.clip(params.table_restitution - slope * (approach_mps - TABLE_RESTITUTION_REF_MPS), 0.0, 1.0)
+    kick = params.extra.get(TABLE_RESTITUTION_KICK)
+    e = params.table_restitution
+    if slope is not None:
+        e = jnp.clip(e - slope * (approach_mps - TABLE_RESTITUTION_REF_MPS), 0.0, 1.0)
+    if kick is not None:
+        e = jnp.clip(e + kick, 0.0, 1.0)
+    return e
 
 
 def collide(vel, spin, normal, surface_vel, restitution, friction, radius_m, inertia_factor=None, grip=0.0,
@@ -102,6 +119,13 @@ def table_normal(params: BallParams, state: BallState):
     return jnp.broadcast_to(n / safe_norm(n, keepdims=True), state.pos.shape)
 
 
+def table_spin_kick(params: BallParams, state: BallState):
+    """The spin (rad/s, world frame) a table bounce adds beyond the contact law: `params.extra
+    [TABLE_SPIN_KICK]` (per ball where the params are batched), or None where absent."""
+    kick = params.extra.get(TABLE_SPIN_KICK)
+    return None if kick is None else jnp.broadcast_to(jnp.asarray(kick, state.spin.dtype), state.spin.shape)
+
+
 def table_contact(model: BallModel, params: BallParams):
     """(friction, grip, normal offset m) of a table bounce: for 'coulomb' the Coulomb friction, the
     tangential restitution `params.extra[TABLE_GRIP]` and the normal force's offset
@@ -115,12 +139,15 @@ def table_impact(model: BallModel, params: BallParams, state: BallState) -> Ball
     """The table bounce alone (no position check): 'restitution' reverses v_z scaled by e;
     'coulomb' adds the friction coupling of `collide` (with the tangential restitution
     `params.extra[TABLE_GRIP]` and the normal force's offset `params.extra[TABLE_NORMAL_OFFSET]`
-    where present); the normal is `table_normal`'s."""
+    where present); the normal is `table_normal`'s, and `table_spin_kick` is added to the spin it leaves with."""
     friction, grip, offset = table_contact(model, params)
     normal = table_normal(params, state)
     e = table_restitution(params, jnp.maximum(-jnp.sum(state.vel * normal, axis=-1, keepdims=True), 0.0))
     vel, spin = collide(state.vel, state.spin, normal, jnp.zeros_like(state.vel), e, friction,
                         params.radius_m, grip=grip, offset_m=offset)
+    kick = table_spin_kick(params, state)
+    if kick is not None:
+        spin = jnp.where(jnp.sum(state.vel * normal, axis=-1, keepdims=True) < 0, spin + kick, spin)
     return state.replace(vel=vel, spin=spin)
 
 

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from ttjax import constants as C
 from ttjax.batching import batched_like
 from ttjax.ball.events import StepEvents
-from ttjax.ball.impacts import collide, table_contact, table_normal, table_restitution
+from ttjax.ball.impacts import collide, table_contact, table_normal, table_restitution, table_spin_kick
 from ttjax.ball.integrators import fly
 from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
 from ttjax.ball.terms import derivatives, safe_norm
@@ -189,6 +189,9 @@ def _segment(model, params, state, t0, dt, paddle, ev: StepEvents):
         friction = jnp.where(is_paddle, params.paddle_friction, friction)
     vel, spin = collide(flown.vel, flown.spin, normal, surface_vel, restitution, friction, r, grip=grip,
                         offset_m=offset)
+    kick = table_spin_kick(params, flown)       # None, or a bounce's own spin change (a sysid latent, the envs' scatter)
+    if kick is not None:
+        spin = jnp.where(is_table, spin + kick, spin)
     out = BallState(pos=pos, vel=jnp.where(hit, vel, flown.vel), spin=jnp.where(hit, spin, flown.spin))
 
     # Centre crossing y = 0 within [0, tau): over (or around) the net.

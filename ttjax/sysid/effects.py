@@ -82,6 +82,10 @@ LOCAL_SLOTS = (
     Slot("spin0_radps", 3, LOCAL, -1500.0, 1500.0, "angular velocity at the first detection, rad/s"),
     Slot(ball.TABLE_NORMAL_TILT, 2, LOCAL, -0.1, 0.1,
          "tilt of the table's effective contact normal at this trajectory's table bounces, about x and y, rad"),
+    Slot(ball.TABLE_RESTITUTION_KICK, 1, LOCAL, -0.2, 0.2,
+         "change of the table's normal restitution at this trajectory's table bounces beyond the law's, 1"),
+    Slot(ball.TABLE_SPIN_KICK, 3, LOCAL, -300.0, 300.0,
+         "spin this trajectory's table bounces add beyond the contact law, world frame, rad/s"),
 )
 
 
@@ -164,12 +168,18 @@ LIBRARY: tuple[Effect, ...] = (
                "deforms; Cross 2005), shared: its torque opposes the spin friction gives, so a bounce "
                "takes more speed along the table and leaves less spin than a rigid shell's; with D = 0 "
                "it is the rigid contact"),
-    Effect("bounce_scatter", "contact", (ball.TABLE_NORMAL_TILT,), last_resort=True,
+    Effect("bounce_scatter", "contact", (ball.TABLE_NORMAL_TILT, ball.TABLE_RESTITUTION_KICK), last_resort=True,
            doc="the bounce does not repeat: each trajectory's table bounces turn about their own tilt of "
-               "the contact normal (2 angles per trajectory; a ball not quite round, its seam, an uneven "
-               "table), so the rebound's direction scatters from throw to throw while its speed keeps to the "
-               "law. Nothing before a bounce shows it, so the forecast keeps the mean law; the fitted spread "
-               "goes into the ball model for the envs to randomise"),
+               "the contact normal and keep their own share of the normal speed (2 angles and a restitution "
+               "change per trajectory; a ball not quite round, its seam, an uneven table), so the rebound's "
+               "direction and speed scatter from throw to throw about the law. Nothing before a bounce shows "
+               "it, so the forecast keeps the mean law; the fitted spreads go into the ball model for the envs "
+               "to randomise"),
+    Effect("bounce_spin_scatter", "contact", (ball.TABLE_SPIN_KICK,), requires=("magnus_spin",), last_resort=True,
+           doc="the bounce's spin does not repeat: each trajectory's table bounces add their own spin beyond the "
+               "contact law's (3 components per trajectory; where the seam and the table's surface meet the ball), so "
+               "the lift and drag after a bounce scatter from throw to throw. Nothing before a bounce shows it, so the "
+               "forecast keeps the mean law; the fitted spread goes into the ball model for the envs to randomise"),
     Effect("table_height", "sensing", ("sensor_height_m",),
            doc="sensor frame offset along z: the table plane is not where the data say"),
     Effect("table_tilt", "sensing", ("sensor_tilt_rad",), doc="sensor frame tilted about x/y"),
@@ -260,7 +270,9 @@ def make_predict(spec: ModelSpec, fixed: ball.BallParams):
 
     def predict(shared, local, t_s):
         params = ball_params(fixed, shared)
-        params = params.replace(extra={**params.extra, ball.TABLE_NORMAL_TILT: local[LOCAL_INDEX[ball.TABLE_NORMAL_TILT]]})
+        params = params.replace(extra={**params.extra, ball.TABLE_NORMAL_TILT: local[LOCAL_INDEX[ball.TABLE_NORMAL_TILT]],
+                                       ball.TABLE_SPIN_KICK: local[LOCAL_INDEX[ball.TABLE_SPIN_KICK]],
+                                       ball.TABLE_RESTITUTION_KICK: local[LOCAL_INDEX[ball.TABLE_RESTITUTION_KICK]][0]})
         state0 = ball.BallState(pos=local[LOCAL_INDEX["pos0_m"]], vel=local[LOCAL_INDEX["vel0_mps"]],
                                 spin=local[LOCAL_INDEX["spin0_radps"]])
         states, events = ball.rollout(model, params, state0, n_steps, dt)
@@ -341,30 +353,52 @@ def final_ball_model(spec: ModelSpec, base_model: ball.BallModel, effects: tuple
     return base_model.replace(flight_terms=tuple(dict.fromkeys(terms)), table_impact=impact)
 
 
+# The per-trajectory latents of the bounce's scatter (Effect.last_resort), the `params.extra` key a fitted
+# model carries each one's spread under, and the fit sd under which a trajectory's bounce fixed it.
+BOUNCE_SCATTER_SLOTS = {ball.TABLE_NORMAL_TILT: (ball.TABLE_NORMAL_SCATTER, 0.01),
+                        ball.TABLE_RESTITUTION_KICK: (ball.TABLE_RESTITUTION_SCATTER, 0.02),
+                        ball.TABLE_SPIN_KICK: (ball.TABLE_SPIN_SCATTER, 20.0)}
+
+
+def scatter(local, local_sd, slot: str) -> np.ndarray:
+    """The spread (slot size,) of a bounce's per-trajectory scatter latent `slot` (BOUNCE_SCATTER_SLOTS)
+    about the laws' 0, per component: its root mean square over the trajectories whose bounce fixed that
+    component (a fit sd under the slot's bar), less what each one's own fit uncertainty adds; 0 where
+    no trajectory's did."""
+    sl = LOCAL_INDEX[slot]
+    value = np.asarray(local, np.float64)[:, sl]
+    noise = np.asarray(local_sd, np.float64)[:, sl] if local_sd is not None else np.zeros_like(value)
+    noise = np.where(np.isfinite(noise), noise, np.inf)
+    seen = noise < BOUNCE_SCATTER_SLOTS[slot][1]         # per component: spin along the flight shows no lift
+    count = seen.sum(0)
+    ms = np.where(seen, value ** 2 - noise ** 2, 0.0).sum(0) / np.maximum(count, 1)
+    return np.where(count > 0, np.sqrt(np.clip(ms, 0.0, None)), 0.0)
+
+
 def normal_scatter(local, local_sd) -> np.ndarray:
     """The spread (2,) rad of the per-trajectory contact-normal tilts (bounce_scatter) about the laws'
-    normal (tilt 0): their root mean square over the trajectories whose bounce fixed them (a fit sd
-    under 10 mrad), less what each one's own fit uncertainty adds."""
-    sl = LOCAL_INDEX[ball.TABLE_NORMAL_TILT]
-    tilt = np.asarray(local, np.float64)[:, sl]
-    noise = np.asarray(local_sd, np.float64)[:, sl] if local_sd is not None else np.zeros_like(tilt)
-    noise = np.where(np.isfinite(noise), noise, np.inf)
-    seen = np.all(noise < 0.01, axis=1)
-    if not seen.any():
-        return np.zeros(tilt.shape[1])
-    return np.sqrt(np.clip(np.mean(tilt[seen] ** 2, 0) - np.mean(noise[seen] ** 2, 0), 0.0, None))
+    normal (tilt 0): `scatter` of ball.TABLE_NORMAL_TILT."""
+    return scatter(local, local_sd, ball.TABLE_NORMAL_TILT)
+
+
+def scatter_slots(effects: tuple[str, ...]) -> list[str]:
+    """The bounce-scatter latents (BOUNCE_SCATTER_SLOTS) that `effects` free."""
+    return [slot for name in effects for slot in EFFECTS[name].slots if slot in BOUNCE_SCATTER_SLOTS]
 
 
 def final_ball_params(base_params: ball.BallParams, fixed: ball.BallParams, shared,
                       effects: tuple[str, ...], local=None, local_sd=None) -> ball.BallParams:
     """Fitted physical values in BallParams; terms not accepted keep the starting model's values.
-    With bounce_scatter, `local` (and `local_sd`) give the bounces' normal tilts about the laws: the
-    model carries their spread as TABLE_NORMAL_SCATTER, for the envs to draw each episode's bounce
-    from (about the fitted laws, which the forecast tested)."""
+    With bounce_scatter / bounce_spin_scatter, `local` (and `local_sd`) give the bounces' own normal tilts,
+    restitution and spin changes about the laws: the model carries their spreads (TABLE_NORMAL_SCATTER,
+    TABLE_RESTITUTION_SCATTER, TABLE_SPIN_SCATTER), for the envs to draw each episode's bounce from (about
+    the fitted laws, which the forecast tested)."""
     params = ball_params(fixed, jnp.asarray(shared))
     extra = {name: params.extra[name] for name, effect in EXTRA_SHARED.items() if effect in effects}
-    if "bounce_scatter" in effects and local is not None:
-        extra[ball.TABLE_NORMAL_SCATTER] = jnp.asarray(normal_scatter(local, local_sd), jnp.float32)
+    if local is not None:
+        for slot in scatter_slots(effects):
+            value = scatter(local, local_sd, slot)
+            extra[BOUNCE_SCATTER_SLOTS[slot][0]] = jnp.asarray(value if len(value) > 1 else value[0], jnp.float32)
     if "magnus_spin" not in effects:
         params = params.replace(magnus_km=base_params.magnus_km)
     if "table_friction" not in effects:

@@ -44,6 +44,8 @@ class LoopConfig:
     unexplained_ratio: float = 1.3      # held-out above this x floor at the end: say so
     max_rounds: int = 8
     bounce_tilt_prior_rad: float = 0.01  # sd of the random-effect prior on bounce_scatter's tilts
+    bounce_restitution_prior: float = 0.02  # and on its restitution changes
+    bounce_spin_prior_radps: float = 30.0  # and on bounce_spin_scatter's spin changes
     fit_dt_s: float = 0.016             # RK4 step of the fit (the bounce is found inside it)
     # Contacts resolved inside one fit step: None = 2 where the data show impacts at the net (a net
     # hit and the table bounce after it often fall in one 16 ms step; with one contact the ball then
@@ -340,18 +342,22 @@ def _warm(ev: Evaluation) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _tilt_prior(free_local_rows: np.ndarray, floor: float, config: LoopConfig):
-    """Gaussian prior (mean 0, sd config.bounce_tilt_prior_rad) on the bounce's normal tilt of rows
-    where it is free (bounce_scatter), in the fit's cost units; None where no row frees it. A
-    random effect's prior: a throw's own tilt is pinned by the flight after its bounce (~mrad) long
-    before it matters; a flight without a bounce seen keeps its tilt at the laws' 0."""
-    tilt = E.LOCAL_INDEX[ball.TABLE_NORMAL_TILT]
-    on = free_local_rows[:, tilt].any(axis=1)
-    if not on.any():
-        return None
+    """Gaussian prior (mean 0) on the bounce's scatter quantities of rows where they are free: the
+    normal's tilt and restitution change (bounce_scatter, sd config.bounce_tilt_prior_rad and
+    bounce_restitution_prior) and the spin change (bounce_spin_scatter, sd config.bounce_spin_prior_radps),
+    in the fit's cost units; None where no row frees any. A random effect's prior: a throw's own values are pinned by the flight after its
+    bounce long before it matters; a flight without a bounce seen keeps them at the laws' 0."""
     rows = len(free_local_rows)
     prec = np.zeros((rows, E.N_LOCAL, E.N_LOCAL))
-    idx = np.arange(tilt.start, tilt.stop)
-    prec[np.ix_(np.flatnonzero(on), idx, idx)] = (floor ** 2 / 3.0) / config.bounce_tilt_prior_rad ** 2 * np.eye(len(idx))
+    for slot, sd in ((ball.TABLE_NORMAL_TILT, config.bounce_tilt_prior_rad),
+                     (ball.TABLE_RESTITUTION_KICK, config.bounce_restitution_prior),
+                     (ball.TABLE_SPIN_KICK, config.bounce_spin_prior_radps)):
+        sl = E.LOCAL_INDEX[slot]
+        on = free_local_rows[:, sl].any(axis=1)
+        idx = np.arange(sl.start, sl.stop)
+        prec[np.ix_(np.flatnonzero(on), idx, idx)] = (floor ** 2 / 3.0) / sd ** 2 * np.eye(len(idx))
+    if not prec.any():
+        return None
     return np.zeros((rows, E.N_LOCAL)), prec
 
 

@@ -184,19 +184,35 @@ def _params_table(ev: Evaluation) -> dict:
         spin = ev.local[:, E.LOCAL_INDEX["spin0_radps"]]
         out["spin0_radps_per_trajectory"] = {"mean": spin.mean(0).tolist(), "std": spin.std(0).tolist(),
                                              "median_sd": np.median(ev.local_sd[:, E.LOCAL_INDEX["spin0_radps"]], 0).tolist()}
-    tilt = E.LOCAL_INDEX[ball.TABLE_NORMAL_TILT]
-    if fl[tilt].any():
-        out[ball.TABLE_NORMAL_TILT + "_per_trajectory"] = {
-            "mean": ev.local[:, tilt].mean(0).tolist(), "std": ev.local[:, tilt].std(0).tolist(),
-            "median_sd": np.median(ev.local_sd[:, tilt], 0).tolist(),
-            "scatter": E.normal_scatter(ev.local, ev.local_sd).tolist(),
-            "r2_on_initial_velocity": _r2_on(ev.local[:, tilt], ev.local[:, E.LOCAL_INDEX["vel0_mps"]]),
-            "doc": "each trajectory's tilt of the table's contact normal (rad, about x and y); 'scatter' is the "
-                   "spread over trajectories less the fits' own uncertainty, which ball_model.json carries as "
-                   f"{ball.TABLE_NORMAL_SCATTER} for the envs; 'r2_on_initial_velocity', per angle, the share of "
-                   "their variance an affine function of the throw's initial velocity explains (near 1: a law "
-                   "of the incoming ball, not a scatter)"}
+    units = {ball.TABLE_NORMAL_TILT: "rad, about x and y", ball.TABLE_RESTITUTION_KICK: "1, added to the law's e",
+             ball.TABLE_SPIN_KICK: "rad/s, world frame, added to the spin the bounce leaves with"}
+    for slot in E.scatter_slots(ev.effects):
+        out[slot + "_per_trajectory"] = {**bounce_latent(ev, slot), "doc": (
+            f"each trajectory's own value ({units[slot]}) about the laws; 'scatter' is their root mean square over "
+            f"the trajectories whose bounce fixed them, less the fits' own uncertainty, which ball_model.json carries "
+            f"as {E.BOUNCE_SCATTER_SLOTS[slot][0]} for the envs; 'mean' is over those trajectories, and where it is "
+            "large against their spread about it ('systematic') the laws miss a part common to the bounces; "
+            "'r2_on_initial_velocity', per component, the share of their variance an affine function of the "
+            "throw's initial velocity explains (near 1: a law of the incoming ball, not a scatter)")}
     return out
+
+
+def bounce_latent(ev: Evaluation, slot: str) -> dict:
+    """Summary of a bounce-scatter latent (E.BOUNCE_SCATTER_SLOTS) over the trajectories whose bounce fixed it."""
+    sl = E.LOCAL_INDEX[slot]
+    value, sd = ev.local[:, sl].astype(np.float64), ev.local_sd[:, sl].astype(np.float64)
+    seen = np.where(np.isfinite(sd), sd, np.inf) < E.BOUNCE_SCATTER_SLOTS[slot][1]     # (n, size), per component
+    count = seen.sum(0)
+    mean = np.where(seen, value, 0.0).sum(0) / np.maximum(count, 1)
+    about = np.sqrt(np.where(seen, (value - mean) ** 2, 0.0).sum(0) / np.maximum(count - 1, 1))
+    both = seen.all(1)
+    return {"trajectories_seen": count.tolist(), "mean": mean.tolist(), "std": about.tolist(),
+            "median_sd": [float(np.median(sd[seen[:, k], k])) if count[k] else None for k in range(len(count))],
+            "scatter": E.scatter(ev.local, ev.local_sd, slot).tolist(),
+            # the mean more than its spread about it: not a scatter about the law, a law that is off
+            "systematic": bool(np.any((count > 1) & (np.abs(mean) > about))),
+            "r2_on_initial_velocity": _r2_on(value[both], ev.local[both][:, E.LOCAL_INDEX["vel0_mps"]])
+            if both.sum() > 4 else None}
 
 
 def _r2_on(y: np.ndarray, x: np.ndarray) -> list[float]:
@@ -274,10 +290,19 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
             summary += "; " + shared_spin["note"]
     if "bounce_scatter" in final.effects:
         sx, sy = (1e3 * E.normal_scatter(final.local, final.local_sd)).tolist()
+        se = float(E.scatter(final.local, final.local_sd, ball.TABLE_RESTITUTION_KICK)[0])
         summary += (f"; the bounces do not repeat: each throw's contact normal is turned its own way, by {sx:.1f} and "
-                    f"{sy:.1f} mrad (spread about x and y) from throw to throw, which nothing before a bounce shows, so "
-                    f"a forecast across a bounce keeps that scatter; ball_model.json carries the spread "
-                    f"({ball.TABLE_NORMAL_SCATTER}) for the envs to draw each episode's bounce from")
+                    f"{sy:.1f} mrad (spread about x and y), and its restitution by {se:.3f}, from throw to throw, which "
+                    f"nothing before a bounce shows, so a forecast across a bounce keeps that scatter")
+    if "bounce_spin_scatter" in final.effects:
+        kick = bounce_latent(final, ball.TABLE_SPIN_KICK)
+        summary += (f"; the spin a bounce leaves with does not repeat either: {np.round(kick['scatter'], 1).tolist()} "
+                    f"rad/s (spread about x, y, z) about the contact law")
+        if kick["systematic"]:
+            summary += (f", with a mean of {np.round(kick['mean'], 1).tolist()} rad/s over the throws: a part common to "
+                        "the bounces that the contact laws of the library miss")
+    if E.scatter_slots(final.effects):
+        summary += "; ball_model.json carries the spreads for the envs to draw each episode's bounce from"
     terms = lambda ev: {"flight_terms": list(E.final_ball_model(problem.spec, problem.base_model, ev.effects).flight_terms),
                         "table_impact": E.final_ball_model(problem.spec, problem.base_model, ev.effects).table_impact,
                         "effects": list(ev.effects)}
@@ -406,6 +431,28 @@ def _plots(problem: Problem, result: dict, out: Path) -> list[str]:
     return names
 
 
+def _save_fit(path: Path, problem: Problem, result: dict) -> None:
+    """fit.npz: what a further diagnosis or a ball sampler needs of the fit, per trajectory and point, in the
+    frame the fit ran in (the world frame): traj_id (N,), t_s, pos_m (measured), inlier, segment (N, L[, 3]);
+    for "baseline" and "final": <name>_pred_m (N, L, 3, the model's positions), <name>_shared (q,),
+    <name>_local (N, p) and <name>_local_sd, <name>_holdout_sse / _forecast_sse (N,, m^2); local_slots and
+    shared_slots name the columns (name:start:size)."""
+    traj, seg = problem.traj, problem.seg
+    arrays = {"traj_id": np.asarray(traj.traj_id), "t_s": traj.t_s, "pos_m": traj.pos_m, "inlier": seg.inlier,
+              "segment": seg.segment, "noise_floor_m": np.float64(seg.noise_floor_m),
+              "local_slots": np.array([f"{s.name}:{E.LOCAL_INDEX[s.name].start}:{s.size}" for s in E.LOCAL_SLOTS]),
+              "shared_slots": np.array([f"{s.name}:{E.SHARED_INDEX[s.name].start}:{s.size}" for s in E.SHARED_SLOTS])}
+    for name in ("baseline", "final"):
+        ev = result[name]
+        arrays[f"{name}_effects"] = np.array(list(ev.effects) or [""])
+        arrays[f"{name}_pred_m"] = traj.pos_m + residuals(problem, ev)     # residual = model - measured
+        arrays[f"{name}_shared"], arrays[f"{name}_local"], arrays[f"{name}_local_sd"] = ev.shared, ev.local, ev.local_sd
+        for k in ("insample_sse", "holdout_sse", "forecast_sse", "count", "forecast_count"):
+            if getattr(ev, k) is not None:
+                arrays[f"{name}_{k}"] = getattr(ev, k)
+    np.savez_compressed(path, **arrays)
+
+
 def write(out_dir: str | Path, problem: Problem, result: dict, config: LoopConfig, extra: dict) -> dict:
     """Write report.json, the PNGs and ball_model.json; the folder appears complete or not at all."""
     out_dir = Path(out_dir)
@@ -424,6 +471,7 @@ def write(out_dir: str | Path, problem: Problem, result: dict, config: LoopConfi
         ball.save_model(tmp / "ball_model.json", model, params,
                         source=f"ttjax sysid on {problem.traj.source}: effects {list(final.effects)}")
         write_json(tmp / "report.json", report)
+        _save_fit(tmp / "fit.npz", problem, result)
         if out_dir.exists():
             for f in tmp.iterdir():
                 os.replace(f, out_dir / f.name)

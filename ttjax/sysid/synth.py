@@ -58,22 +58,25 @@ def serves(n: int, seed: int) -> ball.BallState:
 
 
 def record(model: ball.BallModel, params: ball.BallParams, state0: ball.BallState, rig: Rig,
-           seed: int, source: str = "synthetic", truth: bool = False, normal_tilt_rad=None):
+           seed: int, source: str = "synthetic", truth: bool = False, normal_tilt_rad=None, bounce=None):
     """Simulate each throw with ttjax.ball and sample it the way a detector reports it. With
     `truth`, also the (N, L) flags of the false detections, aligned with the returned arrays.
-    `normal_tilt_rad` (N, 2): each throw's tilt of the table's contact normal (ball.TABLE_NORMAL_TILT),
-    a bounce that does not repeat."""
+    Bounces that do not repeat: `normal_tilt_rad` (N, 2), each throw's tilt of the table's contact normal
+    (ball.TABLE_NORMAL_TILT); `bounce`, a dict of such per-throw values by their `params.extra` key
+    (ball.TABLE_NORMAL_TILT (N, 2), ball.TABLE_RESTITUTION_KICK (N,), ball.TABLE_SPIN_KICK (N, 3))."""
     dt = 1.0 / (rig.rate_hz * rig.substeps)
     n_frames = int(round(rig.duration_s * rig.rate_hz))
     steps = n_frames * rig.substeps
-    n = state0.pos.shape[0]
-    tilt = jnp.zeros((n, 2), jnp.float32) if normal_tilt_rad is None else jnp.asarray(normal_tilt_rad, jnp.float32)
+    per_throw = dict(bounce or {})
+    if normal_tilt_rad is not None:
+        per_throw[ball.TABLE_NORMAL_TILT] = normal_tilt_rad
+    per_throw = {k: jnp.asarray(v, jnp.float32) for k, v in per_throw.items()}
 
-    def one(s, a):
-        p = params if normal_tilt_rad is None else params.replace(extra={**params.extra, ball.TABLE_NORMAL_TILT: a})
+    def one(s, own):
+        p = params.replace(extra={**params.extra, **own}) if own else params
         return ball.rollout(model, p, s, steps, dt, rig.paddle)
 
-    states, _ = jax.vmap(one)(state0, tilt)
+    states, _ = jax.vmap(one)(state0, per_throw)
     pos = np.asarray(states.pos[:, ::rig.substeps][:, :n_frames], np.float64)
     n = pos.shape[0]
     rng = np.random.default_rng(seed)
