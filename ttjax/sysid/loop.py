@@ -819,20 +819,22 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
             all_current = _on_all(problem, config, current, all_base.local, idx, log)
 
     last_resort = False             # this round screens the explanations of last resort alone
+    extra_rounds = 0                # past max_rounds: each last-resort round, and the laws' round after it
 
     def go_on_to_last_resort(why: str) -> bool:
         """At a stop: whether a round of last-resort candidates (Effect.last_resort) comes next."""
-        nonlocal last_resort
+        nonlocal last_resort, extra_rounds
         left = [n for n in _candidates(current.effects) if n not in banned and E.EFFECTS[n].last_resort]
         if last_resort or not left:
             return False
         last_resort = True
+        extra_rounds += 2
         log(f"[sysid] round {round_no}: {why}; next, the explanations of last resort ({', '.join(left)}): "
             f"a scatter of each event that no law carries")
         return True
 
     round_no = first_round - 1
-    while round_no < config.max_rounds + (1 if last_resort else 0):
+    while round_no < config.max_rounds + extra_rounds:
         round_no += 1
         history[round_no] = (current, list(steps))
         if current.holdout_rmse <= config.floor_stop * floor:
