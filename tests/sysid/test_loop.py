@@ -24,7 +24,7 @@ N_TRAJ = 12
 # all fit at the true state (one has no clean bounce reading and starts from zero spin).
 SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5,
          "friction": 12, "grip": 8, "normal_offset": 8, "table_tilt": 21, "sensor_scale": 21, "clock_rate": 21,
-         "sensor_strain": 21, "wind_field": 1, "bounce_scatter": 6, "bounce_spin_scatter": 2}
+         "sensor_strain": 21, "wind_field": 1, "bounce_scatter": 6, "bounce_spin_scatter": 2, "bounce_both": 2}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
@@ -45,7 +45,7 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
     rig = rig or synth.Rig()
     if kind == "wind":
         params = params.replace(wind_mps=np.asarray([wind_mps, 0.0, 0.0], np.float32))
-    elif kind in ("spin", "spin_drag", "bounce_spin_scatter"):
+    elif kind in ("spin", "spin_drag", "bounce_spin_scatter", "bounce_both"):
         _, gao = ball.gao_model()
         model = model.replace(flight_terms=model.flight_terms + ("magnus",))
         params = params.replace(magnus_km=gao.magnus_km)
@@ -116,11 +116,16 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
         params = params.replace(wind_mps=np.asarray([0.4, 0.0, 0.0], np.float32), table_restitution=np.float32(0.94))
         rig = synth.Rig(duration_s=0.8, noise_m=0.0015, sensor_height_m=0.02)
     tilt, bounce = None, None
-    if kind == "bounce_spin_scatter":
+    if kind in ("bounce_spin_scatter", "bounce_both"):
         # Spinning throws whose bounces add their own spin (30 rad/s per axis): the lift after each
-        # bounce scatters from throw to throw; 1 mm noise.
+        # bounce scatters from throw to throw; 1 mm noise. "bounce_both": their normals tilt too.
         bounce = {ball.TABLE_SPIN_KICK: _hidden_spin_kicks(seed, n)}
         rig = synth.Rig(noise_m=0.001)
+        if kind == "bounce_both":
+            # (0.9 s flights: over the 0.64 s rig's short flight after the bounce the tilts alone
+            # fit both to 1.2x the floor)
+            bounce[ball.TABLE_NORMAL_TILT] = _hidden_tilts(seed, n)
+            rig = synth.Rig(noise_m=0.001, duration_s=0.9)
     if kind == "bounce_scatter":
         # Bounces that do not repeat: each throw's table bounce turns about its own tilt of the
         # contact normal (15 mrad per axis, as the MPI launcher's bounces scatter), a zero-mean
@@ -173,6 +178,8 @@ def results():
     # The same for the spin a bounce leaves with (per-throw spin changes, on spinning throws): found
     # after the throws' own spins.
     pytest.param("bounce_spin_scatter", {"bounce_spin_scatter"}, marks=SLOW),
+    # Both at once: one explanation of last resort, the laws screened again, then the other.
+    pytest.param("bounce_both", {"bounce_scatter", "bounce_spin_scatter"}, marks=SLOW),
     pytest.param("spin_drag", {"spin_drag"}, marks=SLOW),
     pytest.param("restitution_speed", {"restitution_speed"}, marks=SLOW),
     pytest.param("friction", {"table_friction"}, marks=SLOW),
@@ -204,6 +211,8 @@ def test_finds_the_hidden_effect(kind, expected):
         params = E.final_ball_params(problem.base_params, problem.fixed, final.shared, final.effects, final.local,
                                      final.local_sd)
         np.testing.assert_allclose(params.extra[ball.TABLE_NORMAL_SCATTER], spread, rtol=1e-5)
+    if kind == "bounce_both":
+        assert expected <= accepted, accepted
     if kind == "bounce_spin_scatter":
         final = res["final"]
         spread = E.scatter(final.local, final.local_sd, ball.TABLE_SPIN_KICK)
@@ -377,6 +386,12 @@ def test_cli_end_to_end_writes_report_and_loadable_model(tmp_path):
     assert rep["outliers_rejected"] > 0
     for png in rep["diagnosis"]["plots"]:
         assert (out / png).stat().st_size > 1000
+    # fit.npz: the model's positions and the data per point, each trajectory's quantities
+    fit = np.load(out / "fit.npz")
+    inl = fit["inlier"]
+    r = (fit["final_pred_m"] - fit["pos_m"])[inl]
+    assert np.sqrt(np.mean(np.sum(r ** 2, -1))) == pytest.approx(rep["final"]["rmse_m"], rel=1e-3)
+    assert fit["final_local"].shape == (rep["n_trajectories"], E.N_LOCAL) and len(fit["traj_id"]) == rep["n_trajectories"]
     model, params = ball.load_model(out / "ball_model.json")
     assert model.table_impact in ("restitution", "coulomb")
     assert main(["ball", "--model", str(out / "ball_model.json"), "--p0", "0", "1.2", "0.4", "--v0", "0", "-4.5", "1",

@@ -264,8 +264,8 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     inl = problem.inlier[rows_traj]
     f = problem.fitter
     kw = dict(lo=problem.lo, hi=problem.hi, local_lo=problem.local_lo, local_hi=problem.local_hi)
-    start_local = np.concatenate([w[1] for w in warm])
-    start_local = np.where((fl & ~fl_law)[group], 0.0, start_local)     # the laws see no scatter
+    warm_local = np.concatenate([w[1] for w in warm])
+    start_local = np.where((fl & ~fl_law)[group], 0.0, warm_local)      # the laws see no scatter
     law = f.fit(np.stack([w[0] for w in warm]), start_local, data, fs, fl_law,
                 np.ones(len(rows_traj)), inl, problem.seg.noise_floor_m, group=group,
                 max_iterations=0 if fixed_laws else iterations or config.iterations_full, **kw)
@@ -274,7 +274,9 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     if scatter.any():
         rows = scatter[group]
         sub = {k: v[rows] for k, v in data.items()}
-        second = f.fit(law.shared[group][rows], law.local[rows], sub, np.zeros(E.N_SHARED, bool), fl[group][rows],
+        # ... and the second stage starts from the warm start's scatter values (a set that adds one
+        # scatter to another keeps the first one's fitted values).
+        second = f.fit(law.shared[group][rows], np.where((fl & ~fl_law)[group], warm_local, law.local)[rows], sub, np.zeros(E.N_SHARED, bool), fl[group][rows],
                        np.zeros(int(rows.sum())), inl[rows], problem.seg.noise_floor_m,
                        group=np.arange(int(rows.sum())), max_iterations=iterations or config.iterations_full,
                        local_prior=(tilt_prior[0][rows], tilt_prior[1][rows]), **kw)
@@ -337,8 +339,12 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
 
 def _warm(ev: Evaluation) -> tuple[np.ndarray, np.ndarray]:
     """(shared, local) to start a fit from `ev`: with an explanation of last resort in it, the laws'
-    stage's own quantities (the scatter at 0), where a laws' fit finds its optimum again."""
-    return ev.shared, ev.local if ev.law_local is None else ev.law_local
+    stage's own quantities, where a laws' fit finds its optimum again, with the scatter's fitted values
+    (which `evaluate`'s laws' stage does not see and its second stage starts from)."""
+    if ev.law_local is None:
+        return ev.shared, ev.local
+    fl = E.free_masks(ev.effects)[1] & ~E.free_masks(E.law_effects(ev.effects))[1]
+    return ev.shared, np.where(fl, ev.local, ev.law_local)
 
 
 def _tilt_prior(free_local_rows: np.ndarray, floor: float, config: LoopConfig):
@@ -434,7 +440,7 @@ def _own_quantities(problem: Problem, config: LoopConfig, current: Evaluation, s
     floor = problem.seg.noise_floor_m
     # The laws' own quantities (an explanation of last resort is fitted by `evaluate`, given them).
     fs, fl = E.free_masks(E.law_effects(current.effects))
-    cur_local = _warm(current)[1]
+    cur_local = current.local if current.law_local is None else current.law_local
     frozen = np.zeros(E.N_SHARED, bool)
     kw = dict(local_lo=problem.local_lo, local_hi=problem.local_hi, uncertainties=False)
     spin = E.LOCAL_INDEX["spin0_radps"]
@@ -819,7 +825,7 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
             all_current = _on_all(problem, config, current, all_base.local, idx, log)
 
     last_resort = False             # this round screens the explanations of last resort alone
-    extra_rounds = 0                # past max_rounds: each last-resort round, and the laws' round after it
+    extra_rounds = 0                # rounds past max_rounds: each last-resort round, and the laws' round after it
 
     def go_on_to_last_resort(why: str) -> bool:
         """At a stop: whether a round of last-resort candidates (Effect.last_resort) comes next."""
@@ -834,7 +840,13 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
         return True
 
     round_no = first_round - 1
-    while round_no < config.max_rounds + extra_rounds:
+    while True:
+        # Past max_rounds (and the rounds last-resort work added): the explanations of last resort left
+        # still get their round, and the laws one more after each one taken.
+        if round_no >= config.max_rounds + extra_rounds and (
+                current.holdout_rmse <= config.floor_stop * floor
+                or not go_on_to_last_resort(f"the search's {config.max_rounds} rounds are used")):
+            break
         round_no += 1
         history[round_no] = (current, list(steps))
         if current.holdout_rmse <= config.floor_stop * floor:
