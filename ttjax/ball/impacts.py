@@ -47,7 +47,8 @@ _OFFSET_TAPER_MPS = 0.1
 def table_restitution(params: BallParams, approach_mps):
     """The table's normal restitution for a bounce approaching at `approach_mps` (>= 0): the
     constant `table_restitution`, or, when `params.extra` carries TABLE_RESTITUTION_SLOPE (s/m),
-    linear in the approach speed about TABLE_RESTITUTION_REF_MPS and clipped to [0, 1]."""
+    linear in the approach speed about TABLE_RESTITUTION_REF_MPS and clipped to [0, 1]; a bounce's own
+    change `params.extra[TABLE_RESTITUTION_KICK]` (a sysid latent, the envs' scatter) is added, clipped again."""
     slope = params.extra.get(TABLE_RESTITUTION_SLOPE)
     kick = params.extra.get(TABLE_RESTITUTION_KICK)
     e = params.table_restitution

@@ -276,7 +276,8 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
         sub = {k: v[rows] for k, v in data.items()}
         # ... and the second stage starts from the warm start's scatter values (a set that adds one
         # scatter to another keeps the first one's fitted values).
-        second = f.fit(law.shared[group][rows], np.where((fl & ~fl_law)[group], warm_local, law.local)[rows], sub, np.zeros(E.N_SHARED, bool), fl[group][rows],
+        second_start = np.where((fl & ~fl_law)[group], warm_local, law.local)[rows]
+        second = f.fit(law.shared[group][rows], second_start, sub, np.zeros(E.N_SHARED, bool), fl[group][rows],
                        np.zeros(int(rows.sum())), inl[rows], problem.seg.noise_floor_m,
                        group=np.arange(int(rows.sum())), max_iterations=iterations or config.iterations_full,
                        local_prior=(tilt_prior[0][rows], tilt_prior[1][rows]), **kw)
@@ -351,8 +352,9 @@ def _tilt_prior(free_local_rows: np.ndarray, floor: float, config: LoopConfig):
     """Gaussian prior (mean 0) on the bounce's scatter quantities of rows where they are free: the
     normal's tilt and restitution change (bounce_scatter, sd config.bounce_tilt_prior_rad and
     bounce_restitution_prior) and the spin change (bounce_spin_scatter, sd config.bounce_spin_prior_radps),
-    in the fit's cost units; None where no row frees any. A random effect's prior: a throw's own values are pinned by the flight after its
-    bounce long before it matters; a flight without a bounce seen keeps them at the laws' 0."""
+    in the fit's cost units; None where no row frees any. A random effect's prior: a throw's own values
+    are pinned by the flight after its bounce long before it matters; a flight without a bounce seen
+    keeps them at the laws' 0."""
     rows = len(free_local_rows)
     prec = np.zeros((rows, E.N_LOCAL, E.N_LOCAL))
     for slot, sd in ((ball.TABLE_NORMAL_TILT, config.bounce_tilt_prior_rad),
