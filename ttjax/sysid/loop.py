@@ -228,11 +228,14 @@ def _sse(problem: Problem, rows_traj, shared_rows, local_rows, mask_rows):
 
 def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarray, config: LoopConfig,
              warm: list[tuple[np.ndarray, np.ndarray]] | None = None, cross_validate: bool = True,
-             iterations: int | None = None, fixed_laws: bool = False) -> list[Evaluation]:
+             iterations: int | None = None, fixed_laws: bool = False,
+             second_warm: list[np.ndarray] | None = None) -> list[Evaluation]:
     """Fit each effect set on trajectories `idx` (all at once), then optionally its k-fold
     held-out and forecast errors. `warm`: per set (shared (q,), local (n, p)) to start from.
     `fixed_laws`: the laws' stage of a set with an explanation of last resort keeps `warm` as it is
-    (the current set's fit: the round that screens such explanations compares them with it alone)."""
+    (the current set's fit: the round that screens such explanations compares them with it alone).
+    `second_warm`: per set, the (n, p) start of the second stage (with `fixed_laws`: the current fit's own
+    quantities, the scatter it already has included; default the laws' stage's, with `warm`'s scatter)."""
     c_sets, n = len(effect_sets), len(idx)
     masks = [E.free_masks(s) for s in effect_sets]
     fs = np.stack([m[0] for m in masks])
@@ -276,7 +279,8 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
         sub = {k: v[rows] for k, v in data.items()}
         # ... and the second stage starts from the warm start's scatter values (a set that adds one
         # scatter to another keeps the first one's fitted values).
-        second_start = np.where((fl & ~fl_law)[group], warm_local, law.local)[rows]
+        second_start = (np.where((fl & ~fl_law)[group], warm_local, law.local) if second_warm is None
+                        else np.concatenate(second_warm))[rows]
         second = f.fit(law.shared[group][rows], second_start, sub, np.zeros(E.N_SHARED, bool), fl[group][rows],
                        np.zeros(int(rows.sum())), inl[rows], problem.seg.noise_floor_m,
                        group=np.arange(int(rows.sum())), max_iterations=iterations or config.iterations_full,
@@ -884,8 +888,11 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
                 f"from another start than their current spin (a bounce reading or zero) [{time.perf_counter() - t_ms:.0f} s]")
             for i in frees_spin:
                 warm[i] = (shared_ms, local_ms)
+        # (A last-resort round adds to the current fit as it stands: its scatter, if any, and the
+        # quantities fitted with it are the second stage's start.)
         screened = evaluate(problem, sets, idx, config, warm=warm, cross_validate=False,
-                            iterations=config.iterations_screen, fixed_laws=last_resort)
+                            iterations=config.iterations_screen, fixed_laws=last_resort,
+                            second_warm=[current.local] * len(sets) if last_resort else None)
         # A stalled candidate is screened again from the early-flight states, the better fit kept
         # (not an explanation of last resort: its laws stay the current fit's).
         stalled = [] if last_resort else _stalled(current, screened, sets, frees_spin)
@@ -913,7 +920,8 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
                                      [i for i in keep if i not in frees_spin + stalled], idx)
         evals = evaluate(problem, [sets[i] for i in keep], idx, config,
                          warm=[_warm(current) if last_resort else _warm(screened[i]) for i in keep],
-                         iterations=config.iterations_select, fixed_laws=last_resort)
+                         iterations=config.iterations_select, fixed_laws=last_resort,
+                         second_warm=[screened[i].local for i in keep] if last_resort else None)
         at_bound = {i for i, ev in zip(keep, evals) if _at_bound(problem, ev, names[i])}
         scored = []
         for i, ev in zip(keep, evals):
