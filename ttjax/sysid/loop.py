@@ -235,7 +235,7 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     `fixed_laws`: the laws' stage of a set with an explanation of last resort keeps `warm` as it is
     (the current set's fit: the round that screens such explanations compares them with it alone).
     `second_warm`: per set, the (n, p) start of the second stage (with `fixed_laws`: the current fit's own
-    quantities, the scatter it already has included; default the laws' stage's, with `warm`'s scatter)."""
+    quantities, the scatter it already has included; default the laws' stage's, the scatter at 0)."""
     c_sets, n = len(effect_sets), len(idx)
     masks = [E.free_masks(s) for s in effect_sets]
     fs = np.stack([m[0] for m in masks])
@@ -267,8 +267,8 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     inl = problem.inlier[rows_traj]
     f = problem.fitter
     kw = dict(lo=problem.lo, hi=problem.hi, local_lo=problem.local_lo, local_hi=problem.local_hi)
-    warm_local = np.concatenate([w[1] for w in warm])
-    start_local = np.where((fl & ~fl_law)[group], 0.0, warm_local)      # the laws see no scatter
+    start_local = np.concatenate([w[1] for w in warm])
+    start_local = np.where((fl & ~fl_law)[group], 0.0, start_local)     # the laws see no scatter
     law = f.fit(np.stack([w[0] for w in warm]), start_local, data, fs, fl_law,
                 np.ones(len(rows_traj)), inl, problem.seg.noise_floor_m, group=group,
                 max_iterations=0 if fixed_laws else iterations or config.iterations_full, **kw)
@@ -277,10 +277,10 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     if scatter.any():
         rows = scatter[group]
         sub = {k: v[rows] for k, v in data.items()}
-        # ... and the second stage starts from the warm start's scatter values (a set that adds one
-        # scatter to another keeps the first one's fitted values).
-        second_start = (np.where((fl & ~fl_law)[group], warm_local, law.local) if second_warm is None
-                        else np.concatenate(second_warm))[rows]
+        # ... from the laws' own quantities (the scatter at 0: where the laws moved, a scatter fitted
+        # before is a worse start than none), or, in a round that keeps the laws as they are, from the
+        # current fit's own quantities with its scatter (`second_warm`).
+        second_start = (law.local if second_warm is None else np.concatenate(second_warm))[rows]
         second = f.fit(law.shared[group][rows], second_start, sub, np.zeros(E.N_SHARED, bool), fl[group][rows],
                        np.zeros(int(rows.sum())), inl[rows], problem.seg.noise_floor_m,
                        group=np.arange(int(rows.sum())), max_iterations=iterations or config.iterations_full,
@@ -344,12 +344,8 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
 
 def _warm(ev: Evaluation) -> tuple[np.ndarray, np.ndarray]:
     """(shared, local) to start a fit from `ev`: with an explanation of last resort in it, the laws'
-    stage's own quantities, where a laws' fit finds its optimum again, with the scatter's fitted values
-    (which `evaluate`'s laws' stage does not see and its second stage starts from)."""
-    if ev.law_local is None:
-        return ev.shared, ev.local
-    fl = E.free_masks(ev.effects)[1] & ~E.free_masks(E.law_effects(ev.effects))[1]
-    return ev.shared, np.where(fl, ev.local, ev.law_local)
+    stage's own quantities (the scatter at 0), where a laws' fit finds its optimum again."""
+    return ev.shared, ev.local if ev.law_local is None else ev.law_local
 
 
 def _tilt_prior(free_local_rows: np.ndarray, floor: float, config: LoopConfig):
@@ -446,7 +442,7 @@ def _own_quantities(problem: Problem, config: LoopConfig, current: Evaluation, s
     floor = problem.seg.noise_floor_m
     # The laws' own quantities (an explanation of last resort is fitted by `evaluate`, given them).
     fs, fl = E.free_masks(E.law_effects(current.effects))
-    cur_local = current.local if current.law_local is None else current.law_local
+    cur_local = _warm(current)[1]
     frozen = np.zeros(E.N_SHARED, bool)
     kw = dict(local_lo=problem.local_lo, local_hi=problem.local_hi, uncertainties=False)
     spin = E.LOCAL_INDEX["spin0_radps"]
