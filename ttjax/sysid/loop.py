@@ -762,6 +762,9 @@ def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.nd
 RECHECK_Z = 2.0         # effects accepted on the search subset below this x significance_z are re-tested on all
 
 
+RECHECK_FAILED_FIT = 2.0      # _recheck_on_all: a reduced set this many times worse held-out is a failed fit
+
+
 def _recheck_on_all(problem: Problem, config: LoopConfig, current: Evaluation, all_current: Evaluation,
                     weak: list[str], round_no: int, steps: list[dict], log=print) -> tuple[Evaluation, Evaluation]:
     """Each effect in `weak` against the set without it (and what needs it), on every trajectory:
@@ -776,7 +779,10 @@ def _recheck_on_all(problem: Problem, config: LoopConfig, current: Evaluation, a
         ev = evaluate(problem, [reduced], all_idx, config,
                       warm=[_reset_warm(problem, reduced, *_warm(all_current), all_idx)])[0]
         z, gain, z_fc, gain_fc = _compare(ev, all_current, floor)
-        drop = not _passes(z, gain, z_fc, gain_fc, config)
+        # A compensation buys a little held-out error with its forecast; a set that fits its trajectories
+        # more than twice as badly without the effect is a fit that failed (or an effect the data need),
+        # not evidence against it: the effect stays.
+        drop = not _passes(z, gain, z_fc, gain_fc, config) and ev.holdout_rmse < RECHECK_FAILED_FIT * all_current.holdout_rmse
         steps.append(_check_record(effect, round_no, f"{how} {effect} on all {len(all_idx)}", reduced, ev,
                                    all_current, drop, (z, gain, z_fc, gain_fc)))
         log(f"[sysid] check on all {len(all_idx)}: {how} {effect}: held-out {ev.holdout_rmse:.4f} (current "
