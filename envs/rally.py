@@ -106,11 +106,11 @@ def _vee_over_dt(rot0, rot1, dt):
     return 0.5 * jnp.stack([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]]) / dt
 
 
-# A bounce that does not repeat, as a fitted ball model carries it: (the latent's `params.extra` key, its
-# spread's key, size, the State.info key of the episode's draw).
-_BOUNCE_DRAWS = ((ball.TABLE_NORMAL_TILT, ball.TABLE_NORMAL_SCATTER, 2, "bounce_tilt_rad"),
-                 (ball.TABLE_RESTITUTION_KICK, ball.TABLE_RESTITUTION_SCATTER, 1, "bounce_restitution_kick"),
-                 (ball.TABLE_SPIN_KICK, ball.TABLE_SPIN_SCATTER, 3, "bounce_spin_kick_radps"))
+# A bounce that does not repeat (ball.BOUNCE_SCATTER_KEYS), each latent with the State.info key of the
+# episode's draw.
+_INFO_KEY = {ball.TABLE_NORMAL_TILT: "bounce_tilt_rad", ball.TABLE_RESTITUTION_KICK: "bounce_restitution_kick",
+             ball.TABLE_SPIN_KICK: "bounce_spin_kick_radps"}
+_BOUNCE_DRAWS = tuple((latent, spread, size, _INFO_KEY[latent]) for latent, spread, size in ball.BOUNCE_SCATTER_KEYS)
 
 
 class RallyEnv(Env):

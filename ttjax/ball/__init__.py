@@ -2,7 +2,7 @@
 events). Knows nothing of envs; the simulator and the sysid fit call these same functions."""
 
 from ttjax.ball.events import StepEvents, count_faults, summarize_rollout
-from ttjax.ball.impacts import (TABLE_GRIP, TABLE_NORMAL_OFFSET, TABLE_NORMAL_SCATTER, TABLE_NORMAL_TILT,
+from ttjax.ball.impacts import (BOUNCE_SCATTER_KEYS, TABLE_GRIP, TABLE_NORMAL_OFFSET, TABLE_NORMAL_SCATTER, TABLE_NORMAL_TILT,
                                 TABLE_RESTITUTION_KICK, TABLE_RESTITUTION_SCATTER, TABLE_SPIN_KICK, TABLE_SPIN_SCATTER,
                                 TABLE_RESTITUTION_REF_MPS, TABLE_RESTITUTION_SLOPE, collide, floor_impact, net_impact,
                                 paddle_impact, table_impact, table_normal, table_restitution,
@@ -21,7 +21,7 @@ __all__ = [
     "paddle_dimensions", "shell_inertia_factor", "step", "rollout", "fly", "isr_step", "rk4_step",
     "INTEGRATOR_FNS", "table_impact", "paddle_impact", "net_impact", "floor_impact", "collide",
     "table_restitution", "TABLE_RESTITUTION_SLOPE", "TABLE_RESTITUTION_REF_MPS", "TABLE_GRIP", "TABLE_NORMAL_OFFSET", "TABLE_NORMAL_TILT", "TABLE_NORMAL_SCATTER",
-    "TABLE_RESTITUTION_KICK", "TABLE_RESTITUTION_SCATTER", "TABLE_SPIN_KICK", "TABLE_SPIN_SCATTER", "table_normal", "table_spin_kick",
+    "BOUNCE_SCATTER_KEYS", "TABLE_RESTITUTION_KICK", "TABLE_RESTITUTION_SCATTER", "TABLE_SPIN_KICK", "TABLE_SPIN_SCATTER", "table_normal", "table_spin_kick",
     "MAGNUS_SATURATION", "WIND_GRADIENT", "air_velocity",
     "paddle_at", "first_fall_time", "save_model", "load_model", "summarize_rollout", "count_faults",
 ]

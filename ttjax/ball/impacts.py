@@ -39,6 +39,10 @@ TABLE_SPIN_SCATTER = "table_spin_scatter_radps"
 # The spread of that tilt over bounces (2 values, rad: about x and about y) where a fitted model found
 # the bounce not to repeat: the envs draw each episode's tilt from it (`params.extra`).
 TABLE_NORMAL_SCATTER = "table_normal_scatter_rad"
+# A bounce that does not repeat, as a fitted model carries it: (per-bounce latent key, the key of its
+# spread over bounces, size). The sysid fit reads the latents; the envs draw them from the spreads.
+BOUNCE_SCATTER_KEYS = ((TABLE_NORMAL_TILT, TABLE_NORMAL_SCATTER, 2), (TABLE_RESTITUTION_KICK, TABLE_RESTITUTION_SCATTER, 1),
+                       (TABLE_SPIN_KICK, TABLE_SPIN_SCATTER, 3))
 # Below this tangential speed (m/s) the offset's direction fades out with the speed (a ball dropped
 # straight down deforms symmetrically).
 _OFFSET_TAPER_MPS = 0.1

@@ -353,11 +353,11 @@ def final_ball_model(spec: ModelSpec, base_model: ball.BallModel, effects: tuple
     return base_model.replace(flight_terms=tuple(dict.fromkeys(terms)), table_impact=impact)
 
 
-# The per-trajectory latents of the bounce's scatter (Effect.last_resort), the `params.extra` key a fitted
-# model carries each one's spread under, and the fit sd under which a trajectory's bounce fixed it.
-BOUNCE_SCATTER_SLOTS = {ball.TABLE_NORMAL_TILT: (ball.TABLE_NORMAL_SCATTER, 0.01),
-                        ball.TABLE_RESTITUTION_KICK: (ball.TABLE_RESTITUTION_SCATTER, 0.02),
-                        ball.TABLE_SPIN_KICK: (ball.TABLE_SPIN_SCATTER, 20.0)}
+# The per-trajectory latents of the bounce's scatter (Effect.last_resort): the `params.extra` key a fitted
+# model carries each one's spread under (ball.BOUNCE_SCATTER_KEYS), and the fit sd under which a
+# trajectory's bounce fixed it.
+_SEEN_SD = {ball.TABLE_NORMAL_TILT: 0.01, ball.TABLE_RESTITUTION_KICK: 0.02, ball.TABLE_SPIN_KICK: 20.0}
+BOUNCE_SCATTER_SLOTS = {latent: (spread, _SEEN_SD[latent]) for latent, spread, _ in ball.BOUNCE_SCATTER_KEYS}
 
 
 def scatter(local, local_sd, slot: str) -> np.ndarray:

@@ -273,7 +273,7 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
                 np.ones(len(rows_traj)), inl, problem.seg.noise_floor_m, group=group,
                 max_iterations=0 if fixed_laws else iterations or config.iterations_full, **kw)
     full = law
-    tilt_prior = _tilt_prior(fl[group], problem.seg.noise_floor_m, config)    # None without a scatter
+    scatter_prior = _scatter_prior(fl[group], problem.seg.noise_floor_m, config)    # None without a scatter
     if scatter.any():
         rows = scatter[group]
         sub = {k: v[rows] for k, v in data.items()}
@@ -284,7 +284,7 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
         second = f.fit(law.shared[group][rows], second_start, sub, np.zeros(E.N_SHARED, bool), fl[group][rows],
                        np.zeros(int(rows.sum())), inl[rows], problem.seg.noise_floor_m,
                        group=np.arange(int(rows.sum())), max_iterations=iterations or config.iterations_full,
-                       local_prior=(tilt_prior[0][rows], tilt_prior[1][rows]), **kw)
+                       local_prior=(scatter_prior[0][rows], scatter_prior[1][rows]), **kw)
         local, local_sd, cost = law.local.copy(), law.local_sd.copy(), law.cost.copy()
         local[rows], local_sd[rows], cost[rows] = second.local, second.local_sd, second.cost
         full = dataclasses.replace(law, local=local, local_sd=local_sd, cost=cost)
@@ -313,7 +313,7 @@ def evaluate(problem: Problem, effect_sets: list[tuple[str, ...]], idx: np.ndarr
     fl_cv = np.repeat(fl, k_folds, 0)
     cv = f.fit(theta_cv, full.local, data, frozen, fl_cv, np.zeros(len(rows_traj)), inl,
                problem.seg.noise_floor_m, group=group_fc, max_iterations=config.iterations_cv,
-               uncertainties=False, local_prior=tilt_prior, **kw)
+               uncertainties=False, local_prior=scatter_prior, **kw)
     sse_cv, _ = _sse(problem, rows_traj, theta_fc, cv.local, inl)
 
     # Forecast: each trajectory with the theta of the fold that held it out, its own
@@ -348,7 +348,7 @@ def _warm(ev: Evaluation) -> tuple[np.ndarray, np.ndarray]:
     return ev.shared, ev.local if ev.law_local is None else ev.law_local
 
 
-def _tilt_prior(free_local_rows: np.ndarray, floor: float, config: LoopConfig):
+def _scatter_prior(free_local_rows: np.ndarray, floor: float, config: LoopConfig):
     """Gaussian prior (mean 0) on the bounce's scatter quantities of rows where they are free: the
     normal's tilt and restitution change (bounce_scatter, sd config.bounce_tilt_prior_rad and
     bounce_restitution_prior) and the spin change (bounce_spin_scatter, sd config.bounce_spin_prior_radps),
@@ -357,9 +357,11 @@ def _tilt_prior(free_local_rows: np.ndarray, floor: float, config: LoopConfig):
     keeps them at the laws' 0."""
     rows = len(free_local_rows)
     prec = np.zeros((rows, E.N_LOCAL, E.N_LOCAL))
-    for slot, sd in ((ball.TABLE_NORMAL_TILT, config.bounce_tilt_prior_rad),
-                     (ball.TABLE_RESTITUTION_KICK, config.bounce_restitution_prior),
-                     (ball.TABLE_SPIN_KICK, config.bounce_spin_prior_radps)):
+    prior_sd = {ball.TABLE_NORMAL_TILT: config.bounce_tilt_prior_rad,
+                ball.TABLE_RESTITUTION_KICK: config.bounce_restitution_prior,
+                ball.TABLE_SPIN_KICK: config.bounce_spin_prior_radps}
+    for slot in E.BOUNCE_SCATTER_SLOTS:
+        sd = prior_sd[slot]
         sl = E.LOCAL_INDEX[slot]
         on = free_local_rows[:, sl].any(axis=1)
         idx = np.arange(sl.start, sl.stop)
