@@ -174,7 +174,8 @@ def results():
     ("restitution", {"table_restitution"}),
     # A scatter of each bounce (per-throw normal tilts): nothing deterministic explains it, so the
     # explanation of last resort, screened once the laws have nothing left, is found.
-    ("bounce_scatter", {"bounce_scatter"}),
+    # (long tier since session 24: with three values a throw it took the clean-clone suite past 600 s)
+    pytest.param("bounce_scatter", {"bounce_scatter"}, marks=SLOW),
     # The same for the spin a bounce leaves with (per-throw spin changes, on spinning throws): found
     # after the throws' own spins.
     pytest.param("bounce_spin_scatter", {"bounce_spin_scatter"}, marks=SLOW),
