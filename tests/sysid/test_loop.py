@@ -298,12 +298,19 @@ def test_an_effect_that_a_simpler_one_explains_as_well_is_replaced():
     idx = np.arange(problem.traj.n_trajectories)
     over = loop.evaluate(problem, [("restitution_speed",)], idx, CONFIG)[0]
     steps = []
-    pruned = loop._prune(problem, CONFIG, over, idx, 3, steps, log=lambda m: None)
-    assert pruned.effects == ("table_restitution",)
+    pruned, deferred = loop._prune(problem, CONFIG, over, idx, 3, steps, log=lambda m: None)
+    assert pruned.effects == ("table_restitution",) and deferred == []
     taken = [s for s in steps if s["removed"]]
     assert [s["check"] for s in taken] == ["table_restitution instead of restitution_speed"]
     assert any(s["check"] == "without table_restitution" and not s["removed"] for s in steps)
     assert pruned.holdout_rmse <= 1.2 * problem.seg.noise_floor_m
+    # The same effect, had the search taken it on every trajectory's evidence (significant there, not on
+    # the subset), is not the subset's to take out: it stays, and its check goes to all trajectories.
+    confirmed = [{"effect": "restitution_speed", "accepted": True, "round": 2,
+                  "on_all_trajectories": {"significant": True}}]
+    kept, deferred = loop._prune(problem, CONFIG, over, idx, 3, confirmed, log=lambda m: None)
+    assert kept.effects == ("restitution_speed",) and deferred == ["restitution_speed"]
+    assert not any(s.get("removed") for s in confirmed)
 
 
 def test_an_effect_that_all_trajectories_do_not_support_is_removed():

@@ -702,20 +702,40 @@ def _mark_removed(steps: list[dict], gone: set[str], round_no: int) -> None:
             rec["removed_in_round"] = round_no
 
 
+def _confirmed_on_all(steps: list[dict], effects: tuple[str, ...]) -> set[str]:
+    """The effects of `effects` whose latest forward step took them on every trajectory's evidence
+    (near significance on the search subset, significant on all): the subset lacked the power to
+    judge them, so it may not take them out again either; their backward check is on all trajectories
+    (_recheck_on_all). (bounce_spin_scatter on the MPI throws: on the subset gain 5 %, z 2.7; on all
+    90 gain 4.9 %, z 8.1; then the subset's backward check took it out by the held-out gain bar, 2.8 %.)"""
+    latest = {s["effect"]: s for s in steps if s.get("accepted") and s["effect"] in effects}
+    return {e for e, s in latest.items() if s.get("on_all_trajectories", {}).get("significant")}
+
+
+def _drops(effects: tuple[str, ...], reduced: tuple[str, str, tuple[str, ...]]) -> set[str]:
+    """The effects of `effects` that a simpler set of _reduced_sets takes out or replaces."""
+    return (set(effects) - set(reduced[2])) | {reduced[1]}
+
+
 def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.ndarray, round_no: int,
-           steps: list[dict], log=print) -> Evaluation:
+           steps: list[dict], log=print) -> tuple[Evaluation, list[str]]:
     """Backward check once the forward search has stopped: an effect accepted early can be a
     compensation for one found later (restitution_speed's slope standing in for a wind), so every
     accepted effect must still earn its place given the others. Each set one step simpler
     (_reduced_sets) is fitted and scored against the current set, which is refitted alongside from
     its own optimum so both are converged alike; where the current set no longer passes the
     acceptance rule against a simpler one (even at the lenient confirm_z bar) and the simpler one has
-    the lower BIC, the simpler one is taken (the lowest BIC of such), and the check repeats."""
+    the lower BIC, the simpler one is taken (the lowest BIC of such), and the check repeats.
+    A simpler set that would take out an effect accepted on all trajectories' evidence
+    (_confirmed_on_all) is screened here but not judged: where the screen leaves it close, the
+    effect it holds out goes into the list returned beside the set, for the check on all trajectories."""
     floor = problem.seg.noise_floor_m
+    deferred: list[str] = []
     for _ in range(2 * len(current.effects) + 1):    # each pass that goes on takes a set of lower BIC
         reduced = _reduced_sets(current.effects)
         if not reduced:
             break
+        confirmed = _confirmed_on_all(steps, current.effects)
         t_p = time.perf_counter()
         warm = [_reset_warm(problem, r[2], *_warm(current), idx) for r in reduced]
         # A screen first: a simpler set whose in-sample error stays well above the current one's
@@ -729,6 +749,13 @@ def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.nd
                                            reduced[k][2], ev, None, False))
                 log(f"[sysid] check: {reduced[k][0]} {reduced[k][1]}: in-sample {ev.rmse * 1e3:.1f} mm against "
                     f"{current.rmse * 1e3:.1f} mm: stays")
+        for k in [k for k in close if _drops(current.effects, reduced[k]) & confirmed]:
+            close.remove(k)
+            if reduced[k][1] not in deferred:
+                deferred.append(reduced[k][1])
+            log(f"[sysid] check: {reduced[k][0]} {reduced[k][1]}: in-sample {screened[k].rmse * 1e3:.1f} mm against "
+                f"{current.rmse * 1e3:.1f} mm; it takes out {', '.join(sorted(_drops(current.effects, reduced[k]) & confirmed))}, "
+                f"accepted on all trajectories: checked on all of them")
         if not close:
             log(f"[sysid] check of {len(reduced)} simpler sets: each effect stays [{time.perf_counter() - t_p:.0f} s]")
             break
@@ -751,14 +778,14 @@ def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.nd
                 weaker.append((ev, len(steps) - 1))
         log(f"[sysid] check of {len(reduced)} simpler sets [{time.perf_counter() - t_p:.0f} s]")
         if not weaker:
-            return now
+            return now, [e for e in deferred if e in now.effects]
         previous = current.effects
         current, k = min(weaker, key=lambda w: w[0].bic)
         for _, kk in weaker:
             steps[kk]["removed"] = kk == k
         _mark_removed(steps, set(previous) - set(current.effects), round_no)
         round_no += 1
-    return current
+    return current, [e for e in deferred if e in current.effects]
 
 
 RECHECK_Z = 2.0         # effects accepted on the search subset below this x significance_z are re-tested on all
@@ -995,10 +1022,13 @@ def search(problem: Problem, config: LoopConfig, log=print, _resume: dict | None
             break
         current = choice[1]
         last_resort = False         # with it in, the laws are screened again
+    deferred = []
     if current.effects:
-        current = _prune(problem, config, current, idx, len({s["round"] for s in steps}) + 1, steps, log)
+        current, deferred = _prune(problem, config, current, idx, len({s["round"] for s in steps}) + 1, steps, log)
     weak = [s["effect"] for s in steps if s.get("accepted") and s["effect"] in current.effects
             and "on_all_trajectories" not in s and s.get("paired_z", np.inf) < RECHECK_Z * config.significance_z]
+    # ... and the effects whose backward check the subset could not judge (_prune's deferred).
+    weak += [e for e in deferred if e not in weak]
     if weak and len(idx) < n_all:
         # Effects the subset accepted by a small margin are tested again on every trajectory by
         # the acceptance rule itself (a shared wind can win 32 throws' held-out error and lose
