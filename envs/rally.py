@@ -106,11 +106,11 @@ def _vee_over_dt(rot0, rot1, dt):
     return 0.5 * jnp.stack([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]]) / dt
 
 
-# A bounce that does not repeat (ball.BOUNCE_SCATTER_KEYS), each latent with the State.info key of the
+# A bounce and a flight that do not repeat (ball.SCATTER_KEYS), each latent with the State.info key of the
 # episode's draw.
 _INFO_KEY = {ball.TABLE_NORMAL_TILT: "bounce_tilt_rad", ball.TABLE_RESTITUTION_KICK: "bounce_restitution_kick",
-             ball.TABLE_SPIN_KICK: "bounce_spin_kick_radps"}
-_BOUNCE_DRAWS = tuple((latent, spread, size, _INFO_KEY[latent]) for latent, spread, size in ball.BOUNCE_SCATTER_KEYS)
+             ball.TABLE_SPIN_KICK: "bounce_spin_kick_radps", ball.DRAG_KD_OFFSET: "drag_kd_offset_per_m"}
+_BOUNCE_DRAWS = tuple((latent, spread, size, _INFO_KEY[latent]) for latent, spread, size in ball.SCATTER_KEYS)
 
 
 class RallyEnv(Env):
@@ -141,8 +141,9 @@ class RallyEnv(Env):
         self.sample_throw = _sampler(config.ball_distribution, self.ball_model, self.ball_params,
                                      config.throw_candidates)
         # A fitted model whose bounces do not repeat (sysid's bounce_scatter, bounce_spin_scatter) carries
-        # the spreads of the table's contact-normal tilt, restitution change and spin change (and a model
-        # file may give their means too): each episode draws its own from them (none: every bounce the same).
+        # the spreads of the table's contact-normal tilt, restitution change and spin change, one whose flights'
+        # drag does not (drag_scatter) the drag offset's (and a model file may give their means too): each
+        # episode draws its own from them (none: every bounce and flight the same).
         # (latent key, info key, mean, spread) per drawn latent:
         self.bounce_draws = []
         for latent, spread_key, size, info_key in _BOUNCE_DRAWS:

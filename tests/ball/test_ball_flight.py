@@ -134,6 +134,21 @@ def test_magnus_saturation_scales_the_lift_by_one_over_one_plus_c_s():
     assert np.linalg.norm(lin) > 0.5
 
 
+def test_a_flight_s_own_drag_offset_adds_to_the_law_s_kd():
+    """ball.DRAG_KD_OFFSET (sysid's drag_scatter latent, the envs' per-episode draw): the drag is that of
+    Kd + offset, 0 is the law's drag to the last bit, and only the drag term changes."""
+    _, params = ball.gao_model()
+    state = ball.BallState.make((0.0, 0.0, 1.0), (1.0, -4.0, 0.5), (120.0, -30.0, 10.0))
+    law, _ = ball.FLIGHT_TERMS["drag"](params, state)
+    zero, _ = ball.FLIGHT_TERMS["drag"](params.replace(extra={ball.DRAG_KD_OFFSET: jnp.float32(0.0)}), state)
+    np.testing.assert_array_equal(zero, law)
+    more, _ = ball.FLIGHT_TERMS["drag"](params.replace(extra={ball.DRAG_KD_OFFSET: jnp.float32(0.02)}), state)
+    kd = float(params.drag_kd_per_m)
+    np.testing.assert_allclose(more, np.asarray(law) * (kd + 0.02) / kd, rtol=1e-5)
+    lift, _ = ball.FLIGHT_TERMS["magnus"](params.replace(extra={ball.DRAG_KD_OFFSET: jnp.float32(0.02)}), state)
+    np.testing.assert_array_equal(lift, ball.FLIGHT_TERMS["magnus"](params, state)[0])
+
+
 def test_a_wind_field_is_the_local_wind_to_every_air_term_and_uniform_at_zero_gradient():
     """ball.WIND_GRADIENT G: the air at p moves at wind + G p, and drag, Magnus, linear drag and
     spin drag all act on the velocity relative to it; G = 0 is the uniform wind to the last bit.

@@ -157,7 +157,8 @@ def test_a_fitted_bounce_scatter_is_drawn_per_episode_and_turns_the_bounce(tmp_p
     ball.save_model(path, model, params.replace(extra={ball.TABLE_NORMAL_SCATTER: jnp.asarray(scatter),
                                                        ball.TABLE_NORMAL_TILT: jnp.asarray(mean),
                                                        ball.TABLE_SPIN_SCATTER: jnp.asarray(spin_scatter),
-                                                       ball.TABLE_RESTITUTION_SCATTER: jnp.asarray(e_scatter)}))
+                                                       ball.TABLE_RESTITUTION_SCATTER: jnp.asarray(e_scatter),
+                                                       ball.DRAG_KD_SCATTER: jnp.float32(0.004)}))
     env = RallyEnv(RallyConfig(kinematics="chain", ball_model=str(path)))
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), 256))
     tilt = np.asarray(states.info["bounce_tilt_rad"])
@@ -168,6 +169,9 @@ def test_a_fitted_bounce_scatter_is_drawn_per_episode_and_turns_the_bounce(tmp_p
     np.testing.assert_allclose(kick.std(0), spin_scatter, rtol=0.15)
     assert de.shape == (256,) and de.std() == pytest.approx(e_scatter, rel=0.15)
     assert abs(np.corrcoef(kick[:, 0], tilt[:, 0])[0, 1]) < 0.2          # independent draws
+    # and drag_scatter's drag offset of the flight
+    dkd = np.asarray(states.info["drag_kd_offset_per_m"])
+    assert dkd.shape == (256,) and dkd.std() == pytest.approx(0.004, rel=0.15)
     # one policy step that meets the table: the same state with no tilt and with one
     s = jax.tree_util.tree_map(lambda a: a[0], states)
     s = s.replace(data=s.data.replace(ball=ball.BallState.make((0.1, -0.5, 0.03), (0.0, -4.0, -3.0))))
@@ -182,3 +186,8 @@ def test_a_fitted_bounce_scatter_is_drawn_per_episode_and_turns_the_bounce(tmp_p
         s.info["bounce_spin_kick_radps"]) + jnp.asarray([0.0, 0.0, 50.0])}), jnp.zeros(8))
     flat = step(s.replace(info={**s.info, "bounce_tilt_rad": jnp.zeros(2)}), jnp.zeros(8))
     assert float(spun.data.ball.spin[2] - flat.data.ball.spin[2]) == pytest.approx(50.0, abs=1.0)
+    # the episode's drag offset slows its ball in the air
+    air = s.replace(data=s.data.replace(ball=ball.BallState.make((0.1, -0.5, 0.6), (0.0, -4.0, 0.0))))
+    slow, fast = (step(air.replace(info={**air.info, "drag_kd_offset_per_m": jnp.float32(d)}), jnp.zeros(8))
+                  for d in (0.05, 0.0))
+    assert float(slow.data.ball.vel[1]) > float(fast.data.ball.vel[1]) + 1e-3     # less speed along -y

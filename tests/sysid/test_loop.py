@@ -24,7 +24,8 @@ N_TRAJ = 12
 # all fit at the true state (one has no clean bounce reading and starts from zero spin).
 SEEDS = {"wind": 1, "spin": 2, "table_height": 3, "restitution": 4, "spin_drag": 16, "restitution_speed": 5,
          "friction": 12, "grip": 8, "normal_offset": 8, "table_tilt": 21, "sensor_scale": 21, "clock_rate": 21,
-         "sensor_strain": 21, "wind_field": 1, "bounce_scatter": 6, "bounce_spin_scatter": 2, "bounce_both": 2}
+         "sensor_strain": 21, "wind_field": 1, "bounce_scatter": 6, "bounce_spin_scatter": 2, "bounce_both": 2,
+         "drag_scatter": 3}
 CONFIG = loop.LoopConfig(folds=3, search_trajectories=N_TRAJ, screen_keep=2, max_rounds=2)
 
 
@@ -36,6 +37,11 @@ def _hidden_tilts(seed: int, n: int) -> np.ndarray:
 def _hidden_spin_kicks(seed: int, n: int) -> np.ndarray:
     """The bounce_spin_scatter case's per-throw spin changes at the table bounce (rad/s, world frame)."""
     return np.random.default_rng(seed + 200).normal(0.0, 30.0, (n, 3))
+
+
+def _hidden_drag_offsets(seed: int, n: int) -> np.ndarray:
+    """The drag_scatter case's per-throw drag beyond the law (1/m, added to Kd 0.141)."""
+    return np.random.default_rng(seed + 300).normal(0.0, 0.012, n)
 
 
 def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
@@ -126,6 +132,11 @@ def _data(kind: str, seed: int, rig=None, n=N_TRAJ, wind_mps=0.6):
             # fit both to 1.2x the floor)
             bounce[ball.TABLE_NORMAL_TILT] = _hidden_tilts(seed, n)
             rig = synth.Rig(noise_m=0.001, duration_s=0.9)
+    if kind == "drag_scatter":
+        # Flights whose drag does not repeat (balls that differ): each throw's Kd is the law's 0.141 plus
+        # its own offset (sd 0.012 1/m, 8.5 %); 1 mm noise.
+        bounce = {ball.DRAG_KD_OFFSET: _hidden_drag_offsets(seed, n)}
+        rig = synth.Rig(noise_m=0.001)
     if kind == "bounce_scatter":
         # Bounces that do not repeat: each throw's table bounce turns about its own tilt of the
         # contact normal (15 mrad per axis, as the MPI launcher's bounces scatter), a zero-mean
@@ -181,6 +192,8 @@ def results():
     pytest.param("bounce_spin_scatter", {"bounce_spin_scatter"}, marks=SLOW),
     # Both at once: one explanation of last resort, the laws screened again, then the other.
     pytest.param("bounce_both", {"bounce_scatter", "bounce_spin_scatter"}, marks=SLOW),
+    # A flight's own drag (per-throw drag offsets): the same, of flight.
+    pytest.param("drag_scatter", {"drag_scatter"}, marks=SLOW),
     pytest.param("spin_drag", {"spin_drag"}, marks=SLOW),
     pytest.param("restitution_speed", {"restitution_speed"}, marks=SLOW),
     pytest.param("friction", {"table_friction"}, marks=SLOW),
@@ -214,6 +227,17 @@ def test_finds_the_hidden_effect(kind, expected):
         np.testing.assert_allclose(params.extra[ball.TABLE_NORMAL_SCATTER], spread, rtol=1e-5)
     if kind == "bounce_both":
         assert expected <= accepted, accepted
+    if kind == "drag_scatter":
+        # the spread read back about the law (about the throws' mean where a free Kd took that)
+        final = res["final"]
+        hidden = _hidden_drag_offsets(SEEDS[kind], N_TRAJ)
+        if "drag_coefficient" in accepted:
+            hidden = hidden - hidden.mean()
+        spread = E.scatter(final.local, final.local_sd, ball.DRAG_KD_OFFSET)
+        np.testing.assert_allclose(spread, np.sqrt(np.mean(hidden ** 2)), rtol=0.2)
+        params = E.final_ball_params(problem.base_params, problem.fixed, final.shared, final.effects, final.local,
+                                     final.local_sd)
+        assert float(params.extra[ball.DRAG_KD_SCATTER]) == pytest.approx(float(spread[0]), rel=1e-5)
     if kind == "bounce_spin_scatter":
         final = res["final"]
         spread = E.scatter(final.local, final.local_sd, ball.TABLE_SPIN_KICK)

@@ -12,8 +12,12 @@ from ttjax.ball.io import load_model, save_model
 from ttjax.ball.params import gao_model, isr_model, paddle_dimensions, preset_source, shell_inertia_factor, validate
 from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
 from ttjax.ball.step import first_fall_time, paddle_at, rollout, step
-from ttjax.ball.terms import (FLIGHT_TERMS, MAGNUS_SATURATION, WIND_GRADIENT, air_velocity, derivatives,
-                              register_flight_term)
+from ttjax.ball.terms import (DRAG_KD_OFFSET, DRAG_KD_SCATTER, FLIGHT_SCATTER_KEYS, FLIGHT_TERMS, MAGNUS_SATURATION,
+                              WIND_GRADIENT, air_velocity, derivatives, register_flight_term)
+
+# Every scatter a fitted model can carry (the bounce's and the flight's): (per-event latent key, its
+# spread's key, size). The sysid fit reads the latents, the envs draw them from the spreads.
+SCATTER_KEYS = BOUNCE_SCATTER_KEYS + FLIGHT_SCATTER_KEYS
 
 __all__ = [
     "BallModel", "BallParams", "BallState", "Paddle", "StepEvents", "FLIGHT_TERMS",
@@ -22,6 +26,7 @@ __all__ = [
     "INTEGRATOR_FNS", "table_impact", "paddle_impact", "net_impact", "floor_impact", "collide",
     "table_restitution", "TABLE_RESTITUTION_SLOPE", "TABLE_RESTITUTION_REF_MPS", "TABLE_GRIP", "TABLE_NORMAL_OFFSET", "TABLE_NORMAL_TILT", "TABLE_NORMAL_SCATTER",
     "BOUNCE_SCATTER_KEYS", "TABLE_RESTITUTION_KICK", "TABLE_RESTITUTION_SCATTER", "TABLE_SPIN_KICK", "TABLE_SPIN_SCATTER", "table_normal", "table_spin_kick",
-    "MAGNUS_SATURATION", "WIND_GRADIENT", "air_velocity",
+    "MAGNUS_SATURATION", "WIND_GRADIENT", "air_velocity", "DRAG_KD_OFFSET", "DRAG_KD_SCATTER", "FLIGHT_SCATTER_KEYS",
+    "SCATTER_KEYS",
     "paddle_at", "first_fall_time", "save_model", "load_model", "summarize_rollout", "count_faults",
 ]

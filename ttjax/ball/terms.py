@@ -65,10 +65,27 @@ def relative_velocity(params: BallParams, state: BallState) -> jnp.ndarray:
     return state.vel - air_velocity(params, state)
 
 
+# A flight's own drag beyond the law (a sysid latent, `params.extra`): added to drag_kd_per_m, 1/m.
+# Balls differ (mass, size, surface), and so do the seam's turn to the flight and the air of a
+# session; the sysid fit reads one per flight where its flights' drag does not repeat.
+DRAG_KD_OFFSET = "drag_kd_offset_per_m"
+# Its spread over flights (1 value, 1/m) where a fitted model found it: the envs draw each episode's
+# offset from it (`params.extra`).
+DRAG_KD_SCATTER = "drag_kd_scatter_per_m"
+# A flight that does not repeat, as a fitted model carries it: (per-flight latent key, the key of its
+# spread over flights, size), as impacts.BOUNCE_SCATTER_KEYS for the bounce.
+FLIGHT_SCATTER_KEYS = ((DRAG_KD_OFFSET, DRAG_KD_SCATTER, 1),)
+
+
 def drag(params: BallParams, state: BallState):
-    """Quadratic drag on the velocity relative to the air: a = -Kd |v - wind| (v - wind)."""
+    """Quadratic drag on the velocity relative to the air: a = -Kd |v - wind| (v - wind), with
+    Kd = drag_kd_per_m plus the flight's own `params.extra[DRAG_KD_OFFSET]` where present."""
     v_rel = relative_velocity(params, state)
-    return -params.drag_kd_per_m * safe_norm(v_rel, keepdims=True) * v_rel, _zeros(state)
+    kd = params.drag_kd_per_m
+    offset = params.extra.get(DRAG_KD_OFFSET)
+    if offset is not None:
+        kd = kd + offset
+    return -kd * safe_norm(v_rel, keepdims=True) * v_rel, _zeros(state)
 
 
 # Lift saturating with the spin ratio (a sysid candidate, `params.extra`): k_M / (1 + c S).

@@ -86,6 +86,8 @@ LOCAL_SLOTS = (
          "change of the table's normal restitution at this trajectory's table bounces beyond the law's, 1"),
     Slot(ball.TABLE_SPIN_KICK, 3, LOCAL, -300.0, 300.0,
          "spin this trajectory's table bounces add beyond the contact law, world frame, rad/s"),
+    Slot(ball.DRAG_KD_OFFSET, 1, LOCAL, -0.05, 0.05,
+         "this trajectory's own quadratic drag beyond the law's, added to Kd, 1/m"),
 )
 
 
@@ -180,6 +182,13 @@ LIBRARY: tuple[Effect, ...] = (
                "contact law's (3 components per trajectory; where the seam and the table's surface meet the ball), so "
                "the lift and drag after a bounce scatter from throw to throw. Nothing before a bounce shows it, so the "
                "forecast keeps the mean law; the fitted spread goes into the ball model for the envs to randomise"),
+    Effect("drag_scatter", "flight", (ball.DRAG_KD_OFFSET,), last_resort=True,
+           doc="the drag does not repeat: each trajectory's flight has its own quadratic drag beyond the law's (1 per "
+               "trajectory: the balls of a launcher's feed differ in mass, size and surface, the seam turns its own way "
+               "to the flight, the air changes between sessions), so the flights' deceleration scatters from throw to "
+               "throw about the law. The forecast keeps the law: a drag read from the early flight alone is too loose "
+               "to forecast with (a per-throw drag read there took the MPI forecast from 34 to 57 mm, diag NOTES); the "
+               "fitted spread goes into the ball model for the envs to randomise"),
     Effect("table_height", "sensing", ("sensor_height_m",),
            doc="sensor frame offset along z: the table plane is not where the data say"),
     Effect("table_tilt", "sensing", ("sensor_tilt_rad",), doc="sensor frame tilted about x/y"),
@@ -272,7 +281,8 @@ def make_predict(spec: ModelSpec, fixed: ball.BallParams):
         params = ball_params(fixed, shared)
         params = params.replace(extra={**params.extra, ball.TABLE_NORMAL_TILT: local[LOCAL_INDEX[ball.TABLE_NORMAL_TILT]],
                                        ball.TABLE_SPIN_KICK: local[LOCAL_INDEX[ball.TABLE_SPIN_KICK]],
-                                       ball.TABLE_RESTITUTION_KICK: local[LOCAL_INDEX[ball.TABLE_RESTITUTION_KICK]][0]})
+                                       ball.TABLE_RESTITUTION_KICK: local[LOCAL_INDEX[ball.TABLE_RESTITUTION_KICK]][0],
+                                       ball.DRAG_KD_OFFSET: local[LOCAL_INDEX[ball.DRAG_KD_OFFSET]][0]})
         state0 = ball.BallState(pos=local[LOCAL_INDEX["pos0_m"]], vel=local[LOCAL_INDEX["vel0_mps"]],
                                 spin=local[LOCAL_INDEX["spin0_radps"]])
         states, events = ball.rollout(model, params, state0, n_steps, dt)
@@ -353,23 +363,24 @@ def final_ball_model(spec: ModelSpec, base_model: ball.BallModel, effects: tuple
     return base_model.replace(flight_terms=tuple(dict.fromkeys(terms)), table_impact=impact)
 
 
-# The per-trajectory latents of the bounce's scatter (Effect.last_resort): the `params.extra` key a fitted
-# model carries each one's spread under (ball.BOUNCE_SCATTER_KEYS), and the fit sd under which a
-# trajectory's bounce fixed it.
-_SEEN_SD = {ball.TABLE_NORMAL_TILT: 0.01, ball.TABLE_RESTITUTION_KICK: 0.02, ball.TABLE_SPIN_KICK: 20.0}
-BOUNCE_SCATTER_SLOTS = {latent: (spread, _SEEN_SD[latent]) for latent, spread, _ in ball.BOUNCE_SCATTER_KEYS}
+# The per-trajectory latents of the scatters of last resort (Effect.last_resort: the bounce's, the flight's
+# drag): the `params.extra` key a fitted model carries each one's spread under (ball.SCATTER_KEYS), and the
+# fit sd under which a trajectory's flight fixed it.
+_SEEN_SD = {ball.TABLE_NORMAL_TILT: 0.01, ball.TABLE_RESTITUTION_KICK: 0.02, ball.TABLE_SPIN_KICK: 20.0,
+            ball.DRAG_KD_OFFSET: 0.005}
+SCATTER_SLOTS = {latent: (spread, _SEEN_SD[latent]) for latent, spread, _ in ball.SCATTER_KEYS}
 
 
 def scatter(local, local_sd, slot: str) -> np.ndarray:
-    """The spread (slot size,) of a bounce's per-trajectory scatter latent `slot` (BOUNCE_SCATTER_SLOTS)
-    about the laws' 0, per component: its root mean square over the trajectories whose bounce fixed that
+    """The spread (slot size,) of a per-trajectory scatter latent `slot` (SCATTER_SLOTS) about the laws'
+    0, per component: its root mean square over the trajectories whose flight (or bounce) fixed that
     component (a fit sd under the slot's bar), less what each one's own fit uncertainty adds; 0 where
     no trajectory's did."""
     sl = LOCAL_INDEX[slot]
     value = np.asarray(local, np.float64)[:, sl]
     noise = np.asarray(local_sd, np.float64)[:, sl] if local_sd is not None else np.zeros_like(value)
     noise = np.where(np.isfinite(noise), noise, np.inf)
-    seen = noise < BOUNCE_SCATTER_SLOTS[slot][1]         # per component: spin along the flight shows no lift
+    seen = noise < SCATTER_SLOTS[slot][1]         # per component: spin along the flight shows no lift
     count = seen.sum(0)
     ms = np.where(seen, value ** 2 - noise ** 2, 0.0).sum(0) / np.maximum(count, 1)
     return np.where(count > 0, np.sqrt(np.clip(ms, 0.0, None)), 0.0)
@@ -382,23 +393,23 @@ def normal_scatter(local, local_sd) -> np.ndarray:
 
 
 def scatter_slots(effects: tuple[str, ...]) -> list[str]:
-    """The bounce-scatter latents (BOUNCE_SCATTER_SLOTS) that `effects` free."""
-    return [slot for name in effects for slot in EFFECTS[name].slots if slot in BOUNCE_SCATTER_SLOTS]
+    """The scatter latents (SCATTER_SLOTS) that `effects` free."""
+    return [slot for name in effects for slot in EFFECTS[name].slots if slot in SCATTER_SLOTS]
 
 
 def final_ball_params(base_params: ball.BallParams, fixed: ball.BallParams, shared,
                       effects: tuple[str, ...], local=None, local_sd=None) -> ball.BallParams:
     """Fitted physical values in BallParams; terms not accepted keep the starting model's values.
-    With bounce_scatter / bounce_spin_scatter, `local` (and `local_sd`) give the bounces' own normal tilts,
-    restitution and spin changes about the laws: the model carries their spreads (TABLE_NORMAL_SCATTER,
-    TABLE_RESTITUTION_SCATTER, TABLE_SPIN_SCATTER), for the envs to draw each episode's bounce from (about
-    the fitted laws, which the forecast tested)."""
+    With bounce_scatter / bounce_spin_scatter / drag_scatter, `local` (and `local_sd`) give the bounces' own
+    normal tilts, restitution and spin changes and the flights' own drag about the laws: the model carries their
+    spreads (TABLE_NORMAL_SCATTER, TABLE_RESTITUTION_SCATTER, TABLE_SPIN_SCATTER, DRAG_KD_SCATTER), for the envs
+    to draw each episode's bounce and drag from (about the fitted laws, which the forecast tested)."""
     params = ball_params(fixed, jnp.asarray(shared))
     extra = {name: params.extra[name] for name, effect in EXTRA_SHARED.items() if effect in effects}
     if local is not None:
         for slot in scatter_slots(effects):
             value = scatter(local, local_sd, slot)
-            extra[BOUNCE_SCATTER_SLOTS[slot][0]] = jnp.asarray(value if len(value) > 1 else value[0], jnp.float32)
+            extra[SCATTER_SLOTS[slot][0]] = jnp.asarray(value if len(value) > 1 else value[0], jnp.float32)
     if "magnus_spin" not in effects:
         params = params.replace(magnus_km=base_params.magnus_km)
     if "table_friction" not in effects:

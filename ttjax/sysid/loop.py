@@ -46,6 +46,7 @@ class LoopConfig:
     bounce_tilt_prior_rad: float = 0.01  # sd of the random-effect prior on bounce_scatter's tilts
     bounce_restitution_prior: float = 0.02  # and on its restitution changes
     bounce_spin_prior_radps: float = 30.0  # and on bounce_spin_scatter's spin changes
+    drag_scatter_prior_per_m: float = 0.01  # and on drag_scatter's drag offsets (1/m)
     fit_dt_s: float = 0.016             # RK4 step of the fit (the bounce is found inside it)
     # Contacts resolved inside one fit step: None = 2 where the data show impacts at the net (a net
     # hit and the table bounce after it often fall in one 16 ms step; with one contact the ball then
@@ -349,18 +350,19 @@ def _warm(ev: Evaluation) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _scatter_prior(free_local_rows: np.ndarray, floor: float, config: LoopConfig):
-    """Gaussian prior (mean 0) on the bounce's scatter quantities of rows where they are free: the
-    normal's tilt and restitution change (bounce_scatter, sd config.bounce_tilt_prior_rad and
-    bounce_restitution_prior) and the spin change (bounce_spin_scatter, sd config.bounce_spin_prior_radps),
-    in the fit's cost units; None where no row frees any. A random effect's prior: a throw's own values
-    are pinned by the flight after its bounce long before it matters; a flight without a bounce seen
-    keeps them at the laws' 0."""
+    """Gaussian prior (mean 0) on the scatter quantities of rows where they are free: the bounce's
+    normal tilt and restitution change (bounce_scatter, sd config.bounce_tilt_prior_rad and
+    bounce_restitution_prior), its spin change (bounce_spin_scatter, sd config.bounce_spin_prior_radps) and
+    the flight's drag offset (drag_scatter, sd config.drag_scatter_prior_per_m), in the fit's cost units;
+    None where no row frees any. A random effect's prior: a throw's own values are pinned by its flight
+    (after its bounce, for the bounce's) long before it matters; a flight without a bounce seen keeps the
+    bounce's at the laws' 0."""
     rows = len(free_local_rows)
     prec = np.zeros((rows, E.N_LOCAL, E.N_LOCAL))
     prior_sd = {ball.TABLE_NORMAL_TILT: config.bounce_tilt_prior_rad,
                 ball.TABLE_RESTITUTION_KICK: config.bounce_restitution_prior,
-                ball.TABLE_SPIN_KICK: config.bounce_spin_prior_radps}
-    for slot in E.BOUNCE_SCATTER_SLOTS:
+                ball.TABLE_SPIN_KICK: config.bounce_spin_prior_radps, ball.DRAG_KD_OFFSET: config.drag_scatter_prior_per_m}
+    for slot in E.SCATTER_SLOTS:
         sd = prior_sd[slot]
         sl = E.LOCAL_INDEX[slot]
         on = free_local_rows[:, sl].any(axis=1)
@@ -602,9 +604,17 @@ def _passes(z: float, gain: float, z_fc: float, gain_fc: float, config: LoopConf
     """A candidate's acceptance rule: the held-out error falls significantly (paired z above the
     bar, relative gain above the minimum), and the forecast (which per-trajectory freedom cannot
     game: it sees only the flight before the bounce) is not worse beyond the tolerance, or not
-    significantly so."""
-    not_worse = gain_fc >= -config.forecast_tolerance or z_fc > -1.0
-    return z > (config.significance_z if z_bar is None else z_bar) and gain > config.min_relative_gain and not_worse
+    significantly so. Or the other way round: the forecast, a held-out error too and the one a robot
+    lives by, falls significantly and the cross-validated error is not worse. (A law whose gain a
+    per-trajectory scatter hides in the cross-validated fit still shows in the forecast, which the
+    scatter does not enter: on the MPI throws, once drag_scatter gave each throw its own drag, the
+    backward check took spin_drag out for a held-out gain of -0.2 % and the forecast went from 49 to
+    71 mm.)"""
+    bar = config.significance_z if z_bar is None else z_bar
+    forecast_not_worse = gain_fc >= -config.forecast_tolerance or z_fc > -1.0
+    holdout_not_worse = gain >= -config.forecast_tolerance or z > -1.0
+    return ((z > bar and gain > config.min_relative_gain and forecast_not_worse)
+            or (z_fc > bar and gain_fc > config.min_relative_gain and holdout_not_worse))
 
 
 # A sensing effect fitted within this fraction of its range from a bound is a stand-in: no frame,

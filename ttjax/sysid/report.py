@@ -185,23 +185,24 @@ def _params_table(ev: Evaluation) -> dict:
         out["spin0_radps_per_trajectory"] = {"mean": spin.mean(0).tolist(), "std": spin.std(0).tolist(),
                                              "median_sd": np.median(ev.local_sd[:, E.LOCAL_INDEX["spin0_radps"]], 0).tolist()}
     units = {ball.TABLE_NORMAL_TILT: "rad, about x and y", ball.TABLE_RESTITUTION_KICK: "1, added to the law's e",
-             ball.TABLE_SPIN_KICK: "rad/s, world frame, added to the spin the bounce leaves with"}
+             ball.TABLE_SPIN_KICK: "rad/s, world frame, added to the spin the bounce leaves with",
+             ball.DRAG_KD_OFFSET: "1/m, added to the law's quadratic drag Kd"}
     for slot in E.scatter_slots(ev.effects):
-        out[slot + "_per_trajectory"] = {**bounce_latent(ev, slot), "doc": (
+        out[slot + "_per_trajectory"] = {**scatter_latent(ev, slot), "doc": (
             f"each trajectory's own value ({units[slot]}) about the laws; 'scatter' is their root mean square over "
-            f"the trajectories whose bounce fixed them, less the fits' own uncertainty, which ball_model.json carries "
-            f"as {E.BOUNCE_SCATTER_SLOTS[slot][0]} for the envs; 'mean' is over those trajectories, and where it is "
-            "large against their spread about it ('systematic') the laws miss a part common to the bounces; "
+            f"the trajectories whose flight fixed them, less the fits' own uncertainty, which ball_model.json carries "
+            f"as {E.SCATTER_SLOTS[slot][0]} for the envs; 'mean' is over those trajectories, and where it is "
+            "large against their spread about it ('systematic') the laws miss a part common to the trajectories; "
             "'r2_on_initial_velocity', per component, the share of their variance an affine function of the "
             "throw's initial velocity explains (near 1: a law of the incoming ball, not a scatter)")}
     return out
 
 
-def bounce_latent(ev: Evaluation, slot: str) -> dict:
-    """Summary of a bounce-scatter latent (E.BOUNCE_SCATTER_SLOTS) over the trajectories whose bounce fixed it."""
+def scatter_latent(ev: Evaluation, slot: str) -> dict:
+    """Summary of a scatter latent (E.SCATTER_SLOTS) over the trajectories whose flight (or bounce) fixed it."""
     sl = E.LOCAL_INDEX[slot]
     value, sd = ev.local[:, sl].astype(np.float64), ev.local_sd[:, sl].astype(np.float64)
-    seen = np.where(np.isfinite(sd), sd, np.inf) < E.BOUNCE_SCATTER_SLOTS[slot][1]     # (n, size), per component
+    seen = np.where(np.isfinite(sd), sd, np.inf) < E.SCATTER_SLOTS[slot][1]     # (n, size), per component
     count = seen.sum(0)
     mean = np.where(seen, value, 0.0).sum(0) / np.maximum(count, 1)
     about = np.sqrt(np.where(seen, (value - mean) ** 2, 0.0).sum(0) / np.maximum(count - 1, 1))
@@ -295,14 +296,25 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
                     f"{sy:.1f} mrad (spread about x and y), and its restitution by {se:.3f}, from throw to throw, which "
                     f"nothing before a bounce shows, so a forecast across a bounce keeps that scatter")
     if "bounce_spin_scatter" in final.effects:
-        kick = bounce_latent(final, ball.TABLE_SPIN_KICK)
+        kick = scatter_latent(final, ball.TABLE_SPIN_KICK)
         summary += (f"; the spin a bounce leaves with does not repeat either: {np.round(kick['scatter'], 1).tolist()} "
                     f"rad/s (spread about x, y, z) about the contact law")
         if kick["systematic"]:
             summary += (f", with a mean of {np.round(kick['mean'], 1).tolist()} rad/s over the throws: a part common to "
                         "the bounces that the contact laws of the library miss")
+    if "drag_scatter" in final.effects:
+        drag = scatter_latent(final, ball.DRAG_KD_OFFSET)
+        kd = float(final.shared[E.SHARED_INDEX["drag_kd_per_m"]][0])
+        summary += (f"; the drag does not repeat: each throw's quadratic drag departs from the law's Kd {kd:.4f} 1/m by its "
+                    f"own {drag['scatter'][0]:.4f} 1/m (spread)")
+        r2 = (drag["r2_on_initial_velocity"] or [0.0])[0]
+        if drag["systematic"] or r2 > 0.5:
+            summary += (f", {'with a mean of ' + format(drag['mean'][0], '+.4f') + ' 1/m' if drag['systematic'] else ''}"
+                        f"{' and ' if drag['systematic'] and r2 > 0.5 else ''}"
+                        f"{format(r2, '.0%') + ' of its variance explained by the initial velocity' if r2 > 0.5 else ''}: "
+                        "partly a law of the throw that the library's drag laws miss")
     if E.scatter_slots(final.effects):
-        summary += "; ball_model.json carries the spreads for the envs to draw each episode's bounce from"
+        summary += "; ball_model.json carries the spreads for the envs to draw each episode's bounce and drag from"
     terms = lambda ev: {"flight_terms": list(E.final_ball_model(problem.spec, problem.base_model, ev.effects).flight_terms),
                         "table_impact": E.final_ball_model(problem.spec, problem.base_model, ev.effects).table_impact,
                         "effects": list(ev.effects)}

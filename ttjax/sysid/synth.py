@@ -63,7 +63,8 @@ def record(model: ball.BallModel, params: ball.BallParams, state0: ball.BallStat
     `truth`, also the (N, L) flags of the false detections, aligned with the returned arrays.
     Bounces that do not repeat: `normal_tilt_rad` (N, 2), each throw's tilt of the table's contact normal
     (ball.TABLE_NORMAL_TILT); `bounce`, a dict of such per-throw values by their `params.extra` key
-    (ball.TABLE_NORMAL_TILT (N, 2), ball.TABLE_RESTITUTION_KICK (N,), ball.TABLE_SPIN_KICK (N, 3))."""
+    (ball.TABLE_NORMAL_TILT (N, 2), ball.TABLE_RESTITUTION_KICK (N,), ball.TABLE_SPIN_KICK (N, 3); and of the
+    flight, ball.DRAG_KD_OFFSET (N,))."""
     dt = 1.0 / (rig.rate_hz * rig.substeps)
     n_frames = int(round(rig.duration_s * rig.rate_hz))
     steps = n_frames * rig.substeps
