@@ -45,6 +45,25 @@ def mpi_flights():
     return traj, seg, recordings(traj), cfg, loop.prepare(traj, seg, cfg)
 
 
+def from_fit_npz(path):
+    """The MPI flights as the CLI run that wrote `path` (its fit.npz) prepared them, and that run's final fit:
+    (fit.npz arrays, trajectories, segmentation, recording per flight, LoopConfig with its automatic fit
+    step, Problem, the final effects, the final per-flight quantities padded to the library's local slots)."""
+    import dataclasses
+
+    import numpy as np
+
+    from ttjax.sysid import effects as E
+
+    z = np.load(path)
+    traj, seg, rec, cfg, _ = mpi_flights()
+    cfg = dataclasses.replace(cfg, fit_dt_s=loop.auto_fit_step(traj))
+    pb = loop.prepare(traj, seg, cfg)
+    local = np.zeros((traj.n_trajectories, E.N_LOCAL), np.float32)
+    local[:, :z["final_local"].shape[1]] = z["final_local"]
+    return z, traj, seg, rec, cfg, pb, tuple(str(e) for e in z["final_effects"]), local
+
+
 def final_problem():
     """What the scripts reading the final fit share: (final fit dict of runs/diag/final.pkl,
     trajectories, segmentation, LoopConfig, Problem, recording name per throw, throw count)."""

@@ -4,20 +4,15 @@ rad/s less topspin than the laws give; a normal force ~3 mm ahead of the centre 
 bounce without touching its speed (NOTES, 2026-12-19). The report's laws (bounce_scatter off), warm from the
 CLI's fit.npz, fitted again from the fitted offset and from D = 2, 3 and 4 mm, on all 90 flights with 4-fold CV
 and the forecast. Run from the repo root; ~4 min on the 2-core VM."""
-import dataclasses, os, sys
+import os, sys
 sys.path.insert(0, os.path.dirname(__file__))
 import numpy as np
-from _common import compare, mpi_flights
+from _common import compare, from_fit_npz
 from ttjax import ball
 from ttjax.sysid import effects as E, loop
 
-z = np.load(sys.argv[1] if len(sys.argv) > 1 else "runs/mpi_s24/fit.npz")
-traj, seg, rec, cfg, _ = mpi_flights()
-cfg = dataclasses.replace(cfg, fit_dt_s=loop.auto_fit_step(traj))
-pb = loop.prepare(traj, seg, cfg)
-laws = tuple(str(e) for e in z["final_effects"] if not E.EFFECTS[str(e)].last_resort)
-local = np.zeros((traj.n_trajectories, E.N_LOCAL), np.float32)
-local[:, :z["final_local"].shape[1]] = z["final_local"]
+z, traj, seg, rec, cfg, pb, final, local = from_fit_npz(sys.argv[1] if len(sys.argv) > 1 else "runs/mpi_s24/fit.npz")
+laws = tuple(e for e in final if not E.EFFECTS[e].last_resort)
 for slot in E.scatter_slots(tuple(str(e) for e in z["final_effects"])):
     local[:, E.LOCAL_INDEX[slot]] = 0.0
 starts = []

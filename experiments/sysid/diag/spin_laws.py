@@ -6,20 +6,14 @@ each named effect (default spin_decay, magnus_saturation), warm from the CLI's f
 RMS before 0.1 s / before the bounce / after it and each new per-trajectory latent by recording.
 Usage (repo root, after the CLI run): spin_laws.py [fit.npz, default runs/mpi_s25/fit.npz] [effect ...]
 [--parts]; ~3 min a set on the 2-core VM."""
-import dataclasses, os, sys
+import os, sys
 sys.path.insert(0, os.path.dirname(__file__))
 import numpy as np
-from _common import compare, mpi_flights
+from _common import compare, from_fit_npz
 from ttjax.sysid import effects as E, loop
 
 args = [a for a in sys.argv[1:] if a != "--parts"]
-z = np.load(args[0] if args else "runs/mpi_s25/fit.npz")
-traj, seg, rec, cfg, _ = mpi_flights()
-cfg = dataclasses.replace(cfg, fit_dt_s=loop.auto_fit_step(traj))
-pb = loop.prepare(traj, seg, cfg)
-final = tuple(str(e) for e in z["final_effects"])
-local = np.zeros((traj.n_trajectories, E.N_LOCAL), np.float32)
-local[:, :z["final_local"].shape[1]] = z["final_local"]
+z, traj, seg, rec, cfg, pb, final, local = from_fit_npz(args[0] if args else "runs/mpi_s25/fit.npz")
 idx = np.arange(traj.n_trajectories)
 extra = args[1:] or ["spin_decay", "magnus_saturation"]
 sets = [final] + [final + (e,) for e in extra]

@@ -4,20 +4,14 @@ first bounce, each side its own state and spin under the final laws, fits to 2.0
 throw's bounces add their own spin change), warm from the CLI's fit.npz, on all 90 flights with 4-fold CV
 and the forecast, compared as a round compares them; the fitted spin changes by recording, their spread
 and how much of them the incoming velocity explains. Run from the repo root; ~4 min on the 2-core VM."""
-import dataclasses, os, sys
+import os, sys
 sys.path.insert(0, os.path.dirname(__file__))
 import numpy as np
-from _common import compare, mpi_flights
+from _common import compare, from_fit_npz
 from ttjax import ball
 from ttjax.sysid import effects as E, loop, report
 
-z = np.load(sys.argv[1] if len(sys.argv) > 1 else "runs/mpi_s24/fit.npz")
-traj, seg, rec, cfg, _ = mpi_flights()
-cfg = dataclasses.replace(cfg, fit_dt_s=loop.auto_fit_step(traj))
-pb = loop.prepare(traj, seg, cfg)
-final = tuple(str(e) for e in z["final_effects"])
-local = np.zeros((traj.n_trajectories, E.N_LOCAL), np.float32)
-local[:, :z["final_local"].shape[1]] = z["final_local"]
+z, traj, seg, rec, cfg, pb, final, local = from_fit_npz(sys.argv[1] if len(sys.argv) > 1 else "runs/mpi_s24/fit.npz")
 idx = np.arange(traj.n_trajectories)
 sets = [final, final + ("bounce_spin_scatter",)]
 if "--laws-only" in sys.argv: sets = [tuple(e for e in final if e != "bounce_scatter")] + sets
