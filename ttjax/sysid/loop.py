@@ -605,7 +605,8 @@ def _passes(z: float, gain: float, z_fc: float, gain_fc: float, config: LoopConf
     bar, relative gain above the minimum), and the forecast (which per-trajectory freedom cannot
     game: it sees only the flight before the bounce) is not worse beyond the tolerance, or not
     significantly so. Or the other way round: the forecast, a held-out error too and the one a robot
-    lives by, falls significantly and the cross-validated error is not worse. (A law whose gain a
+    lives by, falls significantly and the cross-validated error is not worse beyond the same tolerance,
+    or not significantly so. (A law whose gain a
     per-trajectory scatter hides in the cross-validated fit still shows in the forecast, which the
     scatter does not enter: on the MPI throws, once drag_scatter gave each throw its own drag, the
     backward check took spin_drag out for a held-out gain of -0.2 % and the forecast went from 49 to

@@ -228,6 +228,7 @@ def _r2_on(y: np.ndarray, x: np.ndarray) -> list[float]:
     return [float(1.0 - r.var() / v) if v > 0 else 0.0 for r, v in zip(res.T, var)]
 
 
+LAW_LIKE_R2 = 0.5             # a scatter whose variance the initial velocity explains beyond this is partly a law
 COMMON_SPIN_Z = 3.0           # a mean spin this many standard errors off zero is common to the throws
 HEADING_SPREAD_DEG = 15.0     # throws whose horizontal headings spread less fly "in one direction"
 
@@ -308,11 +309,10 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
         summary += (f"; the drag does not repeat: each throw's quadratic drag departs from the law's Kd {kd:.4f} 1/m by its "
                     f"own {drag['scatter'][0]:.4f} 1/m (spread)")
         r2 = (drag["r2_on_initial_velocity"] or [0.0])[0]
-        if drag["systematic"] or r2 > 0.5:
-            summary += (f", {'with a mean of ' + format(drag['mean'][0], '+.4f') + ' 1/m' if drag['systematic'] else ''}"
-                        f"{' and ' if drag['systematic'] and r2 > 0.5 else ''}"
-                        f"{format(r2, '.0%') + ' of its variance explained by the initial velocity' if r2 > 0.5 else ''}: "
-                        "partly a law of the throw that the library's drag laws miss")
+        law_like = ([f"with a mean of {drag['mean'][0]:+.4f} 1/m"] if drag["systematic"] else []) + (
+            [f"{r2:.0%} of its variance explained by the initial velocity"] if r2 > LAW_LIKE_R2 else [])
+        if law_like:
+            summary += ", " + " and ".join(law_like) + ": partly a law of the throw that the library's drag laws miss"
     if E.scatter_slots(final.effects):
         summary += "; ball_model.json carries the spreads for the envs to draw each episode's bounce and drag from"
     terms = lambda ev: {"flight_terms": list(E.final_ball_model(problem.spec, problem.base_model, ev.effects).flight_terms),
