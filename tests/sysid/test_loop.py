@@ -172,16 +172,18 @@ def results():
     return {}
 
 
-# Default tier: one effect of flight (wind), sensing (table height) and contact (restitution);
+# Default tier: one effect of flight (wind) and of contact (restitution);
 # the long tier adds per-throw latents (spin, spin_drag, friction with spin), restitution_speed and
 # the table's grip and its normal force's offset (each found after friction, which it needs: two
-# rounds), and the other four sensing errors (a tilted frame, a length scale, skewed axes, a
-# clock rate).
+# rounds), the sensing errors (the table plane's height, a tilted frame, a length scale, skewed axes, a
+# clock rate) and the scatters of last resort.
 @pytest.mark.parametrize("kind, expected", [
     ("wind", {"wind"}),
     pytest.param("wind_field", {"wind_field"}, marks=SLOW),
     pytest.param("spin", {"magnus_spin"}, marks=SLOW),
-    ("table_height", {"table_height"}),
+    # (long tier since session 25: the clean-clone suite took 656 s, with the cold compile of this case 82 s;
+    # the default tier keeps a flight and a contact effect, the frame's tests keep the table plane's height)
+    pytest.param("table_height", {"table_height"}, marks=SLOW),
     ("restitution", {"table_restitution"}),
     # A scatter of each bounce (per-throw normal tilts): nothing deterministic explains it, so the
     # explanation of last resort, screened once the laws have nothing left, is found.
