@@ -110,7 +110,7 @@ def _vee_over_dt(rot0, rot1, dt):
 # episode's draw.
 _INFO_KEY = {ball.TABLE_NORMAL_TILT: "bounce_tilt_rad", ball.TABLE_RESTITUTION_KICK: "bounce_restitution_kick",
              ball.TABLE_SPIN_KICK: "bounce_spin_kick_radps", ball.DRAG_KD_OFFSET: "drag_kd_offset_per_m"}
-_BOUNCE_DRAWS = tuple((latent, spread, size, _INFO_KEY[latent]) for latent, spread, size in ball.SCATTER_KEYS)
+_SCATTER_DRAWS = tuple((latent, spread, size, _INFO_KEY[latent]) for latent, spread, size in ball.SCATTER_KEYS)
 
 
 class RallyEnv(Env):
@@ -145,12 +145,12 @@ class RallyEnv(Env):
         # drag does not (drag_scatter) the drag offset's (and a model file may give their means too): each
         # episode draws its own from them (none: every bounce and flight the same).
         # (latent key, info key, mean, spread) per drawn latent:
-        self.bounce_draws = []
-        for latent, spread_key, size, info_key in _BOUNCE_DRAWS:
+        self.scatter_draws = []
+        for latent, spread_key, size, info_key in _SCATTER_DRAWS:
             spread = self.ball_params.extra.get(spread_key)
             if spread is not None:
                 mean = jnp.asarray(self.ball_params.extra.get(latent, jnp.zeros(size)), jnp.float32).reshape(size)
-                self.bounce_draws.append((latent, info_key, mean, jnp.asarray(spread, jnp.float32).reshape(size)))
+                self.scatter_draws.append((latent, info_key, mean, jnp.asarray(spread, jnp.float32).reshape(size)))
         # Every episode starts at home: its paddle pose (and MJX data) are computed once, here.
         self.home_paddle = jax.tree_util.tree_map(np.asarray, jax.jit(self._paddle_pose)(self.q_home))
         self.home_mjx_data = (jax.jit(robot.make_dynamics_data)(self.mjx_model, self.q_home)
@@ -233,7 +233,7 @@ class RallyEnv(Env):
             "just_reset": jnp.zeros((), bool),
             "key": k_next,
         }
-        for k, (_, info_key, mean, spread) in enumerate(self.bounce_draws):
+        for k, (_, info_key, mean, spread) in enumerate(self.scatter_draws):
             draw = mean + spread * jax.random.normal(jax.random.fold_in(k_next, 1 + k), mean.shape, jnp.float32)
             info[info_key] = draw if len(mean) > 1 else draw[0]
         frame = self._frame(data, info, k_obs)
@@ -251,7 +251,7 @@ class RallyEnv(Env):
         S = self.config.substeps
         dynamics = self.config.robot_mode == "dynamics"
         ball_params = self.ball_params
-        own = {latent: info[info_key] for latent, _, _, info_key in _BOUNCE_DRAWS if info_key in info}
+        own = {latent: info[info_key] for latent, _, _, info_key in _SCATTER_DRAWS if info_key in info}
         if own:
             ball_params = ball_params.replace(extra={**ball_params.extra, **own})
 
