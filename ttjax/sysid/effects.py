@@ -279,10 +279,10 @@ def make_predict(spec: ModelSpec, fixed: ball.BallParams):
 
     def predict(shared, local, t_s):
         params = ball_params(fixed, shared)
-        params = params.replace(extra={**params.extra, ball.TABLE_NORMAL_TILT: local[LOCAL_INDEX[ball.TABLE_NORMAL_TILT]],
-                                       ball.TABLE_SPIN_KICK: local[LOCAL_INDEX[ball.TABLE_SPIN_KICK]],
-                                       ball.TABLE_RESTITUTION_KICK: local[LOCAL_INDEX[ball.TABLE_RESTITUTION_KICK]][0],
-                                       ball.DRAG_KD_OFFSET: local[LOCAL_INDEX[ball.DRAG_KD_OFFSET]][0]})
+        # every scatter latent of the trajectory (ball.SCATTER_KEYS; 0 where its effect is not free)
+        params = params.replace(extra={**params.extra, **{
+            latent: local[LOCAL_INDEX[latent]] if size > 1 else local[LOCAL_INDEX[latent]][0]
+            for latent, _, size in ball.SCATTER_KEYS}})
         state0 = ball.BallState(pos=local[LOCAL_INDEX["pos0_m"]], vel=local[LOCAL_INDEX["vel0_mps"]],
                                 spin=local[LOCAL_INDEX["spin0_radps"]])
         states, events = ball.rollout(model, params, state0, n_steps, dt)

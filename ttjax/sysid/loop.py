@@ -606,11 +606,10 @@ def _passes(z: float, gain: float, z_fc: float, gain_fc: float, config: LoopConf
     game: it sees only the flight before the bounce) is not worse beyond the tolerance, or not
     significantly so. Or the other way round: the forecast, a held-out error too and the one a robot
     lives by, falls significantly and the cross-validated error is not worse beyond the same tolerance,
-    or not significantly so. (A law whose gain a
-    per-trajectory scatter hides in the cross-validated fit still shows in the forecast, which the
-    scatter does not enter: on the MPI throws, once drag_scatter gave each throw its own drag, the
-    backward check took spin_drag out for a held-out gain of -0.2 % and the forecast went from 49 to
-    71 mm.)"""
+    or not significantly so. (A law whose gain a per-trajectory scatter hides in the cross-validated fit
+    still shows in the forecast, which the scatter does not enter: on the MPI throws, once drag_scatter
+    gave each throw its own drag, the backward check took spin_drag out for a held-out gain of -0.2 %
+    and the forecast went from 49 to 71 mm.)"""
     bar = config.significance_z if z_bar is None else z_bar
     forecast_not_worse = gain_fc >= -config.forecast_tolerance or z_fc > -1.0
     holdout_not_worse = gain >= -config.forecast_tolerance or z > -1.0
@@ -760,13 +759,16 @@ def _prune(problem: Problem, config: LoopConfig, current: Evaluation, idx: np.nd
                                            reduced[k][2], ev, None, False))
                 log(f"[sysid] check: {reduced[k][0]} {reduced[k][1]}: in-sample {ev.rmse * 1e3:.1f} mm against "
                     f"{current.rmse * 1e3:.1f} mm: stays")
-        for k in [k for k in close if _drops(current.effects, reduced[k]) & confirmed]:
+        for k in list(close):
+            held = _drops(current.effects, reduced[k]) & confirmed
+            if not held:
+                continue
             close.remove(k)
             if reduced[k][1] not in deferred:
                 deferred.append(reduced[k][1])
             log(f"[sysid] check: {reduced[k][0]} {reduced[k][1]}: in-sample {screened[k].rmse * 1e3:.1f} mm against "
-                f"{current.rmse * 1e3:.1f} mm; it takes out {', '.join(sorted(_drops(current.effects, reduced[k]) & confirmed))}, "
-                f"accepted on all trajectories: checked on all of them")
+                f"{current.rmse * 1e3:.1f} mm; it takes out {', '.join(sorted(held))}, accepted on all trajectories: "
+                f"checked on all of them")
         if not close:
             log(f"[sysid] check of {len(reduced)} simpler sets: each effect stays [{time.perf_counter() - t_p:.0f} s]")
             break
