@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=str(REPO.parent / "shared" / "data" / "rig_a.csv"))
+    ap.add_argument("--data", default=str(REPO / "data" / "rig_a.csv"))
     ap.add_argument("--frame", default="world", choices=("world", "auto"))
     ap.add_argument("--search-trajectories", type=int, default=32)
     ap.add_argument("--max-rounds", type=int, default=6)

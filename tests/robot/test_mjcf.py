@@ -14,7 +14,7 @@ from mujoco import mjx
 from ttjax import robot
 from ttjax.robot.limits import read_limits_file
 
-REFERENCE_MD = Path(__file__).resolve().parents[2].parent / "shared" / "REFERENCE.md"
+REFERENCE_MD = Path(__file__).resolve().parents[2] / "docs" / "REFERENCE.md"
 
 
 @pytest.fixture(scope="module")

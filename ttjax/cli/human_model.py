@@ -8,7 +8,7 @@ from pathlib import Path
 
 HELP = "estimate a player model (Table 1 form) from recordings; compare recordings with Table 1/9"
 
-DEFAULT_STATES = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real" / "deepmind_ball_states"
+DEFAULT_STATES = Path(__file__).resolve().parents[2] / "data" / "real" / "deepmind_ball_states"
 
 
 def add_arguments(p):

@@ -6,8 +6,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 from ttjax.sysid import frame, io, loop, segment  # noqa: E402
 
-DATA = "../shared/data/real/mpi_launcher.csv"
-META = "../shared/data/real/mpi_launcher_meta.csv"
+DATA = "data/real/mpi_launcher.csv"
+META = "data/real/mpi_launcher_meta.csv"
 ACCEPTED = ("table_friction", "table_restitution", "magnus_spin")  # what the loop accepts on it
 
 

@@ -9,7 +9,7 @@ import numpy as np
 
 path = sys.argv[1] if len(sys.argv) > 1 else "runs/mpi_s24/fit.npz"
 z = np.load(path)
-META = "../shared/data/real/mpi_launcher_meta.csv"
+META = "data/real/mpi_launcher_meta.csv"
 with open(META) as f:
     rec_of = {m["traj_id"]: m["recording"] for m in csv.DictReader(f)}
 tid = z["traj_id"]

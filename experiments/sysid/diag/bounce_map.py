@@ -15,10 +15,10 @@ from ttjax.sysid import io, segment, frame
 
 G, H, NS = 9.81, 0.002, 300
 K_SHELL, R = 2 / 3, 0.02
-traj = io.load_csv("../shared/data/real/mpi_launcher.csv")
+traj = io.load_csv("data/real/mpi_launcher.csv")
 seg = segment.segment(traj)
 traj, seg, _ = frame.to_world(traj, seg)
-rec = np.array([m["recording"] for m in csv.DictReader(open("../shared/data/real/mpi_launcher_meta.csv"))])
+rec = np.array([m["recording"] for m in csv.DictReader(open("data/real/mpi_launcher_meta.csv"))])
 
 
 def acc(x, v):

@@ -8,7 +8,7 @@ import csv, pickle
 import numpy as np
 
 d = pickle.load(open("runs/diag/final.pkl", "rb"))
-rec = np.array([m["recording"] for m in csv.DictReader(open("../shared/data/real/mpi_launcher_meta.csv"))])
+rec = np.array([m["recording"] for m in csv.DictReader(open("data/real/mpi_launcher_meta.csv"))])
 t, pos, inl = d["t"], d["pos"].astype(np.float64), d["inlier"]
 G, W = 9.81, 25
 n = len(t)

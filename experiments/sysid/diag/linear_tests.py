@@ -30,7 +30,7 @@ from ttjax.sysid import effects as E
 t0 = time.time()
 d = pickle.load(open("runs/diag/final.pkl", "rb"))
 traj, seg, cfg, pb = mpi_problem()
-rec = np.array([m["recording"] for m in csv.DictReader(open("../shared/data/real/mpi_launcher_meta.csv"))])
+rec = np.array([m["recording"] for m in csv.DictReader(open("data/real/mpi_launcher_meta.csv"))])
 n = traj.n_trajectories
 shared, local = jnp.asarray(d["shared"]), jnp.asarray(d["local"])
 

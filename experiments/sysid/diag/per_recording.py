@@ -14,7 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-DATA = Path("../shared/data/real")
+DATA = Path("data/real")
 OUT = Path("runs/per_rec")
 
 

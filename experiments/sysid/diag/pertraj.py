@@ -21,7 +21,7 @@ dist2 = np.sum(r**2, -1); m = pb.inlier[rows] > 0
 per = np.sqrt(np.where(m, dist2, 0).sum(1) / m.sum(1))
 rA = pb.fitter.residuals(shA, locA, pb.data); perA = np.sqrt(np.where(pb.inlier>0, np.sum(rA**2,-1), 0).sum(1)/pb.inlier.sum(1))
 import csv
-rec = np.array([mm["recording"] for mm in csv.DictReader(open("../shared/data/real/mpi_launcher_meta.csv"))])
+rec = np.array([mm["recording"] for mm in csv.DictReader(open("data/real/mpi_launcher_meta.csv"))])
 print("A per-traj pooled %.2f mm" % (np.sqrt(np.mean(perA**2))*1e3))
 for k, e in enumerate(extras):
     p = per[k*n:(k+1)*n]

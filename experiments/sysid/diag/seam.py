@@ -12,7 +12,7 @@ import csv, os, pickle, sys
 import numpy as np
 
 d = pickle.load(open("runs/diag/final.pkl", "rb"))
-rec = np.array([m["recording"] for m in csv.DictReader(open("../shared/data/real/mpi_launcher_meta.csv"))])
+rec = np.array([m["recording"] for m in csv.DictReader(open("data/real/mpi_launcher_meta.csv"))])
 res, t, inl, local = d["res"].astype(np.float64), d["t"], d["inlier"], d["local"]
 floor = d["floor"]
 spin = np.linalg.norm(local[:, 6:9], axis=1)

@@ -8,7 +8,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 d = pickle.load(open("runs/diag/final.pkl", "rb"))
-rec = np.array([m["recording"] for m in csv.DictReader(open("../shared/data/real/mpi_launcher_meta.csv"))])
+rec = np.array([m["recording"] for m in csv.DictReader(open("data/real/mpi_launcher_meta.csv"))])
 res, t, inl, pos = d["res"].astype(np.float64), d["t"], d["inlier"], d["pos"]
 pred = pos + res
 n = len(t)
