@@ -65,10 +65,12 @@ _LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _con
 
 
 def load_yaml(path: str | Path) -> dict:
+    from ttjax.errors import read_text
+
     path = Path(path)
-    if not path.is_file():
+    if not path.is_file() and not path.is_dir():
         raise InputError("config file not found", file=str(path))
-    text = path.read_text()
+    text = read_text(path, what="YAML config")
     loader = _LineLoader(text)
     loader._file = str(path)
     try:

@@ -202,15 +202,9 @@ def write_export(out_dir, *, kind: str, params, norm_mean, norm_std, obs_clip: f
 
         write_json(tmp / mf.MANIFEST_NAME, manifest)
         mf.load_manifest(tmp)  # refuse to publish an export its own loader would refuse
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            os.replace(out_dir, old)
-            os.replace(tmp, out_dir)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, out_dir)
+        from ttjax.runs import replace_dir
+
+        replace_dir(tmp, out_dir)   # 0755 like a plain mkdir (mkdtemp makes 0700); an old export goes whole
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -9,6 +9,7 @@ samplers load, and compares recorded states with Table 1's players and Table 9's
 from __future__ import annotations
 
 import csv
+import io
 import dataclasses
 import json
 from pathlib import Path
@@ -17,7 +18,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from ttjax import constants
-from ttjax.errors import InputError
+from ttjax.errors import InputError, read_json, read_text
 
 # The 15 rows of seed 000 Table 1 / Table 9, in the table's order. Velocities are speeds toward
 # the robot end as positive y (REFERENCE.md, "Ball tables"); x velocity is symmetric, |vx| <= max.
@@ -88,10 +89,7 @@ def load_ball_states(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarr
     path = Path(path)
     if not path.is_file():
         raise InputError("ball-state file not found", file=str(path))
-    try:
-        records = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise InputError(f"not valid JSON ({err.msg})", file=str(path), line=err.lineno) from None
+    records = read_json(path, what="ball-state file")
     if not isinstance(records, list):
         raise InputError("expected a JSON list of ball states", file=str(path), line=1)
     rows = np.empty((len(records), len(_STATE_FIELDS)), np.float64)
@@ -156,7 +154,7 @@ def read_trajectories(path: str | Path) -> dict[int, np.ndarray]:
     if not path.is_file():
         raise InputError("trajectory file not found", file=str(path))
     out: dict[int, list] = {}
-    with open(path, newline="") as fh:
+    with io.StringIO(read_text(path, what="trajectory CSV"), newline="") as fh:
         reader = csv.reader(fh)
         header = next(reader, None)
         if header is None or [h.strip() for h in header] != ["traj_id", "t", "x", "y", "z"]:
@@ -385,7 +383,12 @@ def read_player_model(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise InputError("player model not found", file=str(path))
-    doc = yaml.safe_load(path.read_text()) or {}
+    try:
+        doc = yaml.safe_load(read_text(path, what="player model")) or {}
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        raise InputError(f"not valid YAML ({getattr(err, 'problem', err)})", file=str(path),
+                         line=(mark.line + 1) if mark else None) from None
     dists = doc.get("distributions") if isinstance(doc, dict) else None
     if not isinstance(dists, dict) or not dists:
         raise InputError("no 'distributions' mapping", file=str(path), field="distributions")

@@ -350,19 +350,21 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
         from ttjax.trainers import rally
 
         rally.check_run_folder(cfg.init_from)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "isr2_config.json", config.to_dict(cfg))
-    reality = make_reality(cfg)
-    b = cfg.budgets
-    t_start = time.perf_counter()
-
-    # D_0: the player's initial ball distribution (seed 000 C.3 M_0) as round 0 of its model.
+    # D_0: the player's initial ball distribution (seed 000 C.3 M_0) as round 0 of its model;
+    # found (or refused) before anything is written.
     if cfg.initial_model:
         rounds = [next(iter(hm.read_player_model(cfg.initial_model).values()))]
     else:
         rounds = [hm.seed_tables()[f"{cfg.player}_M0"]] if f"{cfg.player}_M0" in hm.seed_tables() else None
         if rounds is None:
-            raise InputError(f"no {cfg.player}_M0 in the ball tables; give initial_model", field="player")
+            known = sorted(k[:-3] for k in hm.seed_tables() if k.endswith("_M0"))
+            raise InputError(f"no {cfg.player!r}_M0 in the ball tables (players: {', '.join(known)}); give "
+                             "initial_model", field="player")
+    reality = make_reality(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "isr2_config.json", config.to_dict(cfg))
+    b = cfg.budgets
+    t_start = time.perf_counter()
     results = {"player": cfg.player, "reality": reality.name, "iterations": [], "baselines": {},
                "init_from": cfg.init_from or None}
     warm = None

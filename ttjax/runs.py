@@ -22,6 +22,39 @@ from typing import Iterable, Mapping
 import numpy as np
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def normal_mode(path: str | Path) -> None:
+    """Give a file from `tempfile.mkstemp` (0600) or a folder from `mkdtemp` (0700) the mode a
+    plain `open`/`mkdir` would have (0644/0755 under the usual umask), before it is renamed into place."""
+    os.chmod(path, (0o777 if Path(path).is_dir() else 0o666) & ~_umask())
+
+
+def replace_dir(tmp: str | Path, out_dir: str | Path) -> None:
+    """Put the finished folder `tmp` (beside `out_dir`) in `out_dir`'s place: an existing `out_dir`
+    is moved aside first and deleted after, so old and new files never mix in it."""
+    import shutil
+
+    tmp, out_dir = Path(tmp), Path(out_dir)
+    normal_mode(tmp)
+    if not out_dir.exists():
+        os.replace(tmp, out_dir)
+        return
+    old = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.old."))
+    os.replace(out_dir, old / out_dir.name)
+    try:
+        os.replace(tmp, out_dir)
+    except BaseException:
+        os.replace(old / out_dir.name, out_dir)
+        raise
+    finally:
+        shutil.rmtree(old, ignore_errors=True)
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -29,6 +62,7 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
+        normal_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -99,3 +99,33 @@ def test_cli_bad_fit_step_named(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--fit-step-ms" in err and "between 1 and 40 ms" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_repair_sorts_late_frames_drops_duplicates_and_counts_them(tmp_path):
+    """Camera logs repeat a frame, write one late, or stamp two detections with one time: repair
+    (the CLI's default) sorts the late frame in, drops the exact duplicate, and drops (or averages)
+    the rows of one time with different positions; each is counted. Strict refuses the file."""
+    rows = _good_rows(0, n=30).splitlines(keepends=True)
+    late = rows[:10] + [rows[11], rows[10]] + rows[12:]            # one frame out of order
+    dup = late[:15] + [late[14]] + late[15:]                          # an exact duplicate
+    t_same = dup[20].split(",")[1]
+    clash = dup[:21] + [f"0,{t_same},0.05000,0.5,0.4\n"] + dup[21:]  # same t, another position
+    path = _write(tmp_path, HEADER + "".join(clash) + _good_rows(1, t0=1.0))
+    with pytest.raises(InputError, match="time not increasing"):
+        io.load_csv(path)
+    tr, info = io.read_detections(path)
+    assert info["frames_reordered"] == 1 and info["exact_duplicates_dropped"] == 1
+    assert info["same_time_groups"] == 1 and info["same_time_rows_dropped"] == 2
+    assert info["trajectories_repaired"] == 1
+    assert tr.valid[0].sum() == 30 - 1 and np.all(np.diff(tr.t_s[0][tr.valid[0]]) > 0)
+    avg, info = io.read_detections(path, same_time="average")
+    assert info["same_time_rows_averaged"] == 2 and avg.valid[0].sum() == 30
+    k = int(np.argmin(np.abs(avg.t_s[0] - (float(t_same) - avg.t0_s[0]))))
+    assert avg.pos_m[0, k, 0] == pytest.approx((0.01 + 0.05) / 2)
+
+
+def test_repair_refuses_many_frames_out_of_order(tmp_path):
+    rows = _good_rows(0, n=30).splitlines(keepends=True)
+    path = _write(tmp_path, HEADER + "".join(rows[15:] + rows[:15]))
+    with pytest.raises(InputError, match=r"d.csv:\d+: field 't': 15 of 30 rows .* out of time order"):
+        io.read_detections(path)

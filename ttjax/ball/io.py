@@ -11,7 +11,7 @@ from pathlib import Path
 from ttjax.ball.params import validate
 from ttjax.ball.state import INTEGRATORS, PARAM_RULES, TABLE_IMPACTS, BallModel, BallParams
 from ttjax.ball.terms import FLIGHT_TERMS
-from ttjax.errors import InputError
+from ttjax.errors import InputError, read_text
 from ttjax.runs import atomic_write_text
 
 FORMAT = "ttjax.ball/1"
@@ -57,10 +57,7 @@ def _number(value, field, file, line_of, *, vector3=False):
 def load_model(path) -> tuple[BallModel, BallParams]:
     """Read a ball-model file; any problem is an InputError naming the file, line and field."""
     file = str(path)
-    try:
-        text = Path(path).read_text()
-    except OSError as err:
-        raise InputError(f"cannot read ball-model file: {err.strerror}", file=file) from None
+    text = read_text(path, what="ball-model file")
     try:
         doc = json.loads(text, parse_constant=lambda c: math.nan)
     except json.JSONDecodeError as err:

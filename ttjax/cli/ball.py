@@ -22,24 +22,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--p0", required=True, help="initial ball centre, m (world frame: origin at "
                         "the table centre, z up, +y toward the opponent, robot end at y < 0)", **vec)
     parser.add_argument("--v0", required=True, help="initial velocity, m/s", **vec)
-    parser.add_argument("--spin", default=[0.0, 0.0, 0.0], help="initial angular velocity, rad/s "
-                        "(default 0 0 0)", **vec)
+    parser.add_argument("--spin", default=[0.0, 0.0, 0.0], help="initial angular velocity, rad/s", **vec)
     parser.add_argument("--duration", required=True, type=float, metavar="S",
                         help=f"seconds to predict (at most {_MAX_DURATION_S:g}); stops early at the "
                         "floor or the net")
-    parser.add_argument("--model", metavar="FILE", help="ball-model JSON (ttjax sysid output); default "
-                        "the i-S2R model of seed 000 C.4")
+    parser.add_argument("--model", metavar="FILE", help="ball-model JSON (ttjax sysid output) "
+                        "(default: the i-S2R model of seed 000 C.4)")
     parser.add_argument("--dt", type=float, metavar="S", help="integration step (default: the model's "
                         "dt_s; the i-S2R default keeps the path within 1 mm of the exact ODE)")
     parser.add_argument("--integrator", choices=("isr", "rk4"), help="override the model's integrator")
     parser.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV to write")
     parser.add_argument("--json", action="store_true", help="print the events as a JSON object on stdout")
 
-    def one_line_error(message: str):
-        print(f"ttjax ball: error: {message}", file=sys.stderr)
-        sys.exit(2)
 
-    parser.error = one_line_error  # a bad flag is one line and exit 2, like an InputError
+def out_kind(args) -> str:
+    return "file"
 
 
 def _check_finite(name: str, values) -> None:

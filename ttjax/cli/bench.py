@@ -16,12 +16,12 @@ HELP = "measure env throughput: policy and physics steps per second (JSON with t
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("target", choices=["env"], help="what to measure")
-    parser.add_argument("--batch", type=int, default=1024, help="parallel envs (default 1024)")
-    parser.add_argument("--steps", type=int, default=100, help="policy steps per timed rollout (default 100)")
+    parser.add_argument("--batch", type=int, default=1024, help="parallel envs")
+    parser.add_argument("--steps", type=int, default=100, help="policy steps per timed rollout")
     parser.add_argument("--mode", choices=["servo", "dynamics"], default="servo", help="robot model")
     parser.add_argument("--kinematics", choices=["mjx", "chain"], default="mjx",
-                        help="paddle pose by mjx.kinematics (default) or the plain-array chain")
-    parser.add_argument("--substeps", type=int, default=None, help="physics steps per policy step")
+                        help="paddle pose by mjx.kinematics or the plain-array chain")
+    parser.add_argument("--substeps", type=int, default=None, help="physics steps per policy step (default: the env's)")
     parser.add_argument("--no-latency", action="store_true", help="turn the Table 4 delays off")
     parser.add_argument("--repeats", type=int, default=2, help="timed rollouts; the best is reported")
     parser.add_argument("--json", action="store_true", help="print one JSON object only")

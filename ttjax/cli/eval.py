@@ -24,13 +24,33 @@ def add_arguments(p):
     p.add_argument("--json", action="store_true", help="print the numbers as JSON")
 
 
+def _check_player(spec: str) -> None:
+    """A --player the env would refuse, refused before any run is loaded (as the env reads it)."""
+    from ttjax import samplers
+    from ttjax.errors import read_json, read_text
+
+    kind, _, path = spec.partition(":")
+    if kind == "file" and path:
+        read_text(path, what="player model")
+        samplers.distribution_from_file(path)
+    elif kind == "recorded" and path:
+        if not Path(path).is_dir():
+            read_json(path, what="ball-state JSON")
+        samplers.load_recorded(path)
+    else:
+        samplers.distribution(spec)
+
+
 def run(args) -> int:
     from ttjax import eval as ev
     from ttjax.errors import InputError
     from ttjax.runs import atomic_write_text, write_json
 
-    if args.rallies < 1 or args.max_robot_turns < 1 or args.batch < 1:
-        raise InputError("--rallies, --max-robot-turns and --batch must be >= 1")
+    for flag in ("rallies", "max_robot_turns", "batch"):
+        if getattr(args, flag) < 1:
+            raise InputError(f"must be >= 1, got {getattr(args, flag)}", field="--" + flag.replace("_", "-"))
+    for player in args.player or []:
+        _check_player(player)
     ecfg = ev.EvalConfig(rallies=args.rallies, max_robot_turns=args.max_robot_turns, batch=args.batch,
                          seed=args.seed, human_miss_probability=args.miss_probability)
     models, trained_on = {}, []

@@ -23,12 +23,16 @@ def add_arguments(p):
     e.add_argument("--ball-model", help="ball model JSON (ttjax sysid) to fly ball states to their landing")
     e.add_argument("--json", action="store_true", help="print the estimated ranges as JSON")
     c = sub.add_parser("compare", help="recorded states vs Table 1 players and Table 9 distributions (table + PNG)")
-    c.add_argument("--states", nargs="*", help=f"ball-state JSON files (default: {DEFAULT_STATES}/*.json)")
+    c.add_argument("--states", nargs="*", help="ball-state JSON files (default: data/real/deepmind_ball_states/*.json)")
     c.add_argument("--trajectories", nargs="*", default=[], help="trajectory CSVs to include")
     c.add_argument("--out", required=True, help="folder for comparison.md/.json/.png and the player model")
-    c.add_argument("--coverage", type=float, default=0.98)
+    c.add_argument("--coverage", type=float, default=0.98, help="central share each range keeps (1 = min/max)")
     c.add_argument("--ball-model", help="ball model JSON (ttjax sysid) for the landings")
-    c.add_argument("--json", action="store_true")
+    c.add_argument("--json", action="store_true", help="print the comparison as JSON")
+
+
+def out_kind(args) -> str:
+    return "file" if args.action == "estimate" else "dir"
 
 
 def _throws(path, ball_model):

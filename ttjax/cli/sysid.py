@@ -20,7 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     d = LoopConfig()
     parser.add_argument("data", help="CSV with header traj_id,t,x,y,z (seconds, metres)")
-    parser.add_argument("--out", required=True, help="output folder (written only when the fit succeeds)")
+    parser.add_argument("--out", required=True, help="output folder, written only when the fit succeeds; an "
+                        "earlier sysid report there is replaced whole")
     parser.add_argument("--frame", choices=("world", "auto"), default="world",
                         help="data frame: 'world' (origin at the table centre, z up, robot at y < 0) or "
                              "'auto' (find the table plane from the bounces and the flight direction)")
@@ -35,6 +36,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fit-step-ms", default="auto",
                         help="integration step of the fit's ball model (ms), or 'auto': 8 ms where trajectories "
                              "x duration is at most 150 s, else 16 ms; a finer step costs time in proportion")
+    parser.add_argument("--timestamps", choices=("strict", "repair"), default="repair",
+                        help="times within a trajectory: 'strict' refuses any that do not increase; 'repair' "
+                             "sorts a few out-of-order frames, drops exact duplicates (same t and position) "
+                             "and handles rows at one time with different positions per --same-time; "
+                             "report.json counts each")
+    parser.add_argument("--same-time", choices=("drop", "average"), default="drop",
+                        help="with --timestamps repair: rows at one time with different positions are all "
+                             "dropped, or replaced by their mean")
     parser.add_argument("--fit-contacts", default="auto", choices=("auto", "1", "2"),
                         help="contacts the fit resolves inside one step: 'auto' takes 2 where the data show "
                              "impacts at the net (a net hit and the bounce after it in one step), else 1")
@@ -51,6 +60,17 @@ def _parse_transform(text: str):
     c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     return rot, np.array([tx, ty, tz])
+
+
+def check_out(args) -> None:
+    """Before the fit: an existing --out folder must be empty or an earlier sysid report (replaced
+    whole when this fit succeeds), never a folder of other files."""
+    from pathlib import Path
+
+    out = Path(args.out)
+    if out.is_dir() and any(out.iterdir()) and not (out / "report.json").is_file():
+        raise InputError("holds files that are not a ttjax sysid report (which would be replaced); "
+                         "name a new or empty folder", file=str(out), field="--out")
 
 
 def run(args) -> int:
@@ -79,18 +99,26 @@ def run(args) -> int:
     if args.search_trajectories < 2 * args.folds:
         raise InputError(f"must be >= 2 x folds ({2 * args.folds}), got {args.search_trajectories}",
                          field="--search-trajectories")
+    transform = _parse_transform(args.transform) if args.transform else None
     t0 = time.perf_counter()
-    traj = io.load_csv(args.data)
+    traj, repairs = io.read_detections(args.data, timestamps=args.timestamps, same_time=args.same_time)
+    notes = []   # printed once the data passed every check: a refused file gets its one error line only
+    if repairs["trajectories_repaired"]:
+        notes.append(f"[sysid] timestamps repaired in {repairs['trajectories_repaired']} trajectories: "
+                     f"{repairs['frames_reordered']} out-of-order frames sorted in, "
+                     f"{repairs['exact_duplicates_dropped']} exact duplicates dropped, {repairs['same_time_groups']} "
+                     f"times with differing positions ({repairs['same_time_rows_dropped']} rows dropped, "
+                     f"{repairs['same_time_rows_averaged']} averaged)")
     traj, gaps = io.split_at_gaps(traj)
     if gaps["gaps"]:
-        print(f"[sysid] {gaps['gaps']} gaps of more than {io.FLIGHT_GAP_S:g} s without a detection (in "
-              f"{gaps['trajectories_cut']} trajectories): cut there, {gaps['pieces']} trajectories kept, "
-              f"{gaps['pieces_dropped']} short parts ({gaps['points_dropped']} points) dropped", file=sys.stderr)
+        notes.append(f"[sysid] {gaps['gaps']} gaps of more than {io.FLIGHT_GAP_S:g} s without a detection (in "
+                     f"{gaps['trajectories_cut']} trajectories): cut there, {gaps['pieces']} trajectories kept, "
+                     f"{gaps['pieces_dropped']} short parts ({gaps['points_dropped']} points) dropped")
     if traj.n_trajectories < args.folds:
         raise InputError(f"{traj.n_trajectories} trajectories, need at least --folds = {args.folds}", file=args.data)
-    applied = {"frame": args.frame, "time_gaps": gaps}
-    if args.transform:
-        rot, off = _parse_transform(args.transform)
+    applied = {"frame": args.frame, "timestamps": repairs, "time_gaps": gaps}
+    if transform is not None:
+        rot, off = transform
         traj = traj.transformed(rot, off)
         applied["transform"] = {"rotation": rot.tolist(), "offset_m": off.tolist()}
     seg = segment.segment(traj)
@@ -98,6 +126,8 @@ def run(args) -> int:
         traj, seg, info = frame.to_world(traj, seg)
         applied["auto_frame"] = info
     frame.check_world(traj, seg, args.data)
+    for note in notes:
+        print(note, file=sys.stderr)
     # Impacts with no surface in the model (a paddle, the launcher's mouth, the table's edge):
     # each flight between them is fitted as a trajectory of its own.
     traj, seg, applied["unmodelled_impacts"] = segment.split_at_unmodelled(traj, seg)

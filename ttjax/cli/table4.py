@@ -30,7 +30,8 @@ def add_arguments(p):
     p.add_argument("--epochs", type=int, default=None, help="override Table 3's 100 epochs (quick looks)")
     p.add_argument("--rows", default="all",
                    help="comma list of row labels (e.g. 'DDPG,TD3+argmax+3D Q-value') or 'all'")
-    p.add_argument("--racket-mode", choices=("ideal", "robot"), default="ideal")
+    p.add_argument("--racket-mode", choices=("ideal", "robot"), default="ideal",
+                   help="ideal: the racket moves as the action commands (seed 001); robot: the MJX robot reaches it")
     p.add_argument("--retrain", action="store_true", help="also run the Sec. 4.3 retraining study")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a stroke config field for every row (e.g. algo.argmax_samples=8)")

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
-from ttjax.errors import InputError
+from ttjax.errors import InputError, read_text
 
 REQUIRED_COLUMNS = ("traj_id", "t", "x", "y", "z")
 MIN_POINTS_PER_TRAJECTORY = 12
@@ -97,14 +98,39 @@ def _number(text: str, file: str, line: int, field: str) -> float:
     return value
 
 
+TIMESTAMP_POLICIES = ("strict", "repair")
+SAME_TIME_POLICIES = ("drop", "average")
+# Repair sorts a few frames a logger wrote late; more than this share of one trajectory's rows out
+# of time order is not a late frame but another mix-up (two throws under one id), so it is refused.
+MAX_OUT_OF_ORDER_SHARE = 0.05
+
+
 def load_csv(path: str | Path, min_points: int = MIN_POINTS_PER_TRAJECTORY) -> Trajectories:
-    """Parse and validate a detections CSV; every problem is one InputError naming file and line."""
+    """Parse and validate a detections CSV; every problem is one InputError naming file and line.
+    Times must increase within each trajectory (read_detections repairs what they may not)."""
+    return read_detections(path, min_points=min_points, timestamps="strict")[0]
+
+
+def read_detections(path: str | Path, *, timestamps: str = "repair", same_time: str = "drop",
+                    min_points: int = MIN_POINTS_PER_TRAJECTORY) -> tuple[Trajectories, dict]:
+    """(Trajectories, counts of what was repaired) of a detections CSV.
+
+    timestamps="strict" refuses a trajectory whose times do not increase. "repair" mends what
+    camera logs hold: frames out of time order (at most MAX_OUT_OF_ORDER_SHARE of a trajectory) are
+    sorted in, exact duplicates (same t and position) are dropped, and rows at one time with
+    different positions are dropped (same_time="drop") or replaced by their mean ("average").
+    """
+    if timestamps not in TIMESTAMP_POLICIES:
+        raise InputError(f"must be one of {', '.join(TIMESTAMP_POLICIES)}, got {timestamps!r}", field="--timestamps")
+    if same_time not in SAME_TIME_POLICIES:
+        raise InputError(f"must be one of {', '.join(SAME_TIME_POLICIES)}, got {same_time!r}", field="--same-time")
     path = Path(path)
     file = str(path)
     if not path.is_file():
         raise InputError("no such file", file=file)
     rows_by_traj: dict[str, list[tuple[int, float, float, float, float]]] = {}
-    with open(path, newline="") as fh:
+    try:
+        fh = io.StringIO(read_text(path, what="detections CSV"), newline="")
         reader = csv.reader(fh)
         try:
             header = next(reader)
@@ -126,23 +152,78 @@ def load_csv(path: str | Path, min_points: int = MIN_POINTS_PER_TRAJECTORY) -> T
                 raise InputError("empty traj_id", file=file, line=line_no, field="traj_id")
             vals = tuple(_number(row[col[c]], file, line_no, c) for c in ("t", "x", "y", "z"))
             rows_by_traj.setdefault(tid, []).append((line_no,) + vals)
+    except csv.Error as err:
+        raise InputError(f"not a readable CSV ({err})", file=file, line=reader.line_num or None) from None
     if not rows_by_traj:
         raise InputError("no data rows after the header", file=file, line=2)
 
+    info = {"timestamps": timestamps, "same_time": same_time, "frames_reordered": 0, "exact_duplicates_dropped": 0,
+            "same_time_groups": 0, "same_time_rows_dropped": 0, "same_time_rows_averaged": 0,
+            "trajectories_repaired": 0}
+    for tid in rows_by_traj:
+        rows = rows_by_traj[tid]
+        if timestamps == "strict":
+            for prev, cur in zip(rows, rows[1:]):
+                if cur[1] <= prev[1]:
+                    raise InputError(f"time not increasing within trajectory {tid}: t={cur[1]:g} after "
+                                     f"t={prev[1]:g} (line {prev[0]}); --timestamps repair mends repeated "
+                                     "and out-of-order frames", file=file, line=cur[0], field="t")
+        else:
+            fixed, counts = _repair_times(rows, tid, file, same_time)
+            if any(counts.values()):
+                info["trajectories_repaired"] += 1
+                for k, v in counts.items():
+                    info[k] += v
+            rows_by_traj[tid] = fixed
     for tid, rows in rows_by_traj.items():
         if len(rows) < min_points:
             raise InputError(f"trajectory {tid} has {len(rows)} points, need at least {min_points}",
-                             file=file, line=rows[0][0], field="traj_id")
-        for prev, cur in zip(rows, rows[1:]):
-            if cur[1] <= prev[1]:
-                raise InputError(f"time not increasing within trajectory {tid}: t={cur[1]:g} after "
-                                 f"t={prev[1]:g} (line {prev[0]})", file=file, line=cur[0], field="t")
+                             file=file, line=rows[0][0] if rows else None, field="traj_id")
 
     arrays = [np.asarray(rows_by_traj[tid], dtype=np.float64) for tid in rows_by_traj]
     traj = Trajectories.pack(file, tuple(rows_by_traj), [a[:, 1] - a[0, 1] for a in arrays], [a[:, 2:5] for a in arrays],
                              [a[:, 0].astype(np.int64) for a in arrays], [a[0, 1] for a in arrays])
     _check_units(file, traj.t_s, traj.pos_m, traj.valid, traj.line)
-    return traj
+    return traj, info
+
+
+def _repair_times(rows, tid, file, same_time):
+    """One trajectory's rows (line, t, x, y, z) in time order with one row per time, and the counts."""
+    counts = {"frames_reordered": 0, "exact_duplicates_dropped": 0, "same_time_groups": 0,
+              "same_time_rows_dropped": 0, "same_time_rows_averaged": 0}
+    latest = -math.inf
+    first_late = None
+    for r in rows:
+        if r[1] < latest:
+            counts["frames_reordered"] += 1
+            first_late = first_late or r[0]
+        latest = max(latest, r[1])
+    if counts["frames_reordered"] > max(1, MAX_OUT_OF_ORDER_SHARE * len(rows)):
+        raise InputError(f"{counts['frames_reordered']} of {len(rows)} rows of trajectory {tid} are out of time "
+                         f"order (repair sorts at most {MAX_OUT_OF_ORDER_SHARE:.0%}: two throws under one id?)",
+                         file=file, line=first_late, field="t")
+    rows = sorted(rows, key=lambda r: r[1])            # stable: rows of one time keep file order
+    out = []
+    i = 0
+    while i < len(rows):
+        j = i
+        while j + 1 < len(rows) and rows[j + 1][1] == rows[i][1]:
+            j += 1
+        group = rows[i:j + 1]
+        distinct = list(dict.fromkeys(r[2:] for r in group))
+        counts["exact_duplicates_dropped"] += len(group) - len(distinct)
+        if len(distinct) == 1:
+            out.append(group[0])
+        else:
+            counts["same_time_groups"] += 1
+            if same_time == "drop":
+                counts["same_time_rows_dropped"] += len(distinct)
+            else:
+                counts["same_time_rows_averaged"] += len(distinct)
+                mean = np.mean(np.asarray(distinct), axis=0)
+                out.append((group[0][0], group[0][1], *map(float, mean)))
+        i = j + 1
+    return out, counts
 
 
 def split_at_gaps(traj: Trajectories, max_gap_s: float = FLIGHT_GAP_S,

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ttjax import ball
-from ttjax.runs import plt, save_figure, write_json
+from ttjax.runs import plt, replace_dir, save_figure, write_json
 from ttjax.sysid import effects as E
 from ttjax.sysid.loop import Evaluation, LoopConfig, Problem
 
@@ -466,7 +466,8 @@ def _save_fit(path: Path, problem: Problem, result: dict) -> None:
 
 
 def write(out_dir: str | Path, problem: Problem, result: dict, config: LoopConfig, extra: dict) -> dict:
-    """Write report.json, the PNGs and ball_model.json; the folder appears complete or not at all."""
+    """Write report.json, the PNGs and ball_model.json; the folder appears complete or not at all (an
+    existing one is replaced whole)."""
     out_dir = Path(out_dir)
     report = build(problem, result, config, extra)
     final = result["final"]
@@ -484,12 +485,7 @@ def write(out_dir: str | Path, problem: Problem, result: dict, config: LoopConfi
                         source=f"ttjax sysid on {problem.traj.source}: effects {list(final.effects)}")
         write_json(tmp / "report.json", report)
         _save_fit(tmp / "fit.npz", problem, result)
-        if out_dir.exists():
-            for f in tmp.iterdir():
-                os.replace(f, out_dir / f.name)
-            tmp.rmdir()
-        else:
-            os.replace(tmp, out_dir)
+        replace_dir(tmp, out_dir)   # an earlier report there is replaced whole, never mixed with this one
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -27,7 +27,7 @@ from jax.flatten_util import ravel_pytree
 
 from ttjax import config, distributed, policies
 from ttjax import pretrain as pretrain_mod
-from ttjax.errors import InputError
+from ttjax.errors import InputError, read_json
 from ttjax.learners import es
 from ttjax.runs import Progress, RunDir, write_json
 
@@ -454,7 +454,9 @@ def load_policy(run_dir) -> tuple[dict, dict, policies.ObsNorm]:
     from ttjax.checkpoint import Checkpointer
 
     run_dir = Path(run_dir)
-    cfg_dict = __import__("json").loads((run_dir / "config.json").read_text())
+    cfg_dict = read_json(run_dir / "config.json", what="run config")
+    if not isinstance(cfg_dict, dict):
+        raise InputError("top level must be a JSON object (a rally run's config)", file=str(run_dir / "config.json"), line=1)
     cfg = config.from_dict(RallyConfig, cfg_dict, file=str(run_dir / "config.json"))
     group = build_group(cfg, cfg.player, cfg.learner)
     like = init_states(group, [cfg.seed])
