@@ -1,0 +1,467 @@
+"""The cell's ball: a MuJoCo body in its own small MJX model, its contacts MuJoCo's.
+
+Why a separate model (REFERENCE.md, "Why the ball is not an MJX contact body"): a 40 mm ball meets a
+10 mm blade at up to 25 m/s, so at the robot's 1-2 ms physics step a soft contact lets it pass
+through. Here the ball lives in a model of its own (ball, table, net, floor, paddle), stepped at
+`MjxBallParams.dt_s`, well below the robot's step, and the robot's paddle pose is handed in at
+the start and end of each robot step.
+
+The model
+- ball: free joint, sphere of `ball_radius_m` (40 mm ITTF), `ball_mass_kg` (2.7 g), thin-shell
+  inertia (2/3) m r^2 (REFERENCE.md). Gravity is MuJoCo's.
+- table: a box whose top face is the world's z = 0 plane (origin at the table-surface centre, z up,
+  +y toward the opponent, robot at y < 0; ttjax.constants), 2.74 x 1.525 m.
+- net: a thin box (`net_half_thickness_m`) on y = 0, 15.25 cm high, overhanging 15.25 cm per side.
+- floor: a plane at z = -0.76 m.
+- paddle: a disc (cylinder) of ttjax.ball.paddle_dimensions() radius and half-thickness (one
+  paddle geometry for the analytic and the MuJoCo ball), its axis (local z) the face normal
+  `rot[:, 2]` as in ttjax.ball.Paddle. It hangs on a **free joint** (6 DOF: 3 translations and a
+  ball-joint rotation, the "3 slide + 3 hinge" of the design without the Euler-angle singularity)
+  whose qpos and qvel are overwritten at the start of every ball substep with the pose and the
+  true linear and angular velocity of the robot's paddle (pose0 -> pose1 at constant linear and
+  body-frame angular velocity over the robot step). A mocap body would contact with zero
+  velocity; a jointed body carries its velocity into the contact. `paddle_mass_kg` (50 kg,
+  inertia `paddle_inertia_kgm2` 1 kg m^2, gravity compensated) makes the ball barely move it:
+  a 50 m/s change of the ball's velocity moves the paddle by 2.7 mm/s within one substep, and the
+  next substep resets it anyway. The robot is position-controlled, so from the ball's side the
+  blade is close to immovable; this is the limit the mass stands for.
+- contacts: one explicit `<pair>` per surface (ball-table, ball-paddle, ball-net, ball-floor), every
+  other collision off, so MJX evaluates four pairs. Each surface has its own solref
+  (`*_timeconst_s`, `*_dampratio`: MuJoCo's spring-damper of the contact), solimp and friction
+  (sliding, torsional m, rolling m), elliptic cones. The defaults were tuned by measurement
+  (experiments/bench/cell_ball_convergence.py): table normal restitution ~0.90 at 2-8 m/s (the
+  ITTF drop rule gives 0.876, Gao's table 0.97, Nakashima 0.93; REFERENCE.md "Bounce"), contact
+  ~1 ms long, friction 0.25 (Nakashima); paddle restitution ~0.8 (inverted rubber 0.69-0.77 by
+  Gossard 2026, Gao's racket 0.9) with friction 1.0 (Gao's racket) and a softer, longer contact;
+  net nearly dead (restitution ~0.1, as ttjax.ball's assumption); floor ~0.8.
+- air: drag and Magnus are applied through `xfrc_applied` at the start of every substep,
+  F = m (-drag_kd_per_m |v| v + magnus_km (w x v)), w the world-frame spin in rad/s. Defaults are
+  ttjax.ball.gao_model()'s (seed 001 Eq. 2-3: Cd 0.4 -> Kd = 0.1201 1/m, C_M 0.6 -> k_M = 0.003602),
+  computed from the preset, not typed in. MJX's own fluid model is not used: it is the inertia-box
+  one (no Magnus, wrong Cd). No spin decay (Gao's model has none).
+
+Events (`BallEvents`) come from MuJoCo's contacts: a contact of a pair is on when its `dist` < 0
+in a substep's collision pass; `table_bounce`, `paddle_hit`, `net_hit`, `floor_hit` fire at the
+onset of contact (off in the substep before, carried across robot steps in the state, so one
+bounce is one event). `net_cross` (centre crossing y = 0 without a net contact in the step) and
+`pass_through` are geometric: a pass-through is the ball centre's signed distance to the blade's
+mid-plane changing sign inside the blade's disc within a substep. The centre of a ball that
+really bounced never comes nearer the mid-plane than its radius plus the half thickness, so a
+crossing is counted whether or not a paddle contact fired in that step (a contact that let the
+ball through failed as well). `MjxBallState.n_pass_throughs` counts them over the episode.
+
+Ball step (issue 33's bar, measured by experiments/bench/cell_ball_convergence.py on the CPU)
+CONVERGENCE_NOTE below is that measurement; `MjxBallParams.dt_s` defaults to it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from flax import struct
+from mujoco import mjx
+
+from ttjax import constants as C
+from ttjax.errors import InputError
+
+CONVERGENCE_NOTE = "(filled in by the convergence bench)"
+
+
+def _gao_air() -> tuple[float, float]:
+    from ttjax.ball import gao_model
+
+    _, p = gao_model()
+    return float(p.drag_kd_per_m), float(p.magnus_km)
+
+
+def _paddle_dims() -> tuple[float, float]:
+    from ttjax.ball import paddle_dimensions
+
+    return paddle_dimensions()
+
+
+_GAO_KD, _GAO_KM = _gao_air()
+_PADDLE_R, _PADDLE_H = _paddle_dims()
+
+
+@dataclasses.dataclass(frozen=True)
+class MjxBallParams:
+    """Every physical number of the cell's ball model (units in the names).
+
+    dt_s: the ball substep upper bound; a robot step of `duration_s` runs ceil(duration_s / dt_s)
+      equal substeps.
+    *_timeconst_s, *_dampratio: MuJoCo solref (time constant, damping ratio) of a surface's
+      contact with the ball; *_solimp: MuJoCo solimp (dmin, dmax, width_m, mid, power);
+      *_friction: (sliding, torsional_m, rolling_m); *_friction_timeconst_s: MuJoCo solreffriction
+      time constant (the friction rows' damping 2 / (dmax tc) 1/s: it must be short against the ~1 ms
+      contact, or the soft friction cannot bring the slip to rest and spin barely couples);
+      *_condim: MuJoCo contact dimensionality.
+    drag_kd_per_m, magnus_km: a = -Kd |v| v + k_M (w x v) (ttjax.ball.gao_model()'s values).
+    paddle_mass_kg, paddle_inertia_kgm2: the jointed paddle body (heavy: see the module docstring).
+    solver_iterations, ls_iterations: MuJoCo Newton solver.
+    """
+
+    dt_s: float = 5e-5
+    gravity_mps2: float = C.GRAVITY_MPS2
+    ball_radius_m: float = C.BALL_RADIUS_M
+    ball_mass_kg: float = C.BALL_MASS_KG
+    ball_inertia_factor: float = 2.0 / 3.0
+    drag_kd_per_m: float = _GAO_KD
+    magnus_km: float = _GAO_KM
+    # table
+    table_timeconst_s: float = 0.01
+    table_dampratio: float = 0.035
+    table_solimp: tuple = (0.99, 0.99, 0.001, 0.5, 2.0)
+    table_friction: tuple = (0.25, 0.001, 0.0)
+    table_friction_timeconst_s: float = 1e-3
+    table_condim: int = 4
+    # paddle
+    paddle_radius_m: float = _PADDLE_R
+    paddle_half_thickness_m: float = _PADDLE_H
+    paddle_timeconst_s: float = 0.006
+    paddle_dampratio: float = 0.07
+    paddle_solimp: tuple = (0.99, 0.99, 0.001, 0.5, 2.0)
+    paddle_friction: tuple = (1.0, 0.005, 0.0)
+    paddle_friction_timeconst_s: float = 1e-3
+    paddle_condim: int = 4
+    paddle_mass_kg: float = 50.0
+    paddle_inertia_kgm2: float = 1.0
+    # net
+    net_height_m: float = C.NET_HEIGHT_M
+    net_half_span_m: float = C.NET_HALF_SPAN_M
+    net_half_thickness_m: float = 0.002
+    net_timeconst_s: float = 0.002
+    net_dampratio: float = 0.6
+    net_solimp: tuple = (0.99, 0.99, 0.001, 0.5, 2.0)
+    net_friction: tuple = (0.1, 0.0, 0.0)
+    net_friction_timeconst_s: float = 1e-3
+    net_condim: int = 3
+    # floor
+    floor_timeconst_s: float = 0.01
+    floor_dampratio: float = 0.06
+    floor_solimp: tuple = (0.99, 0.99, 0.001, 0.5, 2.0)
+    floor_friction: tuple = (0.25, 0.001, 0.0)
+    floor_friction_timeconst_s: float = 1e-3
+    floor_condim: int = 3
+    # solver
+    solver_iterations: int = 4
+    ls_iterations: int = 8
+
+    def replace(self, **kw) -> "MjxBallParams":
+        return dataclasses.replace(self, **kw)
+
+
+SURFACES = ("table", "paddle", "net", "floor")
+
+
+def validate(p: MjxBallParams, file: str | None = None) -> None:
+    """InputError naming the field for an impossible value."""
+    def bad(field, why):
+        raise InputError(why, file=file, field=field)
+
+    for f in dataclasses.fields(p):
+        v = getattr(p, f.name)
+        vals = v if isinstance(v, tuple) else (v,)
+        if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in vals):
+            bad(f.name, f"must be finite numbers, got {v!r}")
+    for name in ("dt_s", "ball_radius_m", "ball_mass_kg", "ball_inertia_factor", "paddle_radius_m",
+                 "paddle_half_thickness_m", "paddle_mass_kg", "paddle_inertia_kgm2", "net_height_m",
+                 "net_half_span_m", "net_half_thickness_m") + tuple(f"{s}_timeconst_s" for s in SURFACES) \
+            + tuple(f"{s}_dampratio" for s in SURFACES) \
+            + tuple(f"{s}_friction_timeconst_s" for s in SURFACES):
+        if getattr(p, name) <= 0:
+            bad(name, f"must be > 0, got {getattr(p, name)}")
+    for name in ("drag_kd_per_m", "gravity_mps2"):
+        if getattr(p, name) < 0:
+            bad(name, f"must be >= 0, got {getattr(p, name)}")
+    for s in SURFACES:
+        sol, fr, cd = getattr(p, f"{s}_solimp"), getattr(p, f"{s}_friction"), getattr(p, f"{s}_condim")
+        if len(sol) != 5 or not (0 < sol[0] < 1 and 0 < sol[1] < 1 and sol[2] > 0):
+            bad(f"{s}_solimp", f"must be (dmin, dmax in (0, 1), width_m > 0, mid, power), got {sol}")
+        if len(fr) != 3 or min(fr) < 0:
+            bad(f"{s}_friction", f"must be (sliding, torsional_m, rolling_m) >= 0, got {fr}")
+        if cd not in (1, 3, 4, 6):
+            bad(f"{s}_condim", f"must be 1, 3, 4 or 6, got {cd}")
+    if p.solver_iterations < 1 or p.ls_iterations < 1:
+        bad("solver_iterations", "solver and line-search iterations must be >= 1")
+
+
+def _fmt(x) -> str:
+    return " ".join(repr(float(v)) for v in (x if isinstance(x, tuple) else (x,)))
+
+
+BLADE_SIDES = 32
+
+
+def _blade_vertices(p: MjxBallParams) -> str:
+    """The blade disc as a convex prism: a regular BLADE_SIDES-gon of circumradius `paddle_radius_m`
+    (inscribed in the disc: 0.5 % short of its radius between the corners), +-half thickness.
+    MJX's sphere-cylinder contact is an iterative SDF fit that flips its normal to the rim once the
+    ball is pressed in deeper than the half thickness (measured: 25 m/s face-on hits came out with a
+    spurious 17 rad/s); sphere-convex is analytic and keeps the face normal until the ball centre
+    crosses the blade's mid-plane, i.e. until a real pass-through."""
+    a = [2 * math.pi * k / BLADE_SIDES for k in range(BLADE_SIDES)]
+    v = [(p.paddle_radius_m * math.cos(t), p.paddle_radius_m * math.sin(t), z)
+         for z in (-p.paddle_half_thickness_m, p.paddle_half_thickness_m) for t in a]
+    return " ".join(f"{x:.7g} {y:.7g} {z:.7g}" for x, y, z in v)
+
+
+def mjcf(p: MjxBallParams) -> str:
+    """The ball model's MJCF (the table top at z = 0, world frame of ttjax.constants)."""
+    r, m = p.ball_radius_m, p.ball_mass_kg
+    i_ball = p.ball_inertia_factor * m * r * r
+    hx, hy, hz = C.TABLE_HALF_WIDTH_M, C.TABLE_HALF_LENGTH_M, 0.0125
+    nh = p.net_height_m / 2
+
+    def pair(s):
+        fr = getattr(p, f"{s}_friction")
+        return (f'<pair name="ball_{s}" geom1="ball" geom2="{s}" condim="{getattr(p, f"{s}_condim")}" '
+                f'friction="{_fmt((fr[0], fr[0], fr[1], fr[2], fr[2]))}" '
+                f'solref="{_fmt((getattr(p, f"{s}_timeconst_s"), getattr(p, f"{s}_dampratio")))}" '
+                f'solreffriction="{_fmt((getattr(p, f"{s}_friction_timeconst_s"), 1.0))}" '
+                f'solimp="{_fmt(getattr(p, f"{s}_solimp"))}"/>')
+
+    return f"""<mujoco model="ttjax_cell_ball">
+  <compiler angle="radian"/>
+  <option timestep="{p.dt_s!r}" gravity="0 0 {-p.gravity_mps2!r}" integrator="Euler" cone="elliptic"
+          solver="Newton" iterations="{p.solver_iterations}" ls_iterations="{p.ls_iterations}">
+    <flag eulerdamp="disable"/>
+  </option>
+  <default><geom contype="0" conaffinity="0"/></default>
+  <asset><mesh name="blade" vertex="{_blade_vertices(p)}"/></asset>
+  <worldbody>
+    <geom name="table" type="box" pos="0 0 {-hz!r}" size="{hx!r} {hy!r} {hz!r}"/>
+    <geom name="net" type="box" pos="0 0 {nh!r}" size="{p.net_half_span_m!r} {p.net_half_thickness_m!r} {nh!r}"/>
+    <geom name="floor" type="plane" pos="0 0 {C.FLOOR_Z_M!r}" size="0 0 1"/>
+    <body name="ball" pos="0 0 0.5">
+      <freejoint name="ball"/>
+      <inertial pos="0 0 0" mass="{m!r}" diaginertia="{i_ball!r} {i_ball!r} {i_ball!r}"/>
+      <geom name="ball" type="sphere" size="{r!r}"/>
+    </body>
+    <body name="paddle" pos="0 -1.5 0.3" gravcomp="1">
+      <freejoint name="paddle"/>
+      <inertial pos="0 0 0" mass="{p.paddle_mass_kg!r}" diaginertia="{_fmt((p.paddle_inertia_kgm2,) * 3)}"/>
+      <geom name="paddle" type="mesh" mesh="blade"/>
+    </body>
+  </worldbody>
+  <contact>
+    {pair("table")}
+    {pair("paddle")}
+    {pair("net")}
+    {pair("floor")}
+  </contact>
+</mujoco>"""
+
+
+# ------------------------------------------------------------------ small rotation helpers (wxyz quaternions)
+def _quat_mul(a, b):
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return jnp.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                      aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
+def _quat_to_mat(q):
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return jnp.stack([
+        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        jnp.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        jnp.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def _mat_to_quat(m):
+    """Rotation matrix (3, 3) -> unit quaternion (w, x, y, z), w >= 0 (branch-free Shepperd)."""
+    t = jnp.trace(m)
+    cands = jnp.stack([
+        jnp.stack([1 + t, m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]),
+        jnp.stack([m[2, 1] - m[1, 2], 1 + m[0, 0] - m[1, 1] - m[2, 2], m[0, 1] + m[1, 0], m[0, 2] + m[2, 0]]),
+        jnp.stack([m[0, 2] - m[2, 0], m[0, 1] + m[1, 0], 1 - m[0, 0] + m[1, 1] - m[2, 2], m[1, 2] + m[2, 1]]),
+        jnp.stack([m[1, 0] - m[0, 1], m[0, 2] + m[2, 0], m[1, 2] + m[2, 1], 1 - m[0, 0] - m[1, 1] + m[2, 2]])])
+    diag = jnp.stack([1 + t, 1 + m[0, 0] - m[1, 1] - m[2, 2], 1 - m[0, 0] + m[1, 1] - m[2, 2],
+                      1 - m[0, 0] - m[1, 1] + m[2, 2]])
+    q = cands[jnp.argmax(diag)]
+    q = q / jnp.linalg.norm(q)
+    return q * jnp.where(q[0] < 0, -1.0, 1.0)
+
+
+def _quat_log(q):
+    """Rotation vector (axis * angle, rad) of a unit quaternion with w >= 0."""
+    v = q[1:]
+    s = jnp.linalg.norm(v)
+    ang = 2.0 * jnp.arctan2(s, q[0])
+    return v * jnp.where(s > 1e-12, ang / jnp.where(s > 1e-12, s, 1.0), 2.0)
+
+
+def _quat_exp(rv):
+    ang = jnp.linalg.norm(rv)
+    half = 0.5 * ang
+    k = jnp.where(ang > 1e-12, jnp.sin(half) / jnp.where(ang > 1e-12, ang, 1.0), 0.5)
+    return jnp.concatenate([jnp.cos(half)[None], rv * k])
+
+
+# ------------------------------------------------------------------ state and events
+@struct.dataclass
+class MjxBallState:
+    """data: the ball model's mjx.Data; in_contact (4,) bool: each surface of SURFACES touched in
+    the last substep (so a contact that spans robot steps is one event); n_pass_throughs int32:
+    counted over the episode."""
+
+    data: mjx.Data
+    in_contact: jnp.ndarray
+    n_pass_throughs: jnp.ndarray
+
+
+@struct.dataclass
+class BallEvents:
+    """What happened in one robot step (all from MuJoCo's contacts but net_cross and pass_through).
+
+    paddle_hit / table_bounce / net_hit / floor_hit (bool): a contact with that surface began.
+    table_bounce_pos (3,) m: ball centre at the (last) table contact onset.
+    n_table_bounces (int32): table contact onsets in the step.
+    net_cross (bool) / net_cross_height_m: the centre crossed y = 0 with no net contact in the step;
+      the centre's height above the net top at the crossing (as ttjax.ball.StepEvents).
+    pass_through (bool) / n_pass_throughs (int32): the centre crossed the blade's mid-plane inside its disc.
+    nonfinite (bool): the ball's state is NaN/inf.
+    """
+
+    paddle_hit: jnp.ndarray
+    table_bounce: jnp.ndarray
+    table_bounce_pos: jnp.ndarray
+    n_table_bounces: jnp.ndarray
+    net_hit: jnp.ndarray
+    net_cross: jnp.ndarray
+    net_cross_height_m: jnp.ndarray
+    floor_hit: jnp.ndarray
+    pass_through: jnp.ndarray
+    n_pass_throughs: jnp.ndarray
+    nonfinite: jnp.ndarray
+
+
+class MjxBall:
+    """The cell's MuJoCo-contact ball. `init` and `step` are pure functions of arrays (jit / vmap
+    them; `duration_s` is a Python float and static)."""
+
+    def __init__(self, params: MjxBallParams = MjxBallParams()):
+        validate(params)
+        self.params = params
+        self.mj_model = mujoco.MjModel.from_xml_string(mjcf(params))
+        self.model = mjx.put_model(self.mj_model)
+        ids = lambda kind, name: mujoco.mj_name2id(self.mj_model, kind, name)  # noqa: E731
+        self._ball_geom = ids(mujoco.mjtObj.mjOBJ_GEOM, "ball")
+        self._surface_geoms = tuple(ids(mujoco.mjtObj.mjOBJ_GEOM, s) for s in SURFACES)
+        self._ball_body = ids(mujoco.mjtObj.mjOBJ_BODY, "ball")
+        # qpos/qvel layout: ball free joint then paddle free joint.
+        assert self.mj_model.nq == 14 and self.mj_model.nv == 12
+
+    # ----------------------------------------------------------- state I/O
+    def _set_paddle(self, d, pos, quat, vel, ang_vel_local):
+        return d.replace(qpos=d.qpos.at[7:10].set(pos).at[10:14].set(quat),
+                         qvel=d.qvel.at[6:9].set(vel).at[9:12].set(ang_vel_local))
+
+    def init(self, pos, vel, spin, paddle_pos, paddle_rot) -> MjxBallState:
+        """A ball at `pos` (3,) m with `vel` (3,) m/s and world-frame `spin` (3,) rad/s; the paddle
+        at rest at `paddle_pos` (3,) m, `paddle_rot` (3, 3) (columns: paddle axes, normal rot[:, 2])."""
+        f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        d = mjx.make_data(self.model)
+        qb = jnp.asarray([1.0, 0.0, 0.0, 0.0], jnp.float32)
+        d = d.replace(qpos=d.qpos.at[0:3].set(f(pos)).at[3:7].set(qb),
+                      qvel=d.qvel.at[0:3].set(f(vel)).at[3:6].set(f(spin)))  # identity quat: local = world
+        d = self._set_paddle(d, f(paddle_pos), _mat_to_quat(f(paddle_rot)), jnp.zeros(3), jnp.zeros(3))
+        return MjxBallState(data=d, in_contact=jnp.zeros(len(SURFACES), bool),
+                            n_pass_throughs=jnp.zeros((), jnp.int32))
+
+    @staticmethod
+    def ball(st: MjxBallState):
+        """(pos (3,) m, vel (3,) m/s, world-frame spin (3,) rad/s) of the ball."""
+        q = st.data.qpos
+        rot = _quat_to_mat(q[3:7])
+        return q[0:3], st.data.qvel[0:3], rot @ st.data.qvel[3:6]
+
+    # ----------------------------------------------------------- stepping
+    def _contacts(self, d):
+        """(4,) bool: a ball contact with each surface is on (dist < 0) in this collision pass."""
+        c = d._impl.contact
+        on = c.dist < 0
+        g = c.geom
+        return jnp.stack([jnp.any(on & (((g[:, 0] == self._ball_geom) & (g[:, 1] == s))
+                                        | ((g[:, 1] == self._ball_geom) & (g[:, 0] == s))))
+                          for s in self._surface_geoms])
+
+    def step(self, st: MjxBallState, paddle_pos0, paddle_rot0, paddle_pos1, paddle_rot1,
+             duration_s: float):
+        """Advance `duration_s` (s, a Python float: the robot's physics step) in
+        n = ceil(duration_s / dt_s) equal substeps (lax.scan), the paddle moving from pose0 to pose1
+        at constant linear velocity and constant body-frame angular velocity.
+        Returns (state, BallEvents of the step)."""
+        p = self.params
+        n = max(1, int(math.ceil(duration_s / p.dt_s - 1e-9)))
+        h = duration_s / n
+        model = self.model.replace(opt=self.model.opt.replace(timestep=jnp.float32(h)))
+        f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        p0, p1 = f(paddle_pos0), f(paddle_pos1)
+        q0 = _mat_to_quat(f(paddle_rot0))
+        q1 = _mat_to_quat(f(paddle_rot1))
+        q1 = q1 * jnp.where(jnp.dot(q0, q1) < 0, -1.0, 1.0)
+        q_rel = _quat_mul(q0 * jnp.asarray([1.0, -1.0, -1.0, -1.0]), q1)      # q0^-1 q1 (body frame)
+        q_rel = q_rel * jnp.where(q_rel[0] < 0, -1.0, 1.0)
+        w_local = _quat_log(q_rel) / duration_s                              # rad/s, paddle frame
+        v_pad = (p1 - p0) / duration_s
+        radius_pad, r_ball = p.paddle_radius_m, p.ball_radius_m
+        m, kd, km = p.ball_mass_kg, p.drag_kd_per_m, p.magnus_km
+        ball_body = self._ball_body
+
+        def pose(t):
+            return p0 + v_pad * t, _quat_mul(q0, _quat_exp(w_local * t))
+
+        def blade_coords(ball_pos, pad_pos, pad_quat):
+            return _quat_to_mat(pad_quat).T @ (ball_pos - pad_pos)           # ball centre, paddle frame
+
+        def substep(carry, i):
+            d, prev_on = carry
+            t0 = i * h
+            pos_a, quat_a = pose(t0)
+            d = self._set_paddle(d, pos_a, quat_a, v_pad, w_local)
+            x0 = d.qpos[0:3]
+            v = d.qvel[0:3]
+            w = _quat_to_mat(d.qpos[3:7]) @ d.qvel[3:6]
+            force = m * (-kd * jnp.linalg.norm(v) * v + km * jnp.cross(w, v))
+            d = d.replace(xfrc_applied=d.xfrc_applied.at[ball_body, 0:3].set(force))
+            d = mjx.step(model, d)
+            on = self._contacts(d)                                           # from this substep's collision pass
+            onset = on & ~prev_on
+            x1 = d.qpos[0:3]
+            pos_b, quat_b = pose(t0 + h)
+            b0 = blade_coords(x0, pos_a, quat_a)
+            b1 = blade_coords(x1, pos_b, quat_b)
+            crossed = (b0[2] * b1[2] < 0) | ((b0[2] != 0) & (b1[2] == 0))
+            frac = b0[2] / jnp.where(crossed, b0[2] - b1[2], 1.0)
+            at = b0 + frac * (b1 - b0)
+            through = crossed & (jnp.hypot(at[0], at[1]) < radius_pad)
+            y_cross = (x0[1] * x1[1] < 0) | ((x0[1] != 0) & (x1[1] == 0))
+            fy = x0[1] / jnp.where(y_cross, x0[1] - x1[1], 1.0)
+            z_cross = x0[2] + fy * (x1[2] - x0[2])
+            out = dict(onset=onset, on=on, through=through, y_cross=y_cross, z_cross=z_cross, x_at=x0)
+            return (d, on), out
+
+        (d, on), o = jax.lax.scan(substep, (st.data, st.in_contact), jnp.arange(n, dtype=jnp.float32))
+        # Leave the paddle at pose1 with its velocity (what the next step starts from).
+        d = self._set_paddle(d, p1, q1, v_pad, w_local)
+        table, paddle, net, floor = (o["onset"][:, k] for k in range(4))
+        n_tb = jnp.sum(table).astype(jnp.int32)
+        last_tb = jnp.argmax(jnp.where(table, jnp.arange(n), -1))
+        net_any = jnp.any(o["on"][:, 2])
+        cross = jnp.any(o["y_cross"]) & ~net_any
+        last_c = jnp.argmax(jnp.where(o["y_cross"], jnp.arange(n), -1))
+        n_pt = jnp.sum(o["through"]).astype(jnp.int32)
+        finite = jnp.all(jnp.isfinite(d.qpos[0:7])) & jnp.all(jnp.isfinite(d.qvel[0:6]))
+        ev = BallEvents(
+            paddle_hit=jnp.any(paddle), table_bounce=n_tb > 0,
+            table_bounce_pos=jnp.where(n_tb > 0, o["x_at"][last_tb], jnp.zeros(3)),
+            n_table_bounces=n_tb, net_hit=jnp.any(net), net_cross=cross,
+            net_cross_height_m=jnp.where(cross, o["z_cross"][last_c] - p.net_height_m, 0.0),
+            floor_hit=jnp.any(floor), pass_through=n_pt > 0, n_pass_throughs=n_pt, nonfinite=~finite)
+        return MjxBallState(data=d, in_contact=on, n_pass_throughs=st.n_pass_throughs + n_pt), ev
