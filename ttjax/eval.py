@@ -45,9 +45,9 @@ def miss_probability(player: str, override: float | None = None) -> float:
 class Outcomes:
     """One row per robot turn (an incoming ball), numpy arrays in the order they were played.
 
-    valid: the throw was solvable and the episode did not hit a physics fault (Table 7 filters
-    the others); hit: the paddle touched the ball; returned: it then landed on the opponent
-    half; fault: the robot faulted (a -2 episode in C.1); start_xy_m, in_land_xy_m: the throw's
+    valid: the throw was solvable (Table 7 filters the others); hit: the paddle touched the ball
+    and the episode did not fault; returned: it then landed on the opponent half; fault: the
+    robot or the physics faulted (a -2 episode in C.1, counted as a miss); start_xy_m, in_land_xy_m: the throw's
     start and its bounce on the robot half; return_xy_m: where the robot's return came down on
     the opponent's side (NaN if it never did); sparse_reward: C.1's evaluation reward.
     """
@@ -272,7 +272,9 @@ def make_turn_runner(env, flat_policy, horizon: int, action_scale, obs_clip: flo
         (_, _, hit, sparse, fault, in_xy, _, ret_xy, _), _ = jax.lax.scan(body, batching.batched_like(key, init),
                                                                            None, length=horizon)
         sparse_eval = jnp.where(fault, -2.0, sparse)   # seed 000 C.1
-        return {"valid": throw.valid & ~fault, "hit": hit & ~fault, "returned": (sparse_eval >= 2.0),
+        # A faulted turn is a miss, not a dropped ball: the robot did not return it (a real cell cannot
+        # replay the ball), so faults lower the hit and return rates instead of leaving the sample.
+        return {"valid": throw.valid, "hit": hit & ~fault, "returned": (sparse_eval >= 2.0),
                 "fault": fault, "start_xy_m": throw.pos_m[:2], "in_land_xy_m": in_xy,
                 "return_xy_m": ret_xy, "sparse_reward": sparse_eval}
 
@@ -381,8 +383,10 @@ def evaluate_policy(cfg, theta, obs_norm, player: str, ecfg: EvalConfig, env=Non
     return rally_report(rallies, player, ref), rallies
 
 
-def cross_evaluate(models: Mapping[str, tuple], players: Sequence[str], ecfg: EvalConfig, out_dir=None) -> dict:
+def cross_evaluate(models: Mapping[str, tuple], players: Sequence[str], ecfg: EvalConfig, out_dir=None,
+                   env_of=None) -> dict:
     """Every model (name -> (cfg, theta, obs_norm)) against every player; App. J normalization.
+    `env_of(player)`: the env to play in (e.g. a robot cell, ttjax.cell), default each run's own sim.
 
     Per player, mu and sigma are taken over all rallies that player played here (App. J
     "Evaluations"); `normalized_mean` of a cell is the mean normalized rally length.
@@ -390,7 +394,8 @@ def cross_evaluate(models: Mapping[str, tuple], players: Sequence[str], ecfg: Ev
     cells = {}
     for mname, (cfg, theta, norm) in models.items():
         for player in players:
-            report, rallies = evaluate_policy(cfg, theta, norm, player, ecfg)
+            report, rallies = evaluate_policy(cfg, theta, norm, player, ecfg,
+                                              env=env_of(player) if env_of is not None else None)
             if out_dir is not None:
                 heatmap_figure(heatmaps(rallies.turns), Path(out_dir) / f"heatmaps_{mname}_{player}.png",
                                f"{mname} vs {player}: robot return rate (Figures 16/17)")

@@ -9,8 +9,6 @@ n_table_bounces, net_hit, net_cross, net_cross_height_m, floor_hit, pass_through
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax.numpy as jnp
 
 from ttjax import ball as tball
@@ -82,11 +80,11 @@ def mjx_params(overrides: dict, file: str | None = None):
     from ttjax import config as cfgmod
     from ttjax.cell import ball_mjx
 
-    cls = ball_mjx.MjxBallParams
-    if dataclasses.is_dataclass(cls):
-        return cfgmod.from_dict(cls, cfgmod._Mapping(dict(overrides), getattr(overrides, "lines", {})), file=file,
-                                prefix="ball.mjx.")
-    return cls(**overrides)
+    params = cfgmod.from_dict(ball_mjx.MjxBallParams, cfgmod._Mapping(dict(overrides), getattr(overrides, "lines", {})),
+                              file=file, prefix="ball.mjx.")
+    if hasattr(ball_mjx, "validate"):
+        ball_mjx.validate(params, file=file, prefix="ball.mjx.")
+    return params
 
 
 class MjxBallAdapter:

@@ -188,7 +188,7 @@ def validate(cfg: CellConfig, file: str | None = None) -> CellConfig:
                              file=file, field=f"robot.ranges.{name}")
     if any(lo >= hi for lo, hi in zip(cfg.recorder.view_lo_m, cfg.recorder.view_hi_m)):
         raise InputError("view_lo_m must be below view_hi_m on every axis", file=file, field="recorder.view_lo_m")
-    if cfg.ball.model == "mjx" and cfg.ball.mjx:
+    if cfg.ball.model == "mjx":
         from ttjax.cell import ball_backend
 
         ball_backend.mjx_params(cfg.ball.mjx, file)

@@ -20,6 +20,10 @@ def add_arguments(p):
     p.add_argument("--miss-probability", type=float, default=None,
                    help="simulated human's miss chance (default: by skill, ttjax/data/opponents.yaml)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cell", default=None, metavar="FILE",
+                   help="score the runs in the robot cell of this cell file (ttjax.cell, e.g. "
+                        "experiments/cells/default.yaml) instead of their own sim; --player then picks the "
+                        "cell's throw distribution (default: the cell file's)")
     p.add_argument("--out", help="folder for eval.json, eval.md and heatmap PNGs")
     p.add_argument("--json", action="store_true", help="print the numbers as JSON")
 
@@ -51,6 +55,11 @@ def run(args) -> int:
             raise InputError(f"must be >= 1, got {getattr(args, flag)}", field="--" + flag.replace("_", "-"))
     for player in args.player or []:
         _check_player(player)
+    cell_cfg = None
+    if args.cell is not None:
+        from ttjax.cell import config as cellcfg
+
+        cell_cfg = cellcfg.load(args.cell)     # a bad cell file stops here, before anything is written
     ecfg = ev.EvalConfig(rallies=args.rallies, max_robot_turns=args.max_robot_turns, batch=args.batch,
                          seed=args.seed, human_miss_probability=args.miss_probability)
     models, trained_on = {}, []
@@ -61,8 +70,23 @@ def run(args) -> int:
             name += "'"
         models[name] = (cfg, theta, norm)
         trained_on.append(cfg.player)
-    players = args.player or sorted(set(trained_on))
-    result = ev.cross_evaluate(models, players, ecfg, args.out)
+    env_of = None
+    if cell_cfg is not None:
+        from ttjax.cell import config as cellcfg
+        from ttjax.cell.env import CellEnv
+
+        players = args.player or [cell_cfg.throws.distribution]
+        envs: dict = {}
+
+        def env_of(player):
+            if player not in envs:
+                envs[player] = CellEnv(cell_cfg, file=args.cell, distribution=player)
+            return envs[player]
+    else:
+        players = args.player or sorted(set(trained_on))
+    result = ev.cross_evaluate(models, players, ecfg, args.out, env_of=env_of)
+    if cell_cfg is not None:
+        result["cell"] = {"file": args.cell, "ball": cell_cfg.ball.model, "hidden": cellcfg.hidden_report(cell_cfg)}
     if args.out:
         write_json(Path(args.out) / "eval.json", result)
         atomic_write_text(Path(args.out) / "eval.md", ev.markdown(result))

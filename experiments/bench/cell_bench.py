@@ -1,0 +1,89 @@
+"""Robot-cell (ttjax.cell.CellEnv) throughput: auto-reset policy steps/s at given batch sizes, as JSON.
+
+Usage: python experiments/bench/cell_bench.py [--cell FILE] [--batches 1024,16384] [--steps 50]
+   [--set ball.model=analytic] [--out FILE]
+Each row: one lax.scan of --steps auto-reset policy steps of B cell envs (MJX robot, the cell's ball,
+latency lines, safety layer, rewards; a smooth joint-varying command, not a policy), compile timed
+apart (reset + the scan), best of --repeats runs after it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+
+def measure(cell_file, overrides, batch: int, steps: int, repeats: int = 2) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from envs.wrappers import AutoReset
+    from ttjax.cell import env as cenv
+
+    env = cenv.from_file(cell_file, overrides)
+    envs = AutoReset(env)
+    scale = env.action_scale
+    freqs = jnp.linspace(0.5, 2.0, env.action_size)
+
+    @jax.jit
+    def rollout(state):
+        def body(s, t):
+            phase = t.astype(jnp.float32) * env.dt * freqs * 2 * jnp.pi
+            action = jnp.broadcast_to(0.3 * scale * jnp.sin(phase), (batch, env.action_size))
+            s = envs.step(s, action)
+            m = s.env.metrics
+            return s, (s.env.done.sum(), m["physics_fault"].sum(), m["pass_through"].sum(), m["hit"].sum())
+
+        return jax.lax.scan(body, state, jnp.arange(steps))
+
+    reset = jax.jit(lambda k: envs.reset(k, batch))
+    t0 = time.perf_counter()
+    state = jax.block_until_ready(reset(jax.random.key(0)))
+    reset_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    state, out = jax.block_until_ready(rollout(state))
+    compile_s = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        state, out = jax.block_until_ready(rollout(state))
+        best = min(best, time.perf_counter() - t0)
+    done, faults, passes, hits = (int(jnp.sum(x)) for x in out)
+    return {"batch": batch, "steps": steps, "ball": env.ball.kind, "robot_dt_s": env.sim_dt,
+            "substeps": env.n_substeps, "policy_steps_per_s": batch * steps / best, "rollout_s": best,
+            "reset_compile_s": round(reset_s, 2), "rollout_compile_plus_run_s": round(compile_s, 2),
+            "episodes_done": done, "physics_faults": faults, "pass_throughs": passes, "hits": hits,
+            "device": str(jax.devices()[0].device_kind)}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--cell", default=None)
+    p.add_argument("--set", action="append", default=[])
+    p.add_argument("--batches", default="16384")
+    p.add_argument("--steps", type=int, default=50)
+    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--out", default=None)
+    a = p.parse_args(argv)
+    rows = []
+    for b in (int(x) for x in a.batches.split(",")):
+        try:
+            r = measure(a.cell, a.set, b, a.steps, a.repeats)
+        except Exception as err:  # e.g. out of memory at the largest batch: record it, go on
+            r = {"batch": b, "error": f"{type(err).__name__}: {str(err)[:300]}"}
+        rows.append(r)
+        print(json.dumps(r), flush=True)
+        if a.out:
+            from ttjax.runs import write_json
+
+            write_json(a.out, {"rows": rows, "cell": a.cell, "set": a.set})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
