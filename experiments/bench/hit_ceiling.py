@@ -305,7 +305,9 @@ def split(hit, valid, reach):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--run", default="experiments/results/h200_bgs_warm_11400", help="rally run folder (env + policy)")
+    p.add_argument("--run", default="experiments/results/h200_bgs_warm_24700",
+                   help="rally run folder (env + policy); experiments/results/hit_ceiling was made with the "
+                        "update-11400 policy, whose checkpoint is in git history (b6c724e)")
     p.add_argument("--player", default=None)
     p.add_argument("--turns", type=int, default=1024)
     p.add_argument("--batch", type=int, default=256)

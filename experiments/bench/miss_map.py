@@ -2,8 +2,8 @@
 ball bounces on the robot's half (3 x 3, rows from the net outward, as Figures 16/17), and by the
 throw's speed, on one player's throws; a heatmap PNG and a JSON beside it.
 
-    python experiments/bench/miss_map.py experiments/results/h200_bgs_warm_5000 --turns 1024 \
-        --out experiments/results/h200_bgs_warm_5000/miss_map
+    python experiments/bench/miss_map.py experiments/results/h200_bgs_warm_24700 --turns 1024 \
+        --out experiments/results/h200_bgs_warm_24700/miss_map
 
 Reads the run folder's policy (`ttjax train` output); the throws are the run's player's unless
 --player says otherwise. Every robot turn is one episode of the rally env (make_turn_runner).
