@@ -21,7 +21,7 @@ ball:
 throws:
   distribution: s2r_oracle   # seed 000 Table 9
   solve_model: gao           # the player aims with a spinning ball's flight
-  spin: true
+  spin: player               # ball_tables.yaml spin: of the distribution (DeepMind w_vel; ttjax.samplers)
   candidates: 16
 
 sensing:

@@ -93,10 +93,13 @@ class CellBallConfig:
 @dataclasses.dataclass(frozen=True)
 class CellThrowConfig:
     distribution: str = dataclasses.field(default="s2r_oracle", metadata={
-        "doc": "a name of ttjax/data/ball_tables.yaml or 'file:<player model>' (ttjax.samplers)"})
+        "doc": "a name of ttjax/data/ball_tables.yaml, 'file:<player model>' (ttjax.samplers) or "
+               "'recorded:<ball-state JSON or folder>' (recorded states as they were, spin included)"})
     solve_model: str = dataclasses.field(default="gao", metadata={
         "doc": "ball model the player aims with (the launch solve): 'isr', 'gao' or a JSON"})
-    spin: bool = dataclasses.field(default=True, metadata={"doc": "throws carry spin (the samplers' spin option)"})
+    spin: str = dataclasses.field(default="player", metadata={
+        "doc": "the throws' spin: 'player' (the distribution's, ball_tables.yaml spin:), a name of "
+               "ttjax/data/spin_tables.yaml, or 'none'"})
     candidates: int = bounded(16, lo=1, hi=256)
 
 

@@ -22,7 +22,6 @@ are faults: the episode ends, pays the C.1 fault, and the metrics count each kin
 from __future__ import annotations
 
 import dataclasses
-import inspect
 from typing import Any
 
 import jax
@@ -65,13 +64,17 @@ class CellData:
     cmd_prev2: jax.Array
 
 
-def _spin_kwargs() -> dict:
-    """The samplers' spin option, if this checkout's ttjax.samplers has one."""
-    params = inspect.signature(samplers.sample_throw).parameters
-    for name in ("spin", "with_spin", "spin_model"):
-        if name in params:
-            return {name: True}
-    return {}
+def _spin_kwargs(spec: str, dist: str, file: str | None) -> dict:
+    """sample_throw's spin option for the cell file's `throws.spin`."""
+    if spec == "none":
+        return {}
+    if spec == "player":
+        if dist.startswith("file:"):
+            raise InputError("throws.spin: 'player' needs a named distribution; name a spin distribution "
+                             "(ttjax/data/spin_tables.yaml) for a player-model file", file=file, field="throws.spin")
+        spec = samplers.player_spin(dist)
+    d = samplers.spin_distribution(spec)
+    return {} if d is None else {"spin": d}
 
 
 class CellEnv(Env):
@@ -110,19 +113,26 @@ class CellEnv(Env):
         # the training side's: what a controller on the robot predicts with, not the cell's).
         self.ball_model, self.ball_params = ball_backend.analytic_model(train_ball_model)
         dist = distribution or cfg.throws.distribution
-        boxes = samplers.distribution_from_file(dist.split(":", 1)[1]) if dist.startswith("file:") \
-            else samplers.distribution(dist)
+        recorded = dist.startswith("recorded:")
+        if recorded:      # recorded ball states as they were (position, velocity, spin): no launch solve
+            rec_throws = samplers.load_recorded(dist.split(":", 1)[1])
+        else:
+            boxes = samplers.distribution_from_file(dist.split(":", 1)[1]) if dist.startswith("file:") \
+                else samplers.distribution(dist)
         if self.factors["ball"] == "cell":
             self.ball = ball_backend.make(cfg.ball, file)
             solve_model, solve_params = ball_backend.analytic_model(cfg.throws.solve_model)
-            spin = _spin_kwargs() if cfg.throws.spin else {}
+            spin = {} if recorded else _spin_kwargs(cfg.throws.spin, dist, file)
         else:
             self.ball = ball_backend.AnalyticBall(train_ball_model)
             solve_model, solve_params = self.ball_model, self.ball_params
             spin = {}
-        self.throw_spin = bool(spin)
+        self.throw_spin = bool(spin) or recorded
         n_cand = cfg.throws.candidates
-        self.sample_throw = lambda key: samplers.sample_throw(key, boxes, solve_model, solve_params, n_cand, **spin)
+        if recorded:
+            self.sample_throw = lambda key: samplers.sample_recorded(key, rec_throws)
+        else:
+            self.sample_throw = lambda key: samplers.sample_throw(key, boxes, solve_model, solve_params, n_cand, **spin)
 
         # Latency and sensing.
         table = latency.load_table()
