@@ -189,6 +189,14 @@ CASES = [
     ("cell-record-zero-episodes", lambda f: ["cell", "record", "--episodes", "0", "--out", _s(f.out)], "--episodes"),
     ("cell-record-run-not-a-run", lambda f: ["cell", "record", "--run", _s(f.not_a_run), "--out", _s(f.out)], "--run"),
     ("eval-cell-file-binary", lambda f: ["eval", _s(RUN_24700), "--cell", _s(f.binary)], "blob.bin"),
+    ("sysid-robot-no-data", lambda f: ["sysid-robot", "--out", _s(f.out)], "data"),
+    ("sysid-robot-one-fold", lambda f: ["sysid-robot", _s(f.bad_csv), "--folds", "1", "--out", _s(f.out)], "--folds"),
+    ("sysid-robot-window-too-long", lambda f: ["sysid-robot", _s(f.bad_csv), "--window-s", "9", "--out", _s(f.out)],
+     "--window-s"),
+    ("sysid-robot-data-binary", lambda f: ["sysid-robot", _s(f.binary_csv), "--out", _s(f.out)], "binary.csv"),
+    ("sysid-robot-data-latin1", lambda f: ["sysid-robot", _s(f.latin1_csv), "--out", _s(f.out)], "latin1.csv"),
+    ("sysid-robot-data-missing", lambda f: ["sysid-robot", _s(f.tmp / "nope.csv"), "--out", _s(f.out)], "nope.csv"),
+    ("sysid-robot-data-not-a-joint-log", lambda f: ["sysid-robot", _s(f.bad_csv), "--out", _s(f.out)], "detections.csv"),
     # --- --out naming an existing file, a path under a file, or (for file outputs) a folder
     ("train-out-is-file", lambda f: ["train", _s(RALLY_CFG), "--out", _s(f.afile)], "afile.txt"),
     ("train-out-under-file", lambda f: ["train", _s(RALLY_CFG), "--out", _s(f.under_file)], "afile.txt"),
@@ -207,6 +215,7 @@ CASES = [
                                        "--out", _s(f.afile) + "/x.csv"], "afile.txt"),
     ("human-model-estimate-out-is-folder", lambda f: ["human-model", "estimate", _s(f.repeated_t), "--player", "me",
                                                       "--out", _s(f.adir)], "adir"),
+    ("sysid-robot-out-is-file", lambda f: ["sysid-robot", _s(f.bad_csv), "--out", _s(f.afile)], "afile.txt"),
     ("cell-record-out-is-file", lambda f: ["cell", "record", "--out", _s(f.afile)], "afile.txt"),
     ("human-model-compare-out-is-file", lambda f: ["human-model", "compare", "--out", _s(f.afile)], "afile.txt"),
 ]

@@ -124,7 +124,28 @@ def _quiet_third_party() -> None:
             pass
 
 
+def _file_of(tb) -> str | None:
+    """The file a failed read was reading: an open text file, or a `path`/`file` local, in the
+    innermost frame of the traceback that has one."""
+    frames = []
+    while tb is not None:
+        frames.append(tb.tb_frame)
+        tb = tb.tb_next
+    for frame in reversed(frames):
+        for name, value in frame.f_locals.items():
+            if isinstance(value, io.TextIOWrapper) and isinstance(getattr(value, "name", None), str):
+                return value.name
+        for name in ("path", "file", "filename"):
+            value = frame.f_locals.get(name)
+            if isinstance(value, (str, Path)):
+                return str(value)
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
+    if (sys.argv[1:] if argv is None else list(argv)) == ["--version"]:   # without importing every command
+        print(f"ttjax {_version()}")
+        return 0
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -140,9 +161,10 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as err:
         print(f"ttjax {args.command}: error: {err}", file=sys.stderr)
         return 2
-    except UnicodeDecodeError as err:   # a reader not yet behind ttjax.errors.read_text
-        print(f"ttjax {args.command}: error: an input file is not UTF-8 text ({err.reason} at byte "
-              f"{err.start})", file=sys.stderr)
+    except UnicodeDecodeError as err:   # a reader not behind ttjax.errors.read_text: name its file
+        where = _file_of(err.__traceback__)
+        print(f"ttjax {args.command}: error: {where + ': ' if where else ''}not UTF-8 text ({err.reason} "
+              f"at byte {err.start})", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"ttjax {args.command}: interrupted", file=sys.stderr)
