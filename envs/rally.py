@@ -36,6 +36,7 @@ from envs.base import Env, State
 from ttjax import ball, constants, latency, robot, samplers
 from ttjax.config import bounded, choice
 from ttjax.errors import InputError
+from ttjax.robot import servo
 
 N_FRAMES = 8          # seed 000 E: 8 timesteps
 N_CHANNELS = 11       # ball xyz + 8 joints
@@ -62,6 +63,10 @@ class RallyConfig:
     ball_model: str = dataclasses.field(default="isr", metadata={
         "doc": "'isr', 'gao' or the path of a ball-model JSON (ttjax sysid output)"})
     throw_candidates: int = bounded(16, lo=1, hi=256, doc="K candidates per throw")
+    servo_model: str = dataclasses.field(default="", metadata={
+        "doc": "servo mode's surrogate: '' (ttjax/data/servo_params.json, no actuator delay) or the path of a "
+               "servo_model.json (ttjax sysid-robot output: per-joint delays drawn per episode, limits, "
+               "second-order term)"})
     kinematics: str = choice("mjx", "mjx", "chain",
                              doc="paddle pose by mjx.kinematics, or by ttjax.robot's plain-array chain "
                                  "extracted from the same MJCF (same numbers; far cheaper on CPU)")
@@ -81,6 +86,7 @@ class RallyData:
     cmd_line: jax.Array       # (La, 8) policy-rate history of safe commands, newest first
     cmd_prev: jax.Array       # (8,) last safe command
     cmd_prev2: jax.Array      # (8,) the one before
+    qdd: jax.Array | None = None  # (8,) velocity rate, the servo's second-order state (None: first order)
 
 
 def _ball_model(spec: str):
@@ -123,7 +129,15 @@ class RallyEnv(Env):
         self._sim_dt = 1.0 / (config.policy_hz * config.substeps)
         self.ball_model, self.ball_params = _ball_model(config.ball_model)
         self.limits = robot.default_limits()
-        self.servo_params = robot.load_servo_params()
+        self.servo_params = robot.load_servo_params(config.servo_model or None)
+        # A fitted servo model's actuator delays (drawn per episode) ride on the command line after the
+        # Table 4 action latency; its second-order term steps with servo_step_2nd (a qdd state).
+        servo_on = config.robot_mode == "servo"
+        self.servo_delay = servo_on and self.servo_params.has_delay
+        self.servo_second = servo_on and self.servo_params.second_order
+        self.servo_transition = (servo.second_order_transition(
+            self.servo_params.tau_s, jnp.where(self.servo_params.wn_radps > 0, self.servo_params.wn_radps, 1.0),
+            self._sim_dt) if self.servo_second else None)
         mj = robot.load_mjmodel()
         mj.opt.timestep = self._sim_dt
         self.mjx_model = robot.load_mjx(mj)
@@ -137,7 +151,8 @@ class RallyEnv(Env):
         self.latency_params = latency.load_table()
         max_delay = latency.max_delay_s(self.latency_params)
         self.obs_rows = latency.line_length(max_delay, self._sim_dt)
-        self.cmd_rows = latency.line_length(max_delay, self._sim_dt, hold=config.substeps)
+        self.cmd_rows = latency.line_length(max_delay + (servo.max_delay_s(self.servo_params) if self.servo_delay
+                                                         else 0.0), self._sim_dt, hold=config.substeps)
         self.sample_throw = _sampler(config.ball_distribution, self.ball_model, self.ball_params,
                                      config.throw_candidates)
         # A fitted model whose bounces do not repeat (sysid's bounce_scatter, bounce_spin_scatter) carries
@@ -220,7 +235,7 @@ class RallyEnv(Env):
         data = RallyData(q=q, qd=qd, mjx_data=mjx_data, ball=b, paddle_pos=pos, paddle_rot=rot,
                          obs_line=latency.init_line(self.obs_rows, jnp.concatenate([b.pos, q])),
                          cmd_line=latency.init_line(self.cmd_rows, zeros8),
-                         cmd_prev=zeros8, cmd_prev2=zeros8)
+                         cmd_prev=zeros8, cmd_prev2=zeros8, qdd=zeros8 if self.servo_second else None)
         info = {
             "delays_s": delays,
             "obs_delay_steps": latency.observation_delays(delays) / self._sim_dt,
@@ -233,6 +248,9 @@ class RallyEnv(Env):
             "just_reset": jnp.zeros((), bool),
             "key": k_next,
         }
+        if self.servo_delay:
+            info["servo_delay_s"] = servo.draw_delays_s(jax.random.fold_in(k_next, 1000), self.servo_params)
+            info["act_delay_steps"] = (latency.action_delays(delays) + info["servo_delay_s"]) / self._sim_dt
         for k, (_, info_key, mean, spread) in enumerate(self.scatter_draws):
             draw = mean + spread * jax.random.normal(jax.random.fold_in(k_next, 1 + k), mean.shape, jnp.float32)
             info[info_key] = draw if len(mean) > 1 else draw[0]
@@ -256,12 +274,16 @@ class RallyEnv(Env):
             ball_params = ball_params.replace(extra={**ball_params.extra, **own})
 
         def body(carry, j):
-            q, qd, mjd, b, ppos, prot, obs_line, ev = carry
+            q, qd, qdd, mjd, b, ppos, prot, obs_line, ev = carry
             cmd = latency.read(cmd_line, info["act_delay_steps"], since_push=j, hold=S)
             if dynamics:
                 mjd = robot.dynamics_step(self.mjx_model, mjd, cmd, 1)
                 q2, qd2 = mjd.qpos, mjd.qvel
                 bad = robot.physics_diverged(mjd)
+            elif self.servo_second:
+                q2, qd2, qdd = servo.servo_step_2nd(self.servo_params, self.limits, q, qd, qdd, cmd, dt,
+                                                    self.servo_transition)
+                bad = jnp.zeros((), bool)
             else:
                 q2, qd2 = robot.servo_step(self.servo_params, self.limits, q, qd, cmd, dt)
                 bad = jnp.zeros((), bool)
@@ -284,21 +306,21 @@ class RallyEnv(Env):
                 "bad": ev["bad"] | bad | e.nonfinite,
                 "min_dist": jnp.minimum(ev["min_dist"], jnp.linalg.norm(b2.pos - ppos2)),
             }
-            return (q2, qd2, mjd, b2, ppos2, prot2, obs_line, ev), None
+            return (q2, qd2, qdd, mjd, b2, ppos2, prot2, obs_line, ev), None
 
         f = jnp.zeros((), bool)
         ev0 = {"hit": f, "cross_out": f, "cross_h": jnp.zeros((), jnp.float32), "bounce": f,
                "bounce_pos": jnp.zeros(3, jnp.float32), "n_bounces": jnp.zeros((), jnp.int32),
                "net_hit": f, "floor_hit": f, "bad": f, "min_dist": jnp.full((), jnp.inf, jnp.float32)}
-        carry = (data.q, data.qd, data.mjx_data, data.ball, data.paddle_pos, data.paddle_rot,
+        carry = (data.q, data.qd, data.qdd, data.mjx_data, data.ball, data.paddle_pos, data.paddle_rot,
                  data.obs_line, ev0)
         # Servo substeps are unrolled on an accelerator: they fuse into one kernel sequence (no device
         # loop). On the CPU a loop runs as fast and compiles faster (rally evaluate + BGS update,
         # 2-core VM: 35 -> 26 s and 43 -> 32 s of XLA compile, the same numbers); mjx.step is big
         # enough that a loop costs little anywhere and unrolling triples its compile.
         unroll = (not dynamics) and jax.default_backend() != "cpu"
-        (q, qd, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S), unroll=unroll)
-        return data.replace(q=q, qd=qd, mjx_data=mjd, ball=b, paddle_pos=ppos, paddle_rot=prot,
+        (q, qd, qdd, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S), unroll=unroll)
+        return data.replace(q=q, qd=qd, qdd=qdd, mjx_data=mjd, ball=b, paddle_pos=ppos, paddle_rot=prot,
                             obs_line=obs_line), ev
 
     def step(self, state: State, action: jax.Array) -> State:
