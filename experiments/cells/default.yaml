@@ -14,7 +14,7 @@ robot:
   #           them; the rest are drawn with `seed`)
 
 ball:
-  model: analytic       # mjx once ttjax/cell/ball_mjx.py is in; analytic: ttjax.ball with analytic_model
+  model: mjx            # ttjax.cell.ball_mjx: contacts by MuJoCo; analytic: ttjax.ball with analytic_model
   analytic_model: gao   # seed 001's model: spin, Magnus; not the training default (isr)
   mjx: {}               # MjxBallParams fields (model: mjx)
 

@@ -81,7 +81,8 @@ class CellEnv(Env):
     """reset(key) -> State; step(state, action) -> State; pure, jit- and vmap-able."""
 
     def __init__(self, cfg: cellcfg.CellConfig | None = None, *, file: str | None = None, factors: dict | None = None,
-                 record: bool = False, train_ball_model: str = "isr", distribution: str | None = None):
+                 record: bool = False, train_ball_model: str = "isr", distribution: str | None = None,
+                 runtime_safety: bool = False):
         cfg = cfg if cfg is not None else cellcfg.load()
         self.cell_config = cfg
         self.file = file
@@ -90,6 +91,8 @@ class CellEnv(Env):
         if bad:
             raise InputError(f"factors must map {FACTORS} to 'cell' or 'sim', got {bad[0]}={self.factors[bad[0]]!r}")
         self.record = record
+        # The action is already the safe command (the robot runtime's numpy safety layer ran it: --export).
+        self.runtime_safety = runtime_safety
         self.hidden = cellcfg.hidden_values(cfg)
         self._substeps_n = cfg.substeps
         self._sim_dt = cfg.robot.dt_s
@@ -295,7 +298,10 @@ class CellEnv(Env):
         dt_policy = self.dt
         action = jnp.where(jnp.isfinite(action), action, 0.0).astype(jnp.float32)
         # The safety layer as the robot's software runs it: nominal limits, the measured joints.
-        cmd, scale = robot.safety_layer_with_scale(self.limits, data.q, data.cmd_prev, action, dt_policy)
+        if self.runtime_safety:
+            cmd, scale = action, jnp.ones((), jnp.float32)
+        else:
+            cmd, scale = robot.safety_layer_with_scale(self.limits, data.q, data.cmd_prev, action, dt_policy)
         cmd_line = latency.push(data.cmd_line, cmd)
         new, ev, rec = self._substeps(data, info, cmd_line)
         new = new.replace(cmd_line=cmd_line, cmd_prev=cmd, cmd_prev2=data.cmd_prev)

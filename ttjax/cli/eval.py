@@ -10,7 +10,7 @@ HELP = "evaluate rally policies: 50 rallies per player model, Table 8 stats, Fig
 
 
 def add_arguments(p):
-    p.add_argument("runs", nargs="+", help="rally run folders (ttjax train output)")
+    p.add_argument("runs", nargs="*", help="rally run folders (ttjax train output)")
     p.add_argument("--player", action="append", default=None,
                    help="player model (ball_tables name, or file:<player model>); repeat to cross-evaluate "
                         "(default: the player each run trained on)")
@@ -24,6 +24,11 @@ def add_arguments(p):
                    help="score the runs in the robot cell of this cell file (ttjax.cell, e.g. "
                         "experiments/cells/default.yaml) instead of their own sim; --player then picks the "
                         "cell's throw distribution (default: the cell file's)")
+    p.add_argument("--export", default=None, metavar="DIR",
+                   help="with --cell: score this export folder (ttjax export) the way the robot runs it: "
+                        "onnxruntime and the numpy safety layer on the host, the cell in jit: hit and return "
+                        "rates of --turns turns (no runs needed)")
+    p.add_argument("--turns", type=int, default=512, help="with --export: robot turns (one throw each)")
     p.add_argument("--out", help="folder for eval.json, eval.md and heatmap PNGs")
     p.add_argument("--json", action="store_true", help="print the numbers as JSON")
 
@@ -60,6 +65,20 @@ def run(args) -> int:
         from ttjax.cell import config as cellcfg
 
         cell_cfg = cellcfg.load(args.cell)     # a bad cell file stops here, before anything is written
+    if args.export is not None:
+        if cell_cfg is None:
+            raise InputError("--export needs --cell FILE", field="--export")
+        from ttjax.cell.export_eval import evaluate_export
+
+        res = evaluate_export(cell_cfg, args.export, cell_file=args.cell, player=(args.player or [None])[0],
+                              turns=args.turns,
+                              batch=args.batch, seed=args.seed)
+        if args.out:
+            write_json(Path(args.out) / "eval_export.json", res)
+        print(json.dumps(res, indent=2))
+        return 0
+    if not args.runs:
+        raise InputError("give at least one run folder (or --cell FILE --export DIR)", field="runs")
     ecfg = ev.EvalConfig(rallies=args.rallies, max_robot_turns=args.max_robot_turns, batch=args.batch,
                          seed=args.seed, human_miss_probability=args.miss_probability)
     models, trained_on = {}, []
