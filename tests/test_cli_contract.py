@@ -76,6 +76,12 @@ def f(tmp_path):
     x.run_list = tmp_path / "run_list"
     x.run_list.mkdir()
     (x.run_list / "config.json").write_text("[1, 2, 3]\n")
+    x.run_no_ckpt = tmp_path / "run_no_ckpt"        # a good config.json, checkpoints missing or broken
+    x.run_no_ckpt.mkdir()
+    (x.run_no_ckpt / "config.json").write_text((RUN_24700 / "config.json").read_text())
+    x.run_empty_ckpt = tmp_path / "run_empty_ckpt"
+    (x.run_empty_ckpt / "checkpoints" / "100").mkdir(parents=True)
+    (x.run_empty_ckpt / "config.json").write_text((RUN_24700 / "config.json").read_text())
     x.not_a_run = tmp_path / "empty_folder"
     x.not_a_run.mkdir()
     x.afile = tmp_path / "afile.txt"
@@ -182,6 +188,13 @@ CASES = [
     ("eval-unknown-player", lambda f: ["eval", _s(RUN_24700), "--player", "nobody"], "nobody"),
     ("export-config-corrupt", lambda f: ["export", _s(f.run_corrupt), "--out", _s(f.out)], "run_corrupt/config.json:1"),
     ("export-config-binary", lambda f: ["export", _s(f.run_binary), "--out", _s(f.out)], "run_binary/config.json"),
+    ("export-no-checkpoints", lambda f: ["export", _s(f.run_no_ckpt), "--out", _s(f.out)], "run_no_ckpt"),
+    ("export-empty-checkpoint", lambda f: ["export", _s(f.run_empty_ckpt), "--out", _s(f.out)], "run_empty_ckpt"),
+    ("eval-empty-checkpoint", lambda f: ["eval", _s(f.run_empty_ckpt)], "run_empty_ckpt"),
+    ("train-init-from-empty-checkpoint", lambda f: ["train", _s(RALLY_CFG), "--set", f"init_from={f.run_empty_ckpt}",
+                                                    "--out", _s(f.out)], "run_empty_ckpt"),
+    ("train-resume-no-checkpoints", lambda f: ["train", _s(RALLY_CFG), "--resume", _s(f.not_a_run), "--out",
+                                               _s(f.out)], "empty_folder"),
     ("export-not-a-run", lambda f: ["export", _s(f.not_a_run), "--out", _s(f.out)], "empty_folder"),
     ("cell-record-cell-binary", lambda f: ["cell", "record", "--cell", _s(f.binary), "--out", _s(f.out)], "blob.bin"),
     ("cell-record-cell-broken-yaml", lambda f: ["cell", "record", "--cell", _s(f.bad_yaml), "--out", _s(f.out)],

@@ -52,6 +52,21 @@ class Checkpointer:
     def steps(self) -> list[int]:
         return list(self._mgr.all_steps())
 
+    def meta(self, update: int | None = None) -> dict:
+        """The JSON side file of checkpoint `update` (default: the latest), without the state: a
+        cheap check that a checkpoint is there and readable before anything is built to restore it."""
+        ocp = _ocp()
+        update = self.latest() if update is None else update
+        if update is None:
+            raise InputError("no checkpoints to resume from", file=str(self.dir))
+        try:
+            out = self._mgr.restore(int(update), args=ocp.args.Composite(meta=ocp.args.JsonRestore()))
+        except (KeyError, ValueError, OSError, RuntimeError) as err:
+            first = str(err).strip().strip("'\"").splitlines()[0] if str(err).strip() else type(err).__name__
+            raise InputError(f"cannot read checkpoint {update}: {first[:200]}",
+                             file=str(self.dir / str(update))) from None
+        return dict(out["meta"])
+
     def restore(self, like: Any, update: int | None = None) -> tuple[Any, dict]:
         """(state shaped like `like`, meta) of checkpoint `update` (default: the latest)."""
         ocp = _ocp()
@@ -59,8 +74,15 @@ class Checkpointer:
         if update is None:
             raise InputError("no checkpoints to resume from", file=str(self.dir))
         abstract = jax.tree_util.tree_map(lambda x: np.zeros(np.shape(x), np.asarray(x).dtype), like)
-        out = self._mgr.restore(int(update), args=ocp.args.Composite(
-            state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()))
+        try:
+            out = self._mgr.restore(int(update), args=ocp.args.Composite(
+                state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()))
+        except (KeyError, ValueError, OSError, RuntimeError) as err:
+            # A checkpoint folder that is empty, truncated or of another state's shape: orbax's
+            # message is pages of tensorstore spec; its first line says what is wrong.
+            first = str(err).strip().strip("'\"").splitlines()[0] if str(err).strip() else type(err).__name__
+            raise InputError(f"cannot restore checkpoint {update}: {first[:200]}",
+                             file=str(self.dir / str(update))) from None
         state = jax.tree_util.tree_map(lambda ref, x: jax.numpy.asarray(x, dtype=np.asarray(ref).dtype),
                                        like, out["state"])
         return state, dict(out["meta"])

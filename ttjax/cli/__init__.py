@@ -116,7 +116,11 @@ def check_out(path: str, kind: str = "dir", field: str = "--out") -> None:
 
 def _quiet_third_party() -> None:
     """mujoco.mjx prints "Failed to import warp ..." (to stdout) on import where the optional
-    warp GPU backend is absent; import it once here with that print swallowed."""
+    warp GPU backend is absent: import it once here with that print swallowed. orbax logs
+    warnings through absl (e.g. a checkpoint's missing metadata file): errors only."""
+    import logging
+
+    logging.getLogger("absl").setLevel(logging.ERROR)
     with contextlib.redirect_stdout(io.StringIO()):
         try:
             import mujoco.mjx  # noqa: F401

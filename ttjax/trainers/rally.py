@@ -255,10 +255,17 @@ def init_states(group: Group, seeds, init_from: str = "", file: str | None = Non
 
 def check_run_folder(run_dir: str, file: str | None = None, field: str = "init_from") -> Path:
     """`run_dir` as a Path if it is a rally run folder (config.json + checkpoints/), else one InputError."""
+    from ttjax.checkpoint import Checkpointer
+
     d = Path(run_dir)
     if not (d / "config.json").is_file() or not (d / "checkpoints").is_dir():
         raise InputError(f"{run_dir!r} is not a rally run folder (config.json + checkpoints/)", file=file,
                          field=field)
+    ckpt = Checkpointer(d, must_exist=True)
+    try:
+        ckpt.meta()                         # an empty or broken checkpoint: one error, before any build
+    finally:
+        ckpt.close()
     return d
 
 
@@ -407,11 +414,13 @@ def train(config_path, overrides, out_dir, resume=None) -> dict:
 
     file = str(config_path)
     cfg = config.load(RallyConfig, config_path, overrides)
-    group = build_group(cfg, cfg.player, cfg.learner, file)  # env/config errors before any output
     out_dir = Path(out_dir)
     resume = Path(resume) if resume is not None else None
     if resume is not None and not (resume / "checkpoints").is_dir():
         raise InputError("no checkpoints to resume from", file=str(resume / "checkpoints"))
+    if cfg.init_from:                      # the warm start's folder, before the env is built
+        check_run_folder(cfg.init_from, file)
+    group = build_group(cfg, cfg.player, cfg.learner, file)  # env/config errors before any output
     cfg_dict = _config_dict(cfg)
     seeds = [cfg.seed]
     state = init_states(group, seeds, cfg.init_from, file)
@@ -458,9 +467,11 @@ def load_policy(run_dir) -> tuple[dict, dict, policies.ObsNorm]:
     if not isinstance(cfg_dict, dict):
         raise InputError("top level must be a JSON object (a rally run's config)", file=str(run_dir / "config.json"), line=1)
     cfg = config.from_dict(RallyConfig, cfg_dict, file=str(run_dir / "config.json"))
+    ckpt = Checkpointer(run_dir, must_exist=True)
+    ckpt.meta()                     # a missing or unreadable checkpoint is refused before the env is built
     group = build_group(cfg, cfg.player, cfg.learner)
     like = init_states(group, [cfg.seed])
-    state, _ = Checkpointer(run_dir, must_exist=True).restore(like)
+    state, _ = ckpt.restore(like)
     theta = state.theta[0]
     norm = jax.tree_util.tree_map(lambda x: x[0], state.obs_norm)
     return group.flat.unravel(theta), cfg_dict, norm
