@@ -46,8 +46,9 @@ def measure_env(batch: int, steps: int, mode: str = "servo", kinematics: str = "
     from envs.wrappers import AutoReset
     from ttjax.errors import InputError
 
-    if batch < 1 or steps < 1 or repeats < 1:
-        raise InputError("batch, steps and repeats must be >= 1", field="--batch/--steps/--repeats")
+    for name, value in (("batch", batch), ("steps", steps), ("repeats", repeats), ("substeps", substeps)):
+        if value is not None and value < 1:
+            raise InputError(f"must be >= 1, got {value}", field=f"--{name}")
     kw = {} if substeps is None else {"substeps": substeps}
     env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, **kw))
     envs = AutoReset(env)
