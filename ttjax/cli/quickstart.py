@@ -27,7 +27,7 @@ OUTPUTS = ("finetune", "export", "quickstart.png", "quickstart.json")
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--out", required=True, help="output folder (eval.json, finetune/, export/, quickstart.png)")
+    parser.add_argument("--out", required=True, help="output folder (quickstart.png, quickstart.json, finetune/, export/)")
     parser.add_argument("--policy", default=DEFAULT_POLICY, help="rally run folder to start from")
     parser.add_argument("--config", default=DEFAULT_CONFIG, help="fine-tune config (its init_from is --policy)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

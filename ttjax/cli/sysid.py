@@ -32,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--search-trajectories", type=int, default=d.search_trajectories,
                         help="trajectories the effect search runs on (final numbers use all)")
     parser.add_argument("--max-rounds", type=int, default=d.max_rounds, help="most effects to add")
-    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--seed", type=int, default=d.seed,
+                        help="seed of the fold assignment and of the search's trajectory subset")
     parser.add_argument("--fit-step-ms", default="auto",
                         help="integration step of the fit's ball model (ms), or 'auto': 8 ms where trajectories "
                              "x duration is at most 150 s, else 16 ms; a finer step costs time in proportion")
