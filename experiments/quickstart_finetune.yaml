@@ -5,8 +5,10 @@
 # instead of 200 the step is cut from the run's 0.00375 to 0.001: at 0.00375 with 16 directions
 # the hit rate on 512 fresh throws fell 75.6 -> 72.1 % in 10 updates.
 # The training sim: servo surrogate, kinematic chain, the S2R-Oracle throws the policy trained on.
-# To fine-tune in the robot cell instead (issue 33), point env_class at the cell's env with the
-# cell file in env: (e.g. `--set env_class=ttjax.cell.env:CellEnv`); the rest stays.
+# To fine-tune in the robot cell instead (issue 33; the cell's own robot on mjx.step and its ball,
+# the default cell file experiments/cells/default.yaml): `ttjax quickstart --out DIR
+# --set env_class=ttjax.cell.env:CellEnv --set 'env={}'` (CellEnv takes none of the sim's env keys;
+# its observation and action have the rally env's shapes, so the policy and the rest stay).
 task: rally
 player: s2r_oracle
 seed: 0
