@@ -13,9 +13,10 @@ The model
   +y toward the opponent, robot at y < 0; ttjax.constants), 2.74 x 1.525 m.
 - net: a thin box (`net_half_thickness_m`) on y = 0, 15.25 cm high, overhanging 15.25 cm per side.
 - floor: a plane at z = -0.76 m.
-- paddle: a disc (cylinder) of ttjax.ball.paddle_dimensions() radius and half-thickness (one
-  paddle geometry for the analytic and the MuJoCo ball), its axis (local z) the face normal
-  `rot[:, 2]` as in ttjax.ball.Paddle. It hangs on a **free joint** (6 DOF: 3 translations and a
+- paddle: the disc of ttjax.ball.paddle_dimensions() radius and half-thickness (one paddle geometry
+  for the analytic and the MuJoCo ball), its axis (local z) the face normal `rot[:, 2]` as in
+  ttjax.ball.Paddle, collided as a convex 20-gon prism of the disc's area (`_blade_vertices`: MJX's
+  sphere-cylinder contact is an iterative SDF fit whose normal flips to the rim on deep hits). It hangs on a **free joint** (6 DOF: 3 translations and a
   ball-joint rotation, the "3 slide + 3 hinge" of the design without the Euler-angle singularity)
   whose qpos and qvel are overwritten at the start of every ball substep with the pose and the
   true linear and angular velocity of the robot's paddle (pose0 -> pose1 at constant linear and
@@ -31,9 +32,14 @@ The model
   (sliding, torsional m, rolling m), elliptic cones. The defaults were tuned by measurement
   (experiments/bench/cell_ball_convergence.py): table normal restitution ~0.90 at 2-8 m/s (the
   ITTF drop rule gives 0.876, Gao's table 0.97, Nakashima 0.93; REFERENCE.md "Bounce"), contact
-  ~1 ms long, friction 0.25 (Nakashima); paddle restitution ~0.8 (inverted rubber 0.69-0.77 by
-  Gossard 2026, Gao's racket 0.9) with friction 1.0 (Gao's racket) and a softer, longer contact;
-  net nearly dead (restitution ~0.1, as ttjax.ball's assumption); floor ~0.8.
+  ~1.1 ms long, friction 0.25 (Nakashima); paddle restitution ~0.81 (inverted rubber 0.69-0.77 by
+  Gossard 2026, Gao's racket 0.9) with friction 1.0 (Gao's racket) and a ~1.3 ms contact;
+  net nearly dead and floor hard (by the spring-damper's e = exp(-zeta pi / sqrt(1 - zeta^2)):
+  0.09 and 0.83, as ttjax.ball's assumptions 0.1 and 0.8; not measured by the bench). Friction rows
+  damp slip at 2 / (0.99 * 1 ms) = 2020 1/s (`*_friction_timeconst_s`): close to Coulomb sliding (a
+  6 m/s 45 deg bounce with 150 rad/s backspin leaves with -2.31 m/s and -8.5 rad/s; Nakashima's rule
+  with e 0.9, mu 0.25 gives -2.23 and ~0); 3 ms converged faster but gave a weaker grip (-2.86,
+  -49 rad/s).
 - air: drag and Magnus are applied through `xfrc_applied` at the start of every substep,
   F = m (-drag_kd_per_m |v| v + magnus_km (w x v)), w the world-frame spin in rad/s. Defaults are
   ttjax.ball.gao_model()'s (seed 001 Eq. 2-3: Cd 0.4 -> Kd = 0.1201 1/m, C_M 0.6 -> k_M = 0.003602),
@@ -50,8 +56,25 @@ really bounced never comes nearer the mid-plane than its radius plus the half th
 crossing is counted whether or not a paddle contact fired in that step (a contact that let the
 ball through failed as well). `MjxBallState.n_pass_throughs` counts them over the episode.
 
-Ball step (issue 33's bar, measured by experiments/bench/cell_ball_convergence.py on the CPU)
-CONVERGENCE_NOTE below is that measurement; `MjxBallParams.dt_s` defaults to it.
+Ball step (issue 33's bar: exit velocity and spin of paddle and table impacts within 1 % of a dt/4
+run, no pass-through at 25 m/s relative). experiments/bench/cell_ball_convergence.py runs 36 table
+impacts (2, 6, 12 m/s; 90, 45, 20 deg; no, top, back, side spin of 150 rad/s) and 36 paddle impacts
+(5, 15, 25 m/s relative; face tilt 0, 30, 60 deg; no or top spin; no swing or 30 rad/s about z with
+a 3 cm off-centre hit) through `step` at 1 ms robot steps, and compares the state 6 ms on with the
+dt/4 run (spin error relative to max(|w_out|, |w_in|, 10 rad/s)). On the CPU, 2026-12-24
+(experiments/results/cell_ball/convergence.json):
+
+    dt      vs     table vel  table spin  paddle vel  paddle spin  max |dw|    pass-throughs
+    50 us   12.5   1.97 %     1.62 %      1.40 %      0.92 %       2.4 rad/s   0
+    25 us   6.25   1.80 %     0.74 %      0.41 %      0.61 %       1.8 rad/s   0
+    12.5 us 3.125  0.91 %     0.39 %      0.37 %      0.24 %       1.3 rad/s   0
+    6.25 us 1.5625 0.45 %     0.18 %      0.14 %      0.21 %       0.6 rad/s   0
+
+so `dt_s` defaults to 12.5 us, the largest step that meets the bar (a 2 ms robot step is 160 ball
+substeps). The convergence is first order; the worst cases are slow (2 m/s) oblique table bounces
+with backspin, where the soft friction sets the exit velocity. No pass-through at any dt from 50 us
+down, 25 m/s included. At 1.5625 us the normal restitution is 0.893-0.896 on the table (2-12 m/s)
+and 0.805-0.809 on the paddle (5-25 m/s relative).
 """
 
 from __future__ import annotations
@@ -67,9 +90,6 @@ from mujoco import mjx
 
 from ttjax import constants as C
 from ttjax.errors import InputError
-
-CONVERGENCE_NOTE = "(filled in by the convergence bench)"
-
 
 def _gao_air() -> tuple[float, float]:
     from ttjax.ball import gao_model
@@ -105,7 +125,7 @@ class MjxBallParams:
     solver_iterations, ls_iterations: MuJoCo Newton solver.
     """
 
-    dt_s: float = 5e-5
+    dt_s: float = 1.25e-5
     gravity_mps2: float = C.GRAVITY_MPS2
     ball_radius_m: float = C.BALL_RADIUS_M
     ball_mass_kg: float = C.BALL_MASS_KG
@@ -115,8 +135,8 @@ class MjxBallParams:
     # table
     table_timeconst_s: float = 0.01
     table_dampratio: float = 0.035
-    table_solimp: tuple = (0.99, 0.99, 0.001, 0.5, 2.0)
-    table_friction: tuple = (0.25, 0.001, 0.0)
+    table_solimp: tuple[float, float, float, float, float] = (0.99, 0.99, 0.001, 0.5, 2.0)
+    table_friction: tuple[float, float, float] = (0.25, 0.001, 0.0)
     table_friction_timeconst_s: float = 1e-3
     table_condim: int = 4
     # paddle
@@ -124,8 +144,8 @@ class MjxBallParams:
     paddle_half_thickness_m: float = _PADDLE_H
     paddle_timeconst_s: float = 0.006
     paddle_dampratio: float = 0.07
-    paddle_solimp: tuple = (0.99, 0.99, 0.001, 0.5, 2.0)
-    paddle_friction: tuple = (1.0, 0.005, 0.0)
+    paddle_solimp: tuple[float, float, float, float, float] = (0.99, 0.99, 0.001, 0.5, 2.0)
+    paddle_friction: tuple[float, float, float] = (1.0, 0.005, 0.0)
     paddle_friction_timeconst_s: float = 1e-3
     paddle_condim: int = 4
     paddle_mass_kg: float = 50.0
@@ -136,15 +156,15 @@ class MjxBallParams:
     net_half_thickness_m: float = 0.002
     net_timeconst_s: float = 0.002
     net_dampratio: float = 0.6
-    net_solimp: tuple = (0.99, 0.99, 0.001, 0.5, 2.0)
-    net_friction: tuple = (0.1, 0.0, 0.0)
+    net_solimp: tuple[float, float, float, float, float] = (0.99, 0.99, 0.001, 0.5, 2.0)
+    net_friction: tuple[float, float, float] = (0.1, 0.0, 0.0)
     net_friction_timeconst_s: float = 1e-3
     net_condim: int = 3
     # floor
     floor_timeconst_s: float = 0.01
     floor_dampratio: float = 0.06
-    floor_solimp: tuple = (0.99, 0.99, 0.001, 0.5, 2.0)
-    floor_friction: tuple = (0.25, 0.001, 0.0)
+    floor_solimp: tuple[float, float, float, float, float] = (0.99, 0.99, 0.001, 0.5, 2.0)
+    floor_friction: tuple[float, float, float] = (0.25, 0.001, 0.0)
     floor_friction_timeconst_s: float = 1e-3
     floor_condim: int = 3
     # solver
@@ -158,10 +178,10 @@ class MjxBallParams:
 SURFACES = ("table", "paddle", "net", "floor")
 
 
-def validate(p: MjxBallParams, file: str | None = None) -> None:
-    """InputError naming the field for an impossible value."""
+def validate(p: MjxBallParams, file: str | None = None, prefix: str = "") -> None:
+    """InputError naming the field (`prefix` + name, e.g. 'ball.mjx.') and `file` for an impossible value."""
     def bad(field, why):
-        raise InputError(why, file=file, field=field)
+        raise InputError(why, file=file, field=prefix + field)
 
     for f in dataclasses.fields(p):
         v = getattr(p, f.name)
@@ -194,18 +214,19 @@ def _fmt(x) -> str:
     return " ".join(repr(float(v)) for v in (x if isinstance(x, tuple) else (x,)))
 
 
-BLADE_SIDES = 32
+BLADE_SIDES = 20   # MJX warns above 20 vertices on a face (slower, less accurate collisions)
 
 
 def _blade_vertices(p: MjxBallParams) -> str:
-    """The blade disc as a convex prism: a regular BLADE_SIDES-gon of circumradius `paddle_radius_m`
-    (inscribed in the disc: 0.5 % short of its radius between the corners), +-half thickness.
+    """The blade disc as a convex prism: a regular BLADE_SIDES-gon of the disc's area (circumradius
+    0.8 % over `paddle_radius_m`: corners 0.6 mm outside the disc, flats 0.3 mm inside), +-half thickness.
     MJX's sphere-cylinder contact is an iterative SDF fit that flips its normal to the rim once the
     ball is pressed in deeper than the half thickness (measured: 25 m/s face-on hits came out with a
     spurious 17 rad/s); sphere-convex is analytic and keeps the face normal until the ball centre
     crosses the blade's mid-plane, i.e. until a real pass-through."""
     a = [2 * math.pi * k / BLADE_SIDES for k in range(BLADE_SIDES)]
-    v = [(p.paddle_radius_m * math.cos(t), p.paddle_radius_m * math.sin(t), z)
+    rc = p.paddle_radius_m * math.sqrt(2 * math.pi / (BLADE_SIDES * math.sin(2 * math.pi / BLADE_SIDES)))
+    v = [(rc * math.cos(t), rc * math.sin(t), z)
          for z in (-p.paddle_half_thickness_m, p.paddle_half_thickness_m) for t in a]
     return " ".join(f"{x:.7g} {y:.7g} {z:.7g}" for x, y, z in v)
 
