@@ -63,6 +63,10 @@ class RallyConfig:
     ball_model: str = dataclasses.field(default="isr", metadata={
         "doc": "'isr', 'gao' or the path of a ball-model JSON (ttjax sysid output)"})
     throw_candidates: int = bounded(16, lo=1, hi=256, doc="K candidates per throw")
+    throw_spin: str = dataclasses.field(default="none", metadata={
+        "doc": "spin of the table throws: 'none' (no spin, the behaviour trained configs had), 'player' (the "
+               "spin ball_tables.yaml's `spin:` gives the distribution) or a name of ttjax/data/spin_tables.yaml "
+               "(drawn from DeepMind's recorded states, not from the player); recorded throws keep their own"})
     servo_model: str = dataclasses.field(default="", metadata={
         "doc": "servo mode's surrogate: '' (ttjax/data/servo_params.json, no actuator delay) or the path of a "
                "servo_model.json (ttjax sysid-robot output: per-joint delays drawn per episode, limits, "
@@ -97,13 +101,22 @@ def _ball_model(spec: str):
     return ball.load_model(spec)
 
 
-def _sampler(spec: str, model, params, n_candidates: int):
+def _throw_spin(spin: str, spec: str):
+    """The SpinDistribution (or None) of RallyConfig.throw_spin for the throw distribution `spec`."""
+    if spin == "player":
+        spin = samplers.player_spin(spec if ":" not in spec else "")   # a player-model file: the default
+    if spin not in samplers.spin_names():
+        raise InputError(f"must be 'player' or one of {samplers.spin_names()}, got {spin!r}", field="throw_spin")
+    return samplers.spin_distribution(spin)
+
+
+def _sampler(spec: str, model, params, n_candidates: int, spin=None):
     if spec.startswith("recorded:"):
         rec = samplers.load_recorded(spec.split(":", 1)[1])
         return lambda key: samplers.sample_recorded(key, rec)
     boxes = samplers.distribution_from_file(spec.split(":", 1)[1]) if spec.startswith("file:") \
         else samplers.distribution(spec)
-    return lambda key: samplers.sample_throw(key, boxes, model, params, n_candidates)
+    return lambda key: samplers.sample_throw(key, boxes, model, params, n_candidates, spin=spin)
 
 
 def _vee_over_dt(rot0, rot1, dt):
@@ -153,8 +166,9 @@ class RallyEnv(Env):
         self.obs_rows = latency.line_length(max_delay, self._sim_dt)
         self.cmd_rows = latency.line_length(max_delay + (servo.max_delay_s(self.servo_params) if self.servo_delay
                                                          else 0.0), self._sim_dt, hold=config.substeps)
+        self.throw_spin = _throw_spin(config.throw_spin, config.ball_distribution)
         self.sample_throw = _sampler(config.ball_distribution, self.ball_model, self.ball_params,
-                                     config.throw_candidates)
+                                     config.throw_candidates, self.throw_spin)
         # A fitted model whose bounces do not repeat (sysid's bounce_scatter, bounce_spin_scatter) carries
         # the spreads of the table's contact-normal tilt, restitution change and spin change, one whose flights'
         # drag does not (drag_scatter) the drag offset's (and a model file may give their means too): each

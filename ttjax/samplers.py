@@ -17,6 +17,13 @@ How a table throw is drawn (vectorized, fixed shapes):
 4. Check the solved throw: finite, converged, vx and vz inside the ranges, no bounce or net hit
    before the landing. The first valid one is the throw; `rejected` counts the candidates passed
    over, and `valid` is False only when all K failed (then the env treats it as a dead episode).
+
+Spin: the seed's tables give none, and a throw carries none unless `sample_throw` gets a
+`SpinDistribution` (then each candidate draws its spin from it before the solve, so a model with
+Magnus aims the spinning ball). The distributions are in `ttjax/data/spin_tables.yaml`, drawn from
+DeepMind's recorded ball states (experiments/human_models/spin_from_deepmind.py), not from the
+players; `ball_tables.yaml`'s `spin:` section says which one each throw distribution carries
+(`player_spin`), 'none' turns spin off.
 """
 
 from __future__ import annotations
@@ -35,6 +42,8 @@ from ttjax import constants
 from ttjax.errors import InputError
 
 TABLES_PATH = Path(__file__).resolve().parent / "data" / "ball_tables.yaml"
+SPIN_TABLES_PATH = Path(__file__).resolve().parent / "data" / "spin_tables.yaml"
+NO_SPIN = "none"
 
 # Rows of seed 000 Table 1 / Table 9 (the keys of ball_tables.yaml and ttjax.human_models).
 ROWS = ("min_z_velocity_mps", "max_z_velocity_mps", "max_x_velocity_mps",
@@ -82,6 +91,16 @@ class Throw:
     valid: jax.Array        # bool: solved, inside the ranges, clears the net
     rejected: jax.Array     # int32: candidates passed over before this one
     component: jax.Array    # int32: mixture component (round) it was drawn from
+
+
+@struct.dataclass
+class SpinDistribution:
+    """A spin distribution of spin_tables.yaml: per-component quantiles joined by a Gaussian copula.
+    A draw: z ~ N(0, R) (R = chol chol^T), u = Phi(z), w_i = Q_i(u_i), piecewise linear in the levels."""
+
+    levels: jax.Array            # (L,) increasing probabilities from 0 to 1
+    quantiles_radps: jax.Array   # (L, 3) world-frame spin quantiles per component
+    chol: jax.Array              # (3, 3) lower Cholesky factor of the normal-score correlation
 
 
 @struct.dataclass
@@ -195,6 +214,80 @@ def distribution_from_file(path: str | Path) -> ThrowBoxes:
     return boxes_from_ranges(rows)
 
 
+# ------------------------------------------------------------------ spin
+def load_spin_tables(path: str | Path | None = None) -> dict:
+    """The raw `spin_tables.yaml` (its `levels` and `distributions`), checked."""
+    path = Path(path) if path is not None else SPIN_TABLES_PATH
+    if not path.is_file():
+        raise InputError("spin table file not found", file=str(path))
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise InputError(f"not valid YAML ({err.__class__.__name__})", file=str(path)) from None
+    levels = data.get("levels")
+    if not isinstance(levels, list) or len(levels) < 2 or levels[0] != 0 or levels[-1] != 1 \
+            or any(not isinstance(x, (int, float)) for x in levels) or np.any(np.diff(levels) <= 0):
+        raise InputError("must be increasing probabilities from 0 to 1", file=str(path), field="levels")
+    dists = data.get("distributions")
+    if not isinstance(dists, dict) or not dists:
+        raise InputError("missing mapping 'distributions'", file=str(path), field="distributions")
+    for name, d in dists.items():
+        where = f"distributions.{name}"
+        q = d.get("quantiles_radps") if isinstance(d, Mapping) else None
+        if not isinstance(q, Mapping) or any(not isinstance(q.get(c), list) or len(q[c]) != len(levels)
+                                             or np.any(np.diff(np.asarray(q[c], float)) < 0) for c in "xyz"):
+            raise InputError(f"needs x, y, z lists of {len(levels)} non-decreasing quantiles", file=str(path),
+                             field=f"{where}.quantiles_radps")
+        corr = np.asarray(d.get("normal_score_correlation", np.eye(3)), float)
+        if corr.shape != (3, 3) or not np.allclose(corr, corr.T) or np.any(np.linalg.eigvalsh(corr) <= 0):
+            raise InputError("must be a symmetric positive-definite 3x3 matrix", file=str(path),
+                             field=f"{where}.normal_score_correlation")
+    return {"levels": levels, "distributions": dists}
+
+
+def spin_names(path: str | Path | None = None) -> list[str]:
+    """Every spin distribution name (plus 'none')."""
+    return [NO_SPIN] + sorted(load_spin_tables(path)["distributions"])
+
+
+def spin_distribution(name: str, path: str | Path | None = None) -> SpinDistribution | None:
+    """A named spin distribution of spin_tables.yaml; None for 'none' (no spin)."""
+    if name == NO_SPIN:
+        return None
+    t = load_spin_tables(path)
+    if name not in t["distributions"]:
+        raise InputError(f"unknown spin distribution {name!r} (known: {', '.join(spin_names(path))})",
+                         file=str(path or SPIN_TABLES_PATH), field="spin")
+    d = t["distributions"][name]
+    q = np.stack([np.asarray(d["quantiles_radps"][c], np.float64) for c in "xyz"], -1)
+    corr = np.asarray(d.get("normal_score_correlation", np.eye(3)), np.float64)
+    f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    return SpinDistribution(levels=f(t["levels"]), quantiles_radps=f(q), chol=f(np.linalg.cholesky(corr)))
+
+
+def player_spin(name: str | list[str], path: str | Path | None = None) -> str:
+    """The spin distribution name `ball_tables.yaml`'s `spin:` section gives the throw distribution
+    `name` (a distribution or mixture; a list: its first entry), else that section's `default`, else 'none'."""
+    path = Path(path) if path is not None else TABLES_PATH
+    if not path.is_file():
+        raise InputError("ball table file not found", file=str(path))
+    section = (yaml.safe_load(path.read_text()) or {}).get("spin") or {}
+    if not isinstance(section, Mapping):
+        raise InputError("must be a mapping of distribution name to spin distribution", file=str(path), field="spin")
+    first = name if isinstance(name, str) else (list(name) or [""])[0]
+    value = section.get(first, section.get("default", NO_SPIN))
+    if not isinstance(value, str):
+        raise InputError(f"must be a spin distribution name, got {value!r}", file=str(path), field=f"spin.{first}")
+    return value
+
+
+def sample_spin(key, dist: SpinDistribution, shape: tuple = ()) -> jax.Array:
+    """Spins (*shape, 3) rad/s drawn from `dist` (see SpinDistribution)."""
+    z = jax.random.normal(key, shape + (3,), jnp.float32) @ dist.chol.T
+    u = jax.scipy.stats.norm.cdf(z)
+    return jnp.stack([jnp.interp(u[..., i], dist.levels, dist.quantiles_radps[:, i]) for i in range(3)], -1)
+
+
 # ------------------------------------------------------------------ the launch solve
 def _drag_kd(params) -> jax.Array:
     return jnp.asarray(getattr(params, "drag_kd_per_m", 0.0), jnp.float32)
@@ -288,11 +381,13 @@ def _inside_table(p):
 
 
 def sample_throw(key, boxes: ThrowBoxes, model, params, n_candidates: int = 16,
-                 n_solve: int = 2, margin: float = 0.03) -> Throw:
+                 n_solve: int = 2, margin: float = 0.03, spin: SpinDistribution | None = None) -> Throw:
     """One throw from `boxes` under the ball model (vmap for many). See the module docstring.
 
     `margin` shrinks the velocity ranges in the screen only (its drag guess is a few % off), so
-    nearly every screened candidate also passes the exact check.
+    nearly every screened candidate also passes the exact check. `spin`: each candidate's spin is
+    drawn from it (from its own key, so the rest of the draw is what it is without spin) and the
+    launch is solved with it; None: no spin.
     """
     k_comp, k_u = jax.random.split(key)
     comp = jax.random.randint(k_comp, (n_candidates,), 0, boxes.n_components)
@@ -316,8 +411,12 @@ def sample_throw(key, boxes: ThrowBoxes, model, params, n_candidates: int = 16,
     order = jnp.argsort(jnp.where(screened, 0, 1) * n_candidates + jnp.arange(n_candidates))
     pick = order[:n_solve]
 
-    vel, _, resid, touched = jax.vmap(lambda s, l, v: solve_launch(model, params, s, l, v))(
-        start[pick], land[pick], speed[pick])
+    if spin is None:
+        spins = jnp.zeros((n_solve, 3), jnp.float32)
+    else:
+        spins = sample_spin(jax.random.fold_in(key, 1), spin, (n_candidates,))[pick]
+    vel, _, resid, touched = jax.vmap(lambda s, l, v, w: solve_launch(model, params, s, l, v, w))(
+        start[pick], land[pick], speed[pick], spins)
     bp = jax.tree_util.tree_map(lambda a: a[pick], b)
     ok = (screened[pick] & (resid < CONVERGED_M) & ~touched & jnp.all(jnp.isfinite(vel), -1)
           & (jnp.abs(vel[:, 0]) <= bp.vx_max_mps)
@@ -325,7 +424,7 @@ def sample_throw(key, boxes: ThrowBoxes, model, params, n_candidates: int = 16,
     first = jnp.argmax(ok)
     chosen = pick[first]
     n_screened_out = jnp.sum(~screened & (jnp.arange(n_candidates) < chosen))
-    return Throw(pos_m=start[chosen], vel_mps=vel[first], spin_radps=jnp.zeros(3, jnp.float32),
+    return Throw(pos_m=start[chosen], vel_mps=vel[first], spin_radps=spins[first],
                  land_target_m=land[chosen], valid=ok[first],
                  rejected=(n_screened_out + first).astype(jnp.int32), component=comp[chosen])
 

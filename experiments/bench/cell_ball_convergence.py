@@ -26,6 +26,7 @@ import argparse
 import json
 import math
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -153,7 +154,7 @@ def restitution(cs, r, step_s):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--dts-us", default="200,100,50,25,12.5,6.25", help="ball substeps to test (us); each is compared with dt/4 when that is in the list")
+    ap.add_argument("--dts-us", default="50,25,12.5,6.25,3.125,1.5625", help="ball substeps to test (us); each is compared with dt/4 when that is in the list")
     ap.add_argument("--robot-step-ms", type=float, default=1.0)
     ap.add_argument("--window-ms", type=float, default=6.0)
     ap.add_argument("--contact-ms", type=float, default=1.0, help="time from the start to the first contact")
@@ -235,7 +236,8 @@ def main(argv=None):
     res = dict(what="cell ball (ttjax.cell.ball_mjx) exit velocity / spin at dt vs dt/4",
                device=f"CPU ({platform.processor() or platform.machine()}, shared 2-core VM)",
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-               command="JAX_PLATFORMS=cpu .venv/bin/python experiments/bench/cell_ball_convergence.py " + " ".join(argv or []),
+               command=" ".join(["JAX_PLATFORMS=cpu .venv/bin/python experiments/bench/cell_ball_convergence.py"]
+                                + list(sys.argv[1:] if argv is None else argv)),
                robot_step_ms=a.robot_step_ms, window_ms=a.window_ms, spin_floor_radps=SPIN_FLOOR_RADPS, bar=BAR,
                params_overrides=over, cases=[c["label"] for c in cs], rows=rows, chosen_dt_us=chosen,
                physics_at_finest_dt=physics)

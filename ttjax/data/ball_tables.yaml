@@ -59,3 +59,10 @@ mixtures:
   player4_D2: [player4_M0, player4_M1, player4_M2]
   player1_D1: [player1_M0, player1_M1]
   player1_D2: [player1_M0, player1_M1, player1_M2]
+# Spin (issue 33). The seed's tables give none. Which distribution of ttjax/data/spin_tables.yaml the
+# throws of each distribution or mixture above carry when spin is turned on (ttjax.samplers.player_spin;
+# the rally env's `throw_spin: player`, the cell). The spin is drawn from DeepMind's recorded ball states
+# (rally balls coming to the robot), not measured from these players: nothing better exists for them.
+# A name here (e.g. `player3_M0: deepmind_serves`) overrides the default; 'none' is no spin.
+spin:
+  default: deepmind_rallies

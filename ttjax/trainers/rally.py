@@ -182,7 +182,7 @@ def _throw_hook(env):
 
     def hook(boxes):
         return lambda key: samplers.sample_throw(key, boxes, env.ball_model, env.ball_params,
-                                                 env.config.throw_candidates)
+                                                 env.config.throw_candidates, spin=getattr(env, "throw_spin", None))
     return hook
 
 
