@@ -22,9 +22,12 @@ RALLY_CFG = REPO / "experiments" / "rally_quickstart.yaml"
 ISR2_CFG = REPO / "experiments" / "isr2_cpu.yaml"
 SWEEP_CFG = REPO / "experiments" / "sweep_bgs_vs_ars_small.yaml"
 
+# Lowering to MLIR is counted, not only the backend compile: with the persistent compile cache warm
+# a compile is a cache hit, and only the lowering before it shows that jit work started.
 _COMPILES = []
 jax.monitoring.register_event_duration_secs_listener(
-    lambda event, *_a, **_k: _COMPILES.append(event) if event == "/jax/core/compile/backend_compile_duration" else None)
+    lambda event, *_a, **_k: _COMPILES.append(event) if event in (
+        "/jax/core/compile/jaxpr_to_mlir_module_duration", "/jax/core/compile/backend_compile_duration") else None)
 
 HEADER = "traj_id,t,x,y,z\n"
 
