@@ -4,6 +4,7 @@ normalization, hashed manifest, numpy reference of the policy and the safety lay
 from __future__ import annotations
 
 import json
+import sys
 
 HELP = "export a trained rally policy for the robot runtime (ONNX + manifest + numpy reference)"
 
@@ -33,7 +34,8 @@ def run(args) -> int:
         report["timing_ms"] = export.time_one_step(args.out, obs[0], repeats=1000)
         if max(agree["onnx_vs_jax"], agree["numpy_vs_jax"]) > 1e-5:
             print(json.dumps(report, indent=2))
-            print(f"ttjax export: error: exported policy disagrees with JAX by more than 1e-5 ({agree})")
+            print(f"ttjax export: error: exported policy disagrees with JAX by more than 1e-5 ({agree})",
+                  file=sys.stderr)
             return 1
     if args.json:
         print(json.dumps(report, indent=2))
