@@ -85,6 +85,11 @@ def f(tmp_path):
     x.run_empty_ckpt = tmp_path / "run_empty_ckpt"
     (x.run_empty_ckpt / "checkpoints" / "100").mkdir(parents=True)
     (x.run_empty_ckpt / "config.json").write_text((RUN_24700 / "config.json").read_text())
+    x.old_run = tmp_path / "old_run"                  # a finished run's folder: not trained into anew
+    (x.old_run / "checkpoints" / "4").mkdir(parents=True)
+    (x.old_run / "config.json").write_text("{}\n")
+    x.old_sweep = tmp_path / "old_sweep"
+    (x.old_sweep / "bgs_sim" / "player1" / "checkpoints").mkdir(parents=True)
     x.not_a_run = tmp_path / "empty_folder"
     x.not_a_run.mkdir()
     x.afile = tmp_path / "afile.txt"
@@ -228,6 +233,9 @@ CASES = [
     ("eval-out-is-file", lambda f: ["eval", _s(RUN_24700), "--out", _s(f.afile)], "afile.txt"),
     ("export-out-is-file", lambda f: ["export", _s(RUN_24700), "--out", _s(f.afile)], "afile.txt"),
     ("quickstart-out-is-file", lambda f: ["quickstart", "--out", _s(f.afile)], "afile.txt"),
+    ("train-out-holds-a-run", lambda f: ["train", _s(RALLY_CFG), "--out", _s(f.old_run)], "--resume"),
+    ("pretrain-out-holds-a-run", lambda f: ["pretrain", _s(RALLY_CFG), "--out", _s(f.old_run)], "old_run"),
+    ("sweep-out-holds-a-sweep", lambda f: ["sweep", _s(SWEEP_CFG), "--out", _s(f.old_sweep)], "old_sweep"),
     ("ball-out-is-folder", lambda f: ["ball", "--p0", "0", "1", "0.3", "--v0", "0", "-5", "1", "--duration", "1",
                                       "--out", _s(f.csv_folder)], "table.csv"),
     ("ball-out-under-file", lambda f: ["ball", "--p0", "0", "1", "0.3", "--v0", "0", "-5", "1", "--duration", "1",
@@ -268,6 +276,8 @@ def test_bad_input_is_one_line_exit_2_nothing_written(f, capsys, argv_of, needle
     # Nothing written: no new entry beside the inputs (no --out, no temp folder), inputs untouched.
     assert sorted(p.name for p in f.tmp.iterdir()) == before
     assert f.afile.read_text() == "precious\n" and sorted(p.name for p in f.adir.iterdir()) == ["keep.txt"]
+    assert sorted(p.name for p in f.old_run.iterdir()) == ["checkpoints", "config.json"]
+    assert [p.name for p in (f.old_run / "checkpoints").iterdir()] == ["4"]
 
 
 def test_enough_cases_across_all_subcommands():

@@ -114,6 +114,22 @@ def check_out(path: str, kind: str = "dir", field: str = "--out") -> None:
         raise InputError(f"cannot write in {base}: {err.strerror}", file=str(out), field=field) from None
 
 
+RUN_MARKERS = ("config.json", "checkpoints", "metrics.csv", "summary.json", "sweep.json")
+
+
+def refuse_previous_run(out: str, hint: str = "name a new folder") -> None:
+    """Before any work: a --out folder holding a training run (its config.json, checkpoints/,
+    metrics.csv, summary.json; a sweep's too, one or two levels down) is not trained into anew, so
+    an old run's checkpoints and rows never mix with a new one's."""
+    d = Path(out)
+    if not d.is_dir():
+        return
+    found = [m for m in RUN_MARKERS if (d / m).exists()] + \
+        [str(p.relative_to(d)) for p in list(d.glob("*/checkpoints")) + list(d.glob("*/*/checkpoints"))][:1]
+    if found:
+        raise InputError(f"holds a previous run ({', '.join(found[:3])}); {hint}", file=str(d), field="--out")
+
+
 def _quiet_third_party() -> None:
     """mujoco.mjx prints "Failed to import warp ..." (to stdout) on import where the optional
     warp GPU backend is absent: import it once here with that print swallowed. orbax logs

@@ -15,6 +15,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", required=True, help="run folder (config.json, checkpoints/, metrics.csv, summary.json)")
 
 
+def check_out(args) -> None:
+    from ttjax.cli import refuse_previous_run
+
+    refuse_previous_run(args.out)
+
+
 def run(args) -> int:
     import json
 

@@ -16,6 +16,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", required=True, help="output folder")
 
 
+def check_out(args) -> None:
+    from ttjax.cli import refuse_previous_run
+
+    refuse_previous_run(args.out)
+
+
 def run(args) -> int:
     from ttjax import distributed, trainers
 

@@ -18,6 +18,14 @@ def add_arguments(parser) -> None:
                         help="continue from the last checkpoint in DIR (usually the same as --out)")
 
 
+def check_out(args) -> None:
+    """A folder with a run in it is continued with --resume, never trained into anew (mixed checkpoints)."""
+    from ttjax.cli import refuse_previous_run
+
+    if args.resume is None:
+        refuse_previous_run(args.out, f"--resume {args.out} continues it, or name a new folder")
+
+
 def run(args) -> int:
     import json
 
