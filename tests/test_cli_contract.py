@@ -233,6 +233,8 @@ CASES = [
     ("eval-out-is-file", lambda f: ["eval", _s(RUN_24700), "--out", _s(f.afile)], "afile.txt"),
     ("export-out-is-file", lambda f: ["export", _s(RUN_24700), "--out", _s(f.afile)], "afile.txt"),
     ("quickstart-out-is-file", lambda f: ["quickstart", "--out", _s(f.afile)], "afile.txt"),
+    ("export-out-is-the-run", lambda f: ["export", _s(f.old_run), "--out", _s(f.old_run)], "old_run"),
+    ("export-out-holds-other-files", lambda f: ["export", _s(RUN_24700), "--out", _s(f.adir)], "adir"),
     ("train-out-holds-a-run", lambda f: ["train", _s(RALLY_CFG), "--out", _s(f.old_run)], "--resume"),
     ("pretrain-out-holds-a-run", lambda f: ["pretrain", _s(RALLY_CFG), "--out", _s(f.old_run)], "old_run"),
     ("sweep-out-holds-a-sweep", lambda f: ["sweep", _s(SWEEP_CFG), "--out", _s(f.old_sweep)], "old_sweep"),

@@ -17,6 +17,18 @@ def add_arguments(p):
     p.add_argument("--json", action="store_true", help="print the manifest summary and checks as JSON")
 
 
+def check_out(args) -> None:
+    """--out is replaced whole: refuse a folder that is not an earlier export (a run folder, a home)."""
+    from pathlib import Path
+
+    from ttjax.errors import InputError
+
+    out = Path(args.out)
+    if out.is_dir() and any(out.iterdir()) and not (out / "manifest.json").is_file():
+        raise InputError("holds files that are not an export (it would be replaced whole); name a new or "
+                         "empty folder", file=str(out), field="--out")
+
+
 def run(args) -> int:
     import numpy as np
 
