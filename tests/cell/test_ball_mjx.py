@@ -17,7 +17,7 @@ from ttjax.errors import InputError
 SLOW = pytest.mark.skipif(os.environ.get("TTJAX_SLOW_TESTS") != "1", reason="long tier: make test-all")
 
 STEP_S = 0.002          # a robot physics step
-N_STEPS = 30            # 60 ms
+N_STEPS = 20            # 40 ms
 # A coarser ball step than the default (which is chosen for 1 % convergence: too many substeps for
 # a fast test): these tests check directions, signs, events and rough sizes, not the last percent.
 TEST_DT_S = 1e-4

@@ -30,7 +30,7 @@ The model
   other collision off, so MJX evaluates four pairs. Each surface has its own solref
   (`*_timeconst_s`, `*_dampratio`: MuJoCo's spring-damper of the contact), solimp and friction
   (sliding, torsional m, rolling m), elliptic cones. The defaults were tuned by measurement
-  (experiments/bench/cell_ball_convergence.py): table normal restitution ~0.90 at 2-8 m/s (the
+  (experiments/bench/cell_ball_convergence.py): table normal restitution 0.89-0.90 at 2-12 m/s (the
   ITTF drop rule gives 0.876, Gao's table 0.97, Nakashima 0.93; REFERENCE.md "Bounce"), contact
   ~1.1 ms long, friction 0.25 (Nakashima); paddle restitution ~0.81 (inverted rubber 0.69-0.77 by
   Gossard 2026, Gao's racket 0.9) with friction 1.0 (Gao's racket) and a ~1.3 ms contact;
@@ -113,7 +113,9 @@ class MjxBallParams:
     """Every physical number of the cell's ball model (units in the names).
 
     dt_s: the ball substep upper bound; a robot step of `duration_s` runs ceil(duration_s / dt_s)
-      equal substeps.
+      equal substeps. 12.5 us: the largest step within issue 33's 1 % convergence bar (module
+      docstring). MuJoCo raises any time constant below 2 dt to 2 dt (refsafe), so a dt above
+      0.5 ms changes the friction rows' physics, not only their accuracy.
     *_timeconst_s, *_dampratio: MuJoCo solref (time constant, damping ratio) of a surface's
       contact with the ball; *_solimp: MuJoCo solimp (dmin, dmax, width_m, mid, power);
       *_friction: (sliding, torsional_m, rolling_m); *_friction_timeconst_s: MuJoCo solreffriction
@@ -122,6 +124,10 @@ class MjxBallParams:
       *_condim: MuJoCo contact dimensionality.
     drag_kd_per_m, magnus_km: a = -Kd |v| v + k_M (w x v) (ttjax.ball.gao_model()'s values).
     paddle_mass_kg, paddle_inertia_kgm2: the jointed paddle body (heavy: see the module docstring).
+    The contact springs: omega = 1 / (timeconst dampratio dmax), half period pi / omega, normal
+    restitution exp(-dampratio pi / sqrt(1 - dampratio^2)): table 2886 1/s, 1.1 ms, 0.90; paddle
+    2405 1/s, 1.3 ms, 0.80, so a 25 m/s face-on hit presses ~10 mm into the 25 mm between the ball
+    centre and the blade's mid-plane.
     solver_iterations, ls_iterations: MuJoCo Newton solver.
     """
 
