@@ -1,0 +1,89 @@
+"""The issue's bars for one `ttjax sysid-robot` run on logs whose hidden values are known
+(experiments/bench/sysid_robot_logs.py wrote LOGS/joints.csv, steps.csv, hidden.json):
+
+    python experiments/bench/sysid_robot_bars.py LOGS FIT [--json OUT.json]
+
+- delay: the fitted delay_s against the hidden delay_ms (and, for reference, against the dead time of
+  the first-order-plus-dead-time fit to the cell's own step response, which also holds the actuator's
+  second-order lag);
+- time constant: a first-order (plus dead time) fit to the cell's step response at the reference pose
+  (ttjax.sysid_robot.steps, 2 % of the speed limit from rest at home) against the same fit to the
+  fitted surrogate's response to the same commands;
+- tracking: report.json's held-out RMSE of the fit over the default surrogate's, per joint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+BAR_DELAY, BAR_TAU, BAR_TRACK = 0.10, 0.10, 1.0 / 3.0
+
+
+def bars(logs: Path, fit: Path) -> dict:
+    import jax.numpy as jnp
+
+    from ttjax.robot import JOINT_NAMES, default_limits, home_q
+    from ttjax.robot.joint_log import read_joint_log
+    from ttjax.robot.servo import load_servo_params
+    from ttjax.sysid_robot import record, steps
+
+    hidden = json.loads((logs / "hidden.json").read_text())
+    tick = hidden["tick_s"]
+    lim = default_limits()
+    params = load_servo_params(fit / "servo_model.json").replace(delay_spread_s=None)
+    report = json.loads((fit / "report.json").read_text())
+    cell_steps = steps.step_time_constants(read_joint_log(logs / "steps.csv"), lim, tick)
+    sc = steps.step_commands(lim, tick)
+    surrogate_steps = steps.step_time_constants(record.surrogate_log(params, lim, jnp.asarray(sc), home_q(), tick),
+                                                lim, tick)
+    out = {}
+    for j, name in enumerate(JOINT_NAMES):
+        d_true = hidden["hidden"]["delay_ms"][j] * 1e-3
+        d_fit = float(params.delay_s[j])
+        c, s = cell_steps[name], surrogate_steps[name]
+        pj = report["per_joint"][name]
+        out[name] = {
+            "delay_hidden_s": d_true, "delay_fit_s": d_fit, "delay_rel_err": d_fit / d_true - 1,
+            "cell_step_dead_s": c["dead_s"], "fit_step_dead_s": s["dead_s"],
+            "cell_step_tau_s": c["tau_s"], "fit_step_tau_s": s["tau_s"], "tau_rel_err": s["tau_s"] / c["tau_s"] - 1,
+            "fit_tau_param_s": float(params.tau_s[j]), "terms": pj["terms"],
+            "track_q_ratio": pj["final_over_default"]["q"], "track_qd_ratio": pj["final_over_default"]["qd"]}
+    e = out.values()
+    summary = {
+        "delay_within_10pct": int(sum(abs(v["delay_rel_err"]) <= BAR_DELAY for v in e)),
+        "delay_rel_err_max": max(abs(v["delay_rel_err"]) for v in e),
+        "delay_abs_err_ms_mean": 1e3 * float(np.mean([v["delay_fit_s"] - v["delay_hidden_s"] for v in e])),
+        "step_tau_within_10pct": int(sum(abs(v["tau_rel_err"]) <= BAR_TAU for v in e)),
+        "step_tau_rel_err_max": max(abs(v["tau_rel_err"]) for v in e),
+        "track_q_ratio_max": max(v["track_q_ratio"] for v in e),
+        "track_q_within_third": int(sum(v["track_q_ratio"] <= BAR_TRACK for v in e)),
+        "track_qd_ratio_max": max(v["track_qd_ratio"] for v in e)}
+    return {"logs": str(logs), "fit": str(fit), "source": hidden.get("source", "cell"), "per_joint": out,
+            "summary": summary}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("logs", type=Path)
+    ap.add_argument("fit", type=Path)
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args(argv)
+    res = bars(args.logs, args.fit)
+    for name, v in res["per_joint"].items():
+        print(f"{name:9s} delay {v['delay_fit_s'] * 1e3:6.2f} ms (hidden {v['delay_hidden_s'] * 1e3:5.1f}, "
+              f"{v['delay_rel_err']:+.0%}; cell step dead {v['cell_step_dead_s'] * 1e3:5.1f}) | step tau fit "
+              f"{v['fit_step_tau_s'] * 1e3:5.1f} ms vs cell {v['cell_step_tau_s'] * 1e3:5.1f} ({v['tau_rel_err']:+.0%}) | "
+              f"held-out q RMSE fit/default {v['track_q_ratio']:.3f} | {v['terms']}")
+    print(json.dumps(res["summary"]))
+    if args.json:
+        from ttjax.runs import write_json
+        write_json(args.json, res)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,132 @@
+"""`ttjax sysid-robot`: the control (logs of the default surrogate: its parameters back, no term), an
+injected delay recovered through the CLI (servo_model.json, report.json, residual PNGs; the rally env's
+config loads the model), bad logs (exit 2, one line naming file, line and field, nothing written).
+
+Default tier: logs from the pure-JAX surrogate (ttjax.sysid_robot.record.surrogate_log, commands without
+the safety layer's compile), one shape of windows so the fit compiles once. Long tier
+(TTJAX_SLOW_TESTS=1): dynamics-mode logs from mjx.step with an injected delay.
+"""
+
+import json
+import os
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ttjax import robot
+from ttjax.cli import main as cli_main
+from ttjax.robot.joint_log import JointLog, write_joint_log
+from ttjax.robot.servo import load_servo_params
+from ttjax.sysid_robot import identify, record
+
+DELAYS_S = (0.004, 0.006, 0.011, 0.012, 0.0095, 0.013, 0.0137, 0.009)   # not multiples of the 4 ms tick
+N_RANDOM, DURATION_S = 8, 1.2
+
+
+@pytest.fixture(scope="module")
+def setup():
+    lim, q0 = robot.default_limits(), robot.home_q()
+    cmds = record.commands(lim, q0, 0, N_RANDOM, DURATION_S, safe=False)
+    return lim, q0, cmds, load_servo_params()
+
+
+def _write(log: JointLog, path):
+    return write_joint_log(path, log.t_s, log.cmd, log.q, log.qd)
+
+
+def test_control_returns_the_default_surrogate_and_adds_no_term(setup):
+    lim, q0, cmds, default = setup
+    ident = identify.identify(record.surrogate_log(default, lim, cmds, q0), progress=lambda m: None)
+    assert not ident.final.terms.any(), ident.final.terms
+    p = ident.params
+    np.testing.assert_allclose(np.asarray(p.tau_s), np.asarray(default.tau_s), rtol=0.01)
+    assert np.all(np.asarray(p.delay_s) < 0.0002)                       # < 5 % of a tick
+    assert np.all(np.asarray(p.delay_spread_s) == 0) and p.wn_radps is None
+    np.testing.assert_array_equal(np.asarray(p.qd_max), np.asarray(lim.qd_max))
+    np.testing.assert_array_equal(np.asarray(p.qdd_max), np.asarray(lim.qdd_max))
+
+
+def test_injected_delay_recovered_through_the_cli(setup, tmp_path, capsys):
+    from envs.rally import RallyConfig, RallyEnv
+
+    lim, q0, cmds, default = setup
+    truth = default.replace(delay_s=jnp.asarray(DELAYS_S, jnp.float32))
+    csv = _write(record.surrogate_log(truth, lim, cmds, q0), tmp_path / "joints.csv")
+    out = tmp_path / "fit"
+    assert cli_main(["sysid-robot", str(csv), "--out", str(out)]) == 0
+    files = sorted(f.name for f in out.iterdir())
+    assert files == sorted(["servo_model.json", "report.json"] + [f"residual_{n}.png" for n in robot.JOINT_NAMES])
+    fitted = load_servo_params(out / "servo_model.json")
+    np.testing.assert_allclose(np.asarray(fitted.delay_s), DELAYS_S, rtol=0.10)
+    np.testing.assert_allclose(np.asarray(fitted.tau_s), np.asarray(default.tau_s), rtol=0.02)
+    report = json.loads((out / "report.json").read_text())
+    assert report["summary"]["final_over_default_q_max"] < 1 / 3
+    assert all(report["per_joint"][n]["terms"] == [] for n in robot.JOINT_NAMES)
+    env = RallyEnv(RallyConfig(servo_model=str(out / "servo_model.json"), kinematics="chain"))
+    assert env.servo_delay and not env.servo_second
+    np.testing.assert_allclose(np.asarray(env.servo_params.delay_s), np.asarray(fitted.delay_s))
+    assert env.cmd_rows > RallyEnv(RallyConfig(kinematics="chain")).cmd_rows
+
+
+def _good_rows(setup, tmp_path):
+    lim, q0, cmds, default = setup
+    path = _write(record.surrogate_log(default, lim, cmds[:2], q0), tmp_path / "good.csv")
+    return path.read_text().splitlines()
+
+
+def _bad(lines, setup):
+    header, rows = lines[0], lines[1:]
+    cols = header.split(",")
+    col = {c: i for i, c in enumerate(cols)}
+
+    def put(row, name, value):
+        f = row.split(",")
+        f[col[name]] = value
+        return ",".join(f)
+    return {
+        "not_a_number": ([header] + rows[:5] + [put(rows[5], "qd_j2", "fast")] + rows[6:], 7, "qd_j2"),
+        "missing_column": ([",".join(c for c in cols if c != "cmd_j4")] + [
+            ",".join(v for i, v in enumerate(r.split(",")) if i != col["cmd_j4"]) for r in rows], 1, "cmd_j4"),
+        "time_in_ms": ([header] + [put(r, "t", str(float(r.split(",")[col["t"]]) * 1000)) for r in rows], None, "t"),
+        "gap_in_time": ([header] + rows[:40] + [put(r, "t", str(float(r.split(",")[col["t"]]) + 0.05))
+                                                for r in rows[40:300]] + rows[300:], 42, "t"),
+        "degrees_for_radians": ([header] + [put(r, "q_j5", str(np.rad2deg(float(r.split(",")[col["q_j5"]]))))
+                                            for r in rows], None, "q_j5"),
+        "too_few_episodes": ([header] + rows, None, None),
+    }
+
+
+@pytest.mark.parametrize("case", ["not_a_number", "missing_column", "time_in_ms", "gap_in_time",
+                                  "degrees_for_radians", "too_few_episodes"])
+def test_bad_log_is_one_line_exit_2_nothing_written(setup, tmp_path, capsys, case):
+    lines, line, field = _bad(_good_rows(setup, tmp_path), setup)[case]
+    csv = tmp_path / f"{case}.csv"
+    csv.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    capsys.readouterr()
+    assert cli_main(["sysid-robot", str(csv), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(csv) in err[0], err
+    if line is not None:
+        assert f"{csv}:{line}" in err[0], err
+    if field is not None:
+        assert f"field '{field}'" in err[0], err
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == sorted(["good.csv", csv.name])
+
+
+@pytest.mark.skipif(not os.environ.get("TTJAX_SLOW_TESTS"), reason="long tier: mjx.step logs")
+def test_injected_delay_on_dynamics_mode_logs(setup):
+    """mjx.step logs (today's dynamics mode) with and without an injected delay: the fit's delays differ by
+    the injected ones within 10 % (the dynamics mode's own second-order lag shows as a delay of its own at
+    zero injection), and mjx.step and plain MuJoCo logs agree."""
+    lim, q0, _, _ = setup
+    cmds = record.commands(lim, q0, 1, 8, 1.6)
+    inj = np.asarray([0.012, 0.008, 0.015, 0.010, 0.020, 0.007, 0.013, 0.018], np.float32)
+    mjx_log = record.dynamics_log(cmds[:2, :100], q0, delay_s=inj, n_substeps=3)
+    mj_log = record.dynamics_log(cmds[:2, :100], q0, delay_s=inj, n_substeps=3, backend="mujoco")
+    np.testing.assert_allclose(mjx_log.q, mj_log.q, atol=2e-3)
+    fits = [identify.identify(record.dynamics_log(cmds, q0, delay_s=d, n_substeps=3, backend="mujoco"),
+                              progress=lambda m: None).params for d in (0.0, inj)]
+    got = np.asarray(fits[1].delay_s) - np.asarray(fits[0].delay_s)
+    np.testing.assert_allclose(got, inj, rtol=0.10)

@@ -1,0 +1,140 @@
+"""What the identification found, written down: servo_model.json (the rally env loads it), report.json
+and one residual PNG per joint (before: the default surrogate, after: the fit, held out), all into a
+temporary folder first, moved into place whole."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ttjax.robot.limits import JOINT_NAMES
+from ttjax.robot.servo import save_servo_model
+from ttjax.runs import plt, save_figure, write_json
+from ttjax.sysid_robot import model as M
+from ttjax.sysid_robot import select as S
+
+PLOT_WINDOWS = 48
+
+
+def rmse(sse: np.ndarray, ticks: np.ndarray) -> np.ndarray:
+    """(E, 8) per-episode SSE -> (8,) pooled RMSE per tick."""
+    return np.sqrt(sse.sum(0) / max(int(ticks.sum()), 1))
+
+
+def _errors(ev, ticks) -> dict:
+    get = (lambda k: ev[k]) if isinstance(ev, dict) else (lambda k: getattr(ev, k))  # noqa: E731
+    return {"q": rmse(get("holdout_q"), ticks), "qd": rmse(get("holdout_qd"), ticks),
+            "objective": rmse(get("holdout"), ticks)}
+
+
+def _joint_entry(j: int, ident, errs: dict) -> dict:
+    p, fin, d = ident.params, ident.final, ident.default_theta
+    terms = [t for k, t in enumerate(S.TERMS) if fin.terms[j, k]]
+    wn = 0.0 if p.wn_radps is None else float(p.wn_radps[j])
+    fitted = {"tau_s": float(p.tau_s[j]), "delay_s": float(p.delay_s[j]), "delay_spread_s": float(p.delay_spread_s[j]),
+              "qd_max": float(p.qd_max[j]), "qdd_max": float(p.qdd_max[j]),
+              "wn_radps": wn or None, "damping_ratio": float(p.tau_s[j]) * wn / 2 if wn else None}
+    entry = {"terms": terms, "fitted": fitted,
+             "default": {"tau_s": float(d[j, M.TAU]), "delay_s": 0.0, "qd_max": float(d[j, M.VMAX]),
+                         "qdd_max": float(d[j, M.AMAX])},
+             "holdout_rmse": {k: {m: float(v[m][j]) for m in ("q", "qd")} for k, v in errs.items()},
+             "final_over_default": {m: float(errs["final"][m][j] / max(errs["default"][m][j], 1e-30)) for m in ("q", "qd")}}
+    sp = ident.spread
+    if sp["informative"][:, j].any():
+        e = sp["per_episode_s"][sp["informative"][:, j], j]
+        entry["delay_per_episode"] = {"episodes": int(len(e)), "mean_s": float(e.mean()) if len(e) else None, "sd_s": float(e.std(ddof=1)) if len(e) > 1 else 0.0,
+                                      "noise_sd_s": float(np.sqrt(sp["var_noise_s2"][j])),
+                                      "f_ratio": float(sp["f_ratio"][j]), "p_value": float(sp["p_value"][j]),
+                                      "spread_kept": bool(sp["kept"][j])}
+    return entry
+
+
+def build(ident, extra: dict) -> dict:
+    """report.json's content."""
+    ctx, w = ident.ctx, ident.ctx.windows
+    ticks = ident.final.ticks
+    errs = {"default": _errors(ident.before, ticks), "first_order_with_delay": _errors(ident.base, ticks),
+            "final": _errors(ident.final, ticks)}
+    per_joint = {name: _joint_entry(j, ident, errs) for j, name in enumerate(JOINT_NAMES)}
+    ratio = np.array([per_joint[n]["final_over_default"]["q"] for n in JOINT_NAMES])
+    return {
+        "log": {"source": ident.source, "episodes": int(w.n_episodes), "tick_s": w.dt_s,
+                "windows": int(len(w.episode)), "window_s": w.length * w.dt_s, "history_s": w.history * w.dt_s},
+        "method": {
+            "error": "open loop over back-to-back windows of each episode, from the measured q, qd (and the velocity's "
+                     "central-difference rate for a second-order joint) at the window's first tick, driven by the "
+                     "logged commands (with the history before the window for the delay); RMSE per tick of q (m, rad) "
+                     "and qd (m/s, rad/s); the fit's objective is qd error^2 + (q error / half a window)^2",
+            "holdout": f"{ctx.weights.shape[0] - 1}-fold cross-validation by episode (seed in 'applied'); 'default' is "
+                       "ttjax/data/servo_params.json's surrogate, not fitted, on every episode",
+            "test": f"per joint, paired over episodes: z of the mean log ratio of held-out MSE (floor "
+                    f"({S.EPS_FRACTION:g} qd_max)^2) > {S.SIGNIFICANCE_Z:g} and held-out RMSE cut > "
+                    f"{S.MIN_RELATIVE_GAIN:.0%}; time constant and delay always fitted, forward selection over {list(S.TERMS)}; a limit is a candidate only "
+                    f"where the fitted surrogate goes {S.LIMIT_SLACK:.0%} past the measured speed/acceleration",
+            "delay_spread": "per-episode delays (the fit with only the delay moved), noise from the episodes' halves, "
+                            "kept where the F test of between-episode over noise variance has p < 0.01"},
+        "units": {"q": "m (gantry), rad (arm)", "qd": "m/s, rad/s", "tau_s": "s", "delay_s": "s",
+                  "qd_max": "m/s, rad/s", "qdd_max": "m/s^2, rad/s^2", "wn_radps": "rad/s"},
+        "per_joint": per_joint,
+        "summary": {"terms": {n: per_joint[n]["terms"] for n in JOINT_NAMES},
+                    "final_over_default_q_max": float(ratio.max()), "final_over_default_q_median": float(np.median(ratio))},
+        "selection": ident.rounds,
+        "applied": {**extra, "wall_time_s": ident.wall_time_s},
+    }
+
+
+def _plot_joint(j: int, name: str, t_ms, before, after, out: Path) -> str:
+    pyplot = plt()
+    fig, axes = pyplot.subplots(1, 2, figsize=(9, 3.2), sharey=True)
+    for ax, sim, label in ((axes[0], before, "before: default surrogate"), (axes[1], after, "after: fit, held out")):
+        r = sim[:, :, j]
+        ax.plot(t_ms, r[:PLOT_WINDOWS].T, lw=0.5, alpha=0.4, color="tab:blue")
+        ax.plot(t_ms, np.sqrt(np.mean(r ** 2, axis=0)), lw=2, color="k", label="RMS over windows")
+        ax.set_title(f"{name} {label}", fontsize=9)
+        ax.set_xlabel("time in open-loop window (ms)")
+        ax.axhline(0, color="grey", lw=0.5)
+    axes[0].set_ylabel("qd residual, model - measured (m/s or rad/s)")
+    axes[1].legend(fontsize=8)
+    path = out / f"residual_{name}.png"
+    save_figure(fig, path, dpi=90)
+    return path.name
+
+
+def plots(ident, out: Path) -> list[str]:
+    """residual_<joint>.png: qd residual over the window, default surrogate vs the fit (held-out folds)."""
+    w = ident.ctx.windows
+    t_ms = (np.arange(w.length) + 1) * w.dt_s * 1e3
+    before, after = ident.before["residual_qd"], ident.final.residual_qd
+    return [_plot_joint(j, name, t_ms, before, after, out) for j, name in enumerate(JOINT_NAMES)]
+
+
+def write(out_dir: str | Path, ident, extra: dict) -> dict:
+    """Write servo_model.json, report.json and the PNGs; the folder appears complete or not at all."""
+    from ttjax.robot.limits import default_limits
+
+    out_dir = Path(out_dir)
+    report = build(ident, extra)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        report["plots"] = plots(ident, tmp)
+        save_servo_model(tmp / "servo_model.json", ident.params, default_limits(), provenance={
+            "how": f"ttjax sysid-robot on {ident.source}", "terms": report["summary"]["terms"],
+            "holdout_rmse_q_final_over_default": {n: report["per_joint"][n]["final_over_default"]["q"]
+                                                  for n in JOINT_NAMES},
+            "made": extra.get("made")})
+        write_json(tmp / "report.json", report)
+        if out_dir.exists():
+            for f in tmp.iterdir():
+                os.replace(f, out_dir / f.name)
+            tmp.rmdir()
+        else:
+            os.replace(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return report
