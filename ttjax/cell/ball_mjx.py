@@ -29,7 +29,10 @@ The model
 - contacts: one explicit `<pair>` per surface (ball-table, ball-paddle, ball-net, ball-floor), every
   other collision off, so MJX evaluates four pairs. Each surface has its own solref
   (`*_timeconst_s`, `*_dampratio`: MuJoCo's spring-damper of the contact), solimp and friction
-  (sliding, torsional m, rolling m), elliptic cones. The defaults were tuned by measurement
+  (sliding, torsional m, rolling m), elliptic cones. Table and paddle are condim 4: sliding friction
+  couples spin and tangential velocity; torsional friction (1 mm table, 5 mm rubber: mu times a
+  contact-patch radius) slows the spin about the normal a little; rolling resistance is left at 0
+  (it acts over a ball rolling for a while, not over a ~1 ms bounce). The defaults were tuned by measurement
   (experiments/bench/cell_ball_convergence.py): table normal restitution 0.89-0.90 at 2-12 m/s (the
   ITTF drop rule gives 0.876, Gao's table 0.97, Nakashima 0.93; REFERENCE.md "Bounce"), contact
   ~1.1 ms long, friction 0.25 (Nakashima); paddle restitution ~0.81 (inverted rubber 0.69-0.77 by
