@@ -51,6 +51,9 @@ def bars(logs: Path, fit: Path) -> dict:
             "cell_step_dead_s": c["dead_s"], "fit_step_dead_s": s["dead_s"],
             "cell_step_tau_s": c["tau_s"], "fit_step_tau_s": s["tau_s"], "tau_rel_err": s["tau_s"] / c["tau_s"] - 1,
             "fit_tau_param_s": float(params.tau_s[j]), "terms": pj["terms"],
+            "qd_max_fit": float(params.qd_max[j]), "qdd_max_fit": float(params.qdd_max[j]),
+            "qd_max_hidden": float(hidden["hidden"].get("qd_limit_frac", [1.0] * 8)[j] * lim.qd_max[j]),
+            "qdd_max_hidden": float(hidden["hidden"].get("qdd_limit_frac", [1.0] * 8)[j] * lim.qdd_max[j]),
             "track_q_ratio": pj["final_over_default"]["q"], "track_qd_ratio": pj["final_over_default"]["qd"]}
     e = out.values()
     summary = {
@@ -77,7 +80,8 @@ def main(argv=None) -> int:
         print(f"{name:9s} delay {v['delay_fit_s'] * 1e3:6.2f} ms (hidden {v['delay_hidden_s'] * 1e3:5.1f}, "
               f"{v['delay_rel_err']:+.0%}; cell step dead {v['cell_step_dead_s'] * 1e3:5.1f}) | step tau fit "
               f"{v['fit_step_tau_s'] * 1e3:5.1f} ms vs cell {v['cell_step_tau_s'] * 1e3:5.1f} ({v['tau_rel_err']:+.0%}) | "
-              f"held-out q RMSE fit/default {v['track_q_ratio']:.3f} | {v['terms']}")
+              f"held-out q RMSE fit/default {v['track_q_ratio']:.3f} | {v['terms']} | qdd_max {v['qdd_max_fit']:.2f} "
+              f"(hidden {v['qdd_max_hidden']:.2f})")
     print(json.dumps(res["summary"]))
     if args.json:
         from ttjax.runs import write_json

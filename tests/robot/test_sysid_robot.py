@@ -117,16 +117,17 @@ def test_bad_log_is_one_line_exit_2_nothing_written(setup, tmp_path, capsys, cas
 
 @pytest.mark.skipif(not os.environ.get("TTJAX_SLOW_TESTS"), reason="long tier: mjx.step logs")
 def test_injected_delay_on_dynamics_mode_logs(setup):
-    """mjx.step logs (today's dynamics mode) with and without an injected delay: the fit's delays differ by
-    the injected ones within 10 % (the dynamics mode's own second-order lag shows as a delay of its own at
-    zero injection), and mjx.step and plain MuJoCo logs agree."""
+    """Dynamics-mode logs (the MJCF's step; mjx.step and plain MuJoCo agree) with and without an injected
+    delay: the fitted delays differ by the injected ones within 10 % (the MJCF's own second-order lag shows
+    as a delay of its own, 7-18 ms, at zero injection)."""
     lim, q0, _, _ = setup
     cmds = record.commands(lim, q0, 1, 8, 1.6)
     inj = np.asarray([0.012, 0.008, 0.015, 0.010, 0.020, 0.007, 0.013, 0.018], np.float32)
     mjx_log = record.dynamics_log(cmds[:2, :100], q0, delay_s=inj, n_substeps=3)
     mj_log = record.dynamics_log(cmds[:2, :100], q0, delay_s=inj, n_substeps=3, backend="mujoco")
     np.testing.assert_allclose(mjx_log.q, mj_log.q, atol=2e-3)
+    # Like with like: the first-order-with-delay fit of both logs (the selection may add a second-order term
+    # at zero injection, where the delay sits at its bound of 0, and not with the injected delay).
     fits = [identify.identify(record.dynamics_log(cmds, q0, delay_s=d, n_substeps=3, backend="mujoco"),
-                              progress=lambda m: None).params for d in (0.0, inj)]
-    got = np.asarray(fits[1].delay_s) - np.asarray(fits[0].delay_s)
-    np.testing.assert_allclose(got, inj, rtol=0.10)
+                              progress=lambda m: None).base.theta[:, 1] for d in (0.0, inj)]
+    np.testing.assert_allclose(fits[1] - fits[0], inj, rtol=0.10)
