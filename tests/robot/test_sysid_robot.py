@@ -131,3 +131,49 @@ def test_injected_delay_on_dynamics_mode_logs(setup):
     fits = [identify.identify(record.dynamics_log(cmds, q0, delay_s=d, n_substeps=3, backend="mujoco"),
                               progress=lambda m: None).base.theta[:, 1] for d in (0.0, inj)]
     np.testing.assert_allclose(fits[1] - fits[0], inj, rtol=0.10)
+
+
+def test_servo_model_file_errors_name_the_field(setup, tmp_path):
+    from ttjax.errors import InputError
+    from ttjax.robot.servo import save_servo_model
+
+    lim, _, _, default = setup
+    path = tmp_path / "servo_model.json"
+    save_servo_model(path, default.replace(delay_s=jnp.full(8, 0.01), wn_radps=jnp.zeros(8).at[2].set(80.0)), lim,
+                     provenance={"how": "test"})
+    back = load_servo_params(path)
+    assert back.second_order and float(back.wn_radps[2]) == 80.0 and float(back.delay_s[0]) == pytest.approx(0.01)
+    good = json.loads(path.read_text())
+    for mutate, field in ((lambda m: m["joints"]["j3"].update(tau_s=-0.01), "joints.j3.tau_s"),
+                          (lambda m: m["joints"].pop("j6"), "joints.j6.tau_s"),
+                          (lambda m: m["joints"]["j1"].update(delay_s="fast"), "joints.j1.delay_s"),
+                          (lambda m: m["joints"]["j2"].update(second_order={"wn_radps": 0}), "joints.j2.second_order"),
+                          (lambda m: m.update(format="ttjax.servo_model/9"), "format")):
+        bad = json.loads(json.dumps(good))
+        mutate(bad)
+        path.write_text(json.dumps(bad))
+        with pytest.raises(InputError, match=f"{path}: field '{field}'"):
+            load_servo_params(path)
+
+
+def test_the_fits_delay_is_the_env_command_lines_delay_and_first_order_steps_agree(setup):
+    """delayed_commands (the fit, the recorders) reads a held command as ttjax.latency.read (the rally env's
+    command line) does; servo_step_2nd with no second-order term is servo_step, bit for bit."""
+    from ttjax import latency
+    from ttjax.robot.servo import delayed_commands, servo_step, servo_step_2nd
+
+    lim, q0, cmds, default = setup
+    seq = jnp.asarray(cmds[0, :60])
+    delay = jnp.asarray(DELAYS_S, jnp.float32)
+    fit_view = np.asarray(delayed_commands(seq, delay, 0.004))
+    line = latency.init_line(40, seq[0])
+    env_view = []
+    for c in seq:
+        line = latency.push(line, c)
+        env_view.append(np.asarray(latency.read(line, delay / 0.004)))
+    np.testing.assert_allclose(fit_view[12:], np.asarray(env_view)[12:], atol=1e-6)
+    p2 = default.replace(wn_radps=jnp.zeros(8))
+    qd = jnp.asarray(cmds[0, 30]) * 0.5
+    a = servo_step(default, lim, q0, qd, seq[31], 0.004)
+    b = servo_step_2nd(p2, lim, q0, qd, jnp.zeros(8), seq[31], 0.004)
+    assert all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(a, b[:2]))
