@@ -27,12 +27,12 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def cell_robot():
+def cell_robot(overrides=None):
     from ttjax.cell import config as cellcfg
     from ttjax.cell.robot import CellRobot
     from ttjax.robot import default_limits
 
-    cfg = cellcfg.load(None)
+    cfg = cellcfg.load(None, overrides or None)
     hidden = cellcfg.hidden_values(cfg)
     return CellRobot(hidden, cfg.robot.dt_s, default_limits(), tick_steps=cfg.log_every_steps), hidden, cfg
 
@@ -73,11 +73,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--source", choices=("cell", "dynamics"), default="cell")
     ap.add_argument("--delay-ms", default="12,8,15,10,20,7,13,18", help="dynamics: the injected delays")
+    ap.add_argument("--cell-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="cell: an override of the default cell file (e.g. robot.hidden.frictionloss=[0,0,0,0,0,0,0,0])")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     lim, q0 = default_limits(), home_q()
     if args.source == "cell":
-        rob, hidden, cfg = cell_robot()
+        rob, hidden, cfg = cell_robot(args.cell_set)
         tick = cfg.recorder.joint_log_dt_s
         run = lambda c: run_cell(rob, c)  # noqa: E731
         robot_dt = rob.dt_s
@@ -99,8 +101,9 @@ def main(argv=None) -> int:
     sq, sqd = run(sc)
     write_joint_log(args.out / "steps.csv", np.broadcast_to(np.arange(sc.shape[1]) * tick, sc.shape[:2]), sc, sq, sqd)
     (args.out / "hidden.json").write_text(json.dumps(
-        {"hidden": {k: np.asarray(v).tolist() for k, v in hidden.items()}, "source": args.source, "tick_s": tick, "robot_dt_s": robot_dt,
-         "episodes": int(cmds.shape[0]), "duration_s": args.duration, "seed": args.seed,
+        {"hidden": {k: np.asarray(v).tolist() for k, v in hidden.items()}, "source": args.source, "tick_s": tick,
+         "robot_dt_s": robot_dt,
+         "episodes": int(cmds.shape[0]), "cell_set": args.cell_set, "duration_s": args.duration, "seed": args.seed,
          "device": str(jax.devices()[0]), "wall_s": time.perf_counter() - t0}, indent=1))
     print(f"{args.out}: {cmds.shape[0]} episodes, {time.perf_counter() - t0:.0f} s on {jax.devices()[0]}")
     return 0

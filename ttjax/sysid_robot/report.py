@@ -46,7 +46,8 @@ def _joint_entry(j: int, ident, errs: dict) -> dict:
     sp = ident.spread
     if sp["informative"][:, j].any():
         e = sp["per_episode_s"][sp["informative"][:, j], j]
-        entry["delay_per_episode"] = {"episodes": int(len(e)), "mean_s": float(e.mean()) if len(e) else None, "sd_s": float(e.std(ddof=1)) if len(e) > 1 else 0.0,
+        entry["delay_per_episode"] = {"episodes": int(len(e)), "mean_s": float(e.mean()) if len(e) else None,
+                                      "sd_s": float(e.std(ddof=1)) if len(e) > 1 else 0.0,
                                       "noise_sd_s": float(np.sqrt(sp["var_noise_s2"][j])),
                                       "f_ratio": float(sp["f_ratio"][j]), "p_value": float(sp["p_value"][j]),
                                       "spread_kept": bool(sp["kept"][j])}
@@ -73,7 +74,8 @@ def build(ident, extra: dict) -> dict:
                        "ttjax/data/servo_params.json's surrogate, not fitted, on every episode",
             "test": f"per joint, paired over episodes: z of the mean log ratio of held-out MSE (floor "
                     f"({S.EPS_FRACTION:g} qd_max)^2) > {S.SIGNIFICANCE_Z:g} and held-out RMSE cut > "
-                    f"{S.MIN_RELATIVE_GAIN:.0%}; time constant and delay always fitted, forward selection over {list(S.TERMS)}; a limit is a candidate only "
+                    f"{S.MIN_RELATIVE_GAIN:.0%}; time constant and delay always fitted, forward selection over "
+                    f"{list(S.TERMS)}; a limit is a candidate only "
                     f"where the fitted surrogate goes {S.LIMIT_SLACK:.0%} past the measured speed/acceleration",
             "delay_spread": "per-episode delays (the fit with only the delay moved), noise from the episodes' halves, "
                             "kept where the F test of between-episode over noise variance has p < 0.01"},

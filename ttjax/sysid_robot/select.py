@@ -2,8 +2,8 @@
 taken only when the held-out error falls significantly.
 
 The test (per joint): over episodes e, d_e = log(base_e / n_e + eps) - log(new_e / n_e + eps) of the
-held-out objective SSE per tick, z = mean(d) / (sd(d) / sqrt(E)), ties (both under eps) left out; a term passes with z > SIGNIFICANCE_Z
-and a held-out RMSE cut of at least MIN_RELATIVE_GAIN. Forward selection: each round every joint takes
+held-out objective SSE per tick, z = mean(d) / (sd(d) / sqrt(E)), ties (both under eps) left out; a term
+passes with z > SIGNIFICANCE_Z and a held-out RMSE cut of at least MIN_RELATIVE_GAIN. Forward selection: each round every joint takes
 the passing candidate with the largest cut; it stops when none passes. The time constant and the
 command-to-motion delay are always fitted (the issue's per-joint quantities; the delay is bounded
 at 0, where the control's fit puts it); the terms are the second-order term and the two limits.
