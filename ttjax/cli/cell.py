@@ -14,7 +14,7 @@ def add_arguments(p):
     sub = p.add_subparsers(dest="cell_command", metavar="ACTION")
     sub.required = True
     r = sub.add_parser("record", help="run N cell episodes with a policy, write ball.csv and joints.csv")
-    r.add_argument("--cell", default=None, help="cell file (default experiments/cells/default.yaml)")
+    r.add_argument("--cell", default=None, help="cell file (default: experiments/cells/default.yaml)")
     r.add_argument("--run", default="scripted",
                    help="a rally run folder, 'scripted' (ttjax.scripted's hitter) or 'zero' (a still robot)")
     r.add_argument("--episodes", type=int, default=300)
@@ -31,15 +31,17 @@ def run(args) -> int:
     from ttjax.cell import config as cellcfg
     from ttjax.errors import InputError
 
+    if args.cell_command == "record":          # flags first: loading the cell file draws with JAX
+        for flag in ("episodes", "batch"):
+            if getattr(args, flag) < 1:
+                raise InputError(f"must be >= 1, got {getattr(args, flag)}", field=f"--{flag}")
+        if args.run not in ("scripted", "zero") and not (Path(args.run) / "config.json").is_file():
+            raise InputError("not a rally run folder (no config.json), nor 'scripted' or 'zero'", file=args.run,
+                             field="--run")
     cfg = cellcfg.load(args.cell, args.set)       # a bad file stops here, before anything is written
     if args.cell_command == "show":
         print(json.dumps(cellcfg.hidden_report(cfg), indent=2))
         return 0
-    if args.episodes < 1 or args.batch < 1:
-        raise InputError("--episodes and --batch must be >= 1")
-    if args.run not in ("scripted", "zero") and not (Path(args.run) / "config.json").is_file():
-        raise InputError("not a rally run folder (no config.json), nor 'scripted' or 'zero'", file=args.run,
-                         field="--run")
     import time
 
     import jax
