@@ -32,7 +32,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--config", default=DEFAULT_CONFIG, help="fine-tune config (its init_from is --policy)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a fine-tune config field, e.g. updates=20 or env_class=...")
-    parser.add_argument("--throws", type=int, default=512, help="fresh throws each evaluation plays")
+    parser.add_argument("--throws", type=int, default=1024, help="fresh throws each evaluation plays")
     parser.add_argument("--seed", type=int, default=2026, help="seed of the evaluation's throws (not the training's)")
     parser.add_argument("--no-finetune", action="store_true", help="evaluate, draw and export the policy as shipped")
 
