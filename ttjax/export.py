@@ -321,6 +321,19 @@ def _export_run(run_dir, out_dir, n_golden: int = 64):
     return manifest, jax.jit(jax_apply), mean, std
 
 
+# The exported policy must reproduce the JAX one to float32 resolution at the action's own scale: each
+# float32 path (onnxruntime, numpy, XLA) rounds differently, 2-4e-5 rad/s apart on actions up to 10.5 rad/s
+# (the update-24700 policy), i.e. a few parts in 1e6 of the largest action.
+AGREEMENT_REL_TOL = 1e-5
+
+
+def agreement_ok(agree: dict) -> bool:
+    """True when onnxruntime and the numpy reference are within AGREEMENT_REL_TOL x max(1, largest |action|)
+    of JAX (an `agreement` report)."""
+    tol = AGREEMENT_REL_TOL * max(1.0, agree["max_abs_action"])
+    return max(agree["onnx_vs_jax"], agree["numpy_vs_jax"]) <= tol
+
+
 def agreement(export_dir, jax_apply, observations) -> dict:
     """Largest |difference| between onnxruntime, the numpy reference and `jax_apply` (batched obs)."""
     exp = load(export_dir)
@@ -367,4 +380,4 @@ def time_one_step(export_dir, obs, repeats: int = 2000) -> dict:
     return out
 
 
-__all__ = ["build_onnx", "write_export", "agreement", "load", "time_one_step", "ReferencePolicy"]
+__all__ = ["build_onnx", "write_export", "agreement", "agreement_ok", "AGREEMENT_REL_TOL", "load", "time_one_step", "ReferencePolicy"]

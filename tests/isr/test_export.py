@@ -195,3 +195,11 @@ def test_reference_runs_without_jax_or_ttjax(exported_cnn):
         "print('ok')\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=out, timeout=60)
     assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr
+
+
+def test_agreement_tolerance_scales_with_the_action():
+    """float32 resolution at the action's scale: 3e-5 on 10 rad/s actions passes, on 1 rad/s ones it fails."""
+    ok = {"onnx_vs_jax": 3e-5, "numpy_vs_jax": 2e-5, "max_abs_action": 10.5}
+    assert export.agreement_ok(ok)
+    assert not export.agreement_ok(dict(ok, max_abs_action=1.0))
+    assert not export.agreement_ok(dict(ok, numpy_vs_jax=2e-4))

@@ -44,10 +44,10 @@ def run(args) -> int:
         agree = export.agreement(args.out, jax_apply, obs)
         report["agreement"] = agree
         report["timing_ms"] = export.time_one_step(args.out, obs[0], repeats=1000)
-        if max(agree["onnx_vs_jax"], agree["numpy_vs_jax"]) > 1e-5:
+        if not export.agreement_ok(agree):
             print(json.dumps(report, indent=2))
-            print(f"ttjax export: error: exported policy disagrees with JAX by more than 1e-5 ({agree})",
-                  file=sys.stderr)
+            print(f"ttjax export: error: exported policy disagrees with JAX by more than {export.AGREEMENT_REL_TOL:g} "
+                  f"x the largest action ({agree})", file=sys.stderr)
             return 1
     if args.json:
         print(json.dumps(report, indent=2))

@@ -283,7 +283,9 @@ def run(args) -> int:
     stages["export_s"] = time.perf_counter() - t0
     print(f"exported {exported.name} to {out / 'export'}: ONNX and the numpy reference agree with JAX to "
           f"{worst:.1e} on 1000 observations (actions up to {agree['max_abs_action']:.1f} rad/s)"
-          + ("" if worst <= 1e-5 else "; above `ttjax export`'s 1e-5 bar, which that command treats as an error"),
+          + ("" if export.agreement_ok(agree) else
+             f"; above `ttjax export`'s bar ({export.AGREEMENT_REL_TOL:g} x the largest action), which that command "
+             "treats as an error"),
           flush=True)
 
     # 4. The picture.
