@@ -156,6 +156,26 @@ def _outliers(traj: Trajectories) -> np.ndarray:
 def _impacts(traj: Trajectories, inlier: np.ndarray, side_window: int = SIDE_WINDOW):
     """Impacts (times, positions, table flags) where the flights on the two sides of a point
     disagree in velocity by more than the threshold, which is returned too (m/s)."""
+    jump, usable, t_hit, p_hit, is_table, _ = _jumps(traj, inlier, side_window)
+    threshold = max(IMPACT_MIN_JUMP_MPS, IMPACT_JUMP_SCALE * float(np.median(jump[usable])))
+    # Non-maximum suppression over +-side_window samples: one impact per kink.
+    is_peak = (jump > threshold) & _local_max(jump, side_window)
+    n = jump.shape[0]
+    impact_t = np.full((n, MAX_IMPACTS), np.nan)
+    impact_p = np.full((n, MAX_IMPACTS, 3), np.nan)
+    impact_table = np.zeros((n, MAX_IMPACTS), bool)
+    rank = np.cumsum(is_peak, axis=1) - 1
+    rows, cols = np.nonzero(is_peak & (rank < MAX_IMPACTS))
+    impact_t[rows, rank[rows, cols]] = t_hit[rows, cols]
+    impact_p[rows, rank[rows, cols]] = p_hit[rows, cols]
+    impact_table[rows, rank[rows, cols]] = is_table[rows, cols]
+    return impact_t, impact_p, impact_table, threshold
+
+
+def _jumps(traj: Trajectories, inlier: np.ndarray, side_window: int):
+    """Per point: the velocity jump (m/s) between quadratic fits of the `side_window` samples on its two
+    sides, whether both fits stand, where and when the two flights meet (the impact's time, position,
+    and whether the ball went down before and up after), and the fewer of the two sides' inlier counts."""
     t, pos = traj.t_s, traj.pos_m
     n, length = t.shape
     w = inlier.astype(float)
@@ -164,15 +184,12 @@ def _impacts(traj: Trajectories, inlier: np.ndarray, side_window: int = SIDE_WIN
     right = np.arange(length)[:, None] + 1 + np.arange(side_window)
     t_next = np.concatenate([t[:, 1:], t[:, -1:] + 1.0], axis=1)
     t_mid = 0.5 * (t + t_next)
-    pl, vl, _, _, okl = _window_fit(t, pos, w, left, t_mid, 2)
+    pl, vl, _, nl, okl = _window_fit(t, pos, w, left, t_mid, 2)
     # Recordings often stop a few frames after the bounce: three points define the rebound.
-    pr, vr, _, _, okr = _window_fit(t, pos, w, right, t_mid, 2, min_count=3)
+    pr, vr, _, nr, okr = _window_fit(t, pos, w, right, t_mid, 2, min_count=3)
     has_next = np.concatenate([traj.valid[:, 1:], np.zeros((n, 1), bool)], axis=1)
     usable = okl & okr & inlier & has_next
     jump = np.where(usable, np.linalg.norm(vr - vl, axis=-1), 0.0)
-    threshold = max(IMPACT_MIN_JUMP_MPS, IMPACT_JUMP_SCALE * float(np.median(jump[usable])))
-    # Non-maximum suppression over +-side_window samples: one impact per kink.
-    is_peak = (jump > threshold) & _local_max(jump, side_window)
     # The kink lies between the last inlier of the left window and the first of the right one;
     # a fine grid search for where the two flights meet finds the impact time inside it.
     grid = np.linspace(0.0, 1.0, 33)
@@ -187,16 +204,7 @@ def _impacts(traj: Trajectories, inlier: np.ndarray, side_window: int = SIDE_WIN
     p_hit = 0.5 * (pl + pr + (vl + vr) * t_hit[..., None] + 0.5 * (acc_l + acc_r) * t_hit[..., None] ** 2)
     t_hit = t_hit + t_mid
     is_table = (vl[..., 2] < 0) & (vr[..., 2] > 0)
-
-    impact_t = np.full((n, MAX_IMPACTS), np.nan)
-    impact_p = np.full((n, MAX_IMPACTS, 3), np.nan)
-    impact_table = np.zeros((n, MAX_IMPACTS), bool)
-    rank = np.cumsum(is_peak, axis=1) - 1
-    rows, cols = np.nonzero(is_peak & (rank < MAX_IMPACTS))
-    impact_t[rows, rank[rows, cols]] = t_hit[rows, cols]
-    impact_p[rows, rank[rows, cols]] = p_hit[rows, cols]
-    impact_table[rows, rank[rows, cols]] = is_table[rows, cols]
-    return impact_t, impact_p, impact_table, threshold
+    return jump, usable, t_hit, p_hit, is_table, np.minimum(nl, nr)
 
 
 def _window_acc(t, pos, w, index, t_eval):
@@ -350,24 +358,67 @@ def modelled_impacts(seg: Segmentation) -> np.ndarray:
     (down before, up after, the centre on the plane of the data's bounces, over the table), a net
     hit (at the net plane, below its top) or a floor hit. Anything else (a paddle or a hand, the
     launcher's mouth, the table's edge, a wall) is an impact the model has no surface for."""
-    p = seg.impact_pos_m
+    return np.isfinite(seg.impact_t_s) & _at_surface(seg.impact_pos_m, seg.impact_is_table, _bounce_plane(seg))
+
+
+def _at_surface(p: np.ndarray, is_table: np.ndarray, plane) -> np.ndarray:
+    """Impacts at (..., 3) positions that are the table's (down then up, on `plane`, over the table),
+    the net's or the floor's (`modelled_impacts`)."""
     r, tol = C.BALL_RADIUS_M, SURFACE_TOLERANCE_M
-    a, b, c = _bounce_plane(seg)
+    a, b, c = plane
     with np.errstate(invalid="ignore"):
-        table = (seg.impact_is_table & (np.abs(p[..., 2] - (a + b * p[..., 0] + c * p[..., 1])) <= tol)
+        table = (is_table & (np.abs(p[..., 2] - (a + b * p[..., 0] + c * p[..., 1])) <= tol)
                  & (np.abs(p[..., 0]) <= C.TABLE_HALF_WIDTH_M + tol) & (np.abs(p[..., 1]) <= C.TABLE_HALF_LENGTH_M + tol))
         floor = np.abs(p[..., 2] - (C.FLOOR_Z_M + r)) <= tol
-    return np.isfinite(seg.impact_t_s) & (table | at_net(seg) | floor)
+    return table | _near_net(p) | floor
+
+
+def _near_net(p: np.ndarray) -> np.ndarray:
+    """(...,) bool: (..., 3) centres within a radius (and the tolerance) of the net's plane, below its top."""
+    tol = SURFACE_TOLERANCE_M
+    with np.errstate(invalid="ignore"):
+        return ((np.abs(p[..., 1]) <= C.BALL_RADIUS_M + tol) & (np.abs(p[..., 0]) <= C.NET_HALF_SPAN_M + tol)
+                & (p[..., 2] <= C.NET_HEIGHT_M + tol))
+
+
+WEAK_HIT_SIDE_WINDOW = 2 * SIDE_WINDOW   # samples per side: averages the noise down to find slow hits
+# Points this many windows (in time) from a known impact are left out of the weak-hit search: their fits
+# reach across it (at 1.0, a bounce's tail on rig_a and the MPI throws still showed as 1.5-2.8 m/s jumps
+# 80-90 ms from it; at 1.25 neither set has a weak hit, and the cell's racket touches 1-3 windows from
+# their bounce are found).
+WEAK_HIT_CLEARANCE = 1.25
+
+
+def weak_unmodelled_impacts(traj: Trajectories, seg: Segmentation) -> tuple[np.ndarray, np.ndarray]:
+    """(N, L) bool, True at the point before the kink, and (N, L) the kink's time (s): impacts away from every modelled
+    surface that the data set's one jump threshold missed, found against each trajectory's own
+    threshold: a racket touching the ball softly (a 2-3 m/s jump, under the 3.65 m/s that 2 mm noise
+    at 125 Hz sets for the whole set) turns a flight without a table, net or floor there. Such a
+    flight, left whole, fits at 50-80 mm (the robot cell's recordings). A jump is taken where it
+    exceeds IMPACT_JUMP_SCALE x the trajectory's own median jump (and IMPACT_MIN_JUMP_MPS), is the
+    largest within the window among the points more than a window from every impact already found,
+    and is not at a surface (world frame)."""
+    w = WEAK_HIT_SIDE_WINDOW
+    jump, usable, t_hit, p_hit, is_table, count = _jumps(traj, seg.inlier, w)
+    # Both sides' fits whole (most of the window's samples inliers): a short side's velocity is noise.
+    usable = usable & (count >= w - 2)
+    med = np.array([np.median(j[u]) if u.any() else np.inf for j, u in zip(jump, usable)])
+    threshold = np.maximum(IMPACT_MIN_JUMP_MPS, IMPACT_JUMP_SCALE * med)[:, None]
+    # A known impact raises the jump of every point whose windows reach it: those points are left out
+    # before the peaks are picked, so a hit a window or two after a bounce is not hidden by its tail.
+    dt = np.nanmedian(np.where(traj.valid[:, 1:] & traj.valid[:, :-1], np.diff(traj.t_s, axis=1), np.nan))
+    with np.errstate(invalid="ignore"):
+        near_known = (np.abs(traj.t_s[..., None] - seg.impact_t_s[:, None, :]) <= WEAK_HIT_CLEARANCE * w * dt).any(-1)
+    jump = np.where(usable & ~near_known, jump, 0.0)
+    peak = (jump > threshold) & _local_max(jump, w)
+    return peak & ~_at_surface(p_hit, is_table, _bounce_plane(seg)), t_hit
 
 
 def at_net(seg: Segmentation) -> np.ndarray:
     """(N, MAX_IMPACTS) bool: impacts at the net (world frame): the centre within a radius (and the
     tolerance) of its plane, below its top. A net hit followed by a table bounce a few ms later
     shows as one impact there."""
-    p, tol = seg.impact_pos_m, SURFACE_TOLERANCE_M
-    with np.errstate(invalid="ignore"):
-        return (np.isfinite(seg.impact_t_s) & (np.abs(p[..., 1]) <= C.BALL_RADIUS_M + tol)
-                & (np.abs(p[..., 0]) <= C.NET_HALF_SPAN_M + tol) & (p[..., 2] <= C.NET_HEIGHT_M + tol))
+    return np.isfinite(seg.impact_t_s) & _near_net(seg.impact_pos_m)
 
 
 FREE_FLIGHT_MAX_AZ_MPS2 = -C.GRAVITY_MPS2 / 3   # a slow flight falling slower than this is not free...
@@ -404,14 +455,16 @@ def split_at_unmodelled(traj: Trajectories, seg: Segmentation, min_points: int =
     free flight (`_held`: the ball in the hand before a throw). Returns (traj, seg (re-segmented),
     info dict)."""
     cut = np.isfinite(seg.impact_t_s) & ~modelled_impacts(seg)
+    weak, weak_t = weak_unmodelled_impacts(traj, seg)
     held = _held(traj, seg)
-    info = {"unmodelled_impacts": int(cut.sum()), "trajectories_cut": int(cut.any(1).sum()),
+    info = {"unmodelled_impacts": int(cut.sum() + weak.sum()), "trajectories_cut": int((cut.any(1) | weak.any(1)).sum()),
+            "weak_unmodelled_impacts": int(weak.sum()),
             "pieces_dropped": 0, "points_dropped": 0, "pieces_not_in_free_flight": 0, "points_not_in_free_flight": 0}
-    if not cut.any() and not held.any():
+    if not cut.any() and not weak.any() and not held.any():
         return traj, seg, info
     pieces = []                                   # (row, point mask, id) per kept piece
     for i in range(traj.n_trajectories):          # host-side bookkeeping, once per data set
-        edges = np.sort(seg.impact_t_s[i][cut[i]])
+        edges = np.sort(np.concatenate([seg.impact_t_s[i][cut[i]], weak_t[i][weak[i]]]))
         piece_of = np.searchsorted(edges, traj.t_s[i], side="right")
         own = [(piece_of == k) & traj.valid[i] for k in range(len(edges) + 1)]
         for k, mask in enumerate(own):
