@@ -1,0 +1,77 @@
+"""`ttjax sysid-robot`'s whole pipeline on one file, as a function (the CLI and `ttjax isr2`'s
+identification step call it): read the joint log, identify the servo surrogate
+(ttjax.sysid_robot.identify, unchanged), write the report folder; optionally score an earlier fit
+(a servo_model.json) on the same windows, so an iteration can say whether the refit beats it.
+"""
+
+from __future__ import annotations
+
+import datetime
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ttjax.errors import InputError
+
+
+def theta_of(params, limits) -> tuple[np.ndarray, np.ndarray]:
+    """(theta (8, 5), second (8,)) of fixed ServoParams in ttjax.sysid_robot.model's PARAMS order."""
+    from ttjax.sysid_robot import model as M
+
+    n = len(np.asarray(limits.qd_max))
+    get = lambda x, d: np.broadcast_to(np.asarray(d if x is None else x, np.float32), (n,))  # noqa: E731
+    wn = get(params.wn_radps, 0.0)
+    theta = np.zeros((n, len(M.PARAMS)), np.float32)
+    theta[:, M.TAU] = get(params.tau_s, 0.0)
+    theta[:, M.DELAY] = get(params.delay_s, 0.0)
+    theta[:, M.WN] = np.where(wn > 0, wn, 60.0)
+    theta[:, M.VMAX] = get(params.qd_max, limits.qd_max)
+    theta[:, M.AMAX] = get(params.qdd_max, limits.qdd_max)
+    return theta, wn > 0
+
+
+def score_params(ident, params) -> dict:
+    """Held-out-style RMSE per joint (q, qd) of fixed `params` on the windows of `ident` (no fit)."""
+    from ttjax.robot.limits import JOINT_NAMES, default_limits
+    from ttjax.sysid_robot import report, select
+
+    theta, second = theta_of(params, default_limits())
+    ev = select.errors_of(theta, second, ident.ctx)
+    err = report._errors(ev, ident.final.ticks)
+    return {m: {n: float(err[m][j]) for j, n in enumerate(JOINT_NAMES)} for m in ("q", "qd")}
+
+
+def identify_file(data, out_dir, *, folds: int = 4, seed: int = 0, window_s: float | None = None,
+                  previous: str | Path | None = None, progress=print) -> dict:
+    """Fit the servo surrogate to the joint log CSV `data`; write servo_model.json, report.json and
+    the residual PNGs into `out_dir` (whole); returns report.json's content. `previous`: an
+    earlier servo_model.json, scored on the same windows (report['previous_fit'], not written to
+    report.json; the fit itself starts from its own grid, not from it). InputError on bad input."""
+    from ttjax.robot.joint_log import read_joint_log
+    from ttjax.sysid_robot import identify, report
+    from ttjax.sysid_robot.windows import WINDOW_S
+
+    window_s = WINDOW_S if window_s is None else float(window_s)
+    if folds < 2:
+        raise InputError(f"must be >= 2, got {folds}", field="--folds")
+    if not 0.02 <= window_s <= 2.0:
+        raise InputError(f"must be between 0.02 and 2 s, got {window_s:g}", field="--window-s")
+    prev_params = None
+    if previous:
+        from ttjax.robot.servo import load_servo_params
+
+        prev_params = load_servo_params(previous)
+    t0 = time.perf_counter()
+    log = read_joint_log(str(data))
+    ident = identify.identify(log, folds=folds, seed=seed, window_s=window_s, progress=progress)
+    made = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    rep = report.write(Path(out_dir), ident, {"folds": folds, "seed": seed, "window_s": window_s, "made": made,
+                                              "cpu_time_s": time.process_time()})
+    s = rep["summary"]
+    progress(f"[sysid-robot] terms {s['terms']}; held-out q RMSE fit / default: median "
+             f"{s['final_over_default_q_median']:.3f}, worst joint {s['final_over_default_q_max']:.3f}; "
+             f"{time.perf_counter() - t0:.0f} s")
+    if prev_params is not None:
+        rep["previous_fit"] = {"servo_model": str(previous), "rmse": score_params(ident, prev_params)}
+    return rep
