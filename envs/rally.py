@@ -104,6 +104,10 @@ def _ball_model(spec: str):
 def _throw_spin(spin: str, spec: str):
     """The SpinDistribution (or None) of RallyConfig.throw_spin for the throw distribution `spec`."""
     if spin == "player":
+        if spec.startswith("file:"):   # a player-model file with measured spin (ttjax isr2's identification)
+            measured = samplers.player_model_spin(spec.split(":", 1)[1])
+            if measured is not None:
+                return measured
         spin = samplers.player_spin(spec if ":" not in spec else "")   # a player-model file: the default
     if spin not in samplers.spin_names():
         raise InputError(f"must be 'player' or one of {samplers.spin_names()}, got {spin!r}", field="throw_spin")

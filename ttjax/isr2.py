@@ -59,6 +59,38 @@ class EvalSettings:
     batch: int = config.bounded(128, lo=1)
 
 
+SYSID_OPTIONS = ("frame", "transform", "folds", "search_trajectories", "max_rounds", "seed", "fit_step_ms",
+                 "timestamps", "same_time", "fit_contacts")
+SYSID_ROBOT_OPTIONS = ("folds", "seed", "window_s")
+
+
+@dataclasses.dataclass(frozen=True)
+class IdentificationConfig:
+    """Each iteration's identification from the reality's recordings (issue 35): after the
+    fine-tuning round, `ttjax sysid` on the cameras' ball tracks and `ttjax sysid-robot` on the
+    joint logs of every round so far; the next sim round trains on the fitted ball_model.json and
+    servo_model.json. A reality that hands back no recordings (SimReality) skips it (reported)."""
+
+    enabled: bool = False
+    max_throws: int = config.bounded(300, lo=1, hi=100_000,
+                                     doc="episodes recorded per fine-tuning round (the fits use all rounds so far)")
+    sysid: dict = dataclasses.field(default_factory=dict, metadata={
+        "doc": f"ttjax.sysid.pipeline.identify options ({', '.join(SYSID_OPTIONS)})"})
+    sysid_robot: dict = dataclasses.field(default_factory=dict, metadata={
+        "doc": f"ttjax.sysid_robot.entry.identify_file options ({', '.join(SYSID_ROBOT_OPTIONS)})"})
+    spin: bool = dataclasses.field(default=True, metadata={
+        "doc": "the next human model carries the spin of the fitted throws (where the fit names magnus_spin)"})
+
+    def __post_init__(self):
+        for name, known in (("sysid", SYSID_OPTIONS), ("sysid_robot", SYSID_ROBOT_OPTIONS)):
+            bad = sorted(set(getattr(self, name)) - set(known))
+            if bad:
+                raise ValueError(f"identification.{name}: unknown option {bad[0]!r} (known: {', '.join(known)})")
+
+
+VARIANTS = ("isr2", "s2r", "s2r_ft", "s2r_oracle")
+
+
 @dataclasses.dataclass(frozen=True)
 class ISR2Config:
     """`experiments/isr2_*.yaml`: the whole i-S2R run of one player."""
@@ -73,8 +105,13 @@ class ISR2Config:
     budgets: Budgets = config.nested(Budgets)
     reality: RealityConfig = config.nested(RealityConfig)
     evaluation: EvalSettings = config.nested(EvalSettings)
-    baselines: tuple[str, ...] = ("s2r", "s2r_ft", "s2r_oracle")
+    baselines: tuple[str, ...] = ("s2r", "s2r_ft", "s2r_oracle")   # + "isr2": i-S2R without identification
     oracle_distribution: str = "s2r_oracle"   # seed 000 Table 9
+    s2r_distribution: str = dataclasses.field(default="", metadata={
+        "doc": "S2R's own sim round (from init_from, sim_updates_first updates) on this distribution, e.g. a "
+               "Table 9 column; empty: S2R is i-S2R's first sim round (trained on D_0)"})
+    identification: IdentificationConfig = config.nested(IdentificationConfig)
+    compare_seed: int = config.bounded(7, lo=0, doc="the final comparison plays every variant on these throws")
     init_from: str = dataclasses.field(default="", metadata={
         "doc": "a rally run folder (e.g. ttjax pretrain's): the first sim round of i-S2R and the "
                "S2R-Oracle sim round start from its policy; empty = random init (seed 000)"})
@@ -84,9 +121,9 @@ class ISR2Config:
     def __post_init__(self):
         if len(self.budgets.finetune_updates) < self.budgets.iterations:
             raise ValueError(f"budgets.finetune_updates needs {self.budgets.iterations} entries")
-        unknown = set(self.baselines) - {"s2r", "s2r_ft", "s2r_oracle"}
+        unknown = set(self.baselines) - set(VARIANTS)
         if unknown:
-            raise ValueError(f"unknown baseline {sorted(unknown)[0]!r} (s2r, s2r_ft, s2r_oracle)")
+            raise ValueError(f"unknown baseline {sorted(unknown)[0]!r} ({', '.join(VARIANTS)})")
 
 
 # ------------------------------------------------------------------ the reality target
@@ -98,6 +135,8 @@ class EpisodeBatch(NamedTuple):
     faulted: np.ndarray       # (K, m) bool: the robot faulted or stopped
     obs_moments: Any          # policies.ObsMoments summed over the non-faulted episodes
     throws: Any               # human_models.Throws: the incoming balls seen (start state, landing)
+    recordings: Any = None    # the recorders' arrays of the first `record` episodes (a cell's
+    #                           ttjax.cell.recorders.Recording), None where the target records nothing
 
 
 class RealityTarget(Protocol):
@@ -107,6 +146,12 @@ class RealityTarget(Protocol):
     and reports rewards, faults, observation statistics and the balls the human played (from the
     vision system's trajectories); `evaluate` plays rallies (seed 000 H) and returns the
     `ttjax.eval` report. Everything the learner does between calls is pure and lives here.
+
+    Optional, for the identification step: `episodes(..., record=n)` also hands back the recorder
+    arrays of its first n episodes (EpisodeBatch.recordings), and `write_recordings(list, out_dir,
+    seed, first_id) -> dict` writes them as the cell's files (ball.csv for `ttjax sysid`,
+    joints.csv for `ttjax sysid-robot`). A target without them is identified from nothing: the
+    step is skipped and says so.
     """
 
     name: str
@@ -175,26 +220,34 @@ class SimReality:
             self._groups[player] = (rcfg, env, run, throws)
         return self._groups[player]
 
-    def episodes(self, thetas, obs_norm, repeats, round_index, seed) -> EpisodeBatch:
+    def _keys(self, k: int, repeats: int, round_index: int, seed: int):
         import jax
-        import jax.numpy as jnp
 
-        from ttjax import human_models as hm
-        from ttjax.learners.es import _sum_moments
-
-        rcfg, env, run, throws_of = self._group(round_index)
-        thetas = jnp.asarray(thetas)
-        k = thetas.shape[0]
         key = jax.random.PRNGKey(self.cfg.reality.key_offset + 7919 * round_index + seed)
-        keys = jax.random.split(key, k * repeats).reshape(k, repeats, -1)
-        res = run(thetas, obs_norm, keys)
-        moments = _sum_moments(res.moments, ~res.faulted)
-        th = throws_of(keys.reshape(k * repeats, -1))
+        return jax.random.split(key, k * repeats).reshape(k, repeats, -1)
+
+    def _seen(self, env, throws_of, keys, round_index: int):
+        from ttjax import human_models as hm
+
+        th = throws_of(keys.reshape(-1, keys.shape[-1]))
         valid = np.asarray(th.valid)
         pos, vel, spin = (np.asarray(a)[valid] for a in (th.pos_m, th.vel_mps, th.spin_radps))
         # The cell sees each ball's flight: where it bounced comes from its own (reality's) ball.
         land = hm.landing_points(pos, vel, spin, (env.ball_model, env.ball_params)) if len(pos) else np.zeros((0, 2))
-        seen = hm.Throws(pos, vel, land, np.zeros(len(pos), np.int32), source=f"reality round {round_index}")
+        return hm.Throws(pos, vel, land, np.zeros(len(pos), np.int32), source=f"reality round {round_index}")
+
+    def episodes(self, thetas, obs_norm, repeats, round_index, seed, record: int = 0) -> EpisodeBatch:
+        """`record` is ignored: this reality hands back no recordings."""
+        import jax.numpy as jnp
+
+        from ttjax.learners.es import _sum_moments
+
+        rcfg, env, run, throws_of = self._group(round_index)
+        thetas = jnp.asarray(thetas)
+        keys = self._keys(thetas.shape[0], repeats, round_index, seed)
+        res = run(thetas, obs_norm, keys)
+        moments = _sum_moments(res.moments, ~res.faulted)
+        seen = self._seen(env, throws_of, keys, round_index)
         return EpisodeBatch(np.asarray(res.ret), np.asarray(res.sparse_ret), np.asarray(res.faulted), moments, seen)
 
     def evaluate(self, theta, obs_norm, round_index, seed, settings, out_png=None) -> dict:
@@ -207,6 +260,14 @@ class SimReality:
         if out_png is not None:
             ev.heatmap_figure(ev.heatmaps(rallies.turns), out_png, f"reality ({self.player(round_index)})")
         report.pop("lengths_raw", None)
+        t = rallies.turns
+        n = int(len(t))
+        report["hit_ci95"] = list(ev.wilson_interval(int(t.hit.sum()), n))
+        report["return_ci95"] = list(ev.wilson_interval(int(t.returned.sum()), n))
+        # Per robot turn, in the order played (turn i has the same throw key in every call with this
+        # seed): what paired comparisons between policies pair on.
+        report["turns"] = {"hit": t.hit.astype(int).tolist(), "returned": t.returned.astype(int).tolist()}
+        report["eval_seed"] = int(ecfg.seed)
         return report
 
 
@@ -230,9 +291,11 @@ def _load_learner(d: dict):
     return config.from_dict(es.ESConfig, d, file="isr2 config", prefix="learner.")
 
 
-def train_sim(cfg: ISR2Config, distribution: str, updates: int, out_dir: Path, init=None, label: str = ""):
+def train_sim(cfg: ISR2Config, distribution: str, updates: int, out_dir: Path, init=None, label: str = "",
+              env_over: dict | None = None):
     """C.1: train `budgets.seeds` seeds in sim on `distribution` (vmapped), optionally from
-    `init = (theta, obs_norm)`; returns (group, rally config, states, seeds)."""
+    `init = (theta, obs_norm)`; `env_over`: env-config keys over cfg.env (the identified
+    ball_model / servo_model); returns (group, rally config, states, seeds)."""
     import jax
     import jax.numpy as jnp
 
@@ -240,7 +303,7 @@ def train_sim(cfg: ISR2Config, distribution: str, updates: int, out_dir: Path, i
     from ttjax.runs import RunDir, write_json
     from ttjax.trainers import rally
 
-    rcfg = _rally_cfg(cfg, distribution, cfg.sim_learner, updates)
+    rcfg = _rally_cfg(cfg, distribution, cfg.sim_learner, updates, env_over)
     group = rally.build_group(rcfg, distribution, rcfg.learner)
     seeds = [cfg.seed * 1000 + s for s in range(cfg.budgets.seeds)]   # C.1: different seeds per player
     states = rally.init_states(group, seeds)
@@ -282,11 +345,14 @@ def select_seed(reality: RealityTarget, states, seeds, round_index: int, episode
 
 
 def fine_tune(cfg: ISR2Config, reality: RealityTarget, theta, obs_norm, updates: int, round_index: int,
-              out_dir: Path, rcfg) -> tuple[Any, Any, Any]:
+              out_dir: Path, rcfg, record: int = 0, first_id: int = 0) -> tuple[Any, Any, Any]:
     """BGS with the real-fine-tuning preset (Table 3) against the reality target.
 
     Returns (theta, obs_norm, throws seen). ask/tell are the learner's pure functions; each
-    update's episodes are one call to the target, as on a real cell.
+    update's episodes are one call to the target, as on a real cell. `record` > 0: the first
+    `record` episodes of the round come back with the recorders' arrays; the target writes them
+    into out_dir/recordings (ball.csv, joints.csv; episode ids from `first_id`) and
+    out_dir/recordings.json says what is there (episodes 0 where the target records nothing).
     """
     import jax
     import jax.numpy as jnp
@@ -300,14 +366,23 @@ def fine_tune(cfg: ISR2Config, reality: RealityTarget, theta, obs_norm, updates:
     strategy = es.Strategy(es_cfg)
     state = strategy.init(jax.random.PRNGKey(0), theta, int(obs_norm.mean.shape[-1])).replace(obs_norm=obs_norm)
     run = RunDir(out_dir)
-    seen = []
+    seen, recs = [], []
+    asked = int(record)
     n = es_cfg.n_directions
     key = jax.random.PRNGKey(cfg.seed * 7 + round_index)
     t0 = time.perf_counter()
     for u in range(updates):
         state, pert = strategy.ask(state, jax.random.fold_in(key, u))
         thetas = jnp.concatenate([state.theta + pert, state.theta - pert])
-        batch = reality.episodes(thetas, state.obs_norm, es_cfg.n_repeats, round_index, seed=u)
+        left = record - sum(len(r.hit) for r in recs)
+        if left > 0:
+            batch = reality.episodes(thetas, state.obs_norm, es_cfg.n_repeats, round_index, seed=u, record=left)
+            if batch.recordings is not None:
+                recs.append(batch.recordings)
+            else:
+                record = 0            # this target records nothing
+        else:
+            batch = reality.episodes(thetas, state.obs_norm, es_cfg.n_repeats, round_index, seed=u)
         mean = batch.reward.mean(axis=1)
         faulted = batch.faulted.any(axis=1)
         valid = ~(faulted[:n] | faulted[n:])
@@ -323,6 +398,14 @@ def fine_tune(cfg: ISR2Config, reality: RealityTarget, theta, obs_norm, updates:
     # A rally run folder, so `ttjax eval` and `ttjax export` read the fine-tuned policy.
     save_policy(out_dir, rcfg, state.theta, state.obs_norm, updates)
     throws = hm.merge(*seen) if seen else None
+    if asked:
+        from ttjax.runs import write_json
+
+        writer = getattr(reality, "write_recordings", None)
+        info = {"episodes": 0, "why": "the reality target handed back no recordings"}
+        if recs and writer is not None:
+            info = writer(recs, out_dir / "recordings", seed=cfg.seed * 7 + round_index, first_id=first_id)
+        write_json(out_dir / "recordings.json", {"round": round_index, "asked": asked, **info})
     return state.theta, state.obs_norm, throws
 
 
@@ -333,6 +416,198 @@ def save_policy(out_dir: Path, rcfg, theta, obs_norm, update: int) -> Path:
     return rally.save_policy(out_dir, rcfg, theta, obs_norm, update)
 
 
+# ------------------------------------------------------------------ identification
+def _concat_csv(parts: list[Path], out: Path) -> int:
+    """The CSVs `parts` (one header each, the same header) as one file; returns the data rows."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    header, rows = None, 0
+    with open(out, "w") as fh:
+        for p in parts:
+            with open(p) as src:
+                head = src.readline()
+                if header is None:
+                    header = head
+                    fh.write(head)
+                elif head != header:
+                    raise InputError(f"header differs from {parts[0]}'s", file=str(p))
+                for line in src:
+                    fh.write(line)
+                    rows += 1
+    return rows
+
+
+def recordings_so_far(out: Path, iteration: int) -> list[Path]:
+    """The recordings folders (ball.csv + joints.csv) of iterations 1..iteration's fine-tuning rounds."""
+    dirs = [out / f"iter{i}" / "finetune" / "recordings" for i in range(1, iteration + 1)]
+    return [d for d in dirs if (d / "ball.csv").is_file() and (d / "joints.csv").is_file()]
+
+
+def fitted_spins(sysid_dir: Path) -> np.ndarray | None:
+    """(N, 3) spins (rad/s, world) at the first detection of the fitted throws coming to the robot,
+    from fit.npz of a `ttjax sysid` report whose final effects free a spin per trajectory; None else."""
+    from ttjax.sysid import effects as E
+
+    f = np.load(sysid_dir / "fit.npz")
+    if "magnus_spin" not in [str(e) for e in f["final_effects"]]:
+        return None
+    local = np.asarray(f["final_local"], np.float64)
+    spin = local[:, E.LOCAL_INDEX["spin0_radps"]]
+    vel = local[:, E.LOCAL_INDEX["vel0_mps"]]
+    keep = (vel[:, 1] < 0) & np.all(np.isfinite(spin), axis=1)
+    return spin[keep]
+
+
+def spin_distribution_doc(spins: np.ndarray, source: str) -> dict:
+    """The spin_tables.yaml form (per-component quantiles at its levels + the normal scores'
+    correlation) of measured spins (N, 3): what ttjax.samplers draws a player-model file's spin from."""
+    from scipy.stats import norm as normal
+
+    from ttjax import samplers
+
+    levels = np.asarray(samplers.load_spin_tables()["levels"], np.float64)
+    q = np.quantile(spins, levels, axis=0)
+    ranks = (np.argsort(np.argsort(spins, axis=0), axis=0) + 0.5) / len(spins)
+    corr = np.corrcoef(normal.ppf(ranks), rowvar=False) if len(spins) > 3 else np.eye(3)
+    corr = np.where(np.isfinite(corr), corr, np.eye(3))
+    w, v = np.linalg.eigh(0.5 * (corr + corr.T))          # nearest positive-definite, unit diagonal
+    corr = v @ np.diag(np.maximum(w, 1e-3)) @ v.T
+    d = np.sqrt(np.diag(corr))
+    corr = corr / np.outer(d, d)
+    return {"n_states": int(len(spins)), "source": source,
+            "mean_radps": np.round(spins.mean(0), 2).tolist(), "std_radps": np.round(spins.std(0), 2).tolist(),
+            "quantiles_radps": {c: np.round(q[:, i], 3).tolist() for i, c in enumerate("xyz")},
+            "normal_score_correlation": np.round(corr, 4).tolist()}
+
+
+def identify(cfg: ISR2Config, out: Path, iteration: int, previous: dict | None, log=print) -> dict:
+    """The identification step of iteration `iteration` (1-based): both fits on every round's
+    recordings so far (each round capped at identification.max_throws episodes when recorded);
+    writes iter<i>/identification/{data,sysid,sysid_robot,identification.json}. Returns its summary,
+    {"skipped": why} where there is nothing to fit."""
+    from ttjax.runs import write_json
+    from ttjax.sysid.pipeline import identify as sysid_identify
+    from ttjax.sysid_robot.entry import identify_file
+
+    d = out / f"iter{iteration}" / "identification"
+    if (d / "identification.json").is_file():
+        import json
+
+        return json.loads((d / "identification.json").read_text())
+    dirs = recordings_so_far(out, iteration)
+    if not dirs:
+        res = {"skipped": "no recordings: the reality target hands none back (e.g. target: sim)"}
+        write_json(d / "identification.json", res)
+        return res
+    t0 = time.perf_counter()
+    ball_rows = _concat_csv([p / "ball.csv" for p in dirs], d / "data" / "ball.csv")
+    joint_rows = _concat_csv([p / "joints.csv" for p in dirs], d / "data" / "joints.csv")
+    idc = cfg.identification
+    log(f"[isr2] iteration {iteration}: ttjax sysid on {len(dirs)} rounds' ball tracks ({ball_rows} detections)")
+    ball = sysid_identify(d / "data" / "ball.csv", d / "sysid", log=log, **idc.sysid)
+    t_ball = time.perf_counter() - t0
+    log(f"[isr2] iteration {iteration}: ttjax sysid-robot on {joint_rows} joint ticks")
+    prev_servo = (previous or {}).get("servo_model")
+    robot = identify_file(d / "data" / "joints.csv", d / "sysid_robot", previous=prev_servo, progress=log,
+                          **idc.sysid_robot)
+    t_robot = time.perf_counter() - t0 - t_ball
+
+    def mm(x):
+        return None if x is None else float(x) * 1e3
+
+    b, f = ball["baseline"], ball["final"]
+    per = robot["per_joint"]
+    q_def = {n: per[n]["holdout_rmse"]["default"]["q"] for n in per}
+    q_fin = {n: per[n]["holdout_rmse"]["final"]["q"] for n in per}
+    res = {
+        "rounds": [str(p) for p in dirs], "ball_detections": ball_rows, "joint_ticks": joint_rows,
+        "ball_model": str((d / "sysid" / "ball_model.json").resolve()),
+        "servo_model": str((d / "sysid_robot" / "servo_model.json").resolve()),
+        "sysid": {"trajectories": ball.get("n_trajectories"),
+                  "before": {"effects": list(b["terms"]["effects"]), "holdout_mm": mm(b["holdout_rmse_m"]),
+                             "forecast_mm": mm(b["forecast_rmse_m"])},
+                  "after": {"effects": list(f["terms"]["effects"]), "holdout_mm": mm(f["holdout_rmse_m"]),
+                            "forecast_mm": mm(f["forecast_rmse_m"])},
+                  "noise_floor_mm": mm(ball["noise_floor_m"]), "unexplained": ball["unexplained"],
+                  "forecast_cut": 1.0 - f["forecast_rmse_m"] / b["forecast_rmse_m"] if b["forecast_rmse_m"] else None,
+                  "warm_start": "none: ttjax sysid's search always starts from the training default (the ISR "
+                                "preset); each iteration refits on the recordings so far",
+                  "wall_s": t_ball},
+        "robot": {"terms": robot["summary"]["terms"],
+                  "before_q_rmse": q_def, "after_q_rmse": q_fin,
+                  "before_q_rmse_median": float(np.median(list(q_def.values()))),
+                  "after_q_rmse_median": float(np.median(list(q_fin.values()))),
+                  "final_over_default_q_median": robot["summary"]["final_over_default_q_median"],
+                  "final_over_default_q_max": robot["summary"]["final_over_default_q_max"],
+                  "warm_start": "none: ttjax sysid-robot starts from its own grid; the previous iteration's "
+                                "fit is scored on these windows (previous_fit_q_rmse)",
+                  "wall_s": t_robot},
+    }
+    if "previous_fit" in robot:
+        pq = robot["previous_fit"]["rmse"]["q"]
+        res["robot"]["previous_fit_q_rmse"] = pq
+        res["robot"]["previous_fit_q_rmse_median"] = float(np.median(list(pq.values())))
+    if idc.spin:
+        spins = fitted_spins(d / "sysid")
+        res["spin"] = None if spins is None or len(spins) < 8 else spin_distribution_doc(
+            spins, f"ttjax sysid fit of iteration {iteration}'s recordings (spin0 of {len(spins)} incoming throws)")
+    res["wall_s"] = time.perf_counter() - t0
+    write_json(d / "identification.json", res)
+    return res
+
+
+def next_env(ident: dict | None) -> dict:
+    """The env-config keys the next sim round trains with after an identification (none if skipped)."""
+    if not ident or "skipped" in ident:
+        return {}
+    return {"ball_model": ident["ball_model"], "servo_model": ident["servo_model"]}
+
+
+# ------------------------------------------------------------------ paired comparison
+def paired_difference(a, b, z: float = 1.96) -> dict:
+    """Difference of two success rates measured on the same trials (a[i], b[i] in {0, 1}: the same
+    throw and seed for both): p_a - p_b with Newcombe's (1998, method 10) score interval for paired
+    proportions, built from the Wilson intervals of each rate and the phi correlation of the pairs."""
+    a = np.asarray(a, bool)
+    b = np.asarray(b, bool)
+    if a.shape != b.shape or a.ndim != 1:
+        raise InputError(f"paired outcomes need two equal 1-d arrays, got {a.shape} and {b.shape}")
+    n = len(a)
+    if n == 0:
+        raise InputError("paired outcomes: no trials")
+    from ttjax.eval import wilson_interval
+
+    n11, n10 = int(np.sum(a & b)), int(np.sum(a & ~b))
+    n01, n00 = int(np.sum(~a & b)), int(np.sum(~a & ~b))
+    pa, pb = (n11 + n10) / n, (n11 + n01) / n
+    la, ua = wilson_interval(n11 + n10, n, z)
+    lb, ub = wilson_interval(n11 + n01, n, z)
+    den = (n11 + n10) * (n01 + n00) * (n11 + n01) * (n10 + n00)
+    if den == 0:
+        phi = 0.0
+    else:
+        num = n11 * n00 - n10 * n01
+        phi = (max(num - n / 2, 0.0) if num > 0 else num) / np.sqrt(den)   # continuity-corrected
+    d = pa - pb
+    lo = d - np.sqrt(max((pa - la) ** 2 - 2 * phi * (pa - la) * (ub - pb) + (ub - pb) ** 2, 0.0))
+    hi = d + np.sqrt(max((ua - pa) ** 2 - 2 * phi * (ua - pa) * (pb - lb) + (pb - lb) ** 2, 0.0))
+    return {"n": n, "rate_a": pa, "rate_b": pb, "difference": d, "ci95": [max(lo, -1.0), min(hi, 1.0)],
+            "discordant": {"a_only": n10, "b_only": n01}, "excludes_zero": bool(lo > 0 or hi < 0)}
+
+
+def compare_variants(reports: dict, reference: str) -> dict:
+    """`reference`'s return rate minus each other variant's, paired on the turns both played (the
+    common prefix of their turn sequences: turn i had the same throw key in every evaluation)."""
+    out = {}
+    ref = reports[reference]["turns"]["returned"]
+    for name, rep in reports.items():
+        if name == reference:
+            continue
+        other = rep["turns"]["returned"]
+        n = min(len(ref), len(other))
+        out[f"{reference} - {name}"] = paired_difference(ref[:n], other[:n])
+    return out
+
+
 # ------------------------------------------------------------------ the whole procedure
 def _pick(states, i):
     import jax
@@ -340,8 +615,188 @@ def _pick(states, i):
     return states.theta[i], jax.tree_util.tree_map(lambda x: x[i], states.obs_norm)
 
 
+def _cached(path: Path, make):
+    """JSON at `path` if a finished stage wrote it, else make() written there (a rerun skips the stage)."""
+    import json
+
+    from ttjax.runs import write_json
+
+    if path.is_file():
+        return json.loads(path.read_text())
+    value = make()
+    write_json(path, value)
+    return value
+
+
+def _save_throws(path: Path, throws) -> None:
+    if throws is None:
+        return
+    np.savez(path, start_pos_m=throws.start_pos_m, start_vel_mps=throws.start_vel_mps, land_pos_m=throws.land_pos_m,
+             round_index=throws.round_index, source=np.array(throws.source))
+
+
+def _load_throws(path: Path):
+    from ttjax import human_models as hm
+
+    if not path.is_file():
+        return None
+    f = np.load(path)
+    return hm.Throws(f["start_pos_m"], f["start_vel_mps"], f["land_pos_m"], f["round_index"], str(f["source"]))
+
+
+def write_player_model_with_spin(path: Path, player: str, rounds, provenance, spin: dict | None) -> Path:
+    """The player model (ttjax.human_models) plus, where the fits measured it, the throws' spin
+    (`spin_distribution:` in spin_tables.yaml form, which the rally env's `throw_spin: player` draws
+    from for a player-model file)."""
+    from ttjax import human_models as hm
+
+    p = hm.write_player_model(path, player, rounds, provenance)
+    if spin:
+        import yaml
+
+        from ttjax.runs import atomic_write_text
+
+        text = Path(p).read_text()
+        atomic_write_text(p, text + yaml.safe_dump({"spin_distribution": spin}, sort_keys=False,
+                                                   default_flow_style=None, width=200))
+    return Path(p)
+
+
+def _iteration(cfg: ISR2Config, reality, out: Path, d: Path, it: int, rounds: list, init, env_over: dict,
+               spin: dict | None, identification: bool, log, label: str) -> tuple[dict, tuple, list, dict | None]:
+    """One i-S2R iteration in folder `d` (0-based `it`): sim round on D_it (with `env_over`), seed
+    selection, fine-tuning on the reality (recorded when `identification`), the human model's update,
+    and (with `identification`) both fits. Every stage writes its result; a rerun skips finished ones.
+    Returns (entry, fine-tuned (theta, obs_norm), human-model rounds, identification summary)."""
+    from ttjax import eval as ev
+    from ttjax import human_models as hm
+    from ttjax.runs import write_json
+
+    b = cfg.budgets
+    d.mkdir(parents=True, exist_ok=True)
+    model_path = write_player_model_with_spin(d / "player_model.yaml", cfg.player, rounds,
+                                              [f"D_{it} = D_0 + ... + dD_{it} (seed 000 C.3, Fig. 13)"], spin)
+    dist = f"file:{model_path.resolve()}"
+    updates = b.sim_updates_first if it == 0 else b.sim_updates_adapt
+    sel_path = d / "selection.json"
+    if sel_path.is_file() and (d / "sim_selected" / "config.json").is_file():
+        import json
+
+        sel = json.loads(sel_path.read_text())
+        rcfg, theta, norm, _ = ev.load_run(d / "sim_selected")
+    else:
+        log(f"[isr2] {label} {it + 1}: sim training on D_{it} ({updates} updates x {b.seeds} seeds"
+            f"{'; fitted ' + ', '.join(sorted(env_over)) if env_over else ''})")
+        group, rcfg, states, seeds = train_sim(cfg, dist, updates, d / "sim", init, label=f"{label} sim {it + 1}",
+                                               env_over=env_over)
+        best, scores = select_seed(reality, states, seeds, it, b.select_episodes)
+        theta, norm = _pick(states, best)
+        save_policy(d / "sim_selected", rcfg, theta, norm, updates)
+        sel = {"seeds": seeds, "selection_scores": scores, "selected_seed": seeds[best], "env_over": env_over}
+        write_json(sel_path, sel)
+    sim_eval = _cached(d / "eval_sim.json", lambda: _strip(reality.evaluate(theta, norm, it, 0, cfg.evaluation,
+                                                                            d / "eval_sim_heatmaps.png")))
+    ft_dir = d / "finetune"
+    if (ft_dir / "done.json").is_file():
+        _, theta, norm, _ = ev.load_run(ft_dir)
+        seen = _load_throws(ft_dir / "throws_seen.npz")
+    else:
+        log(f"[isr2] {label} {it + 1}: fine-tuning on the reality ({b.finetune_updates[it]} updates)")
+        record = cfg.identification.max_throws if identification else 0
+        theta, norm, seen = fine_tune(cfg, reality, theta, norm, b.finetune_updates[it], it, ft_dir, rcfg,
+                                      record=record, first_id=100_000 * (it + 1))
+        _save_throws(ft_dir / "throws_seen.npz", seen)
+        write_json(ft_dir / "done.json", {"updates": b.finetune_updates[it]})
+    ft_eval = _cached(d / "eval_finetuned.json", lambda: _strip(reality.evaluate(theta, norm, it, 1, cfg.evaluation,
+                                                                                 d / "eval_finetuned_heatmaps.png")))
+    rounds = list(rounds)
+    n_seen = 0 if seen is None else int(seen.lands_on_robot_half.sum())
+    ident = None
+    if identification:
+        ident = identify(cfg, out, it + 1, None if it == 0 else _previous_identification(out, it), log)
+    spin_next = (ident or {}).get("spin") if cfg.identification.spin else None
+    if seen is not None and n_seen >= cfg.min_throws:
+        rounds.append(hm.estimate(seen, cfg.coverage))
+        write_player_model_with_spin(d / "player_model_next.yaml", cfg.player, rounds,
+                                     [f"D_{it + 1}: D_{it} + dD_{it + 1} from {n_seen} balls seen on the reality"],
+                                     spin_next)
+    entry = {"iteration": it + 1, "sim_updates": updates, **sel, "finetune_updates": b.finetune_updates[it],
+             "throws_seen": n_seen, "human_model_rounds": len(rounds), "player_model": str(model_path),
+             "eval_sim": sim_eval, "eval_finetuned": ft_eval,
+             "reality_player": getattr(reality, "player", lambda i: "")(it)}
+    if (ft_dir / "recordings.json").is_file():
+        import json
+
+        entry["recordings"] = json.loads((ft_dir / "recordings.json").read_text())
+    if identification:
+        entry["identification"] = ident
+        entry["env_next"] = next_env(ident)
+        entry["spin_next"] = bool(spin_next)
+    write_json(d / "iteration.json", entry)  # written last: marks the iteration finished
+    return entry, (theta, norm), rounds, spin_next
+
+
+def _previous_identification(out: Path, it: int) -> dict | None:
+    """Identification summary of iteration `it` (1-based) if it has one."""
+    import json
+
+    p = out / f"iter{it}" / "identification" / "identification.json"
+    return json.loads(p.read_text()) if p.is_file() else None
+
+
+def _finished(d: Path):
+    """(entry, (theta, obs_norm)) of a finished iteration folder, else None."""
+    import json
+
+    from ttjax import eval as ev
+
+    if not (d / "iteration.json").is_file() or not (d / "finetune" / "config.json").is_file():
+        return None
+    entry = json.loads((d / "iteration.json").read_text())
+    _, theta, norm, _ = ev.load_run(d / "finetune")
+    return entry, (theta, norm)
+
+
+def _chain(cfg: ISR2Config, reality, out: Path, start: int, rounds: list, init, env_over: dict, spin,
+           identification: bool, log, label: str, entries: list) -> tuple:
+    """Iterations start..iterations-1 under `out` (iter<i>/); appends their entries; returns the
+    last fine-tuned (theta, obs_norm) and the human-model rounds."""
+    from ttjax import human_models as hm
+
+    for it in range(start, cfg.budgets.iterations):
+        d = out / f"iter{it + 1}"
+        done = _finished(d)
+        if done is not None:
+            entry, init = done
+            log(f"[isr2] {label} {it + 1}: already done, loaded from {d}")
+            if (d / "player_model_next.yaml").is_file():
+                rounds = list(hm.read_player_model(d / "player_model_next.yaml").values())
+            env_over = entry.get("env_next", env_over) if identification else env_over
+            spin = _spin_of(d / "player_model_next.yaml") if identification and cfg.identification.spin else spin
+        else:
+            entry, init, rounds, spin_next = _iteration(cfg, reality, out, d, it, rounds, init, env_over, spin,
+                                                        identification, log, label)
+            if identification:
+                env_over = entry.get("env_next") or env_over
+                spin = spin_next or spin
+        entries.append(entry)
+    return init, rounds
+
+
+def _spin_of(path: Path) -> dict | None:
+    import yaml
+
+    if not path.is_file():
+        return None
+    return (yaml.safe_load(path.read_text()) or {}).get("spin_distribution")
+
+
 def run(cfg: ISR2Config, out_dir, log=print) -> dict:
-    """i-S2R for `cfg.player` plus the baselines; writes everything under `out_dir`."""
+    """i-S2R for `cfg.player` (with identification where enabled) plus the variants of
+    cfg.baselines; writes everything under `out_dir`; a rerun on the folder resumes."""
+    import json
+
+    from ttjax import eval as ev
     from ttjax import human_models as hm
     from ttjax.runs import atomic_write_text, write_json
 
@@ -353,10 +808,10 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
     # D_0: the player's initial ball distribution (seed 000 C.3 M_0) as round 0 of its model;
     # found (or refused) before anything is written.
     if cfg.initial_model:
-        rounds = [next(iter(hm.read_player_model(cfg.initial_model).values()))]
+        rounds0 = [next(iter(hm.read_player_model(cfg.initial_model).values()))]
     else:
-        rounds = [hm.seed_tables()[f"{cfg.player}_M0"]] if f"{cfg.player}_M0" in hm.seed_tables() else None
-        if rounds is None:
+        rounds0 = [hm.seed_tables()[f"{cfg.player}_M0"]] if f"{cfg.player}_M0" in hm.seed_tables() else None
+        if rounds0 is None:
             known = sorted(k[:-3] for k in hm.seed_tables() if k.endswith("_M0"))
             raise InputError(f"no {cfg.player!r}_M0 in the ball tables (players: {', '.join(known)}); give "
                              "initial_model", field="player")
@@ -364,121 +819,118 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "isr2_config.json", config.to_dict(cfg))
     b = cfg.budgets
+    ident_on = cfg.identification.enabled
+    main = "isr2_id" if ident_on else "isr2"
     t_start = time.perf_counter()
     results = {"player": cfg.player, "reality": reality.name, "iterations": [], "baselines": {},
-               "init_from": cfg.init_from or None}
+               "init_from": cfg.init_from or None, "identification": ident_on, "main_variant": main}
     warm = None
     if cfg.init_from:
-        from ttjax import eval as ev
-
         _, th0, nm0, _ = ev.load_run(cfg.init_from)
         warm = (th0, nm0)
-    init = warm
-    s2r = None
-    for it in range(b.iterations):
-        d = out / f"iter{it + 1}"
-        d.mkdir(exist_ok=True)
-        done = _finished_iteration(d)
-        if done is not None:  # resume: a rerun on the same folder skips finished stages
-            entry, (rcfg_ft, theta, norm), rounds_done, s2r_saved = done
-            log(f"[isr2] iteration {it + 1}: already done, loaded from {d}")
-            rounds = rounds_done or rounds
-            if it == 0:
-                s2r = s2r_saved
-            results["iterations"].append(entry)
-            init = (theta, norm)
-            continue
-        model_path = hm.write_player_model(d / "player_model.yaml", cfg.player, rounds,
-                                           [f"D_{it} = D_0 + ... + dD_{it} (seed 000 C.3, Fig. 13)"])
-        dist = f"file:{model_path.resolve()}"
-        updates = b.sim_updates_first if it == 0 else b.sim_updates_adapt
-        log(f"[isr2] iteration {it + 1}: sim training on D_{it} ({updates} updates x {b.seeds} seeds)")
-        group, rcfg, states, seeds = train_sim(cfg, dist, updates, d / "sim", init, label=f"i-S2R sim {it + 1}")
-        best, scores = select_seed(reality, states, seeds, it, b.select_episodes)
-        theta, norm = _pick(states, best)
-        save_policy(d / "sim_selected", rcfg, theta, norm, updates)
-        sim_eval = reality.evaluate(theta, norm, it, 0, cfg.evaluation, d / "eval_sim_heatmaps.png")
-        if it == 0:
-            s2r = (rcfg, theta, norm, group)
-        log(f"[isr2] iteration {it + 1}: fine-tuning on the reality ({b.finetune_updates[it]} updates)")
-        theta, norm, seen = fine_tune(cfg, reality, theta, norm, b.finetune_updates[it], it, d / "finetune", rcfg)
-        ft_eval = reality.evaluate(theta, norm, it, 1, cfg.evaluation, d / "eval_finetuned_heatmaps.png")
-        n_seen = 0 if seen is None else int(seen.lands_on_robot_half.sum())
-        if seen is not None and n_seen >= cfg.min_throws:
-            rounds.append(hm.estimate(seen, cfg.coverage))
-            hm.write_player_model(d / "player_model_next.yaml", cfg.player, rounds,
-                                  [f"D_{it + 1}: D_{it} + dD_{it + 1} from {n_seen} balls seen on the reality"])
-        entry = {"iteration": it + 1, "sim_updates": updates, "seeds": seeds, "selection_scores": scores,
-                 "selected_seed": seeds[best], "finetune_updates": b.finetune_updates[it],
-                 "throws_seen": n_seen, "human_model_rounds": len(rounds), "player_model": str(model_path),
-                 "eval_sim": _strip(sim_eval), "eval_finetuned": _strip(ft_eval),
-                 "reality_player": getattr(reality, "player", lambda i: "")(it)}
-        write_json(d / "iteration.json", entry)  # written last: marks the iteration finished
-        results["iterations"].append(entry)
-        init = (theta, norm)
+    label = "i-S2R+id" if ident_on else "i-S2R"
+    final_main, _ = _chain(cfg, reality, out, 0, rounds0, warm, {}, None, ident_on, log, label, results["iterations"])
+    finals = {main: final_main}
+    last = b.iterations - 1
+
+    # i-S2R without identification (the seed's loop) where identification is on: it shares iteration 1
+    # (identification only acts after it) and branches from iteration 2 on, in isr2_noid/.
+    if ident_on and "isr2" in cfg.baselines:
+        entries = [results["iterations"][0]]
+        rounds1 = list(hm.read_player_model(out / "iter1" / "player_model_next.yaml").values()) \
+            if (out / "iter1" / "player_model_next.yaml").is_file() else rounds0
+        init1 = _finished(out / "iter1")[1]
+        if b.iterations > 1:
+            finals["isr2"], _ = _chain(cfg, reality, out / "isr2_noid", 1, rounds1, init1, {}, None, False, log,
+                                       "i-S2R", entries)
+        else:
+            finals["isr2"] = init1
+        results["baselines"]["isr2"] = {"iterations": entries[1:], "final": entries[-1]["eval_finetuned"]}
 
     total_ft = int(sum(b.finetune_updates[:b.iterations]))
-    last = b.iterations - 1
     bdir = out / "baselines"
-    for name in ("s2r", "s2r_ft", "s2r_oracle", "s2r_oracle_ft"):
-        if (bdir / f"{name}.json").is_file():
-            results["baselines"][name] = __import__("json").loads((bdir / f"{name}.json").read_text())
-    if "s2r" in cfg.baselines and "s2r" not in results["baselines"]:
-        rcfg, theta, norm, _ = s2r
-        results["baselines"]["s2r"] = _strip(reality.evaluate(theta, norm, last, 2, cfg.evaluation))
-        write_json(bdir / "s2r.json", results["baselines"]["s2r"])
-    if "s2r_ft" in cfg.baselines and "s2r_ft" not in results["baselines"]:
-        rcfg, theta, norm, _ = s2r
-        log(f"[isr2] S2R+FT: fine-tuning the S2R model for {total_ft} updates")
-        th, nm = theta, norm
-        # S2R+FT sees the same humans in the same order, without going back to sim.
-        done = 0
-        for it in range(b.iterations):
-            th, nm, _ = fine_tune(cfg, reality, th, nm, b.finetune_updates[it], it, out / "s2r_ft" / f"ft{it + 1}", rcfg)
-            done += b.finetune_updates[it]
-        save_policy(out / "s2r_ft" / "final", rcfg, th, nm, done)
-        results["baselines"]["s2r_ft"] = _strip(reality.evaluate(th, nm, last, 3, cfg.evaluation,
-                                                                 out / "s2r_ft" / "eval_heatmaps.png"))
-        write_json(bdir / "s2r_ft.json", results["baselines"]["s2r_ft"])
-    if "s2r_oracle" in cfg.baselines and "s2r_oracle_ft" not in results["baselines"]:
-        log(f"[isr2] S2R-Oracle: sim training on {cfg.oracle_distribution}")
-        group, rcfg, states, seeds = train_sim(cfg, cfg.oracle_distribution, b.sim_updates_first,
-                                               out / "s2r_oracle" / "sim", warm, label="S2R-Oracle sim")
-        best, scores = select_seed(reality, states, seeds, last, b.select_episodes)
-        theta, norm = _pick(states, best)
-        results["baselines"]["s2r_oracle"] = _strip(reality.evaluate(theta, norm, last, 4, cfg.evaluation))
+    wants_s2r = {"s2r", "s2r_ft"} & set(cfg.baselines)
+    if wants_s2r:
+        if cfg.s2r_distribution:
+            sdir = out / "s2r" / "sim_selected"
+            if not (sdir / "config.json").is_file():
+                log(f"[isr2] S2R: sim training on {cfg.s2r_distribution} ({b.sim_updates_first} updates)")
+                group, rcfg, states, seeds = train_sim(cfg, cfg.s2r_distribution, b.sim_updates_first,
+                                                       out / "s2r" / "sim", warm, label="S2R sim")
+                best, scores = select_seed(reality, states, seeds, last, b.select_episodes)
+                save_policy(sdir, rcfg, *_pick(states, best), b.sim_updates_first)
+                write_json(out / "s2r" / "selection.json", {"seeds": seeds, "selection_scores": scores,
+                                                            "selected_seed": seeds[best]})
+        else:
+            sdir = out / "iter1" / "sim_selected"
+        rcfg_s2r, th_s2r, nm_s2r, _ = ev.load_run(sdir)
+        finals["s2r"] = (th_s2r, nm_s2r)
+    if "s2r" in cfg.baselines:
+        results["baselines"]["s2r"] = _cached(bdir / "s2r.json", lambda: _strip(
+            reality.evaluate(th_s2r, nm_s2r, last, cfg.compare_seed, cfg.evaluation)))
+    if "s2r_ft" in cfg.baselines:
+        fdir = out / "s2r_ft" / "final"
+        if not (fdir / "config.json").is_file():
+            log(f"[isr2] S2R+FT: fine-tuning the S2R model for {total_ft} updates")
+            th, nm = th_s2r, nm_s2r
+            # S2R+FT sees the same humans in the same order, without going back to sim.
+            for it in range(b.iterations):
+                th, nm, _ = fine_tune(cfg, reality, th, nm, b.finetune_updates[it], it, out / "s2r_ft" / f"ft{it + 1}",
+                                      rcfg_s2r)
+            save_policy(fdir, rcfg_s2r, th, nm, total_ft)
+        _, th, nm, _ = ev.load_run(fdir)
+        finals["s2r_ft"] = (th, nm)
+        results["baselines"]["s2r_ft"] = _cached(bdir / "s2r_ft.json", lambda: _strip(reality.evaluate(
+            th, nm, last, cfg.compare_seed, cfg.evaluation, out / "s2r_ft" / "eval_heatmaps.png")))
+    if "s2r_oracle" in cfg.baselines:
+        odir = out / "s2r_oracle"
+        if not (odir / "sim_selected" / "config.json").is_file():
+            log(f"[isr2] S2R-Oracle: sim training on {cfg.oracle_distribution}")
+            group, rcfg, states, seeds = train_sim(cfg, cfg.oracle_distribution, b.sim_updates_first, odir / "sim",
+                                                   warm, label="S2R-Oracle sim")
+            best, scores = select_seed(reality, states, seeds, last, b.select_episodes)
+            save_policy(odir / "sim_selected", rcfg, *_pick(states, best), b.sim_updates_first)
+        rcfg_o, th_o, nm_o, _ = ev.load_run(odir / "sim_selected")
+        finals["s2r_oracle"] = (th_o, nm_o)
+        results["baselines"]["s2r_oracle"] = _cached(bdir / "s2r_oracle.json", lambda: _strip(
+            reality.evaluate(th_o, nm_o, last, cfg.compare_seed, cfg.evaluation)))
         ft_updates = max(1, int(round(b.oracle_finetune_fraction * total_ft)))
-        th, nm, _ = fine_tune(cfg, reality, theta, norm, ft_updates, last, out / "s2r_oracle" / "finetune", rcfg)
-        results["baselines"]["s2r_oracle_ft"] = _strip(reality.evaluate(th, nm, last, 5, cfg.evaluation,
-                                                                         out / "s2r_oracle" / "eval_heatmaps.png"))
-        save_policy(out / "s2r_oracle" / "final", rcfg, th, nm, ft_updates)
-        for name in ("s2r_oracle", "s2r_oracle_ft"):
-            write_json(bdir / f"{name}.json", results["baselines"][name])
+        if not (odir / "final" / "config.json").is_file():
+            th, nm, _ = fine_tune(cfg, reality, th_o, nm_o, ft_updates, last, odir / "finetune", rcfg_o)
+            save_policy(odir / "final", rcfg_o, th, nm, ft_updates)
+        _, th, nm, _ = ev.load_run(odir / "final")
+        finals["s2r_oracle_ft"] = (th, nm)
+        results["baselines"]["s2r_oracle_ft"] = _cached(bdir / "s2r_oracle_ft.json", lambda: _strip(
+            reality.evaluate(th, nm, last, cfg.compare_seed, cfg.evaluation, odir / "eval_heatmaps.png")))
+
+    # The final comparison: every variant's final policy on the same throws and seeds (compare_seed; the
+    # baselines' evaluations above are these already).
+    reports = {}
+    for name, (th, nm) in finals.items():
+        if name in results["baselines"] and name != "isr2":
+            reports[name] = results["baselines"][name]
+        else:
+            reports[name] = _cached(out / "comparison" / f"{name}.json", lambda th=th, nm=nm: _strip(
+                reality.evaluate(th, nm, last, cfg.compare_seed, cfg.evaluation)))
+    results["comparison"] = {"seed": cfg.compare_seed, "player": getattr(reality, "player", lambda i: "")(last),
+                             "rallies": cfg.evaluation.rallies,
+                             "reports": {k: _summary(v) for k, v in reports.items()},
+                             "paired": compare_variants(reports, main) if len(reports) > 1 else {}}
+    for k in results["baselines"]:
+        if k != "isr2":
+            results["baselines"][k] = _summary(results["baselines"][k])
     results["final"] = results["iterations"][-1]["eval_finetuned"]
     results["wall_s"] = time.perf_counter() - t_start
     results["device"] = _device()
     write_json(out / "isr2.json", results)
     atomic_write_text(out / "isr2.md", markdown(results))
+    figure(results, out / "isr2.png")
     return results
 
 
-def _finished_iteration(d: Path):
-    """(entry, fine-tuned (cfg, theta, obs_norm), human-model rounds, S2R policy) of a finished
-    iteration folder, or None if it is not finished."""
-    import json
-
-    from ttjax import eval as ev
-    from ttjax import human_models as hm
-
-    if not (d / "iteration.json").is_file() or not (d / "finetune" / "config.json").is_file():
-        return None
-    entry = json.loads((d / "iteration.json").read_text())
-    cfg_ft, theta, norm, _ = ev.load_run(d / "finetune")
-    rounds = None
-    if (d / "player_model_next.yaml").is_file():
-        rounds = list(hm.read_player_model(d / "player_model_next.yaml").values())
-    cfg_sim, th_sim, nm_sim, _ = ev.load_run(d / "sim_selected")
-    return entry, (cfg_ft, theta, norm), rounds, (cfg_sim, th_sim, nm_sim, None)
+def _summary(r: dict) -> dict:
+    """A comparison row: Table 8 statistics, rates and their Wilson intervals (no per-turn lists)."""
+    return {k: v for k, v in r.items() if k not in ("turns", "lengths")}
 
 
 def _device() -> str:
@@ -491,22 +943,131 @@ def _strip(report: dict) -> dict:
     return {k: v for k, v in report.items() if k != "heatmaps"}
 
 
+NAMES = {"isr2_id": "i-S2R+id", "isr2": "i-S2R", "s2r": "S2R", "s2r_ft": "S2R+FT", "s2r_oracle": "S2R-Oracle",
+         "s2r_oracle_ft": "S2R-Oracle+FT"}
+
+
+def _ci(r: dict, key: str) -> str:
+    ci = r.get(f"{key}_ci95")
+    return f" ({ci[0]:.2f}-{ci[1]:.2f})" if ci else ""
+
+
 def markdown(results: dict) -> str:
-    """Table 8-style rows for every i-S2R round and baseline (all against the reality target)."""
+    """Table 8-style rows for every i-S2R round and variant (all against the reality target), the
+    identification of each iteration and the paired comparison."""
     rows = []
+    label = NAMES.get(results.get("main_variant", "isr2"), "i-S2R")
     for e in results["iterations"]:
-        rows.append((f"i-S2R sim {e['iteration']}", e["eval_sim"]))
-        rows.append((f"i-S2R fine-tuned {e['iteration']}", e["eval_finetuned"]))
-    names = {"s2r": "S2R", "s2r_ft": "S2R+FT", "s2r_oracle": "S2R-Oracle", "s2r_oracle_ft": "S2R-Oracle+FT"}
+        rows.append((f"{label} sim {e['iteration']}", e["eval_sim"]))
+        rows.append((f"{label} fine-tuned {e['iteration']}", e["eval_finetuned"]))
     for k, v in results["baselines"].items():
-        rows.append((names.get(k, k), v))
+        if k == "isr2":
+            for e in v["iterations"]:
+                rows.append((f"i-S2R sim {e['iteration']}", e["eval_sim"]))
+                rows.append((f"i-S2R fine-tuned {e['iteration']}", e["eval_finetuned"]))
+            continue
+        rows.append((NAMES.get(k, k), v))
     lines = [f"i-S2R for {results['player']} against the '{results['reality']}' reality target "
              f"({results.get('device', '')}, {results.get('wall_s', 0):.0f} s).", "",
              "| model | opponent | rallies | min | 25th | mean (std) | 75th | max | ended by robot / human / cap | "
-             "hit rate | return rate |", "|" + "---|" * 11]
+             "hit rate (95 %) | return rate (95 %) |", "|" + "---|" * 11]
     for name, r in rows:
         s, e = r["table8"], r["ended_by"]
         lines.append(f"| {name} | {r['player']} | {r['rallies']} | {s['min']:.0f} | {s['p25']:.1f} | "
                      f"{s['mean']:.1f} ({s['std']:.1f}) | {s['p75']:.1f} | {s['max']:.0f} | "
-                     f"{e['robot']} / {e['human']} / {e['cap']} | {r['hit_rate']:.2f} | {r['return_rate']:.2f} |")
+                     f"{e['robot']} / {e['human']} / {e['cap']} | {r['hit_rate']:.2f}{_ci(r, 'hit')} | "
+                     f"{r['return_rate']:.2f}{_ci(r, 'return')} |")
+    idents = [(e["iteration"], e["identification"]) for e in results["iterations"] if "identification" in e]
+    if idents:
+        lines += ["", "Identification after each fine-tuning round (ball: `ttjax sysid`, held-out and forecast RMSE, "
+                  "before = the training default; robot: `ttjax sysid-robot`, median over joints of the held-out "
+                  "q RMSE, before = the default surrogate):", "",
+                  "| iteration | ball tracks | effects | held-out before / after (mm) | forecast before / after (mm) | "
+                  "forecast cut | robot q RMSE before / after | previous fit | robot terms |", "|" + "---|" * 9]
+        for i, idn in idents:
+            if "skipped" in idn:
+                lines.append(f"| {i} | skipped: {idn['skipped']} |" + " |" * 7)
+                continue
+            sy, ro = idn["sysid"], idn["robot"]
+            terms = "; ".join(f"{j}: {'+'.join(t) or '-'}" for j, t in ro["terms"].items())
+            prev = ro.get("previous_fit_q_rmse_median")
+            lines.append(f"| {i} | {idn['ball_detections']} det. | {', '.join(sy['after']['effects']) or 'none'} | "
+                         f"{sy['before']['holdout_mm']:.1f} / {sy['after']['holdout_mm']:.1f} | "
+                         f"{sy['before']['forecast_mm']:.1f} / {sy['after']['forecast_mm']:.1f} | "
+                         f"{100 * (sy['forecast_cut'] or 0):.0f} % | {ro['before_q_rmse_median']:.2e} / "
+                         f"{ro['after_q_rmse_median']:.2e} | {'-' if prev is None else f'{prev:.2e}'} | {terms} |")
+    comp = results.get("comparison")
+    if comp and comp.get("paired"):
+        lines += ["", f"Final comparison on the same throws and seeds (seed {comp['seed']}, {comp['player']}, "
+                  f"{comp['rallies']} rallies each): return-rate differences, paired 95 % interval "
+                  "(Newcombe method 10) over the turns both played:", "",
+                  "| difference | turns | rates | difference (95 %) | excludes 0 |", "|---|---|---|---|---|"]
+        for k, p in comp["paired"].items():
+            a, bb = k.split(" - ")
+            lines.append(f"| {NAMES.get(a, a)} - {NAMES.get(bb, bb)} | {p['n']} | {p['rate_a']:.3f} vs {p['rate_b']:.3f} | "
+                         f"{p['difference']:+.3f} ({p['ci95'][0]:+.3f} to {p['ci95'][1]:+.3f}) | "
+                         f"{'yes' if p['excludes_zero'] else 'no'} |")
     return "\n".join(lines) + "\n"
+
+
+def figure(results: dict, path: Path) -> Path | None:
+    """isr2.png: per iteration the ball fit's held-out/forecast RMSE before and after, the robot's
+    median q RMSE before and after, the policy's hit and return rates in the reality (Wilson 95 %),
+    and the final comparison's return rates."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    its = results["iterations"]
+    fig, axes = plt.subplots(1, 4, figsize=(17, 3.8))
+    x = np.array([e["iteration"] for e in its])
+    idn = [e.get("identification") or {} for e in its]
+    ok = [("sysid" in i) for i in idn]
+    ax = axes[0]
+    if any(ok):
+        for k, (key, mk) in enumerate((("holdout_mm", "o"), ("forecast_mm", "s"))):
+            for phase, ls in (("before", ":"), ("after", "-")):
+                ax.plot(x[ok], [i["sysid"][phase][key] for i, o in zip(idn, ok) if o], ls, marker=mk,
+                        label=f"{key.split('_')[0]} {phase}")
+        ax.set_yscale("log")
+        ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "no identification", ha="center", transform=ax.transAxes)
+    ax.set_title("ball: sysid RMSE (mm)")
+    ax.set_xlabel("iteration")
+    ax = axes[1]
+    if any(ok):
+        ax.plot(x[ok], [i["robot"]["before_q_rmse_median"] for i, o in zip(idn, ok) if o], ":o", label="before (default)")
+        ax.plot(x[ok], [i["robot"]["after_q_rmse_median"] for i, o in zip(idn, ok) if o], "-o", label="after (fit)")
+        ax.set_yscale("log")
+        ax.legend(fontsize=7)
+    ax.set_title("robot: held-out q RMSE, median joint")
+    ax.set_xlabel("iteration")
+    ax = axes[2]
+    for key, name, c in (("hit", "hit", "C0"), ("return", "return", "C1")):
+        for stage, ls in (("eval_sim", ":"), ("eval_finetuned", "-")):
+            rates = np.array([e[stage][f"{key}_rate"] for e in its])
+            ax.plot(x, rates, ls, marker="o", color=c, label=f"{name} ({stage[5:]})")
+            ci = [e[stage].get(f"{key}_ci95") for e in its]
+            if all(ci):
+                ax.fill_between(x, [c_[0] for c_ in ci], [c_[1] for c_ in ci], color=c, alpha=0.12)
+    ax.set_ylim(0, 1)
+    ax.set_title("policy in the reality (Wilson 95 %)")
+    ax.set_xlabel("iteration")
+    ax.legend(fontsize=7)
+    ax = axes[3]
+    comp = (results.get("comparison") or {}).get("reports") or {}
+    names = list(comp)
+    if names:
+        r = np.array([comp[n]["return_rate"] for n in names])
+        ci = np.array([comp[n].get("return_ci95") or [v, v] for n, v in zip(names, r)])
+        ax.bar(range(len(names)), r, yerr=[r - ci[:, 0], ci[:, 1] - r], capsize=3)
+        ax.set_xticks(range(len(names)), [NAMES.get(n, n) for n in names], rotation=30, fontsize=7)
+        ax.set_ylim(0, 1)
+    ax.set_title("final: return rate, same throws")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -265,6 +265,35 @@ def spin_distribution(name: str, path: str | Path | None = None) -> SpinDistribu
     return SpinDistribution(levels=f(t["levels"]), quantiles_radps=f(q), chol=f(np.linalg.cholesky(corr)))
 
 
+def player_model_spin(path: str | Path) -> SpinDistribution | None:
+    """The spin a player-model file carries under `spin_distribution:` (spin_tables.yaml's form at its
+    `levels`: per-component quantiles, the normal scores' correlation; `ttjax isr2` writes it from the
+    spins its ball identification fitted to the throws seen); None where the file has none."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("ball distribution file not found", file=str(path))
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise InputError(f"not valid YAML ({err.__class__.__name__})", file=str(path)) from None
+    d = data.get("spin_distribution") if isinstance(data, Mapping) else None
+    if d is None:
+        return None
+    levels = load_spin_tables()["levels"]
+    q = d.get("quantiles_radps") if isinstance(d, Mapping) else None
+    if not isinstance(q, Mapping) or any(not isinstance(q.get(c), list) or len(q[c]) != len(levels)
+                                         or np.any(np.diff(np.asarray(q[c], float)) < 0) for c in "xyz"):
+        raise InputError(f"needs x, y, z lists of {len(levels)} non-decreasing quantiles", file=str(path),
+                         field="spin_distribution.quantiles_radps")
+    corr = np.asarray(d.get("normal_score_correlation", np.eye(3)), float)
+    if corr.shape != (3, 3) or not np.allclose(corr, corr.T) or np.any(np.linalg.eigvalsh(corr) <= 0):
+        raise InputError("must be a symmetric positive-definite 3x3 matrix", file=str(path),
+                         field="spin_distribution.normal_score_correlation")
+    qs = np.stack([np.asarray(q[c], np.float64) for c in "xyz"], -1)
+    f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    return SpinDistribution(levels=f(levels), quantiles_radps=f(qs), chol=f(np.linalg.cholesky(corr)))
+
+
 def player_spin(name: str | list[str], path: str | Path | None = None) -> str:
     """The spin distribution name `ball_tables.yaml`'s `spin:` section gives the throw distribution
     `name` (a distribution or mixture; a list: its first entry), else that section's `default`, else 'none'."""

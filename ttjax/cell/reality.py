@@ -1,11 +1,22 @@
 """The robot cell as `ttjax isr2`'s reality target: `reality: {target: "ttjax.cell.reality:CellReality",
 env: {cell: experiments/cells/default.yaml}}`. Fine-tuning episodes and evaluations run in CellEnv
 (the rally env's contract), on the human's changing throws of each round.
+
+`episodes(..., record=n)` plays the batch with the cell's recorders on (one rollout: the ES
+returns and, per robot step, the ball position and the joints' command/position/velocity come out
+of the same lax.scan) and hands back the first n episodes' arrays (`EpisodeBatch.recordings`, a
+ttjax.cell.recorders.Recording). `write_recordings` turns them into the files a real cell leaves
+behind (the cameras' ball.csv with their noise, dropouts and false detections; the controller's
+joints.csv), outside jit. The training side reads those files only, never the cell file.
 """
 
 from __future__ import annotations
 
-from ttjax.isr2 import SimReality, _rally_cfg
+from pathlib import Path
+
+import numpy as np
+
+from ttjax.isr2 import EpisodeBatch, SimReality, _rally_cfg
 
 
 class CellReality(SimReality):
@@ -19,6 +30,7 @@ class CellReality(SimReality):
 
         self.cell_file = dict(cfg.reality.env).get("cell") or str(cellcfg.DEFAULT_CELL)
         self.cell_config = cellcfg.load(self.cell_file)
+        self._recording_runs: dict = {}
 
     def _group(self, round_index: int):
         import jax
@@ -31,13 +43,91 @@ class CellReality(SimReality):
         player = self.player(round_index)
         if player not in self._groups:
             rcfg = _rally_cfg(self.cfg, player, self.cfg.real_learner, 1)
-            env = CellEnv(self.cell_config, file=self.cell_file, distribution=player)
+            # record=True: the state carries the last policy step's robot-step arrays (a few hundred
+            # floats), so one env serves the plain rollouts, the recording rollouts and the evaluations.
+            env = CellEnv(self.cell_config, file=self.cell_file, distribution=player, record=True)
             pol = policies.make(rcfg.policy, tuple(env.observation_size), int(env.action_size))
             flat = policies.flat(pol, jax.random.PRNGKey(0))
             es_cfg = rcfg.learner.resolved()
-            rollout = es.make_rollout(env, flat, es_cfg.horizon, rally.action_scale(env), rcfg.policy.obs_clip,
-                                      es_cfg.obs_norm, es.EnvKeys(rcfg.fault_metric, rcfg.sparse_metric))
+            keys = es.EnvKeys(rcfg.fault_metric, rcfg.sparse_metric)
+            scale = rally.action_scale(env)
+            rollout = es.make_rollout(env, flat, es_cfg.horizon, scale, rcfg.policy.obs_clip, es_cfg.obs_norm, keys)
             run = jax.jit(jax.vmap(jax.vmap(rollout, in_axes=(None, None, 0)), in_axes=(0, None, 0)))
             throws = jax.jit(jax.vmap(lambda k: env.reset(k).info["throw"]))
             self._groups[player] = (rcfg, env, run, throws)
+            rec = _recording_rollout(env, flat, es_cfg.horizon, scale, rcfg.policy.obs_clip, es_cfg.obs_norm, keys)
+            self._recording_runs[player] = jax.jit(jax.vmap(jax.vmap(rec, in_axes=(None, None, 0)), in_axes=(0, None, 0)))
         return self._groups[player]
+
+    def episodes(self, thetas, obs_norm, repeats, round_index, seed, record: int = 0) -> EpisodeBatch:
+        if record <= 0:
+            return super().episodes(thetas, obs_norm, repeats, round_index, seed)
+        import jax
+        import jax.numpy as jnp
+
+        from ttjax.cell.recorders import Recording
+        from ttjax.learners.es import _sum_moments
+
+        rcfg, env, _, throws_of = self._group(round_index)
+        run = self._recording_runs[self.player(round_index)]
+        thetas = jnp.asarray(thetas)
+        k = thetas.shape[0]
+        keys = self._keys(k, repeats, round_index, seed)
+        res, rec, out = run(thetas, obs_norm, keys)
+        moments = _sum_moments(res.moments, ~res.faulted)
+        take = min(int(record), k * repeats)
+        rec, out = jax.device_get((rec, out))
+        flat = lambda a: np.asarray(a).reshape((k * repeats,) + np.shape(a)[2:])[:take]  # noqa: E731
+        recording = Recording(dt_s=env.sim_dt, ball_pos=flat(rec["ball_pos"]), q=flat(rec["q"]), qd=flat(rec["qd"]),
+                              cmd=flat(rec["cmd"]), alive=flat(rec["alive"]), hit=flat(out["hit"]),
+                              returned=flat(out["returned"]), fault=flat(out["fault"]), valid=flat(out["valid"]))
+        seen = self._seen(env, throws_of, keys, round_index)
+        return EpisodeBatch(np.asarray(res.ret), np.asarray(res.sparse_ret), np.asarray(res.faulted), moments, seen,
+                            recording)
+
+    def write_recordings(self, recordings, out_dir, seed: int = 0, first_id: int = 0) -> dict:
+        """The cameras' ball.csv and the controller's joints.csv of Recordings (ttjax.cell.recorders),
+        episode ids from `first_id` on; returns paths and counts (recorders.write_recordings)."""
+        from ttjax.cell import recorders
+
+        recs = [r for r in recordings if r is not None and len(r.hit)]
+        if not recs:
+            return {"episodes": 0}
+        cat = lambda name: np.concatenate([getattr(r, name) for r in recs])  # noqa: E731
+        rec = recorders.Recording(dt_s=recs[0].dt_s, **{n: cat(n) for n in ("ball_pos", "q", "qd", "cmd", "alive", "hit",
+                                                                              "returned", "fault", "valid")})
+        info = recorders.write_recordings(rec, self.cell_config.recorder, Path(out_dir), seed=seed, first_id=first_id)
+        return {"episodes": int(len(rec.hit)), "hits": int(rec.hit.sum()), "returns": int(rec.returned.sum()), **info}
+
+
+def _recording_rollout(env, flat, horizon: int, scale, obs_clip: float, use_obs_norm: bool, keys):
+    """rollout(theta, obs_norm, key) -> (es.Rollout, per-robot-step arrays (T * S, ...), outcomes):
+    ttjax.learners.es's masked episode (the same start and body, so the returns equal its
+    make_rollout's) as a lax.scan over the horizon that also emits the cell's recorder arrays
+    (CellEnv(record=True)'s info['record']) and the robot step's alive mask."""
+    import jax
+    import jax.numpy as jnp
+
+    from ttjax.learners import es
+
+    start, body = es._episode(env, flat, scale, obs_clip, use_obs_norm, keys)
+    S = env.n_substeps
+
+    def rollout(theta, obs_norm, key):
+        c0 = start(key)
+
+        def step(c, _):
+            alive = c[3] > 0
+            c2 = body(theta, obs_norm, c)
+            m = c2[0].metrics
+            return c2, (c2[0].info["record"], alive, alive & (m["hit"] > 0), alive & (m["land_opponent"] > 0))
+
+        c, (rec, alive, hit, land) = jax.lax.scan(step, c0, None, length=horizon)
+        _, ret, sparse, _, faulted, steps, moments = c
+        flat_rec = {k: v.reshape((-1,) + v.shape[2:]) for k, v in rec.items()}
+        flat_rec["alive"] = jnp.repeat(alive, S)
+        out = {"hit": hit.any() & ~faulted, "returned": land.any() & ~faulted, "fault": faulted,
+               "valid": c0[0].info["throw"].valid}
+        return es.Rollout(ret, sparse, faulted, steps, moments), flat_rec, out
+
+    return rollout

@@ -1,0 +1,44 @@
+# i-S2R that closes on measured data (issue 35), against the robot cell (experiments/cells/default.yaml,
+# MuJoCo ball): each iteration fine-tunes in the cell with its recorders on (at most
+# identification.max_throws episodes per round), then fits `ttjax sysid` on the cameras' ball tracks and
+# `ttjax sysid-robot` on the joint logs of every round so far; the next sim round trains on the fitted
+# ball_model.json and servo_model.json, and on the human model with the fitted throws' spin.
+# Seed 000 C budgets: 3 iterations, adaptation rounds of 5,000 updates, real fine-tuning 60 + 70 + 70
+# updates with the Table 3 real preset (bgs_real: 5 directions x 3 repeats x 200 steps).
+# The first round starts from the committed update-24700 policy (init_from; it was trained on S2R-Oracle
+# throws with sim sigma 0.005, hence sim_learner sigma 0.005); from it each variant first trains
+# sim_updates_first = 5,000 updates on its own distribution: i-S2R on the player's first model (D_0 =
+# player3_M0), S2R on Table 9's hand-designed `large` (s2r_distribution; medium and narrow are the
+# other columns), S2R-Oracle on its own (oracle_distribution). i-S2R without identification (the seed's
+# loop, baseline `isr2`) shares iteration 1 and branches after it. Evaluation: 200 rallies per row
+# (ttjax.eval's rally assembly), the final comparison of every variant on the same throws (compare_seed)
+# with paired 95 % intervals on the return-rate differences.
+# GPU, in <= 9-minute resumable calls:  bash experiments/bench/gpu_isr2_cell.sh   (rerun resumes)
+#   ttjax isr2 --config experiments/isr2_cell.yaml --out runs/isr2_cell   (the same, unbounded)
+player: player3
+seed: 0
+init_from: experiments/results/h200_bgs_warm_24700
+env: {robot_mode: servo, kinematics: chain, throw_spin: player}
+policy: {kind: cnn}
+sim_learner: {preset: bgs_sim, sigma: 0.005}
+real_learner: {preset: bgs_real}
+budgets:
+  iterations: 3
+  sim_updates_first: 5000
+  sim_updates_adapt: 5000
+  finetune_updates: [60, 70, 70]
+  seeds: 3
+  select_episodes: 50
+evaluation: {rallies: 200, max_robot_turns: 100, batch: 1024}
+reality:
+  target: ttjax.cell.reality:CellReality
+  env: {cell: experiments/cells/default.yaml}
+identification:
+  enabled: true
+  max_throws: 300
+  sysid: {}          # the ttjax sysid CLI's defaults (4 folds, 32 search trajectories, 8 rounds)
+  sysid_robot: {}    # the ttjax sysid-robot CLI's defaults (4 folds, 0.2 s windows)
+  spin: true
+baselines: [isr2, s2r, s2r_ft, s2r_oracle]
+s2r_distribution: large
+compare_seed: 7
