@@ -426,6 +426,11 @@ def test_cli_end_to_end_writes_report_and_loadable_model(tmp_path):
     r = (fit["final_pred_m"] - fit["pos_m"])[inl]
     assert np.sqrt(np.mean(np.sum(r ** 2, -1))) == pytest.approx(rep["final"]["rmse_m"], rel=1e-3)
     assert fit["final_local"].shape == (rep["n_trajectories"], E.N_LOCAL) and len(fit["traj_id"]) == rep["n_trajectories"]
+    # Flights above 3x the floor are flagged by id: exactly those of fit.npz's per-flight RMS.
+    d2 = np.where(inl, np.sum((fit["final_pred_m"] - fit["pos_m"]) ** 2, -1), 0.0)
+    per = np.sqrt(d2.sum(1) / np.maximum(inl.sum(1), 1))
+    over = {str(i) for i, r_i, n in zip(fit["traj_id"], per, inl.sum(1)) if n and r_i > 3 * rep["noise_floor_m"]}
+    assert {f["id"] for f in rep["diagnosis"]["flagged_flights"]} == over
     model, params = ball.load_model(out / "ball_model.json")
     assert model.table_impact in ("restitution", "coulomb")
     assert main(["ball", "--model", str(out / "ball_model.json"), "--p0", "0", "1.2", "0.4", "--v0", "0", "-4.5", "1",

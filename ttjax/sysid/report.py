@@ -21,6 +21,7 @@ from ttjax.sysid.loop import Evaluation, LoopConfig, Problem
 
 AUTOCORR_WHITE = 0.25        # lag-1 residual autocorrelation above this is structure, not noise
 IMPACT_WINDOW = 3            # samples either side of an impact counted as "at the impact"
+FLAG_OVER_FLOOR = 3.0        # a flight the final fit leaves above this x the noise floor is flagged by id
 
 
 def residuals(problem: Problem, ev: Evaluation, idx=None) -> np.ndarray:
@@ -261,6 +262,34 @@ def common_spin(spin_radps: np.ndarray, vel_mps: np.ndarray, magnus_km: float, d
     return out
 
 
+def flagged_flights(problem: Problem, ev: Evaluation, factor: float = FLAG_OVER_FLOOR) -> list[dict]:
+    """The flights the fit `ev` leaves above `factor` x the noise floor (RMS 3-D distance over the flight's
+    inliers), worst first, each with its likely cause: the largest velocity change inside it that the
+    segmentation did not cut (`segment.uncut_jumps`: an impact it has no surface for, e.g. a racket touch),
+    else a flight the laws do not fit. (A jump within 1.25 side windows of a cut impact is not seen.)"""
+    from ttjax.sysid import segment as S
+
+    d = np.linalg.norm(residuals(problem, ev), axis=-1)
+    m = problem.seg.inlier
+    count = m.sum(1)
+    per = np.sqrt(np.where(m, d ** 2, 0.0).sum(1) / np.maximum(count, 1))
+    bad = np.nonzero((count > 0) & (per > factor * problem.seg.noise_floor_m))[0]
+    if not len(bad):
+        return []
+    jump, _, t_hit, p_hit, _ = S.uncut_jumps(problem.traj, problem.seg)
+    out = []
+    for i in bad[np.argsort(-per[bad])]:
+        k = int(np.argmax(jump[i]))
+        if jump[i, k] > S.IMPACT_MIN_JUMP_MPS:
+            cause = (f"an impact the segmentation did not cut: the velocity changes by {jump[i, k]:.1f} m/s at t = "
+                     f"{t_hit[i, k]:.3f} s, at {np.round(p_hit[i, k], 2).tolist()} m")
+        else:
+            cause = "no velocity jump above the impact floor: a flight the laws do not fit"
+        out.append({"id": problem.traj.traj_id[i], "rmse_m": float(per[i]), "over_floor": float(per[i] / problem.seg.noise_floor_m),
+                    "likely_cause": cause})
+    return out
+
+
 def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> dict:
     base, final = result["baseline"], result["final"]
     floor = problem.seg.noise_floor_m
@@ -315,6 +344,11 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
             summary += ", " + " and ".join(law_like) + ": partly a law of the throw that the library's drag laws miss"
     if E.scatter_slots(final.effects):
         summary += "; ball_model.json carries the spreads for the envs to draw each episode's bounce and drag from"
+    flagged = flagged_flights(problem, final)
+    if flagged:
+        uncut = sum(f["likely_cause"].startswith("an impact") for f in flagged)
+        summary += (f"; {len(flagged)} flights fit above {FLAG_OVER_FLOOR:g}x the floor (diagnosis.flagged_flights, by id"
+                    f"{f', {uncut} with an impact the segmentation did not cut' if uncut else ''})")
     terms = lambda ev: {"flight_terms": list(E.final_ball_model(problem.spec, problem.base_model, ev.effects).flight_terms),
                         "table_impact": E.final_ball_model(problem.spec, problem.base_model, ev.effects).table_impact,
                         "effects": list(ev.effects)}
@@ -334,6 +368,7 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
             "residual_before": struct_before,
             "residual_after": struct_after,
             "holdout_over_noise_floor": holdout_ratio,
+            "flagged_flights": flagged,
             "forecast_reduction": (1.0 - final.forecast_rmse / base.forecast_rmse) if base.forecast_rmse else None,
             "runner_up": [{k: s.get(k) for k in ("round", "effect", "holdout_rmse_m", "forecast_rmse_m",
                                                   "relative_gain", "paired_z", "delta_bic")} for s in runner_up[:5]],

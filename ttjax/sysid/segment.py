@@ -9,6 +9,7 @@ residual of local cubic fits inside flights, corrected for their leverage.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 
@@ -389,28 +390,36 @@ WEAK_HIT_SIDE_WINDOW = 2 * SIDE_WINDOW   # samples per side: averages the noise 
 WEAK_HIT_CLEARANCE = 1.25
 
 
-def weak_unmodelled_impacts(traj: Trajectories, seg: Segmentation) -> tuple[np.ndarray, np.ndarray]:
-    """(N, L) bool, True at the point before the kink, and (N, L) the kink's time (s): impacts away from every modelled
-    surface that the data set's one jump threshold missed, found against each trajectory's own
-    threshold: a racket touching the ball softly (a 2-3 m/s jump, under the 3.65 m/s that 2 mm noise
-    at 125 Hz sets for the whole set) turns a flight without a table, net or floor there. Such a
-    flight, left whole, fits at 50-80 mm (the robot cell's recordings). A jump is taken where it
-    exceeds IMPACT_JUMP_SCALE x the trajectory's own median jump (and IMPACT_MIN_JUMP_MPS), is the
-    largest within the window among the points more than a window from every impact already found,
-    and is not at a surface (world frame)."""
+def uncut_jumps(traj: Trajectories, seg: Segmentation):
+    """Per point, over WEAK_HIT_SIDE_WINDOW-sample side windows: the velocity jump (m/s; 0 where either
+    side's fit is short of samples or within WEAK_HIT_CLEARANCE windows of an impact `seg` already has,
+    whose tail would raise it), the kink's time (s) and position (m), and whether the ball went down
+    before and up after; also the jumps of every point with both fits whole (NaN elsewhere), known impacts'
+    neighbourhoods included (a trajectory's typical jump: the scale of its threshold)."""
     w = WEAK_HIT_SIDE_WINDOW
     jump, usable, t_hit, p_hit, is_table, count = _jumps(traj, seg.inlier, w)
     # Both sides' fits whole (most of the window's samples inliers): a short side's velocity is noise.
     usable = usable & (count >= w - 2)
-    med = np.array([np.median(j[u]) if u.any() else np.inf for j, u in zip(jump, usable)])
-    threshold = np.maximum(IMPACT_MIN_JUMP_MPS, IMPACT_JUMP_SCALE * med)[:, None]
-    # A known impact raises the jump of every point whose windows reach it: those points are left out
-    # before the peaks are picked, so a hit a window or two after a bounce is not hidden by its tail.
     dt = np.nanmedian(np.where(traj.valid[:, 1:] & traj.valid[:, :-1], np.diff(traj.t_s, axis=1), np.nan))
     with np.errstate(invalid="ignore"):
         near_known = (np.abs(traj.t_s[..., None] - seg.impact_t_s[:, None, :]) <= WEAK_HIT_CLEARANCE * w * dt).any(-1)
-    jump = np.where(usable & ~near_known, jump, 0.0)
-    peak = (jump > threshold) & _local_max(jump, w)
+    return np.where(usable & ~near_known, jump, 0.0), np.where(usable, jump, np.nan), t_hit, p_hit, is_table
+
+
+def weak_unmodelled_impacts(traj: Trajectories, seg: Segmentation) -> tuple[np.ndarray, np.ndarray]:
+    """(N, L) bool, True at the point before the kink, and (N, L) the kink's time (s): impacts away from every
+    modelled surface that the data set's one jump threshold missed, found against each trajectory's own
+    threshold: a racket touching the ball softly (a 2-3 m/s jump, under the 3.65 m/s that 2 mm noise
+    at 125 Hz sets for the whole set) turns a flight without a table, net or floor there. Such a
+    flight, left whole, fits at 50-80 mm (the robot cell's recordings). A jump (`uncut_jumps`) is taken
+    where it exceeds IMPACT_JUMP_SCALE x the trajectory's own median jump (and IMPACT_MIN_JUMP_MPS), is
+    the largest within the window, and is not at a surface (world frame)."""
+    jump, every, t_hit, p_hit, is_table = uncut_jumps(traj, seg)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)     # a trajectory with no whole window: no threshold
+        med = np.nan_to_num(np.nanmedian(every, axis=1), nan=np.inf)
+    threshold = np.maximum(IMPACT_MIN_JUMP_MPS, IMPACT_JUMP_SCALE * med)[:, None]
+    peak = (jump > threshold) & _local_max(jump, WEAK_HIT_SIDE_WINDOW)
     return peak & ~_at_surface(p_hit, is_table, _bounce_plane(seg)), t_hit
 
 
