@@ -431,6 +431,8 @@ def test_cli_end_to_end_writes_report_and_loadable_model(tmp_path):
     per = np.sqrt(d2.sum(1) / np.maximum(inl.sum(1), 1))
     over = {str(i) for i, r_i, n in zip(fit["traj_id"], per, inl.sum(1)) if n and r_i > 3 * rep["noise_floor_m"]}
     assert {f["id"] for f in rep["diagnosis"]["flagged_flights"]} == over
+    # No fitted quantity of the control ends on its bound (and the report says which would).
+    assert rep["diagnosis"]["on_bounds"] == []
     model, params = ball.load_model(out / "ball_model.json")
     assert model.table_impact in ("restitution", "coulomb")
     assert main(["ball", "--model", str(out / "ball_model.json"), "--p0", "0", "1.2", "0.4", "--v0", "0", "-4.5", "1",

@@ -43,3 +43,22 @@ def test_bounce_tilts_that_follow_the_incoming_ball_are_told_from_a_scatter():
     scatter = rng.normal(0.0, 0.015, (60, 2))
     assert min(report._r2_on(law, vel)) > 0.95
     assert max(report._r2_on(scatter, vel)) < 0.2
+
+
+def test_a_fitted_quantity_on_its_box_bound_is_listed():
+    """A per-trajectory spin at the fit's +1500 rad/s bound is named with its count; a spin inside is not,
+    and a quantity that is not free (the drag's bound under no drag effect) is not judged."""
+    import types
+
+    from ttjax.sysid import effects as E
+    from ttjax.sysid import report
+
+    local = np.zeros((3, E.N_LOCAL), np.float32)
+    spin = E.LOCAL_INDEX["spin0_radps"]
+    local[1, spin.start] = 1500.0
+    local[2, spin.start + 1] = 900.0
+    ev = types.SimpleNamespace(effects=("magnus_spin",), shared=np.zeros(E.N_SHARED, np.float32), local=local)
+    assert report.on_bounds(ev) == [{"quantity": "spin0_radps", "scope": "per trajectory", "bounds": [-1500.0, 1500.0],
+                                     "components": [0], "count": 1}]
+    local[1, spin.start] = 0.0
+    assert report.on_bounds(ev) == []

@@ -290,6 +290,26 @@ def flagged_flights(problem: Problem, ev: Evaluation, factor: float = FLAG_OVER_
     return out
 
 
+def on_bounds(ev: Evaluation) -> list[dict]:
+    """The free fitted quantities that end on their box bounds (effects.Slot lo/hi, the fit's constraints):
+    a shared value by name and component, a per-trajectory one by how many trajectories sit there."""
+    fs, fl = E.free_masks(ev.effects)
+    out = []
+    for slots, index, free, values, scope in ((E.SHARED_SLOTS, E.SHARED_INDEX, fs, ev.shared[None], "shared"),
+                                              (E.LOCAL_SLOTS, E.LOCAL_INDEX, fl, ev.local, "per trajectory")):
+        for slot in slots:
+            sl = index[slot.name]
+            if not free[sl].any() or not (np.isfinite(slot.lo) or np.isfinite(slot.hi)):
+                continue
+            v = np.asarray(values[:, sl], np.float64)
+            tol = 1e-6 * max(1.0, abs(slot.lo) if np.isfinite(slot.lo) else 0.0, abs(slot.hi) if np.isfinite(slot.hi) else 0.0)
+            at = (v <= slot.lo + tol) | (v >= slot.hi - tol)
+            if at.any():
+                out.append({"quantity": slot.name, "scope": scope, "bounds": [slot.lo, slot.hi],
+                            "components": np.nonzero(at.any(0))[0].tolist(), "count": int(at.any(1).sum())})
+    return out
+
+
 def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> dict:
     base, final = result["baseline"], result["final"]
     floor = problem.seg.noise_floor_m
@@ -345,6 +365,10 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
     if E.scatter_slots(final.effects):
         summary += "; ball_model.json carries the spreads for the envs to draw each episode's bounce and drag from"
     flagged = flagged_flights(problem, final)
+    bounded = on_bounds(final)
+    if bounded:
+        summary += "; on a bound: " + ", ".join(f"{b['quantity']} ({b['count']} {'trajectories' if b['scope'] != 'shared' else 'value'})"
+                                                for b in bounded)
     if flagged:
         uncut = sum(f["likely_cause"].startswith("an impact") for f in flagged)
         summary += (f"; {len(flagged)} flights fit above {FLAG_OVER_FLOOR:g}x the floor (diagnosis.flagged_flights, by id"
@@ -369,6 +393,7 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
             "residual_after": struct_after,
             "holdout_over_noise_floor": holdout_ratio,
             "flagged_flights": flagged,
+            "on_bounds": bounded,
             "forecast_reduction": (1.0 - final.forecast_rmse / base.forecast_rmse) if base.forecast_rmse else None,
             "runner_up": [{k: s.get(k) for k in ("round", "effect", "holdout_rmse_m", "forecast_rmse_m",
                                                   "relative_gain", "paired_z", "delta_bic")} for s in runner_up[:5]],
