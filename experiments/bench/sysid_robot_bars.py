@@ -6,9 +6,9 @@
 - delay: the fitted delay_s against the hidden delay_ms (and, for reference, against the dead time of
   the first-order-plus-dead-time fit to the cell's own step response, which also holds the actuator's
   second-order lag);
-- time constant: a first-order (plus dead time) fit to the cell's step response at the reference pose
-  (ttjax.sysid_robot.steps, 2 % of the speed limit from rest at home) against the same fit to the
-  fitted surrogate's response to the same commands;
+- time constant: like with like, a first-order (plus dead time) fit to the cell's step response at the
+  reference pose (ttjax.sysid_robot.steps, 2 % of the speed limit from rest at home) against the same fit
+  to the fitted surrogate's response to the same commands (servo_model.json simulated from rest at home);
 - tracking: report.json's held-out RMSE of the fit over the default surrogate's, per joint.
 """
 
@@ -54,7 +54,8 @@ def bars(logs: Path, fit: Path) -> dict:
             "qd_max_fit": float(params.qd_max[j]), "qdd_max_fit": float(params.qdd_max[j]),
             "qd_max_hidden": float(hidden["hidden"].get("qd_limit_frac", [1.0] * 8)[j] * lim.qd_max[j]),
             "qdd_max_hidden": float(hidden["hidden"].get("qdd_limit_frac", [1.0] * 8)[j] * lim.qdd_max[j]),
-            "track_q_ratio": pj["final_over_default"]["q"], "track_qd_ratio": pj["final_over_default"]["qd"]}
+            "track_q_ratio": pj["final_over_default"]["q"], "track_qd_ratio": pj["final_over_default"]["qd"],
+            "single_joint_second_order": pj.get("single_joint_second_order")}
     e = out.values()
     summary = {
         "delay_within_10pct": int(sum(abs(v["delay_rel_err"]) <= BAR_DELAY for v in e)),

@@ -3,7 +3,8 @@
     python experiments/bench/sysid_robot_bench.py [--cell-logs DIR] [--out experiments/bench/sysid_robot_cpu.json]
 
 1. control: logs of the default surrogate itself (servo_step from fit_servo's safe command sequences,
-   16 smooth random + 8 step sequences of 2.4 s) -> its parameters back, no term;
+   16 smooth random + 8 step sequences of 2.4 s, and 8 more per fraction in --extra-steps) -> its
+   parameters back, no term;
 2. injected delay on the surrogate (per-joint delays, not multiples of the tick) -> recovered;
 3. dynamics mode (the MJCF's step in plain MuJoCo, as fit_servo; mjx.step gives the same logs, see the
    long-tier test) with and without an injected delay -> the fitted delays' difference against the
@@ -23,6 +24,7 @@ import numpy as np
 
 INJECTED_S = (0.012, 0.008, 0.015, 0.010, 0.020, 0.007, 0.013, 0.018)
 SURROGATE_DELAYS_S = (0.004, 0.006, 0.011, 0.012, 0.0095, 0.013, 0.0137, 0.009)
+EXTRA_STEPS = "0.1,0.2,0.3"   # the cell logs' too (sysid_robot_logs.py --extra-steps)
 
 
 def _fit(log):
@@ -44,6 +46,8 @@ def _summary(ident, truth_delay, truth_tau=None) -> dict:
            "spread_ms": np.round(np.asarray(p.delay_spread_s) * 1e3, 3).tolist(),
            "holdout_q_ratio_fit_over_default": [round(rep["per_joint"][n]["final_over_default"]["q"], 4)
                                                 for n in rep["per_joint"]],
+           "single_joint_tested": ident.single["tested"].astype(int).tolist(),
+           "single_joint_z": np.round(ident.single["z"], 2).tolist(),
            "wall_s": round(ident.wall_time_s, 1)}
     if truth_delay is not None:
         t = np.asarray(truth_delay)
@@ -63,10 +67,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cell-logs", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("sysid_robot_cpu.json"))
+    ap.add_argument("--extra-steps", default=EXTRA_STEPS, metavar="F1,F2,...",
+                    help="more single-joint step sequences per joint at these fractions of the speed limit")
     args = ap.parse_args(argv)
     lim, q0, default = robot.default_limits(), robot.home_q(), load_servo_params()
-    cmds = record.commands(lim, q0, 0, 16, 2.4)
-    res = {"device": "shared 2-core CPU VM", "logs": "16 smooth random + 8 step sequences of 2.4 s at a 4 ms tick, safe"}
+    extra = tuple(float(v) for v in args.extra_steps.split(",") if v)
+    cmds = record.commands(lim, q0, 0, 16, 2.4, extra_step_fractions=extra)
+    res = {"device": "shared 2-core CPU VM",
+           "logs": f"16 smooth random + {8 * (1 + len(extra))} single-joint step sequences (60 % and {list(extra)} of "
+                   "the speed limit) of 2.4 s at a 4 ms tick, safe"}
     ident, _ = _fit(record.surrogate_log(default, lim, cmds, q0))
     res["control"] = _summary(ident, np.zeros(8), np.asarray(default.tau_s))
     print("control", res["control"])
@@ -83,6 +92,12 @@ def main(argv=None) -> int:
         dyn[name] = _summary(ident, np.zeros(8) + d)
         dyn[name]["record_s"] = round(rec_s, 1)
         dyn[name]["first_order_delay_ms"] = np.round(ident.base.theta[:, 1] * 1e3, 3).tolist()
+        sj = ident.single
+        dyn[name]["single_joint"] = {"taken": sj["taken"].astype(int).tolist(), "z": np.round(sj["z"], 1).tolist(),
+                                     "second_order_delay_ms": None if sj["second_order"] is None else
+                                     np.round(sj["second_order"][:, 1] * 1e3, 3).tolist(),
+                                     "second_order_wn": None if sj["second_order"] is None else
+                                     np.round(sj["second_order"][:, 2], 2).tolist()}
     # Like with like: the first-order-with-delay fits (the selection may take a second-order term at zero
     # injection, where the delay sits at its bound 0, and not with the injected delay).
     diff = np.asarray(dyn["injected"]["first_order_delay_ms"]) - np.asarray(dyn["zero"]["first_order_delay_ms"])

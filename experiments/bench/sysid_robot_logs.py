@@ -73,6 +73,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--source", choices=("cell", "dynamics"), default="cell")
     ap.add_argument("--delay-ms", default="12,8,15,10,20,7,13,18", help="dynamics: the injected delays")
+    ap.add_argument("--backend", choices=("mjx", "mujoco"), default="mjx",
+                    help="dynamics: mjx.step or the same MJCF and step in plain MuJoCo (C speed on a CPU)")
+    ap.add_argument("--extra-steps", default="", metavar="F1,F2,...",
+                    help="one more single-joint step sequence per joint at each fraction of the speed limit")
     ap.add_argument("--cell-set", action="append", default=[], metavar="KEY=VALUE",
                     help="cell: an override of the default cell file (e.g. robot.hidden.frictionloss=[0,0,0,0,0,0,0,0])")
     args = ap.parse_args(argv)
@@ -89,10 +93,11 @@ def main(argv=None) -> int:
         hidden = {"delay_ms": delay * 1e3, "kv_scale": np.ones(8)}
 
         def run(c):
-            lg = record.dynamics_log(c, q0, delay_s=delay, dt_s=tick, n_substeps=n_sub)
+            lg = record.dynamics_log(c, q0, delay_s=delay, dt_s=tick, n_substeps=n_sub, backend=args.backend)
             return lg.q, lg.qd
         robot_dt = tick / n_sub
-    cmds = record.commands(lim, q0, args.seed, args.episodes, args.duration, dt_s=tick)
+    extra = tuple(float(v) for v in args.extra_steps.split(",") if v)
+    cmds = record.commands(lim, q0, args.seed, args.episodes, args.duration, dt_s=tick, extra_step_fractions=extra)
     q, qd = run(cmds)
     t = np.broadcast_to(np.arange(cmds.shape[1]) * tick, cmds.shape[:2])
     args.out.mkdir(parents=True, exist_ok=True)
@@ -103,7 +108,7 @@ def main(argv=None) -> int:
     (args.out / "hidden.json").write_text(json.dumps(
         {"hidden": {k: np.asarray(v).tolist() for k, v in hidden.items()}, "source": args.source, "tick_s": tick,
          "robot_dt_s": robot_dt,
-         "episodes": int(cmds.shape[0]), "cell_set": args.cell_set, "duration_s": args.duration, "seed": args.seed,
+         "episodes": int(cmds.shape[0]), "extra_steps": list(extra), "cell_set": args.cell_set, "duration_s": args.duration, "seed": args.seed,
          "device": str(jax.devices()[0]), "wall_s": time.perf_counter() - t0}, indent=1))
     print(f"{args.out}: {cmds.shape[0]} episodes, {time.perf_counter() - t0:.0f} s on {jax.devices()[0]}")
     return 0

@@ -22,12 +22,13 @@ from ttjax.sysid_robot import identify, record
 
 DELAYS_S = (0.004, 0.006, 0.011, 0.012, 0.0095, 0.013, 0.0137, 0.009)   # not multiples of the 4 ms tick
 N_RANDOM, DURATION_S = 8, 1.2
+EXTRA_STEPS = (0.08, 0.12)   # with the 15 % steps: three single-joint episodes per joint, the single-joint test runs
 
 
 @pytest.fixture(scope="module")
 def setup():
     lim, q0 = robot.default_limits(), robot.home_q()
-    cmds = record.commands(lim, q0, 0, N_RANDOM, DURATION_S, safe=False)
+    cmds = record.commands(lim, q0, 0, N_RANDOM, DURATION_S, safe=False, extra_step_fractions=EXTRA_STEPS)
     return lim, q0, cmds, load_servo_params()
 
 
@@ -39,6 +40,8 @@ def test_control_returns_the_default_surrogate_and_adds_no_term(setup):
     lim, q0, cmds, default = setup
     ident = identify.identify(record.surrogate_log(default, lim, cmds, q0), progress=lambda m: None)
     assert not ident.final.terms.any(), ident.final.terms
+    sj = ident.single   # the single-joint second-order test ran (gantry_y's episodes share a fold here), took none
+    assert sj["tested"].sum() >= 7 and not sj["taken"].any() and not sj["kept"].any(), (sj["tested"], sj["z"], sj["gain"])
     p = ident.params
     np.testing.assert_allclose(np.asarray(p.tau_s), np.asarray(default.tau_s), rtol=0.01)
     assert np.all(np.asarray(p.delay_s) < 0.0002)                       # < 5 % of a tick
@@ -131,6 +134,30 @@ def test_injected_delay_on_dynamics_mode_logs(setup):
     fits = [identify.identify(record.dynamics_log(cmds, q0, delay_s=d, n_substeps=3, backend="mujoco"),
                               progress=lambda m: None).base.theta[:, 1] for d in (0.0, inj)]
     np.testing.assert_allclose(fits[1] - fits[0], inj, rtol=0.10)
+
+
+def test_single_joint_windows():
+    """A window is joint j's own where only j is commanded (others under 1 % of their speed limit over the
+    window and its history) at 5-35 % of its speed limit, and j moves at the window's start."""
+    from ttjax.sysid_robot.single import own_windows
+    from ttjax.sysid_robot.windows import Windows
+
+    qd_max = np.full(8, 4.0)
+    cmd = np.zeros((5, 10, 8), np.float32)
+    cmd[0, :, 2] = 0.5                        # j1 alone, 12 %: its own
+    cmd[1, :, 2], cmd[1, 3, 4] = 0.5, 0.1     # j1 and, for one tick, j3 at 2.5 %: nobody's
+    cmd[2, :, 5] = 0.01                       # j4 at 0.25 %: not excited
+    cmd[3, :, 7] = 2.0                        # j6 at 50 %: past the linear range
+    cmd[4, 6:, 0], cmd[4, :, 1] = -1.0, 0.03  # gantry_x at 25 %, gantry_y at 0.75 % (still): gantry_x's own
+    qd = np.zeros((6, 11, 8), np.float32)
+    qd[:, 0] = 0.3                            # every joint moving at the windows' first tick...
+    qd[5, 0, 2] = 0.05                        # ... but j1 in window 5: from (near) rest, the friction's breakaway
+    cmd = np.concatenate([cmd, cmd[:1]])
+    w = Windows(q=None, qd=qd, qdd0=None, cmd=cmd, episode=np.arange(6), half=np.zeros(6), dt_s=0.004, history=2,
+                n_episodes=6)
+    expect = np.zeros((6, 8), bool)
+    expect[0, 2] = expect[4, 0] = True
+    np.testing.assert_array_equal(own_windows(w, qd_max), expect)
 
 
 def test_servo_model_file_errors_name_the_field(setup, tmp_path):

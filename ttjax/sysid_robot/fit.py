@@ -113,14 +113,15 @@ def grid_sse(thetas: np.ndarray, second: np.ndarray, windows, limits, n_windows:
 @functools.partial(jax.jit, static_argnames=("dt_s", "history", "n_iter"))
 def levenberg_marquardt(theta0, free, second, weights, win, limits, lo, hi, dt_s: float, history: int,
                         n_iter: int = LM_ITERATIONS):
-    """Per fold (theta0 (F, 8, 5), window weights (F, N)) and joint, the free parameters (free (8, 5))
+    """Per fold (theta0 (F, 8, 5), window weights (F, N) or per joint (F, N, 8)) and joint, the free parameters (free (8, 5))
     that minimise the weighted open-loop objective -> (theta (F, 8, 5), objective (F, 8)). One compiled
     program serves every term set (free and second are arrays, not static)."""
     u_lo, u_hi = _to_u(lo), _to_u(hi)
     n_p = theta0.shape[-1]
 
     def one(theta, w):
-        sw = jnp.sqrt(w)[:, None, None, None]
+        # Window weights (N,) shared by the joints, or (N, 8) per joint (each joint's own windows).
+        sw = jnp.sqrt(w)[:, None, None, None] if w.ndim == 1 else jnp.sqrt(w)[:, None, None, :]
 
         def res(u):
             return M.residuals(_from_u(u), second, win, limits, dt_s, history) * sw

@@ -15,6 +15,7 @@ from ttjax.robot.limits import default_limits
 from ttjax.robot.servo import ServoParams, load_servo_params
 from ttjax.sysid_robot import model as M
 from ttjax.sysid_robot import select as S
+from ttjax.sysid_robot import single as SJ
 from ttjax.sysid_robot import spread as SP
 from ttjax.sysid_robot import windows as W
 
@@ -34,6 +35,7 @@ class Identification:
     ctx: S.Context
     wall_time_s: float
     source: str
+    single: dict | None = None   # the second-order test on single-joint windows (ttjax.sysid_robot.single)
 
 
 def identify(log: JointLog, folds: int = 4, seed: int = 0, window_s: float = W.WINDOW_S, progress=print,
@@ -53,6 +55,13 @@ def identify(log: JointLog, folds: int = 4, seed: int = 0, window_s: float = W.W
     ctx = S.make_context(windows, limits, default, folds, seed, W.MAX_DELAY_S, log=progress)
     before = S.errors_of(default, np.zeros(len(default), bool), ctx)
     final, base, rounds = S.forward_select(ctx, default[:, M.TAU])
+    single = SJ.second_order_on_own_windows(final, ctx)
+    final, single = SJ.apply(final, single, ctx)
+    progress(f"[sysid-robot] second order on single-joint windows: episodes {single['episodes'].tolist()}, "
+             f"z {np.round(single['z'], 1).tolist()}, gain {np.round(single['gain'], 3).tolist()}, "
+             f"passed {single['taken'].astype(int).tolist()}; on all windows z "
+             f"{np.round(single['all_windows_z'], 1).tolist()}, gain {np.round(single['all_windows_gain'], 3).tolist()}; "
+             f"kept {single['kept'].astype(int).tolist()}")
     theta, terms = final.theta, final.terms
     second = terms[:, S.SECOND]
     spread = SP.episode_delays(theta, second, ctx)
@@ -63,4 +72,5 @@ def identify(log: JointLog, folds: int = 4, seed: int = 0, window_s: float = W.W
                          qdd_max=f32(np.where(terms[:, S.QDD_MAX], theta[:, M.AMAX], default[:, M.AMAX])),
                          wn_radps=f32(np.where(second, theta[:, M.WN], 0.0)) if second.any() else None)
     return Identification(params=params, default_theta=default, before=before, base=base, final=final, rounds=rounds,
-                          spread=spread, ctx=ctx, wall_time_s=time.perf_counter() - t0, source=log.source)
+                          spread=spread, ctx=ctx, wall_time_s=time.perf_counter() - t0, source=log.source,
+                          single=single)

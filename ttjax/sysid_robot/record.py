@@ -22,24 +22,38 @@ TICK_S = 0.004               # EGM's ~250 Hz control tick
 
 
 def commands(limits, q0, seed: int, n_random: int, duration_s: float, dt_s: float = TICK_S,
-             safe: bool = True) -> np.ndarray:
-    """(n_random + 8, T, 8) joint-velocity commands: fit_servo.command_sequences (smooth random plus
-    one step sequence per joint, made safe by the safety layer). safe=False skips the safety layer
-    (its compile costs seconds) and keeps to 10-15 % of the speed limits: for surrogate logs only, where the joint stops
+             safe: bool = True, extra_step_fractions=()) -> np.ndarray:
+    """(n_random + 8 (1 + len(extra_step_fractions)), T, 8) joint-velocity commands:
+    fit_servo.command_sequences (smooth random plus one step sequence per joint at 60 % of the speed
+    limit, made safe by the safety layer), then, per fraction in extra_step_fractions, one more step
+    sequence per joint at that fraction of its speed limit (single-joint excitation in more episodes, so
+    a held-out test by episode has some per joint). safe=False skips the safety layer
+    (its compile costs seconds) and keeps to 10-15 % of the speed limits (extra step fractions as given:
+    keep them as small): for surrogate logs only, where the joint stops
     the commands may reach are part of the model being fitted."""
-    from ttjax.robot.commands import smooth_random_commands
+    from ttjax.robot.commands import safe_sequence, smooth_random_commands
     from ttjax.robot.fit_servo import command_sequences
 
     n_steps = int(round(duration_s / dt_s))
     if safe:
-        return command_sequences(limits, jnp.asarray(q0), jax.random.PRNGKey(seed), n_random, n_steps, dt_s)
+        out = command_sequences(limits, jnp.asarray(q0), jax.random.PRNGKey(seed), n_random, n_steps, dt_s)
+        if not len(extra_step_fractions):
+            return out
+        t = np.arange(n_steps) * dt_s
+        square = np.where((t % 1.2) < 0.3, 1.0, np.where(((t - 0.6) % 1.2) < 0.3, -1.0, 0.0))
+        n_j = out.shape[-1]
+        raw = np.concatenate([square[None, :, None] * f * np.asarray(limits.qd_max)[None, None, :]
+                              * np.eye(n_j)[:, None, :] for f in extra_step_fractions]).astype(np.float32)
+        extra, _ = jax.jit(jax.vmap(lambda r: safe_sequence(limits, jnp.asarray(q0), r, dt_s)))(jnp.asarray(raw))
+        return np.concatenate([out, np.asarray(extra)])
     keys = jax.random.split(jax.random.PRNGKey(seed), n_random)
     raw = np.asarray(jax.vmap(lambda k: smooth_random_commands(k, limits, n_steps, dt_s, speed_fraction=0.1))(keys))
     t = np.arange(n_steps) * dt_s
     square = np.where((t % 1.2) < 0.3, 1.0, np.where(((t - 0.6) % 1.2) < 0.3, -1.0, 0.0))
     n_j = raw.shape[-1]
-    steps = square[None, :, None] * 0.15 * np.asarray(limits.qd_max)[None, None, :] * np.eye(n_j)[:, None, :]
-    return np.concatenate([raw, steps]).astype(np.float32)
+    steps = [square[None, :, None] * f * np.asarray(limits.qd_max)[None, None, :] * np.eye(n_j)[:, None, :]
+             for f in (0.15,) + tuple(extra_step_fractions)]
+    return np.concatenate([raw] + steps).astype(np.float32)
 
 
 def _as_log(source: str, cmds, q, qd, dt_s: float) -> JointLog:

@@ -16,6 +16,7 @@ from ttjax.robot.servo import save_servo_model
 from ttjax.runs import plt, save_figure, write_json
 from ttjax.sysid_robot import model as M
 from ttjax.sysid_robot import select as S
+from ttjax.sysid_robot import single as SJ
 
 PLOT_WINDOWS = 48
 
@@ -43,6 +44,20 @@ def _joint_entry(j: int, ident, errs: dict) -> dict:
                          "qdd_max": float(d[j, M.AMAX])},
              "holdout_rmse": {k: {m: float(v[m][j]) for m in ("q", "qd")} for k, v in errs.items()},
              "final_over_default": {m: float(errs["final"][m][j] / max(errs["default"][m][j], 1e-30)) for m in ("q", "qd")}}
+    sj = getattr(ident, "single", None)
+    if sj is not None:
+        rec = {"own_windows": int(sj["own_windows"][j]), "episodes": int(sj["episodes"][j]), "tested": bool(sj["tested"][j]),
+               "passed": bool(sj["taken"][j]), "kept": bool(sj.get("kept", sj["taken"])[j])}
+        if sj["taken"][j] and "all_windows_z" in sj:
+            rec["all_windows"] = {"paired_z": float(sj["all_windows_z"][j]), "relative_gain": float(sj["all_windows_gain"][j]),
+                                  "refused": bool(sj["refused"][j])}
+        if sj["tested"][j]:
+            f1, f2 = sj["first_order"][j], sj["second_order"][j]
+            rec.update(paired_z=float(sj["z"][j]), relative_gain=float(sj["gain"][j]),
+                       first_order={"tau_s": float(f1[M.TAU]), "delay_s": float(f1[M.DELAY])},
+                       second_order={"tau_s": float(f2[M.TAU]), "wn_radps": float(f2[M.WN]), "delay_s": float(f2[M.DELAY]),
+                                     "damping_ratio": float(f2[M.TAU] * f2[M.WN] / 2)})
+        entry["single_joint_second_order"] = rec
     sp = ident.spread
     if sp["informative"][:, j].any():
         e = sp["per_episode_s"][sp["informative"][:, j], j]
@@ -77,6 +92,15 @@ def build(ident, extra: dict) -> dict:
                     f"{S.MIN_RELATIVE_GAIN:.0%}; time constant and delay always fitted, forward selection over "
                     f"{list(S.TERMS)}; a limit is a candidate only "
                     f"where the fitted surrogate goes {S.LIMIT_SLACK:.0%} past the measured speed/acceleration",
+            "single_joint": "then, per joint, on its single-joint windows only (no other joint commanded over "
+                            f"{SJ.QUIET_FRACTION:g} x its speed limit over the window and its history, the joint over "
+                            f"{SJ.EXCITED_FRACTION:g} x and up to {SJ.LINEAR_FRACTION:g} x), with at least {SJ.MIN_EPISODES} such episodes in two folds: first "
+                            "order + delay against second order + delay, both fitted there, the same paired test held out "
+                            "by episode; where it passes, the joint's time constant, natural frequency and delay are the "
+                            "second-order fit on its single-joint windows (lag told apart from delay where the chain's "
+                            "coupling does not enter), unless that raises the joint's pooled held-out RMSE on all windows "
+                            f"by over {S.MIN_RELATIVE_GAIN:.0%}: then it is refused and the selection's fit stays "
+                            "(its single-joint values are still reported)",
             "delay_spread": "per-episode delays (the fit with only the delay moved), noise from the episodes' halves, "
                             "kept where the F test of between-episode over noise variance has p < 0.01"},
         "units": {"q": "m (gantry), rad (arm)", "qd": "m/s, rad/s", "tau_s": "s", "delay_s": "s",

@@ -115,7 +115,13 @@ def evaluate(terms: np.ndarray, start: np.ndarray, ctx: Context) -> Evaluation:
     thetas, _ = F.levenberg_marquardt(jnp.asarray(np.repeat(theta[None], n_rows, 0)), jnp.asarray(free),
                                       jnp.asarray(second), jnp.asarray(ctx.weights), ctx.arrays, ctx.limits,
                                       jnp.asarray(ctx.lo), jnp.asarray(ctx.hi), dt_s=w.dt_s, history=w.history)
-    thetas = np.asarray(thetas)
+    return evaluation_of(terms, np.asarray(thetas), ctx)
+
+
+def evaluation_of(terms: np.ndarray, thetas: np.ndarray, ctx: Context) -> Evaluation:
+    """The Evaluation of fitted parameters: thetas (F + 1, 8, 5), each fold's then all episodes'."""
+    w = ctx.windows
+    second = masks(terms)[1]
     obj, eq, eqd, vmax, amax, res = (np.asarray(a) for a in F.fold_errors(jnp.asarray(thetas[:-1]), jnp.asarray(second), ctx.arrays,
                                                          ctx.limits, dt_s=w.dt_s, history=w.history))
     pick = lambda a: a[ctx.fold_of_window, np.arange(a.shape[1])]  # noqa: E731  held-out fold of each window
