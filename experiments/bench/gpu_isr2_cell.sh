@@ -18,8 +18,8 @@ export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-$PWD} JAX_COMPILATION_CACHE_D
 PY=${PY:-python3}
 case $WHAT in
   main)
-    CONFIG=${CONFIG:-experiments/isr2_cell.yaml}; [ "${SMALL:-0}" = 1 ] && CONFIG=experiments/isr2_cell_cpu.yaml
-    RUN=${RUN:-runs/isr2_cell}
+    CONFIG=${CONFIG:-experiments/isr2_cell.yaml}; RUN=${RUN:-runs/isr2_cell}
+    [ "${SMALL:-0}" = 1 ] && CONFIG=experiments/isr2_cell_cpu.yaml && RUN=runs/isr2_cell_cpu
     [ ! -d "$RUN" ] && [ -f ".gpu/$(basename "$RUN").tgz" ] && tar xzf ".gpu/$(basename "$RUN").tgz" && echo "restored $RUN"
     CMD=($PY -m ttjax.cli isr2 --config "$CONFIG" --out "$RUN")
     KEEP='isr2\]|sysid|\|' ;;
@@ -36,7 +36,8 @@ if [ "${SMALL:-0}" != 1 ]; then nvidia-smi --query-gpu=name,memory.total --forma
 start=$(date +%s)
 timeout "${T:-500}" "${CMD[@]}" 2>&1 | grep -v -i warp | tee "$OUT/$WHAT.log" | grep -E "$KEEP" | tail -n 40
 rc=${PIPESTATUS[0]}
-echo "$WHAT rc=$rc ($( [ "$rc" = 124 ] && echo "cut at ${T:-500} s: rerun to resume" || echo done)), wall $(( $(date +%s) - start )) s"
+case $rc in 0) why=finished ;; 124) why="cut at ${T:-500} s: rerun to resume" ;; *) why=failed ;; esac
+echo "$WHAT rc=$rc ($why), wall $(( $(date +%s) - start )) s"
 [ "$WHAT" = scratch ] && [ -f "$RUN/metrics.csv" ] && $PY -c "
 import csv,sys; rows=[r for r in csv.DictReader(open(sys.argv[1])) if r.get('eval_hit_rate')]
 [print(f\"update {r['update']}: hit {float(r['eval_hit_rate']):.3f} return {float(r['eval_return_rate']):.3f}\") for r in rows[-30:]]" "$RUN/metrics.csv"
