@@ -9,7 +9,9 @@
 - time constant: like with like, a first-order (plus dead time) fit to the cell's step response at the
   reference pose (ttjax.sysid_robot.steps, 2 % of the speed limit from rest at home) against the same fit
   to the fitted surrogate's response to the same commands (servo_model.json simulated from rest at home);
-- tracking: report.json's held-out RMSE of the fit over the default surrogate's, per joint.
+- tracking: report.json's held-out RMSE of the fit over the default surrogate's, per joint;
+- and, per joint the single-joint test ran on, the same delay and step readings of its single-joint second-order
+  fit (what the actuator was identified as, whether or not servo_model.json kept it).
 """
 
 from __future__ import annotations
@@ -40,6 +42,19 @@ def bars(logs: Path, fit: Path) -> dict:
     sc = steps.step_commands(lim, tick)
     surrogate_steps = steps.step_time_constants(record.surrogate_log(params, lim, jnp.asarray(sc), home_q(), tick),
                                                 lim, tick)
+    # The single-joint identification's own reading (report.json: the second order + delay fitted on each tested
+    # joint's single-joint windows, whether or not the surrogate kept it), its step response simulated the same way.
+    sj = {n: report["per_joint"][n].get("single_joint_second_order") or {} for n in JOINT_NAMES}
+    tested = [bool(sj[n].get("second_order")) for n in JOINT_NAMES]
+    sj_steps = None
+    if any(tested):
+        pick = lambda k, own: jnp.asarray([sj[n]["second_order"][k] if t else own[j]  # noqa: E731
+                                           for j, (n, t) in enumerate(zip(JOINT_NAMES, tested))], jnp.float32)
+        wn_own = params.wn_radps if params.wn_radps is not None else jnp.zeros(8)
+        sj_params = params.replace(tau_s=pick("tau_s", params.tau_s), delay_s=pick("delay_s", params.delay_s),
+                                   wn_radps=jnp.where(jnp.asarray(tested), pick("wn_radps", wn_own), wn_own))
+        sj_steps = steps.step_time_constants(record.surrogate_log(sj_params, lim, jnp.asarray(sc), home_q(), tick),
+                                             lim, tick)
     out = {}
     for j, name in enumerate(JOINT_NAMES):
         d_true = hidden["hidden"]["delay_ms"][j] * 1e-3
@@ -56,6 +71,12 @@ def bars(logs: Path, fit: Path) -> dict:
             "qdd_max_hidden": float(hidden["hidden"].get("qdd_limit_frac", [1.0] * 8)[j] * lim.qdd_max[j]),
             "track_q_ratio": pj["final_over_default"]["q"], "track_qd_ratio": pj["final_over_default"]["qd"],
             "single_joint_second_order": pj.get("single_joint_second_order")}
+        if tested[j]:
+            so = sj[name]["second_order"]
+            out[name]["single_joint"] = {"delay_s": so["delay_s"], "delay_rel_err": so["delay_s"] / d_true - 1,
+                                         "step_tau_s": sj_steps[name]["tau_s"],
+                                         "step_tau_rel_err": sj_steps[name]["tau_s"] / c["tau_s"] - 1,
+                                         "passed": sj[name].get("passed"), "kept": sj[name].get("kept")}
     e = out.values()
     summary = {
         "delay_within_10pct": int(sum(abs(v["delay_rel_err"]) <= BAR_DELAY for v in e)),
@@ -66,6 +87,11 @@ def bars(logs: Path, fit: Path) -> dict:
         "track_q_ratio_max": max(v["track_q_ratio"] for v in e),
         "track_q_within_third": int(sum(v["track_q_ratio"] <= BAR_TRACK for v in e)),
         "track_qd_ratio_max": max(v["track_qd_ratio"] for v in e)}
+    own = [v["single_joint"] for v in e if "single_joint" in v]
+    if own:
+        summary["single_joint_identified"] = {
+            "joints": len(own), "delay_within_10pct": int(sum(abs(v["delay_rel_err"]) <= BAR_DELAY for v in own)),
+            "step_tau_within_10pct": int(sum(abs(v["step_tau_rel_err"]) <= BAR_TAU for v in own))}
     return {"logs": str(logs), "fit": str(fit), "source": hidden.get("source", "cell"), "per_joint": out,
             "summary": summary}
 
@@ -83,6 +109,11 @@ def main(argv=None) -> int:
               f"{v['fit_step_tau_s'] * 1e3:5.1f} ms vs cell {v['cell_step_tau_s'] * 1e3:5.1f} ({v['tau_rel_err']:+.0%}) | "
               f"held-out q RMSE fit/default {v['track_q_ratio']:.3f} | {v['terms']} | qdd_max {v['qdd_max_fit']:.2f} "
               f"(hidden {v['qdd_max_hidden']:.2f})")
+        if "single_joint" in v:
+            o = v["single_joint"]
+            print(f"{'':9s} single-joint identification ({'kept' if o['kept'] else 'passed, refused' if o['passed'] else 'not passed'}): "
+                  f"delay {o['delay_s'] * 1e3:6.2f} ms ({o['delay_rel_err']:+.0%}), step tau {o['step_tau_s'] * 1e3:5.1f} ms "
+                  f"({o['step_tau_rel_err']:+.0%})")
     print(json.dumps(res["summary"]))
     if args.json:
         from ttjax.runs import write_json

@@ -57,9 +57,14 @@ def own_windows(windows, qd_max) -> np.ndarray:
 
 def _fit(terms: np.ndarray, start: np.ndarray, own: np.ndarray, ctx: S.Context):
     """Fold and all-window fits (F + 1, 8, 5) of a term set on each joint's own windows, from a grid
-    start on them; the limits stay at start's."""
+    start on them; the limits at the robot's published ones (a fitted acceleration limit is the surrogate's
+    clip of its own acceleration, which a second order's overshoot would meet where the robot's slew limit on
+    the command does not: j6 on the cell fitted 35 ms of delay with the selection's 44.5 rad/s^2, 22.6 ms
+    with the published 52.4)."""
     free, second = S.masks(terms)
     free[:, M.VMAX] = free[:, M.AMAX] = False
+    start = start.copy()
+    start[:, [M.VMAX, M.AMAX]] = ctx.default[:, [M.VMAX, M.AMAX]]
     w = ctx.windows
     rows = np.flatnonzero(own.any(axis=1))
     sub = w.subset(rows)
