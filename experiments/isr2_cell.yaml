@@ -36,6 +36,10 @@ reality:
 identification:
   enabled: true
   max_throws: 300
+  # Each fit: at most 300 episodes, an equal share of every round so far (300, then 150 + 150, then 100 x 3):
+  # the ball fit of 300 cell episodes took 378 s on 2 CPU cores (experiments/results/isr2_cell/cell_record_300);
+  # a GPU call is 9 minutes, and a fit cut short restarts from scratch.
+  fit_max_throws: 300
   sysid: {}          # the ttjax sysid CLI's defaults (4 folds, 32 search trajectories, 8 rounds)
   sysid_robot: {}    # the ttjax sysid-robot CLI's defaults (4 folds, 0.2 s windows)
   spin: true

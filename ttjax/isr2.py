@@ -73,7 +73,9 @@ class IdentificationConfig:
 
     enabled: bool = False
     max_throws: int = config.bounded(300, lo=1, hi=100_000,
-                                     doc="episodes recorded per fine-tuning round (the fits use all rounds so far)")
+                                     doc="episodes recorded per fine-tuning round (the fits use all rounds so far, up to fit_max_throws)")
+    fit_max_throws: int = config.bounded(0, lo=0, doc="most episodes one fit uses, an equal share of each round "
+                                                    "so far (the first of each); 0: all")
     sysid: dict = dataclasses.field(default_factory=dict, metadata={
         "doc": f"ttjax.sysid.pipeline.identify options ({', '.join(SYSID_OPTIONS)})"})
     sysid_robot: dict = dataclasses.field(default_factory=dict, metadata={
@@ -417,12 +419,14 @@ def save_policy(out_dir: Path, rcfg, theta, obs_norm, update: int) -> Path:
 
 
 # ------------------------------------------------------------------ identification
-def _concat_csv(parts: list[Path], out: Path) -> int:
-    """The CSVs `parts` (one header each, the same header) as one file; returns the data rows."""
+def _concat_csv(parts: list[Path], out: Path, keep_per_part: int | None = None) -> int:
+    """The CSVs `parts` (one header each, the same header) as one file; returns the data rows.
+    `keep_per_part`: only the first that many ids (column 0: traj_id / episode) of each part."""
     out.parent.mkdir(parents=True, exist_ok=True)
     header, rows = None, 0
     with open(out, "w") as fh:
         for p in parts:
+            ids: set = set()
             with open(p) as src:
                 head = src.readline()
                 if header is None:
@@ -431,6 +435,12 @@ def _concat_csv(parts: list[Path], out: Path) -> int:
                 elif head != header:
                     raise InputError(f"header differs from {parts[0]}'s", file=str(p))
                 for line in src:
+                    if keep_per_part is not None:
+                        key = line.split(",", 1)[0]
+                        if key not in ids:
+                            if len(ids) >= keep_per_part:
+                                continue
+                            ids.add(key)
                     fh.write(line)
                     rows += 1
     return rows
@@ -499,9 +509,12 @@ def identify(cfg: ISR2Config, out: Path, iteration: int, previous: dict | None, 
         write_json(d / "identification.json", res)
         return res
     t0 = time.perf_counter()
-    ball_rows = _concat_csv([p / "ball.csv" for p in dirs], d / "data" / "ball.csv")
-    joint_rows = _concat_csv([p / "joints.csv" for p in dirs], d / "data" / "joints.csv")
     idc = cfg.identification
+    # At most fit_max_throws episodes in a fit, the same share of every round so far (a fit's time grows
+    # with its trajectories; a GPU call is 9 minutes).
+    share = None if not idc.fit_max_throws else max(1, idc.fit_max_throws // len(dirs))
+    ball_rows = _concat_csv([p / "ball.csv" for p in dirs], d / "data" / "ball.csv", share)
+    joint_rows = _concat_csv([p / "joints.csv" for p in dirs], d / "data" / "joints.csv", share)
     log(f"[isr2] iteration {iteration}: ttjax sysid on {len(dirs)} rounds' ball tracks ({ball_rows} detections)")
     ball = sysid_identify(d / "data" / "ball.csv", d / "sysid", log=log, **idc.sysid)
     t_ball = time.perf_counter() - t0
@@ -519,7 +532,7 @@ def identify(cfg: ISR2Config, out: Path, iteration: int, previous: dict | None, 
     q_def = {n: per[n]["holdout_rmse"]["default"]["q"] for n in per}
     q_fin = {n: per[n]["holdout_rmse"]["final"]["q"] for n in per}
     res = {
-        "rounds": [str(p) for p in dirs], "ball_detections": ball_rows, "joint_ticks": joint_rows,
+        "rounds": [str(p) for p in dirs], "per_round_cap": share, "ball_detections": ball_rows, "joint_ticks": joint_rows,
         "ball_model": str((d / "sysid" / "ball_model.json").resolve()),
         "servo_model": str((d / "sysid_robot" / "servo_model.json").resolve()),
         "sysid": {"trajectories": ball.get("n_trajectories"),
