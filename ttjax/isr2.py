@@ -364,16 +364,40 @@ def fine_tune(cfg: ISR2Config, reality: RealityTarget, theta, obs_norm, updates:
     from ttjax.policies import merge_moments
     from ttjax.runs import RunDir
 
+    from ttjax.checkpoint import Checkpointer
+    from ttjax.runs import write_json
+
     es_cfg = _load_learner(cfg.real_learner).resolved()
     strategy = es.Strategy(es_cfg)
     state = strategy.init(jax.random.PRNGKey(0), theta, int(obs_norm.mean.shape[-1])).replace(obs_norm=obs_norm)
-    run = RunDir(out_dir)
     seen, recs = [], []
     asked = int(record)
+    rec_seed = cfg.seed * 7 + round_index
+    writer = getattr(reality, "write_recordings", None)
+
+    def write_recordings(why: str | None = None) -> None:
+        info = {"episodes": 0, "why": why or "the reality target handed back no recordings"}
+        if recs and writer is not None:
+            info = writer(recs, out_dir / "recordings", seed=rec_seed, first_id=first_id)
+        write_json(out_dir / "recordings.json", {"round": round_index, "asked": asked, **info})
+
+    # Resumable per update (a GPU call is minutes): progress/ holds the learner's state after each update
+    # once the round's recordings are written (before that, a rerun starts the round again).
+    prog = Checkpointer(out_dir / "progress", max_to_keep=2)
+    start = 0
+    if prog.latest() is not None:
+        state, meta = prog.restore(state)
+        start = int(meta["update"])
+        if (out_dir / "progress" / "throws.npz").is_file():
+            seen = [_load_throws(out_dir / "progress" / "throws.npz")]
+        record = 0
+    run = RunDir(out_dir, resume=start > 0)
+    if start:
+        run.truncate("update", start)
     n = es_cfg.n_directions
     key = jax.random.PRNGKey(cfg.seed * 7 + round_index)
     t0 = time.perf_counter()
-    for u in range(updates):
+    for u in range(start, updates):
         state, pert = strategy.ask(state, jax.random.fold_in(key, u))
         thetas = jnp.concatenate([state.theta + pert, state.theta - pert])
         left = record - sum(len(r.hit) for r in recs)
@@ -396,18 +420,19 @@ def fine_tune(cfg: ISR2Config, reality: RealityTarget, theta, obs_norm, updates:
         run.log({"update": u + 1, "return_mean": float(mean.mean()), "sparse_mean": float(batch.sparse.mean()),
                  "fault_frac": float(faulted.mean()), "elites_used": float(info.n_used),
                  "throws_seen": int(sum(len(t) for t in seen)), "wall_s": time.perf_counter() - t0})
+        if asked and record and sum(len(r.hit) for r in recs) >= record:
+            write_recordings()          # the quota is full: the files now, the arrays freed
+            recs, record = [], 0
+        if not record:
+            _save_throws(out_dir / "progress" / "throws.npz", hm.merge(*seen))
+            prog.save(u + 1, state, {"update": u + 1})
     run.close()
+    prog.close()
     # A rally run folder, so `ttjax eval` and `ttjax export` read the fine-tuned policy.
     save_policy(out_dir, rcfg, state.theta, state.obs_norm, updates)
     throws = hm.merge(*seen) if seen else None
-    if asked:
-        from ttjax.runs import write_json
-
-        writer = getattr(reality, "write_recordings", None)
-        info = {"episodes": 0, "why": "the reality target handed back no recordings"}
-        if recs and writer is not None:
-            info = writer(recs, out_dir / "recordings", seed=cfg.seed * 7 + round_index, first_id=first_id)
-        write_json(out_dir / "recordings.json", {"round": round_index, "asked": asked, **info})
+    if asked and not (out_dir / "recordings.json").is_file():
+        write_recordings("fewer episodes than asked" if recs else None)
     return state.theta, state.obs_norm, throws
 
 
