@@ -361,61 +361,77 @@ class RallyEnv(Env):
         new, ev = self._substeps(data, info, cmd_line)
         new = new.replace(cmd_line=cmd_line, cmd_prev=cmd, cmd_prev2=data.cmd_prev)
 
-        acc = info["accum"]
-        phase_before = acc.phase
-        b = new.ball
-        finite = (jnp.all(jnp.isfinite(new.q)) & jnp.all(jnp.isfinite(new.qd))
-                  & jnp.all(jnp.isfinite(b.pos)) & jnp.all(jnp.isfinite(b.vel))
-                  & jnp.all(jnp.isfinite(new.paddle_pos)))
-        fault = ev["bad"] | ~finite
-
-        own_bounce = ev["bounce"] & (ev["bounce_pos"][1] < 0)
-        own_bounces = info["own_bounces"] + jnp.where(ev["bounce_pos"][1] < 0, ev["n_bounces"], 0)
-        incoming = phase_before == rewards.INCOMING
-        missed = incoming & ~ev["hit"] & ((own_bounces >= 2) | (b.pos[1] < MISS_Y_M))
-        own_after_hit = (phase_before >= rewards.HIT) & own_bounce
-        over_table = (jnp.abs(new.paddle_pos[0]) <= constants.TABLE_HALF_WIDTH_M) & \
-            (jnp.abs(new.paddle_pos[1]) <= constants.TABLE_HALF_LENGTH_M)
-        lowest = robot.paddle_lowest_z(self.limits, new.paddle_pos, new.paddle_rot)
-        facts = rewards.StepFacts(
-            paddle_hit=ev["hit"], net_cross_out=ev["cross_out"], net_cross_height_m=ev["cross_h"],
-            bounce_opponent=ev["bounce"] & (ev["bounce_pos"][1] > 0), bounce_pos_m=ev["bounce_pos"],
-            ball_past_robot=missed, paddle_into_table=lowest < 0.0, paddle_over_table=over_table,
-            paddle_height_m=new.paddle_pos[2], paddle_ball_dist_m=ev["min_dist"], fault=fault, q=new.q, qd_cmd=cmd,
-            qd_cmd_prev=data.cmd_prev, qd_cmd_prev2=data.cmd_prev2)
-
-        t = info["step"] + 1
-        timeout = t >= self.config.episode_steps
-        # Ball dead: landed (phase 3 after this step), net, floor, own side after the hit, missed,
-        # gone long; or the throw could not be solved; or the physics faulted.
-        landed_pre = ev["bounce"] & (ev["bounce_pos"][1] > 0) & (phase_before >= rewards.HIT)
-        gone = b.pos[1] > constants.TABLE_HALF_LENGTH_M + OUT_Y_M
-        dead = (landed_pre | ev["net_hit"] | ev["floor_hit"] | own_after_hit | missed | gone
-                | ~info["throw"].valid)
-        done = dead | timeout | fault
-        reward, terms, sparse, acc_new = rewards.step_rewards(
-            self.reward_spec, acc, facts, done, self.q_mid, self.q_half, self.q_home,
-            self.limits.qd_max, self.limits.qdd_max, dt_policy)
-        # A non-finite step never reaches a learner: zero reward, sanitized state, flagged.
-        reward = jnp.where(fault, 0.0, reward)
-        terms = jnp.where(fault, 0.0, terms)
-        new = jax.tree_util.tree_map(lambda a, o: jnp.where(fault, o, a), new, data)
-
+        fault = ev["bad"] | ~physics_finite(new)
         noisy = self.config.obs_noise_ball_m > 0 or self.config.obs_noise_joint > 0
-        key, k_obs = jax.random.split(info["key"]) if noisy else (info["key"], info["key"])
-        frame = self._frame(new, info, k_obs)
-        obs = jnp.concatenate([state.obs[1:], frame[None]], axis=0)
-        obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
+        return finish_step(self, state, data, new, ev, cmd, scale, fault, self.config.episode_steps, noisy)
 
-        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-        metrics = {"reward": reward, "sparse_reward": sparse, "physics_fault": f32(fault),
-                   "hit": f32(ev["hit"] & incoming), "land_opponent": f32(acc_new.phase == rewards.LANDED)
-                   * f32(phase_before != rewards.LANDED), "net_hit": f32(ev["net_hit"]),
-                   "floor_hit": f32(ev["floor_hit"]), "missed": f32(missed),
-                   "own_side_after_hit": f32(own_after_hit), "throw_valid": f32(info["throw"].valid),
-                   "throw_rejected": f32(info["throw"].rejected), "safety_scale": f32(scale),
-                   "episode_done": f32(done), "timeout": f32(timeout & ~dead)}
-        metrics.update({f"r_{n}": terms[i] for i, n in enumerate(rewards.TERMS)})
-        info = dict(info, accum=acc_new, own_bounces=own_bounces, step=t,
-                    physics_fault=info["physics_fault"] | fault, key=key)
-        return State(data=new, obs=obs, reward=reward, done=f32(done), metrics=metrics, info=info)
+
+def physics_finite(new) -> jax.Array:
+    """True when the joints, the ball and the paddle of a world (RallyData or the cell's) are finite."""
+    b = new.ball
+    return (jnp.all(jnp.isfinite(new.q)) & jnp.all(jnp.isfinite(new.qd)) & jnp.all(jnp.isfinite(b.pos))
+            & jnp.all(jnp.isfinite(b.vel)) & jnp.all(jnp.isfinite(new.paddle_pos)))
+
+
+def finish_step(env, state: State, data, new, ev: dict, cmd, scale, fault, episode_steps: int, noisy: bool,
+                extra_metrics: dict | None = None, extra_info: dict | None = None) -> State:
+    """The rules of a rally turn after one policy step's physics, shared by RallyEnv and the robot
+    cell's env: the step's events `ev` (hit, bounces, net, floor, closest approach) become the
+    reward facts, the ball's fate (missed, landed, dead, timeout), the rewards (envs.rewards), the next
+    observation frame and the metrics. A faulted step pays nothing and keeps the previous world.
+    `env` gives reward_spec, limits, q_mid/q_half/q_home, dt and _frame."""
+    info = state.info
+    dt_policy = env.dt
+    acc = info["accum"]
+    phase_before = acc.phase
+    b = new.ball
+    own_bounce = ev["bounce"] & (ev["bounce_pos"][1] < 0)
+    own_bounces = info["own_bounces"] + jnp.where(ev["bounce_pos"][1] < 0, ev["n_bounces"], 0)
+    incoming = phase_before == rewards.INCOMING
+    missed = incoming & ~ev["hit"] & ((own_bounces >= 2) | (b.pos[1] < MISS_Y_M))
+    own_after_hit = (phase_before >= rewards.HIT) & own_bounce
+    over_table = (jnp.abs(new.paddle_pos[0]) <= constants.TABLE_HALF_WIDTH_M) & \
+        (jnp.abs(new.paddle_pos[1]) <= constants.TABLE_HALF_LENGTH_M)
+    lowest = robot.paddle_lowest_z(env.limits, new.paddle_pos, new.paddle_rot)
+    facts = rewards.StepFacts(
+        paddle_hit=ev["hit"], net_cross_out=ev["cross_out"], net_cross_height_m=ev["cross_h"],
+        bounce_opponent=ev["bounce"] & (ev["bounce_pos"][1] > 0), bounce_pos_m=ev["bounce_pos"],
+        ball_past_robot=missed, paddle_into_table=lowest < 0.0, paddle_over_table=over_table,
+        paddle_height_m=new.paddle_pos[2], paddle_ball_dist_m=ev["min_dist"], fault=fault, q=new.q, qd_cmd=cmd,
+        qd_cmd_prev=data.cmd_prev, qd_cmd_prev2=data.cmd_prev2)
+
+    t = info["step"] + 1
+    timeout = t >= episode_steps
+    # Ball dead: landed (phase 3 after this step), net, floor, own side after the hit, missed,
+    # gone long; or the throw could not be solved; or the physics faulted.
+    landed_pre = ev["bounce"] & (ev["bounce_pos"][1] > 0) & (phase_before >= rewards.HIT)
+    gone = b.pos[1] > constants.TABLE_HALF_LENGTH_M + OUT_Y_M
+    dead = (landed_pre | ev["net_hit"] | ev["floor_hit"] | own_after_hit | missed | gone
+            | ~info["throw"].valid)
+    done = dead | timeout | fault
+    reward, terms, sparse, acc_new = rewards.step_rewards(
+        env.reward_spec, acc, facts, done, env.q_mid, env.q_half, env.q_home,
+        env.limits.qd_max, env.limits.qdd_max, dt_policy)
+    # A non-finite step never reaches a learner: zero reward, sanitized state, flagged.
+    reward = jnp.where(fault, 0.0, reward)
+    terms = jnp.where(fault, 0.0, terms)
+    new = jax.tree_util.tree_map(lambda a, o: jnp.where(fault, o, a), new, data)
+
+    key, k_obs = jax.random.split(info["key"]) if noisy else (info["key"], info["key"])
+    frame = env._frame(new, info, k_obs)
+    obs = jnp.concatenate([state.obs[1:], frame[None]], axis=0)
+    obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
+
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    metrics = {"reward": reward, "sparse_reward": sparse, "physics_fault": f32(fault),
+               "hit": f32(ev["hit"] & incoming), "land_opponent": f32(acc_new.phase == rewards.LANDED)
+               * f32(phase_before != rewards.LANDED), "net_hit": f32(ev["net_hit"]),
+               "floor_hit": f32(ev["floor_hit"]), "missed": f32(missed),
+               "own_side_after_hit": f32(own_after_hit), "throw_valid": f32(info["throw"].valid),
+               "throw_rejected": f32(info["throw"].rejected), "safety_scale": f32(scale),
+               "episode_done": f32(done), "timeout": f32(timeout & ~dead)}
+    metrics.update({f"r_{n}": terms[i] for i, n in enumerate(rewards.TERMS)})
+    metrics.update(extra_metrics or {})
+    info = dict(info, accum=acc_new, own_bounces=own_bounces, step=t,
+                physics_fault=info["physics_fault"] | fault, key=key, **(extra_info or {}))
+    return State(data=new, obs=obs, reward=reward, done=f32(done), metrics=metrics, info=info)

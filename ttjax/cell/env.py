@@ -31,12 +31,12 @@ from flax import struct
 
 from envs import rewards
 from envs.base import Env, State
-from envs.rally import MISS_Y_M, N_CHANNELS, N_FRAMES, OUT_Y_M
+from envs.rally import N_CHANNELS, N_FRAMES, finish_step, physics_finite
 from ttjax import ball as tball
-from ttjax import constants, latency, robot, samplers
+from ttjax import latency, robot, samplers
 from ttjax.cell import ball_backend
 from ttjax.cell import config as cellcfg
-from ttjax.cell.robot import CellRobot, CellRobotState
+from ttjax.cell.robot import CellRobot
 from ttjax.errors import InputError
 
 FACTORS = ("robot", "ball", "latency", "sensing")
@@ -306,63 +306,14 @@ class CellEnv(Env):
         new, ev, rec = self._substeps(data, info, cmd_line)
         new = new.replace(cmd_line=cmd_line, cmd_prev=cmd, cmd_prev2=data.cmd_prev)
 
-        acc = info["accum"]
-        phase_before = acc.phase
-        b = new.ball
-        finite = (jnp.all(jnp.isfinite(new.q)) & jnp.all(jnp.isfinite(new.qd)) & jnp.all(jnp.isfinite(b.pos))
-                  & jnp.all(jnp.isfinite(b.vel)) & jnp.all(jnp.isfinite(new.paddle_pos)))
+        finite = physics_finite(new)
         fault = ev["robot_bad"] | ev["ball_bad"] | ev["pass_through"] | ~finite
-
-        own_bounce = ev["bounce"] & (ev["bounce_pos"][1] < 0)
-        own_bounces = info["own_bounces"] + jnp.where(ev["bounce_pos"][1] < 0, ev["n_bounces"], 0)
-        incoming = phase_before == rewards.INCOMING
-        missed = incoming & ~ev["hit"] & ((own_bounces >= 2) | (b.pos[1] < MISS_Y_M))
-        own_after_hit = (phase_before >= rewards.HIT) & own_bounce
-        over_table = (jnp.abs(new.paddle_pos[0]) <= constants.TABLE_HALF_WIDTH_M) & \
-            (jnp.abs(new.paddle_pos[1]) <= constants.TABLE_HALF_LENGTH_M)
-        lowest = robot.paddle_lowest_z(self.limits, new.paddle_pos, new.paddle_rot)
-        facts = rewards.StepFacts(
-            paddle_hit=ev["hit"], net_cross_out=ev["cross_out"], net_cross_height_m=ev["cross_h"],
-            bounce_opponent=ev["bounce"] & (ev["bounce_pos"][1] > 0), bounce_pos_m=ev["bounce_pos"],
-            ball_past_robot=missed, paddle_into_table=lowest < 0.0, paddle_over_table=over_table,
-            paddle_height_m=new.paddle_pos[2], paddle_ball_dist_m=ev["min_dist"], fault=fault, q=new.q, qd_cmd=cmd,
-            qd_cmd_prev=data.cmd_prev, qd_cmd_prev2=data.cmd_prev2)
-
-        t = info["step"] + 1
-        timeout = t >= self.cell_config.episode_steps
-        landed_pre = ev["bounce"] & (ev["bounce_pos"][1] > 0) & (phase_before >= rewards.HIT)
-        gone = b.pos[1] > constants.TABLE_HALF_LENGTH_M + OUT_Y_M
-        dead = (landed_pre | ev["net_hit"] | ev["floor_hit"] | own_after_hit | missed | gone | ~info["throw"].valid)
-        done = dead | timeout | fault
-        reward, terms, sparse, acc_new = rewards.step_rewards(
-            self.reward_spec, acc, facts, done, self.q_mid, self.q_half, self.q_home,
-            self.limits.qd_max, self.limits.qdd_max, dt_policy)
-        reward = jnp.where(fault, 0.0, reward)
-        terms = jnp.where(fault, 0.0, terms)
-        new = jax.tree_util.tree_map(lambda a, o: jnp.where(fault, o, a), new, data)
-
-        noisy = self.obs_noise_ball_m > 0 or self.obs_noise_joint > 0
-        key, k_obs = jax.random.split(info["key"]) if noisy else (info["key"], info["key"])
-        frame = self._frame(new, info, k_obs)
-        obs = jnp.concatenate([state.obs[1:], frame[None]], axis=0)
-        obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
-
         f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-        metrics = {"reward": reward, "sparse_reward": sparse, "physics_fault": f32(fault),
-                   "hit": f32(ev["hit"] & incoming), "land_opponent": f32(acc_new.phase == rewards.LANDED)
-                   * f32(phase_before != rewards.LANDED), "net_hit": f32(ev["net_hit"]),
-                   "floor_hit": f32(ev["floor_hit"]), "missed": f32(missed),
-                   "own_side_after_hit": f32(own_after_hit), "throw_valid": f32(info["throw"].valid),
-                   "throw_rejected": f32(info["throw"].rejected), "safety_scale": f32(scale),
-                   "episode_done": f32(done), "timeout": f32(timeout & ~dead),
-                   "robot_fault": f32(ev["robot_bad"] | ~finite), "ball_fault": f32(ev["ball_bad"]),
-                   "pass_through": f32(ev["pass_through"])}
-        metrics.update({f"r_{n}": terms[i] for i, n in enumerate(rewards.TERMS)})
-        info = dict(info, accum=acc_new, own_bounces=own_bounces, step=t,
-                    physics_fault=info["physics_fault"] | fault, key=key)
-        if self.record:
-            info["record"] = rec
-        return State(data=new, obs=obs, reward=reward, done=f32(done), metrics=metrics, info=info)
+        extra = {"robot_fault": f32(ev["robot_bad"] | ~finite), "ball_fault": f32(ev["ball_bad"]),
+                 "pass_through": f32(ev["pass_through"])}
+        noisy = self.obs_noise_ball_m > 0 or self.obs_noise_joint > 0
+        return finish_step(self, state, data, new, ev, cmd, scale, fault, self.cell_config.episode_steps, noisy,
+                           extra_metrics=extra, extra_info={"record": rec} if self.record else None)
 
 
 @dataclasses.dataclass(frozen=True)
