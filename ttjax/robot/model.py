@@ -119,9 +119,9 @@ def _axial(skew):
 # of tiny dots becomes one small GEMM kernel each (the safety layer alone evaluates the chain six
 # times a step), where elementwise arithmetic fuses into the step's other kernels. H100, paper-size
 # BGS update (a kernel profile of 2026-12-23, in the git history of experiments/bench/RESULTS.md):
-# small GEMM kernels, 45 a step, took ~55 ms of a 15-run update's 295 ms (read as these dots: the env
-# step has no other matrix products, a kernel profile without the HLO that would name them). On the CPU `@` is faster (2-core VM, 20 steps of
-# 6000 rally envs: 1.43 s with `@`, 2.40 s broadcast), so it stays there.
+# small GEMM kernels, 45 a step, took ~55 ms of a 15-run update's 295 ms (read as these dots: the
+# env step has no other matrix products). On the CPU `@` is faster (2-core VM, 20 steps of 6000
+# rally envs: 1.43 s with `@`, 2.40 s broadcast), so it stays there.
 def _broadcast_products() -> bool:
     return jax.default_backend() != "cpu"
 
