@@ -83,24 +83,6 @@ def replicate(tree, mesh: Mesh | None):
     return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, spec), tree)
 
 
-def put_replicated(tree, mesh: Mesh | None):
-    """Place host values on every device of the mesh (works across processes)."""
-    if mesh is None:
-        return tree
-    spec = NamedSharding(mesh, P())
-    return jax.tree.map(lambda x: jax.make_array_from_callback(np.shape(x), spec,
-                                                               lambda idx, x=np.asarray(x): x[idx]), tree)
-
-
-def put_sharded(tree, mesh: Mesh | None):
-    """Place host values split along their leading axis over the mesh (works across processes)."""
-    if mesh is None:
-        return tree
-    spec = NamedSharding(mesh, P(AXIS))
-    return jax.tree.map(lambda x: jax.make_array_from_callback(np.shape(x), spec,
-                                                               lambda idx, x=np.asarray(x): x[idx]), tree)
-
-
 def mesh_for(n_items: int) -> Mesh | None:
     """The mesh over the most visible devices that split `n_items` evenly (None for one).
 

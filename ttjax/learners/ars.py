@@ -6,7 +6,7 @@ A thin preset over `ttjax.learners.es` (shared with BGS); numbers in ttjax/data/
 
 from __future__ import annotations
 
-from ttjax.learners.es import (ESConfig, ESState, Strategy, make_evaluate, make_train,  # noqa: F401
+from ttjax.learners.es import (ESConfig, ESState, Strategy, make_evaluate,  # noqa: F401
                                make_update, preset)
 
 

@@ -7,7 +7,7 @@ ttjax/data/es_presets.yaml ("bgs_sim" = column Simulation, "bgs_real" = Real fin
 
 from __future__ import annotations
 
-from ttjax.learners.es import (ESConfig, ESState, Strategy, make_evaluate, make_train,  # noqa: F401
+from ttjax.learners.es import (ESConfig, ESState, Strategy, make_evaluate,  # noqa: F401
                                make_update, preset)
 
 PRESETS = ("bgs_sim", "bgs_real")

@@ -2,8 +2,8 @@
 orthogonal or i.i.d. perturbations, repeat-averaged rollouts, elite ranking, fault filtering.
 
 Pure and jit-able. `Strategy(cfg)` has evosax-style `init/ask/tell`; `make_update` fuses ask,
-all N x 2 x m rollouts (vmapped, a `lax.while_loop` over at most the horizon) and tell into one function;
-`make_train` scans updates and is vmapped over seeds. Numbers live in ttjax/data/es_presets.yaml.
+all N x 2 x m rollouts (vmapped, a `lax.while_loop` over at most the horizon) and tell into one function,
+which the rally trainer (ttjax/trainers) scans and vmaps over seeds. Numbers live in ttjax/data/es_presets.yaml.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import functools
 import math
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -553,20 +553,3 @@ def make_evaluate(env, policy: FlatPolicy, horizon: int, action_scale, n_episode
                 "fault_rate": res.faulted.mean(), "episode_steps": res.steps.mean()}
 
     return evaluate
-
-
-def make_train(env, policy: FlatPolicy, cfg: ESConfig, n_updates: int, action_scale,
-               obs_clip: float = 5.0, keys: EnvKeys = EnvKeys(), mesh=None) -> Callable:
-    """train(seed_key, state=None) -> (state, metrics (n_updates,)): `lax.scan` of updates.
-
-    `jax.jit(train)` compiles the whole run; `jax.vmap(train)` trains many seeds at once.
-    """
-    update = make_update(env, policy, cfg, action_scale, obs_clip, keys, mesh)
-    strategy = Strategy(cfg)
-
-    def train(seed_key, state: Any = None):
-        if state is None:
-            state = strategy.init(seed_key, policy.theta0, policy.obs_shape[-1])
-        return jax.lax.scan(lambda s, _: update(s, seed_key), state, None, length=n_updates)
-
-    return train
