@@ -62,3 +62,13 @@ def test_a_fitted_quantity_on_its_box_bound_is_listed():
                                      "components": [0], "count": 1}]
     local[1, spin.start] = 0.0
     assert report.on_bounds(ev) == []
+
+
+def test_a_model_file_records_no_machine_folder(tmp_path, monkeypatch):
+    """ball_model.json's source names the data file relative to the working directory, or by its name alone."""
+    from ttjax.sysid import report
+
+    monkeypatch.chdir(tmp_path)
+    assert report._portable(str(tmp_path / "rec" / "ball.csv")) == "rec/ball.csv"
+    assert report._portable("/elsewhere/ball.csv") == "ball.csv"
+    assert report._portable("data/rig_a.csv") == "data/rig_a.csv"

@@ -262,6 +262,18 @@ def common_spin(spin_radps: np.ndarray, vel_mps: np.ndarray, magnus_km: float, d
     return out
 
 
+def _portable(path: str) -> str:
+    """A data file's name as a model file records it: relative to the working directory where it lies
+    inside it, else its file name alone (no machine's folder layout in a file meant to be shared)."""
+    p = Path(path)
+    if not p.is_absolute():
+        return str(p)
+    try:
+        return str(p.relative_to(Path.cwd()))
+    except ValueError:
+        return p.name
+
+
 def flagged_flights(problem: Problem, ev: Evaluation, factor: float = FLAG_OVER_FLOOR) -> list[dict]:
     """The flights the fit `ev` leaves above `factor` x the noise floor (RMS 3-D distance over the flight's
     inliers), worst first, each with its likely cause: the largest velocity change inside it that the
@@ -542,7 +554,7 @@ def write(out_dir: str | Path, problem: Problem, result: dict, config: LoopConfi
     try:
         report["diagnosis"]["plots"] = _plots(problem, result, tmp)
         ball.save_model(tmp / "ball_model.json", model, params,
-                        source=f"ttjax sysid on {problem.traj.source}: effects {list(final.effects)}")
+                        source=f"ttjax sysid on {_portable(problem.traj.source)}: effects {list(final.effects)}")
         write_json(tmp / "report.json", report)
         _save_fit(tmp / "fit.npz", problem, result)
         replace_dir(tmp, out_dir)   # an earlier report there is replaced whole, never mixed with this one
