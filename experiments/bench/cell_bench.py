@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
@@ -22,37 +21,14 @@ def measure(cell_file, overrides, batch: int, steps: int, repeats: int = 2) -> d
     import jax
     import jax.numpy as jnp
 
-    from envs.wrappers import AutoReset
     from ttjax.cell import env as cenv
+    from ttjax.cli.bench import time_open_loop
 
     env = cenv.from_file(cell_file, overrides)
-    envs = AutoReset(env)
-    scale = env.action_scale
-    freqs = jnp.linspace(0.5, 2.0, env.action_size)
-
-    @jax.jit
-    def rollout(state):
-        def body(s, t):
-            phase = t.astype(jnp.float32) * env.dt * freqs * 2 * jnp.pi
-            action = jnp.broadcast_to(0.3 * scale * jnp.sin(phase), (batch, env.action_size))
-            s = envs.step(s, action)
-            m = s.env.metrics
-            return s, (s.env.done.sum(), m["physics_fault"].sum(), m["pass_through"].sum(), m["hit"].sum())
-
-        return jax.lax.scan(body, state, jnp.arange(steps))
-
-    reset = jax.jit(lambda k: envs.reset(k, batch))
-    t0 = time.perf_counter()
-    state = jax.block_until_ready(reset(jax.random.key(0)))
-    reset_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, out = jax.block_until_ready(rollout(state))
-    compile_s = time.perf_counter() - t0
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        state, out = jax.block_until_ready(rollout(state))
-        best = min(best, time.perf_counter() - t0)
+    _, out, reset_s, compile_s, best = time_open_loop(
+        env, batch, steps, repeats,
+        lambda e: (e.done.sum(), e.metrics["physics_fault"].sum(), e.metrics["pass_through"].sum(),
+                   e.metrics["hit"].sum()))
     done, faults, passes, hits = (int(jnp.sum(x)) for x in out)
     return {"batch": batch, "steps": steps, "ball": env.ball.kind, "robot_dt_s": env.sim_dt,
             "substeps": env.n_substeps, "policy_steps_per_s": batch * steps / best, "rollout_s": best,

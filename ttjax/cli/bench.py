@@ -36,24 +36,18 @@ def device_name() -> str:
     return f"{d.platform.upper()} {getattr(d, 'device_kind', '')}".strip()
 
 
-def measure_env(batch: int, steps: int, mode: str = "servo", kinematics: str = "mjx",
-                substeps: int | None = None, latency: bool = True, repeats: int = 2) -> dict:
-    """Throughput of `steps` auto-reset policy steps of `batch` rally envs, compile excluded."""
+def time_open_loop(env, batch: int, steps: int, repeats: int, record):
+    """Time `steps` auto-reset policy steps of `batch` envs of `env` under a smooth, joint-varying open-loop
+    command (not a policy: the env alone is measured), one jitted `lax.scan`. `record(env_state)` gives the
+    per-step values to keep. Returns (state, the recorded values (steps, ...), reset compile s, compile and
+    first run s, best of `repeats` runs s)."""
     import jax
     import jax.numpy as jnp
 
-    from envs.rally import RallyConfig, RallyEnv
     from envs.wrappers import AutoReset
-    from ttjax.errors import InputError
 
-    for name, value in (("batch", batch), ("steps", steps), ("repeats", repeats), ("substeps", substeps)):
-        if value is not None and value < 1:
-            raise InputError(f"must be >= 1, got {value}", field=f"--{name}")
-    kw = {} if substeps is None else {"substeps": substeps}
-    env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, **kw))
     envs = AutoReset(env)
     scale = env.action_scale
-    # A smooth, joint-varying command (not a policy: the env alone is measured).
     freqs = jnp.linspace(0.5, 2.0, env.action_size)
 
     @jax.jit
@@ -62,22 +56,41 @@ def measure_env(batch: int, steps: int, mode: str = "servo", kinematics: str = "
             phase = t.astype(jnp.float32) * env.dt * freqs * 2 * jnp.pi
             action = jnp.broadcast_to(0.3 * scale * jnp.sin(phase), (batch, env.action_size))
             s = envs.step(s, action)
-            e = s.env
-            return s, (e.reward.sum(), e.done.sum(), e.metrics["physics_fault"].sum(), e.metrics["hit"].sum(),
-                       e.metrics["reset_backlog"][0])
+            return s, record(s.env)
 
         return jax.lax.scan(body, state, jnp.arange(steps))
 
     reset = jax.jit(lambda k: envs.reset(k, batch))
     t0 = time.perf_counter()
     state = jax.block_until_ready(reset(jax.random.key(0)))
+    reset_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
     state, out = jax.block_until_ready(rollout(state))
-    compile_s = time.perf_counter() - t0
+    first_s = time.perf_counter() - t0
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
         state, out = jax.block_until_ready(rollout(state))
         best = min(best, time.perf_counter() - t0)
+    return state, out, reset_s, first_s, best
+
+
+def measure_env(batch: int, steps: int, mode: str = "servo", kinematics: str = "mjx",
+                substeps: int | None = None, latency: bool = True, repeats: int = 2) -> dict:
+    """Throughput of `steps` auto-reset policy steps of `batch` rally envs, compile excluded."""
+    from envs.rally import RallyConfig, RallyEnv
+    from ttjax.errors import InputError
+
+    for name, value in (("batch", batch), ("steps", steps), ("repeats", repeats), ("substeps", substeps)):
+        if value is not None and value < 1:
+            raise InputError(f"must be >= 1, got {value}", field=f"--{name}")
+    kw = {} if substeps is None else {"substeps": substeps}
+    env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, **kw))
+    state, out, reset_s, first_s, best = time_open_loop(
+        env, batch, steps, repeats,
+        lambda e: (e.reward.sum(), e.done.sum(), e.metrics["physics_fault"].sum(), e.metrics["hit"].sum(),
+                   e.metrics["reset_backlog"][0]))
+    compile_s = reset_s + first_s
     policy_sps = batch * steps / best
     return {"policy_steps_per_s": policy_sps, "physics_steps_per_s": policy_sps * env.n_substeps,
             "batch": batch, "steps": steps, "mode": mode, "kinematics": kinematics,
