@@ -39,6 +39,7 @@ import yaml
 from flax import struct
 
 from ttjax import constants
+from ttjax.config import load_yaml
 from ttjax.errors import InputError
 
 TABLES_PATH = Path(__file__).resolve().parent / "data" / "ball_tables.yaml"
@@ -114,7 +115,7 @@ class RecordedThrows:
 
 # ------------------------------------------------------------------ tables as data
 def load_tables(path: str | Path | None = None) -> dict:
-    """The raw `ball_tables.yaml`: {'distributions': {name: {row: value}}, 'mixtures': {...}}."""
+    """The raw `ball_tables.yaml`: {'distributions': {name: {row: value}}, 'mixtures': {...}, 'spin': {...}}."""
     path = Path(path) if path is not None else TABLES_PATH
     if not path.is_file():
         raise InputError("ball table file not found", file=str(path))
@@ -124,7 +125,7 @@ def load_tables(path: str | Path | None = None) -> dict:
         raise InputError("missing mapping 'distributions'", file=str(path), field="distributions")
     for name, row in dists.items():
         _check_ranges(row, file=str(path), field=f"distributions.{name}")
-    return {"distributions": dists, "mixtures": data.get("mixtures") or {}}
+    return {"distributions": dists, "mixtures": data.get("mixtures") or {}, "spin": data.get("spin") or {}}
 
 
 def names(path: str | Path | None = None) -> list[str]:
@@ -218,12 +219,7 @@ def distribution_from_file(path: str | Path) -> ThrowBoxes:
 def load_spin_tables(path: str | Path | None = None) -> dict:
     """The raw `spin_tables.yaml` (its `levels` and `distributions`), checked."""
     path = Path(path) if path is not None else SPIN_TABLES_PATH
-    if not path.is_file():
-        raise InputError("spin table file not found", file=str(path))
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as err:
-        raise InputError(f"not valid YAML ({err.__class__.__name__})", file=str(path)) from None
+    data = load_yaml(path)
     levels = data.get("levels")
     if not isinstance(levels, list) or len(levels) < 2 or levels[0] != 0 or levels[-1] != 1 \
             or any(not isinstance(x, (int, float)) for x in levels) or np.any(np.diff(levels) <= 0):
@@ -270,13 +266,8 @@ def player_model_spin(path: str | Path) -> SpinDistribution | None:
     `levels`: per-component quantiles, the normal scores' correlation; `ttjax isr2` writes it from the
     spins its ball identification fitted to the throws seen); None where the file has none."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError("ball distribution file not found", file=str(path))
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as err:
-        raise InputError(f"not valid YAML ({err.__class__.__name__})", file=str(path)) from None
-    d = data.get("spin_distribution") if isinstance(data, Mapping) else None
+    data = load_yaml(path)
+    d = data.get("spin_distribution")
     if d is None:
         return None
     levels = load_spin_tables()["levels"]
@@ -298,9 +289,7 @@ def player_spin(name: str | list[str], path: str | Path | None = None) -> str:
     """The spin distribution name `ball_tables.yaml`'s `spin:` section gives the throw distribution
     `name` (a distribution or mixture; a list: its first entry), else that section's `default`, else 'none'."""
     path = Path(path) if path is not None else TABLES_PATH
-    if not path.is_file():
-        raise InputError("ball table file not found", file=str(path))
-    section = (yaml.safe_load(path.read_text()) or {}).get("spin") or {}
+    section = load_tables(path)["spin"]
     if not isinstance(section, Mapping):
         raise InputError("must be a mapping of distribution name to spin distribution", file=str(path), field="spin")
     first = name if isinstance(name, str) else (list(name) or [""])[0]
