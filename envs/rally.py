@@ -93,14 +93,6 @@ class RallyData:
     qdd: jax.Array | None = None  # (8,) velocity rate, the servo's second-order state (None: first order)
 
 
-def _ball_model(spec: str):
-    if spec == "isr":
-        return ball.isr_model()
-    if spec == "gao":
-        return ball.gao_model()
-    return ball.load_model(spec)
-
-
 def _throw_spin(spin: str, spec: str):
     """The SpinDistribution (or None) of RallyConfig.throw_spin for the throw distribution `spec`."""
     if spin == "player":
@@ -123,7 +115,7 @@ def _sampler(spec: str, model, params, n_candidates: int, spin=None):
     return lambda key: samplers.sample_throw(key, boxes, model, params, n_candidates, spin=spin)
 
 
-def _vee_over_dt(rot0, rot1, dt):
+def vee_over_dt(rot0, rot1, dt):
     """Angular velocity (3,) rad/s that turns rot0 into rot1 in dt (small-angle)."""
     d = rot1 @ rot0.T
     return 0.5 * jnp.stack([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]]) / dt
@@ -144,7 +136,7 @@ class RallyEnv(Env):
             raise InputError(f"must be servo or dynamics, got {config.robot_mode!r}", field="robot_mode")
         self.config = config
         self._sim_dt = 1.0 / (config.policy_hz * config.substeps)
-        self.ball_model, self.ball_params = _ball_model(config.ball_model)
+        self.ball_model, self.ball_params = ball.model_from_spec(config.ball_model)
         self.limits = robot.default_limits()
         self.servo_params = robot.load_servo_params(config.servo_model or None)
         # A fitted servo model's actuator delays (drawn per episode) ride on the command line after the
@@ -307,7 +299,7 @@ class RallyEnv(Env):
                 bad = jnp.zeros((), bool)
             ppos2, prot2 = self._paddle_pose(q2)
             paddle = ball.Paddle(pos=ppos, rot=prot, vel=(ppos2 - ppos) / dt,
-                                 ang_vel=_vee_over_dt(prot, prot2, dt),
+                                 ang_vel=vee_over_dt(prot, prot2, dt),
                                  radius_m=self.paddle_radius_m, half_thickness_m=self.paddle_half_thickness_m)
             b2, e = ball.step(self.ball_model, ball_params, b, dt, paddle)
             obs_line = latency.push(obs_line, jnp.concatenate([b2.pos, q2]))

@@ -8,7 +8,7 @@ from ttjax.ball.impacts import (BOUNCE_SCATTER_KEYS, TABLE_GRIP, TABLE_NORMAL_OF
                                 paddle_impact, table_impact, table_normal, table_restitution,
                                 table_spin_kick)
 from ttjax.ball.integrators import INTEGRATOR_FNS, fly, isr_step, rk4_step
-from ttjax.ball.io import load_model, save_model
+from ttjax.ball.io import load_model, model_from_spec, save_model
 from ttjax.ball.params import gao_model, isr_model, paddle_dimensions, preset_source, shell_inertia_factor, validate
 from ttjax.ball.state import BallModel, BallParams, BallState, Paddle
 from ttjax.ball.step import first_fall_time, paddle_at, rollout, step
@@ -28,5 +28,5 @@ __all__ = [
     "BOUNCE_SCATTER_KEYS", "TABLE_RESTITUTION_KICK", "TABLE_RESTITUTION_SCATTER", "TABLE_SPIN_KICK", "TABLE_SPIN_SCATTER", "table_normal", "table_spin_kick",
     "MAGNUS_SATURATION", "WIND_GRADIENT", "air_velocity", "DRAG_KD_OFFSET", "DRAG_KD_SCATTER", "FLIGHT_SCATTER_KEYS",
     "SCATTER_KEYS",
-    "paddle_at", "first_fall_time", "save_model", "load_model", "summarize_rollout", "count_faults",
+    "paddle_at", "first_fall_time", "save_model", "load_model", "model_from_spec", "summarize_rollout", "count_faults",
 ]

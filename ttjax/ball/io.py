@@ -54,6 +54,18 @@ def _number(value, field, file, line_of, *, vector3=False):
     return value
 
 
+def model_from_spec(spec: str) -> tuple[BallModel, BallParams]:
+    """(BallModel, BallParams) of an env's `ball_model` setting: 'isr' or 'gao' (the presets), else the
+    path of a ball-model JSON (ttjax sysid's output)."""
+    from ttjax.ball.params import gao_model, isr_model
+
+    if spec == "isr":
+        return isr_model()
+    if spec == "gao":
+        return gao_model()
+    return load_model(spec)
+
+
 def load_model(path) -> tuple[BallModel, BallParams]:
     """Read a ball-model file; any problem is an InputError naming the file, line and field."""
     file = str(path)

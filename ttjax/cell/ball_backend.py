@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from envs.rally import vee_over_dt
 from ttjax import ball as tball
 from ttjax.errors import InputError
 
@@ -18,19 +19,7 @@ EVENT_NAMES = ("paddle_hit", "table_bounce", "table_bounce_pos", "n_table_bounce
                "net_cross_height_m", "floor_hit", "pass_through", "nonfinite")
 
 
-def analytic_model(spec: str):
-    """(BallModel, BallParams) of 'isr', 'gao' or a ball-model JSON path."""
-    if spec == "isr":
-        return tball.isr_model()
-    if spec == "gao":
-        return tball.gao_model()
-    return tball.load_model(spec)
-
-
-def vee_over_dt(rot0, rot1, dt):
-    """Angular velocity (3,) rad/s that turns rot0 into rot1 in dt (small-angle)."""
-    d = rot1 @ rot0.T
-    return 0.5 * jnp.stack([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]]) / dt
+analytic_model = tball.model_from_spec   # 'isr', 'gao' or a ball-model JSON path
 
 
 class AnalyticBall:
