@@ -132,6 +132,15 @@ class MjxBallParams:
     2405 1/s, 1.3 ms, 0.80, so a 25 m/s face-on hit presses ~10 mm into the 25 mm between the ball
     centre and the blade's mid-plane.
     solver_iterations, ls_iterations: MuJoCo Newton solver.
+    gated: step the ball finely only near a surface (ttjax.cell.ball_gated, the default) or at dt_s
+      all the time (this module's `MjxBall.step`, the reference). The rest are the gating's knobs
+      (speed and bookkeeping, not physics): gate_margin_m, the gap to a surface (m) at which free
+      flight hands over to mjx.step; window_s, the length of one fine window (s: a contact is
+      ~1.1-1.3 ms); window_capacity_fraction / window_capacity_min, how many envs one round of
+      windows carries (a fraction of the batch, at least the minimum); max_windows, windows one env
+      may take in a policy step before its ball counts as unresolved (a fault); and
+      free_flight_iterations, conservative-advancement steps per round before an env is handed
+      to a window anyway.
     """
 
     dt_s: float = 1.25e-5
@@ -179,6 +188,14 @@ class MjxBallParams:
     # solver
     solver_iterations: int = 4
     ls_iterations: int = 8
+    # contact-gated stepping (ttjax.cell.ball_gated)
+    gated: bool = True
+    gate_margin_m: float = 0.001
+    window_s: float = 1.6e-3
+    window_capacity_fraction: float = 0.0625
+    window_capacity_min: int = 32
+    max_windows: int = 6
+    free_flight_iterations: int = 64
 
     def replace(self, **kw) -> "MjxBallParams":
         return dataclasses.replace(self, **kw)
@@ -217,6 +234,17 @@ def validate(p: MjxBallParams, file: str | None = None, prefix: str = "") -> Non
             bad(f"{s}_condim", f"must be 1, 3, 4 or 6, got {cd}")
     if p.solver_iterations < 1 or p.ls_iterations < 1:
         bad("solver_iterations", "solver and line-search iterations must be >= 1")
+    for name in ("gate_margin_m", "window_s"):
+        if getattr(p, name) <= 0:
+            bad(name, f"must be > 0, got {getattr(p, name)}")
+    if not 0 < p.window_capacity_fraction <= 1:
+        bad("window_capacity_fraction", f"must be in (0, 1], got {p.window_capacity_fraction}")
+    for name in ("window_capacity_min", "max_windows", "free_flight_iterations"):
+        v = getattr(p, name)
+        if isinstance(v, bool) or int(v) != v or v < 1:
+            bad(name, f"must be an integer >= 1, got {v!r}")
+    if not isinstance(p.gated, bool):
+        bad("gated", f"must be true or false, got {p.gated!r}")
 
 
 def _fmt(x) -> str:

@@ -2,14 +2,15 @@
 so ttjax.eval's turn runner, the ES rollouts and ttjax.isr2 run policies in it unchanged.
 
 One policy step (75 Hz) is `substeps` robot steps of the cell file's `robot.dt_s` (default
-8 x 1.667 ms... see the cell file; 10 x 1.333 ms so the 4 ms joint log is every 3rd step). Per
-robot step: the command that reached the controller (the policy's safe command through the
-Table 4 action latency with the cell's offsets) drives the MJX robot (ttjax.cell.robot: its
-delay line, limits and hidden actuator values), then the ball (ttjax.cell.ball_backend) is
-stepped over the same interval with the paddle moving between the two MJX site poses. Hits,
-bounces and net contacts are the ball's own events, so rewards (envs.rewards) and outcomes are
-judged by the cell's physics. Robot divergence, a non-finite ball and a ball through the paddle
-are faults: the episode ends, pays the C.1 fault, and the metrics count each kind.
+10 x 1.333 ms, so the 4 ms joint log is every 3rd step). Per robot step, the command that reached
+the controller (the policy's safe command through the Table 4 action latency with the cell's
+offsets) drives the MJX robot (ttjax.cell.robot: its delay line, limits and hidden actuator
+values). The ball cannot move the robot, so it is stepped afterwards over the whole policy step
+(ttjax.cell.ball_backend `advance`), the paddle moving between the MJX site poses of each robot
+step. Hits, bounces and net contacts are the ball's own events, so rewards (envs.rewards) and
+outcomes are judged by the cell's physics. Robot divergence, a non-finite ball, a ball through the
+paddle and a ball the gated stepper could not resolve are faults: the episode ends, pays the C.1
+fault, and the metrics count each kind.
 
 `factors` swaps single parts of the cell back to the training sim's for the transfer-gap study
 (ttjax.cell.gap); a cell proper runs with all four set to "cell":
@@ -44,7 +45,7 @@ ALL_CELL = {f: "cell" for f in FACTORS}
 
 METRIC_NAMES = ("reward", "sparse_reward", "physics_fault", "hit", "land_opponent", "net_hit", "floor_hit", "missed",
                 "own_side_after_hit", "throw_valid", "throw_rejected", "safety_scale", "episode_done", "timeout",
-                "robot_fault", "ball_fault", "pass_through")
+                "robot_fault", "ball_fault", "pass_through", "ball_unresolved")
 
 
 @struct.dataclass
@@ -233,13 +234,16 @@ class CellEnv(Env):
         return State(data=data, obs=obs, reward=z, done=z, metrics=metrics, info=info)
 
     # -------------------------------------------------------------- step
-    def _substeps(self, data: CellData, info, cmd_line):
+    def _substeps(self, data: CellData, info, cmd_line, active):
+        """The policy step's physics: the robot's S steps first (it does not feel the ball), then the
+        ball over the whole step along the paddle's path (ball_backend `advance`), then the
+        observation line. `active` False (a finished episode) leaves the ball as it was."""
         dt = self._sim_dt
         S = self._substeps_n
         cell_robot = self.robot is not None
 
         def body(carry, j):
-            q, qd, rst, bsim, ppos, prot, obs_line, ev = carry
+            q, qd, rst, bad = carry
             cmd = latency.read(cmd_line, info["act_delay_steps"], since_push=j, hold=S)
             if cell_robot:
                 rst, ppos2, prot2, bad_robot = self.robot.step(rst, cmd, info["step"] * S + j)
@@ -249,41 +253,31 @@ class CellEnv(Env):
                 q2, qd2 = robot.servo_step(self.servo_params, self.limits, q, qd, cmd, dt)
                 ppos2, prot2 = robot.chain_paddle_pose(self.limits.chain, q2)
                 bad_robot = jnp.zeros((), bool)
-            bsim, e = self.ball.step(bsim, ppos, prot, ppos2, prot2, dt)
-            bpos, bvel, _ = self.ball.ball(bsim)
-            obs_line = latency.push(obs_line, jnp.concatenate([bpos, q2]))
-            first_bounce = e["table_bounce"] & ~ev["bounce"]
-            out = e["net_cross"] & (bvel[1] > 0)
-            ev = {
-                "hit": ev["hit"] | e["paddle_hit"],
-                "cross_out": ev["cross_out"] | out,
-                "cross_h": jnp.where(out, e["net_cross_height_m"], ev["cross_h"]),
-                "bounce": ev["bounce"] | e["table_bounce"],
-                "bounce_pos": jnp.where(first_bounce, e["table_bounce_pos"], ev["bounce_pos"]),
-                "n_bounces": ev["n_bounces"] + e["n_table_bounces"],
-                "net_hit": ev["net_hit"] | e["net_hit"],
-                "floor_hit": ev["floor_hit"] | e["floor_hit"],
-                "robot_bad": ev["robot_bad"] | bad_robot,
-                "ball_bad": ev["ball_bad"] | e["nonfinite"],
-                "pass_through": ev["pass_through"] | e["pass_through"],
-                "min_dist": jnp.minimum(ev["min_dist"], jnp.linalg.norm(bpos - ppos2)),
-            }
-            # Recorded per robot step: the ball at the step's end, the joints at its start and the command
-            # the controller applied over it.
-            rec = {"ball_pos": bpos, "q": q, "qd": qd, "cmd": cmd} if self.record else None
-            return (q2, qd2, rst, bsim, ppos2, prot2, obs_line, ev), rec
+            # Per robot step: the joints at its start and the command the controller applied over it
+            # (the recorders), the joints and the paddle at its end.
+            return (q2, qd2, rst, bad | bad_robot), {"q": q, "qd": qd, "cmd": cmd, "q_end": q2,
+                                                      "ppos": ppos2, "prot": prot2}
 
-        f = jnp.zeros((), bool)
-        ev0 = {"hit": f, "cross_out": f, "cross_h": jnp.zeros((), jnp.float32), "bounce": f,
-               "bounce_pos": jnp.zeros(3, jnp.float32), "n_bounces": jnp.zeros((), jnp.int32), "net_hit": f,
-               "floor_hit": f, "robot_bad": f, "ball_bad": f, "pass_through": f,
-               "min_dist": jnp.full((), jnp.inf, jnp.float32)}
-        carry = (data.q, data.qd, data.robot, data.ball_sim, data.paddle_pos, data.paddle_rot, data.obs_line, ev0)
+        carry = (data.q, data.qd, data.robot, jnp.zeros((), bool))
         # A loop over the robot steps (not unrolled): mjx.step is big, one compiled body keeps compile time flat.
-        (q, qd, rst, bsim, ppos, prot, obs_line, ev), rec = jax.lax.scan(body, carry, jnp.arange(S))
+        (q, qd, rst, robot_bad), r = jax.lax.scan(body, carry, jnp.arange(S))
+        path_pos = jnp.concatenate([data.paddle_pos[None], r["ppos"]])
+        path_rot = jnp.concatenate([data.paddle_rot[None], r["prot"]])
+        bsim, e, bpos = self.ball.advance(data.ball_sim, path_pos, path_rot, dt, active)
+        rows = jnp.concatenate([bpos, r["q_end"]], axis=1)                     # (S, 11), oldest first
+        obs_line = jnp.concatenate([rows[::-1], data.obs_line], axis=0)[:data.obs_line.shape[0]]
+        ev = {
+            "hit": e["paddle_hit"], "cross_out": e["cross_out"], "cross_h": e["net_cross_height_m"],
+            "bounce": e["table_bounce"], "bounce_pos": e["table_bounce_pos"], "n_bounces": e["n_table_bounces"],
+            "net_hit": e["net_hit"], "floor_hit": e["floor_hit"], "robot_bad": robot_bad,
+            "ball_bad": e["nonfinite"] | e["unresolved"], "unresolved": e["unresolved"],
+            "pass_through": e["pass_through"],
+            "min_dist": jnp.min(jnp.linalg.norm(bpos - r["ppos"], axis=1)),
+        }
+        rec = {"ball_pos": bpos, "q": r["q"], "qd": r["qd"], "cmd": r["cmd"]} if self.record else None
         b = tball.BallState(*self.ball.ball(bsim))
-        return data.replace(q=q, qd=qd, robot=rst, ball=b, ball_sim=bsim, paddle_pos=ppos, paddle_rot=prot,
-                            obs_line=obs_line), ev, rec
+        return data.replace(q=q, qd=qd, robot=rst, ball=b, ball_sim=bsim, paddle_pos=r["ppos"][-1],
+                            paddle_rot=r["prot"][-1], obs_line=obs_line), ev, rec
 
     def step(self, state: State, action: jax.Array) -> State:
         """One policy step; a finished episode (done) is absorbing: it stays as it was, pays nothing."""
@@ -303,14 +297,16 @@ class CellEnv(Env):
         else:
             cmd, scale = robot.safety_layer_with_scale(self.limits, data.q, data.cmd_prev, action, dt_policy)
         cmd_line = latency.push(data.cmd_line, cmd)
-        new, ev, rec = self._substeps(data, info, cmd_line)
+        # A finished episode's next state is discarded (by `step`'s freeze, or the ES rollout's mask):
+        # its ball need not move.
+        new, ev, rec = self._substeps(data, info, cmd_line, state.done <= 0)
         new = new.replace(cmd_line=cmd_line, cmd_prev=cmd, cmd_prev2=data.cmd_prev)
 
         finite = physics_finite(new)
         fault = ev["robot_bad"] | ev["ball_bad"] | ev["pass_through"] | ~finite
         f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
         extra = {"robot_fault": f32(ev["robot_bad"] | ~finite), "ball_fault": f32(ev["ball_bad"]),
-                 "pass_through": f32(ev["pass_through"])}
+                 "pass_through": f32(ev["pass_through"]), "ball_unresolved": f32(ev["unresolved"])}
         noisy = self.obs_noise_ball_m > 0 or self.obs_noise_joint > 0
         return finish_step(self, state, data, new, ev, cmd, scale, fault, self.cell_config.episode_steps, noisy,
                            extra_metrics=extra, extra_info={"record": rec} if self.record else None)
