@@ -1,0 +1,154 @@
+"""Contact-gated stepping of the cell's ball (ttjax.cell.ball_gated) against MjxBall.step at the
+same dt throughout: the same bounces, hits and events; free flight agrees closely; a pass-through
+is still counted; a ball resting on the table is reported unresolved, not stepped forever; the
+window batches' capacity does not change the result; an inactive env is left as it was; one env
+alone (no vmap) steps as it does in a batch. A coarser dt (25 us) than the default for speed: this checks the
+stepping's bookkeeping, the 12.5 us convergence is experiments/bench/cell_ball_gated.py's."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ttjax.cell.ball_gated import GatedMjxBall
+from ttjax.cell.ball_mjx import MjxBall, MjxBallParams
+
+STEP_S = 0.002           # robot step
+S = 10                   # robot steps per advance (20 ms)
+N_ADV = 2                # advances (40 ms)
+DT_S = 2.5e-5
+FACE_OPP = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+FAR = (0.0, -3.0, 0.5)
+
+# name: (ball pos, vel, spin, paddle pos at t=0, paddle vel)
+CASES = {
+    "table": ((0.2, -0.5, 0.06), (0.0, -2.0, -3.0), (40.0, 0, 0), FAR, (0, 0, 0)),
+    "paddle": ((0.0, -0.9, 0.3), (0.0, -5.0, 0.0), (0, 0, 0), (0.0, -1.0, 0.3), (0.0, 3.0, 0.0)),
+    "flight": ((0.0, 0.1, 0.6), (0.5, -6.0, 1.0), (150.0, 0, 30.0), FAR, (0, 0, 0)),
+    "through": ((0.0, -0.9, 0.3), (0.0, -150.0, 0.0), (0, 0, 0), (0.0, -1.0, 0.3), (0, 0, 0)),
+    "resting": ((0.3, 0.4, 0.02), (0.0, 0.0, 0.0), (0, 0, 0), FAR, (0, 0, 0)),
+}
+NAMES = list(CASES)
+
+
+def _arr(i):
+    return jnp.asarray(np.array([CASES[n][i] for n in NAMES], float), jnp.float32)
+
+
+def _paths():
+    """(N, N_ADV, S+1, 3) paddle positions and rotations of each case."""
+    t = np.arange(N_ADV * S + 1) * STEP_S
+    pos = np.array([[np.asarray(CASES[n][3]) + np.asarray(CASES[n][4]) * tt for tt in t] for n in NAMES])
+    seg = np.stack([pos[:, k * S:(k + 1) * S + 1] for k in range(N_ADV)], 1)
+    rot = np.broadcast_to(FACE_OPP, seg.shape[:3] + (3, 3))
+    return jnp.asarray(seg, jnp.float32), jnp.asarray(rot, jnp.float32)
+
+
+def _gated(params, active=None):
+    ball = GatedMjxBall(params)
+    pp, pr = _paths()
+    act = jnp.ones(len(NAMES), bool) if active is None else jnp.asarray(active)
+
+    def one(pos, vel, spin, pp, pr, a):
+        st = ball.init(pos, vel, spin)
+
+        def body(st, k):
+            st, ev, bpos = ball.advance(st, pp[k], pr[k], STEP_S, a)
+            return st, (GatedMjxBall.ball(st), ev, bpos)
+        return jax.lax.scan(body, st, jnp.arange(N_ADV))
+
+    st, ((p, v, w), ev, bpos) = jax.jit(jax.vmap(one))(_arr(0), _arr(1), _arr(2), pp, pr, act)
+    return dict(pos=np.asarray(p), vel=np.asarray(v), spin=np.asarray(w), bpos=np.asarray(bpos),
+                ev={k: np.asarray(x) for k, x in ev.items()}, n_pt=np.asarray(st.n_pass_throughs)), ball
+
+
+@pytest.fixture(scope="module")
+def gated():
+    return _gated(MjxBallParams(dt_s=DT_S))[0]
+
+
+@pytest.fixture(scope="module")
+def gated_small():
+    """One window per round, at most two windows per env and policy step."""
+    p = MjxBallParams(dt_s=DT_S, window_capacity_fraction=1e-3, window_capacity_min=1, max_windows=2)
+    active = [n != "flight" for n in NAMES]
+    return _gated(p, active)
+
+
+@pytest.fixture(scope="module")
+def fine():
+    ball = MjxBall(MjxBallParams(dt_s=DT_S))
+    pp, pr = _paths()
+    pp = jnp.concatenate([pp[:, 0, :-1], pp[:, 1]], 1)          # (N, N_ADV*S+1, 3)
+    pr = jnp.concatenate([pr[:, 0, :-1], pr[:, 1]], 1)
+
+    def one(pos, vel, spin, pp, pr):
+        st = ball.init(pos, vel, spin, pp[0], pr[0])
+
+        def body(st, k):
+            st, ev = ball.step(st, pp[k], pr[k], pp[k + 1], pr[k + 1], STEP_S)
+            return st, (MjxBall.ball(st), ev)
+        return jax.lax.scan(body, st, jnp.arange(N_ADV * S))
+
+    st, ((p, v, w), ev) = jax.jit(jax.vmap(one))(_arr(0), _arr(1), _arr(2), pp, pr)
+    return dict(pos=np.asarray(p), vel=np.asarray(v), spin=np.asarray(w), ev=jax.tree_util.tree_map(np.asarray, ev),
+                n_pt=np.asarray(st.n_pass_throughs))
+
+
+def test_gated_matches_fine_stepping(gated, fine):
+    i = {n: NAMES.index(n) for n in NAMES}
+    for n in ("table", "paddle", "flight"):
+        v_g, v_f = gated["vel"][i[n], -1], fine["vel"][i[n], -1]
+        tol = 2e-4 if n == "flight" else 0.015
+        assert np.linalg.norm(v_g - v_f) <= tol * np.linalg.norm(v_f), (n, v_g, v_f)
+        w_g, w_f = gated["spin"][i[n], -1], fine["spin"][i[n], -1]
+        assert np.linalg.norm(w_g - w_f) <= max(tol * np.linalg.norm(w_f), 0.5), (n, w_g, w_f)
+    # Robot-step positions (what the observation line and the recorders see) agree too.
+    p_f = fine["pos"][i["flight"]].reshape(N_ADV, S, 3)
+    assert np.abs(gated["bpos"][i["flight"]] - p_f).max() < 1e-4
+    # The same events: one table bounce, one paddle hit (which really turned the ball).
+    ev_g, ev_f = gated["ev"], fine["ev"]
+    assert ev_g["n_table_bounces"][i["table"]].sum() == ev_f.n_table_bounces[i["table"]].sum() == 1
+    assert ev_g["paddle_hit"][i["paddle"]].any() and ev_f.paddle_hit[i["paddle"]].any()
+    assert gated["vel"][i["paddle"], -1, 1] > 0 and gated["vel"][i["table"], -1, 2] > 0
+    assert not ev_g["paddle_hit"][i["flight"]].any() and not ev_g["table_bounce"][i["flight"]].any()
+    # The flight crosses the net line toward the robot (no net contact): a crossing, not outward.
+    assert ev_g["net_cross"][i["flight"]].any() and not ev_g["cross_out"][i["flight"]].any()
+
+
+def test_pass_through_counted(gated, fine):
+    k = NAMES.index("through")
+    assert gated["n_pt"][k] >= 1 and fine["n_pt"][k] >= 1
+    assert gated["ev"]["pass_through"][k].any()
+
+
+def test_resting_ball_unresolved_not_stepped_forever(gated, gated_small):
+    k = NAMES.index("resting")
+    assert gated["ev"]["unresolved"][k].any() and gated_small[0]["ev"]["unresolved"][k].any()
+    others = [NAMES.index(n) for n in ("table", "paddle", "through")]
+    assert not gated["ev"]["unresolved"][others].any()
+
+
+def test_window_capacity_does_not_change_the_result(gated, gated_small):
+    small, _ = gated_small
+    for n in ("table", "paddle", "through"):
+        k = NAMES.index(n)
+        np.testing.assert_allclose(small["vel"][k], gated["vel"][k], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(small["spin"][k], gated["spin"][k], rtol=1e-5, atol=1e-4)
+
+
+def test_inactive_env_left_as_it_was(gated_small):
+    small, _ = gated_small
+    k = NAMES.index("flight")
+    np.testing.assert_array_equal(small["vel"][k], np.broadcast_to(np.asarray(CASES["flight"][1], np.float32), (N_ADV, 3)))
+    assert not any(small["ev"][e][k].any() for e in ("paddle_hit", "table_bounce", "net_cross", "unresolved"))
+
+
+def test_one_env_without_vmap_steps_as_in_a_batch(gated, gated_small):
+    _, ball = gated_small
+    k = NAMES.index("table")
+    pp, pr = _paths()
+    st = ball.init(_arr(0)[k], _arr(1)[k], _arr(2)[k])
+    st, ev, _ = jax.jit(lambda s, a, b: ball.advance(s, a, b, STEP_S))(st, pp[k, 0], pr[k, 0])
+    np.testing.assert_allclose(np.asarray(st.qvel[:3]), gated["vel"][k, 0], rtol=1e-5, atol=1e-5)
+    assert bool(ev["table_bounce"]) == bool(gated["ev"]["table_bounce"][k, 0])
