@@ -37,6 +37,7 @@ from ttjax import ball, constants, latency, robot, samplers
 from ttjax.config import bounded, choice
 from ttjax.errors import InputError
 from ttjax.robot import servo
+from ttjax.rotation import vee_over_dt
 
 N_FRAMES = 8          # seed 000 E: 8 timesteps
 N_CHANNELS = 11       # ball xyz + 8 joints
@@ -113,12 +114,6 @@ def _sampler(spec: str, model, params, n_candidates: int, spin=None):
     boxes = samplers.distribution_from_file(spec.split(":", 1)[1]) if spec.startswith("file:") \
         else samplers.distribution(spec)
     return lambda key: samplers.sample_throw(key, boxes, model, params, n_candidates, spin=spin)
-
-
-def vee_over_dt(rot0, rot1, dt):
-    """Angular velocity (3,) rad/s that turns rot0 into rot1 in dt (small-angle)."""
-    d = rot1 @ rot0.T
-    return 0.5 * jnp.stack([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]]) / dt
 
 
 # A bounce and a flight that do not repeat (ball.SCATTER_KEYS), each latent with the State.info key of the

@@ -79,7 +79,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from envs.rally import MISS_Y_M  # noqa: E402
-from ttjax import ball, constants, latency, robot  # noqa: E402
+from ttjax import ball, constants, latency, robot, rotation  # noqa: E402
 from ttjax import eval as ev  # noqa: E402
 from ttjax.cli.bench import device_name  # noqa: E402
 from ttjax.runs import plt, save_figure, write_json  # noqa: E402
@@ -107,7 +107,7 @@ def _shoulder(chain, q):
         if chain.joint_is_slide[i]:
             pos = pos + rot @ (chain.joint_axis[i] * q[i])
         else:
-            rot = rot @ robot.model._axis_angle(jnp, chain.joint_axis[i], q[i])
+            rot = rot @ rotation.axis_angle(chain.joint_axis[i], q[i], mm=robot.model._mm)
     return pos + rot @ chain.joint_pos[3]
 
 

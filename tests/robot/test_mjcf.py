@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from ttjax import robot
+from ttjax import robot, rotation
 from ttjax.robot.limits import read_limits_file
 
 REFERENCE_MD = Path(__file__).resolve().parents[2] / "docs" / "REFERENCE.md"
@@ -184,8 +184,7 @@ def test_paddle_velocity_matches_finite_difference(mjx_kin):
     p1, r1 = robot.chain_paddle_pose(lim_np.chain, q_np + h * qd_np, xp=np)
     p0, r0 = robot.chain_paddle_pose(lim_np.chain, q_np - h * qd_np, xp=np)
     np.testing.assert_allclose(np.asarray(vel), (p1 - p0) / (2 * h), atol=2e-3)
-    skew = r1 @ r0.T  # ~ exp([w]x 2h)
-    w_fd = np.array([skew[2, 1] - skew[1, 2], skew[0, 2] - skew[2, 0], skew[1, 0] - skew[0, 1]]) / 2 / (2 * h)
+    w_fd = rotation.vee_over_dt(r0, r1, 2 * h, np)  # r1 r0^T ~ exp([w]x 2h)
     np.testing.assert_allclose(np.asarray(ang), w_fd, atol=2e-3)
     assert np.linalg.norm(w_fd) > 1.0  # the check is not vacuous
 

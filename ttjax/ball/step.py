@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from ttjax import constants as C
+from ttjax import rotation
 from ttjax.batching import batched_like
 from ttjax.ball.events import StepEvents
 from ttjax.ball.impacts import collide, table_contact, table_normal, table_restitution, table_spin_kick
@@ -60,9 +61,7 @@ def rotate(vec, ang_vel, t):
     """`vec` (..., 3) rotated by the constant angular velocity `ang_vel` over time t (Rodrigues)."""
     rate = safe_norm(ang_vel)
     axis = ang_vel / rate
-    theta = rate * t
-    c, s = jnp.cos(theta), jnp.sin(theta)
-    return vec * c + jnp.cross(axis, vec) * s + axis * (jnp.sum(vec * axis, -1, keepdims=True)) * (1 - c)
+    return rotation.rotate_vector(vec, axis, rate * t)
 
 
 def paddle_at(paddle: Paddle, t) -> Paddle:

@@ -44,6 +44,7 @@ from jax import custom_batching
 from mujoco import mjx
 
 from ttjax import constants as C
+from ttjax import rotation
 from ttjax.cell import ball_mjx as bm
 
 N_SURF = len(bm.SURFACES)
@@ -64,12 +65,12 @@ class GatedState:
 def _segments(pos, rot, dt_r: float):
     """Paddle path (S+1, 3) m and (S+1, 3, 3) -> per robot step: start position, linear velocity,
     start orientation (wxyz), body-frame angular velocity (rad/s), as ball_mjx.MjxBall.step."""
-    q = jax.vmap(bm._mat_to_quat)(rot)
+    q = jax.vmap(rotation.mat_to_quat)(rot)
     q0, q1 = q[:-1], q[1:]
     q1 = q1 * jnp.where(jnp.sum(q0 * q1, -1, keepdims=True) < 0, -1.0, 1.0)
-    q_rel = bm._quat_mul(q0 * jnp.asarray([1.0, -1.0, -1.0, -1.0]), q1)
+    q_rel = rotation.quat_mul(q0 * jnp.asarray([1.0, -1.0, -1.0, -1.0]), q1)
     q_rel = q_rel * jnp.where(q_rel[:, :1] < 0, -1.0, 1.0)
-    w_loc = jax.vmap(bm._quat_log)(q_rel) / dt_r
+    w_loc = jax.vmap(rotation.quat_log)(q_rel) / dt_r
     return pos[:-1], (pos[1:] - pos[:-1]) / dt_r, q0, w_loc
 
 
@@ -108,7 +109,7 @@ class GatedMjxBall:
     @staticmethod
     def ball(st: GatedState):
         """(pos (3,) m, vel (3,) m/s, world-frame spin (3,) rad/s)."""
-        return st.qpos[0:3], st.qvel[0:3], bm._quat_to_mat(st.qpos[3:7]) @ st.qvel[3:6]
+        return st.qpos[0:3], st.qvel[0:3], rotation.quat_to_mat(st.qpos[3:7]) @ st.qvel[3:6]
 
     # ----------------------------------------------------------- per-env pieces
     def _accel(self, v, w_world):
@@ -120,7 +121,7 @@ class GatedMjxBall:
         """(min gap to any surface (m), longest safe free-flight step (s))."""
         p = self.params
         r = p.ball_radius_m
-        b = bm._quat_to_mat(pad_quat).T @ (x - pad_pos)
+        b = rotation.quat_to_mat(pad_quat).T @ (x - pad_pos)
         dc = jnp.stack([jnp.hypot(b[0], b[1]) - self._blade_r, jnp.abs(b[2]) - p.paddle_half_thickness_m])
         gaps = jnp.stack([_box_sdf(x, *self._table), jnp.linalg.norm(jnp.maximum(dc, 0.0)) + jnp.minimum(jnp.max(dc), 0.0),
                           _box_sdf(x, *self._net), x[2] - C.FLOOR_Z_M]) - r
@@ -141,9 +142,9 @@ class GatedMjxBall:
         oh = jax.nn.one_hot(kk, S, dtype=jnp.float32)
         pv, wl = oh @ vseg, oh @ wseg
         pad_pos = oh @ p0 + pv * c["tau"]
-        pad_quat = bm._quat_mul(oh @ q0, bm._quat_exp(wl * c["tau"]))
+        pad_quat = rotation.quat_mul(oh @ q0, rotation.quat_exp(wl * c["tau"]))
         x, v, quat, wloc = c["qpos"][:3], c["qvel"][:3], c["qpos"][3:7], c["qvel"][3:6]
-        w_world = bm._quat_to_mat(quat) @ wloc
+        w_world = rotation.quat_to_mat(quat) @ wloc
         gap, h_safe = self._gap_step(x, v, w_world, pad_pos, pad_quat, pv, jnp.linalg.norm(wl))
         queue = live & (gap <= p.gate_margin_m)
         left = dt_r - c["tau"]
@@ -160,7 +161,7 @@ class GatedMjxBall:
         k3 = f(y0 + 0.5 * h * k2)
         k4 = f(y0 + h * k3)
         y1 = y0 + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-        quat1 = bm._quat_mul(quat, bm._quat_exp(wloc * h))
+        quat1 = rotation.quat_mul(quat, rotation.quat_exp(wloc * h))
         quat1 = quat1 / jnp.linalg.norm(quat1)
         x1 = y1[:3]
         c = self._cross(c, x, x1, move)
@@ -203,7 +204,7 @@ class GatedMjxBall:
 
         def pose(kk, tau):
             oh = jax.nn.one_hot(kk, S, dtype=jnp.float32)
-            return oh @ p0 + (oh @ vseg) * tau, bm._quat_mul(oh @ q0, bm._quat_exp((oh @ wseg) * tau)), oh
+            return oh @ p0 + (oh @ vseg) * tau, rotation.quat_mul(oh @ q0, rotation.quat_exp((oh @ wseg) * tau)), oh
 
         def substep(carry, _):
             d, c = carry
@@ -215,7 +216,7 @@ class GatedMjxBall:
             pos_a, quat_a, oh = pose(kk, c["tau"])
             d1 = sim._set_paddle(d, pos_a, quat_a, oh @ vseg, oh @ wseg)
             x0, v = d1.qpos[0:3], d1.qvel[0:3]
-            w = bm._quat_to_mat(d1.qpos[3:7]) @ d1.qvel[3:6]
+            w = rotation.quat_to_mat(d1.qpos[3:7]) @ d1.qvel[3:6]
             force = m_ * (-kd * jnp.linalg.norm(v) * v + km * jnp.cross(w, v))
             d1 = d1.replace(xfrc_applied=d1.xfrc_applied.at[ball_body, 0:3].set(force))
             model = self.model.replace(opt=self.model.opt.replace(timestep=h))
@@ -224,8 +225,8 @@ class GatedMjxBall:
             onset = live & on & ~c["in_contact"]
             x1 = d1.qpos[0:3]
             pos_b, quat_b, _ = pose(kk, c["tau"] + h)
-            b0 = bm._quat_to_mat(quat_a).T @ (x0 - pos_a)
-            b1 = bm._quat_to_mat(quat_b).T @ (x1 - pos_b)
+            b0 = rotation.quat_to_mat(quat_a).T @ (x0 - pos_a)
+            b1 = rotation.quat_to_mat(quat_b).T @ (x1 - pos_b)
             crossed = (b0[2] * b1[2] < 0) | ((b0[2] != 0) & (b1[2] == 0))
             frac = b0[2] / jnp.where(crossed, b0[2] - b1[2], 1.0)
             at = b0 + frac * (b1 - b0)

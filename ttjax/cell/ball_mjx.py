@@ -92,6 +92,7 @@ from flax import struct
 from mujoco import mjx
 
 from ttjax import constants as C
+from ttjax import rotation
 from ttjax.errors import InputError
 
 def _gao_air() -> tuple[float, float]:
@@ -315,52 +316,6 @@ def mjcf(p: MjxBallParams) -> str:
 </mujoco>"""
 
 
-# ------------------------------------------------------------------ small rotation helpers (wxyz quaternions)
-def _quat_mul(a, b):
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return jnp.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                      aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
-
-
-def _quat_to_mat(q):
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return jnp.stack([
-        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        jnp.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        jnp.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
-def _mat_to_quat(m):
-    """Rotation matrix (3, 3) -> unit quaternion (w, x, y, z), w >= 0 (branch-free Shepperd)."""
-    t = jnp.trace(m)
-    cands = jnp.stack([
-        jnp.stack([1 + t, m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]),
-        jnp.stack([m[2, 1] - m[1, 2], 1 + m[0, 0] - m[1, 1] - m[2, 2], m[0, 1] + m[1, 0], m[0, 2] + m[2, 0]]),
-        jnp.stack([m[0, 2] - m[2, 0], m[0, 1] + m[1, 0], 1 - m[0, 0] + m[1, 1] - m[2, 2], m[1, 2] + m[2, 1]]),
-        jnp.stack([m[1, 0] - m[0, 1], m[0, 2] + m[2, 0], m[1, 2] + m[2, 1], 1 - m[0, 0] - m[1, 1] + m[2, 2]])])
-    diag = jnp.stack([1 + t, 1 + m[0, 0] - m[1, 1] - m[2, 2], 1 - m[0, 0] + m[1, 1] - m[2, 2],
-                      1 - m[0, 0] - m[1, 1] + m[2, 2]])
-    q = cands[jnp.argmax(diag)]
-    q = q / jnp.linalg.norm(q)
-    return q * jnp.where(q[0] < 0, -1.0, 1.0)
-
-
-def _quat_log(q):
-    """Rotation vector (axis * angle, rad) of a unit quaternion with w >= 0."""
-    v = q[1:]
-    s = jnp.linalg.norm(v)
-    ang = 2.0 * jnp.arctan2(s, q[0])
-    return v * jnp.where(s > 1e-12, ang / jnp.where(s > 1e-12, s, 1.0), 2.0)
-
-
-def _quat_exp(rv):
-    ang = jnp.linalg.norm(rv)
-    half = 0.5 * ang
-    k = jnp.where(ang > 1e-12, jnp.sin(half) / jnp.where(ang > 1e-12, ang, 1.0), 0.5)
-    return jnp.concatenate([jnp.cos(half)[None], rv * k])
-
-
 # ------------------------------------------------------------------ state and events
 @struct.dataclass
 class MjxBallState:
@@ -428,7 +383,7 @@ class MjxBall:
         qb = jnp.asarray([1.0, 0.0, 0.0, 0.0], jnp.float32)
         d = d.replace(qpos=d.qpos.at[0:3].set(f(pos)).at[3:7].set(qb),
                       qvel=d.qvel.at[0:3].set(f(vel)).at[3:6].set(f(spin)))  # identity quat: local = world
-        d = self._set_paddle(d, f(paddle_pos), _mat_to_quat(f(paddle_rot)), jnp.zeros(3), jnp.zeros(3))
+        d = self._set_paddle(d, f(paddle_pos), rotation.mat_to_quat(f(paddle_rot)), jnp.zeros(3), jnp.zeros(3))
         return MjxBallState(data=d, in_contact=jnp.zeros(len(SURFACES), bool),
                             n_pass_throughs=jnp.zeros((), jnp.int32))
 
@@ -436,7 +391,7 @@ class MjxBall:
     def ball(st: MjxBallState):
         """(pos (3,) m, vel (3,) m/s, world-frame spin (3,) rad/s) of the ball."""
         q = st.data.qpos
-        rot = _quat_to_mat(q[3:7])
+        rot = rotation.quat_to_mat(q[3:7])
         return q[0:3], st.data.qvel[0:3], rot @ st.data.qvel[3:6]
 
     # ----------------------------------------------------------- stepping
@@ -461,22 +416,22 @@ class MjxBall:
         model = self.model.replace(opt=self.model.opt.replace(timestep=jnp.float32(h)))
         f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
         p0, p1 = f(paddle_pos0), f(paddle_pos1)
-        q0 = _mat_to_quat(f(paddle_rot0))
-        q1 = _mat_to_quat(f(paddle_rot1))
+        q0 = rotation.mat_to_quat(f(paddle_rot0))
+        q1 = rotation.mat_to_quat(f(paddle_rot1))
         q1 = q1 * jnp.where(jnp.dot(q0, q1) < 0, -1.0, 1.0)
-        q_rel = _quat_mul(q0 * jnp.asarray([1.0, -1.0, -1.0, -1.0]), q1)      # q0^-1 q1 (body frame)
+        q_rel = rotation.quat_mul(q0 * jnp.asarray([1.0, -1.0, -1.0, -1.0]), q1)  # q0^-1 q1 (body frame)
         q_rel = q_rel * jnp.where(q_rel[0] < 0, -1.0, 1.0)
-        w_local = _quat_log(q_rel) / duration_s                              # rad/s, paddle frame
+        w_local = rotation.quat_log(q_rel) / duration_s                     # rad/s, paddle frame
         v_pad = (p1 - p0) / duration_s
         radius_pad, r_ball = p.paddle_radius_m, p.ball_radius_m
         m, kd, km = p.ball_mass_kg, p.drag_kd_per_m, p.magnus_km
         ball_body = self._ball_body
 
         def pose(t):
-            return p0 + v_pad * t, _quat_mul(q0, _quat_exp(w_local * t))
+            return p0 + v_pad * t, rotation.quat_mul(q0, rotation.quat_exp(w_local * t))
 
         def blade_coords(ball_pos, pad_pos, pad_quat):
-            return _quat_to_mat(pad_quat).T @ (ball_pos - pad_pos)           # ball centre, paddle frame
+            return rotation.quat_to_mat(pad_quat).T @ (ball_pos - pad_pos)  # ball centre, paddle frame
 
         def substep(carry, i):
             d, prev_on = carry
@@ -485,7 +440,7 @@ class MjxBall:
             d = self._set_paddle(d, pos_a, quat_a, v_pad, w_local)
             x0 = d.qpos[0:3]
             v = d.qvel[0:3]
-            w = _quat_to_mat(d.qpos[3:7]) @ d.qvel[3:6]
+            w = rotation.quat_to_mat(d.qpos[3:7]) @ d.qvel[3:6]
             force = m * (-kd * jnp.linalg.norm(v) * v + km * jnp.cross(w, v))
             d = d.replace(xfrc_applied=d.xfrc_applied.at[ball_body, 0:3].set(force))
             d = mjx.step(model, d)

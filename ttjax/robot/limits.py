@@ -14,6 +14,7 @@ import numpy as np
 import yaml
 from flax import struct
 
+from ttjax import rotation
 from ttjax.errors import InputError
 
 JOINT_NAMES = ("gantry_x", "gantry_y", "j1", "j2", "j3", "j4", "j5", "j6")
@@ -107,13 +108,6 @@ def read_limits_file(path: str | None = None) -> dict:
 
 
 # ---------------------------------------------------------------- chain from the MJCF
-def _quat_to_mat(q) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
 def chain_from_mjmodel(model) -> KinematicChain:
     """Read the world -> paddle chain out of a compiled `mujoco.MjModel`."""
     import mujoco
@@ -144,7 +138,7 @@ def chain_from_mjmodel(model) -> KinematicChain:
         r, p = np.eye(3), np.zeros(3)
         for b in reversed(path):
             p = p + r @ model.body_pos[b]
-            r = r @ _quat_to_mat(model.body_quat[b])
+            r = r @ rotation.quat_to_mat(model.body_quat[b], np)
         pos.append(p)
         rot.append(r)
         axis.append(model.jnt_axis[jid])
@@ -152,10 +146,10 @@ def chain_from_mjmodel(model) -> KinematicChain:
         prev_body = body
 
     def site_in_last(site):
-        b, r, p = model.site_bodyid[site], _quat_to_mat(model.site_quat[site]), model.site_pos[site].copy()
+        b, r, p = model.site_bodyid[site], rotation.quat_to_mat(model.site_quat[site], np), model.site_pos[site].copy()
         while b != prev_body:
-            p = model.body_pos[b] + _quat_to_mat(model.body_quat[b]) @ p
-            r = _quat_to_mat(model.body_quat[b]) @ r
+            p = model.body_pos[b] + rotation.quat_to_mat(model.body_quat[b], np) @ p
+            r = rotation.quat_to_mat(model.body_quat[b], np) @ r
             b = model.body_parentid[b]
         return p, r
 

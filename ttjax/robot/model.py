@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ttjax import rotation
 from ttjax.errors import InputError
 from ttjax.robot.limits import JOINT_NAMES, SCENE_XML, KinematicChain, read_limits_file
 
@@ -106,12 +107,7 @@ def paddle_velocity(mjx_model, q, qd):
     finite differences); omega comes from dR/dt = [omega]x R.
     """
     (pos, rot), (vel, rot_dot) = jax.jvp(lambda x: paddle_pose(mjx_model, x), (q,), (qd,))
-    return vel, _axial(rot_dot @ rot.T)
-
-
-def _axial(skew):
-    """omega of a (numerically) skew matrix [omega]x."""
-    return jnp.stack([skew[2, 1] - skew[1, 2], skew[0, 2] - skew[2, 0], skew[1, 0] - skew[0, 1]]) / 2
+    return vel, rotation.vee(rot_dot @ rot.T)
 
 
 # ---------------------------------------------------------------- plain-array chain
@@ -136,14 +132,6 @@ def _mv(a, v):
     return (a * v[None, :]).sum(axis=1) if _broadcast_products() else a @ v
 
 
-def _axis_angle(xp, axis, angle):
-    """Rodrigues' rotation about unit `axis` by `angle` (rad)."""
-    x, y, z = axis[0], axis[1], axis[2]
-    zero = 0.0 * x
-    k = xp.stack([xp.stack([zero, -z, y]), xp.stack([z, zero, -x]), xp.stack([-y, x, zero])])
-    return xp.eye(3) + xp.sin(angle) * k + (1.0 - xp.cos(angle)) * _mm(k, k)
-
-
 def chain_frames(chain: KinematicChain, q, xp=jnp):
     """World pose (pos (3,), rot (3,3)) of the last joint frame (j6) for joint vector q.
 
@@ -158,7 +146,7 @@ def chain_frames(chain: KinematicChain, q, xp=jnp):
         if chain.joint_is_slide[i]:
             pos = pos + _mv(rot, chain.joint_axis[i] * q[i])
         else:
-            rot = _mm(rot, _axis_angle(xp, chain.joint_axis[i], q[i]))
+            rot = _mm(rot, rotation.axis_angle(chain.joint_axis[i], q[i], xp, mm=_mm))
     return pos, rot
 
 
@@ -171,7 +159,7 @@ def chain_paddle_pose(chain: KinematicChain, q, xp=jnp):
 def chain_paddle_velocity(chain: KinematicChain, q, qd):
     """`paddle_velocity` on the plain-array chain (JAX only): cheaper to compile."""
     (_, rot), (vel, rot_dot) = jax.jvp(lambda x: chain_paddle_pose(chain, x), (q,), (qd,))
-    return vel, _axial(_mm(rot_dot, rot.T))
+    return vel, rotation.vee(_mm(rot_dot, rot.T))
 
 
 def chain_flange_pose(chain: KinematicChain, q, xp=jnp):

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ttjax import ball
+from ttjax import ball, rotation
 
 # ------------------------------------------------------------------ parameters
 
@@ -265,11 +265,7 @@ def ball_params(fixed: ball.BallParams, shared) -> ball.BallParams:
 
 def _rotation(tilt):
     """Small-angle-exact rotation about x then y (Rodrigues on the rotation vector)."""
-    rv = jnp.array([tilt[0], tilt[1], 0.0])
-    theta = jnp.sqrt(jnp.sum(rv ** 2) + 1e-20)
-    k = rv / theta
-    kx = jnp.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return jnp.eye(3) + jnp.sin(theta) * kx + (1.0 - jnp.cos(theta)) * kx @ kx
+    return rotation.rotvec_to_mat(jnp.array([tilt[0], tilt[1], 0.0]))
 
 
 def make_predict(spec: ModelSpec, fixed: ball.BallParams):
