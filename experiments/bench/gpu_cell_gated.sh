@@ -1,17 +1,17 @@
 #!/usr/bin/env bash
 # One lent-GPU call: the cell's policy steps/s with the contact-gated ball (ttjax/cell/ball_gated.py)
-# at 4,096 and 16,384 envs, auto-reset, a smooth command (experiments/bench/cell_bench.py), then the
+# at 16,384 envs, auto-reset, a smooth command (experiments/bench/cell_bench.py), then the
 # same with XLA's command buffers for while loops and conditionals (fewer host round trips per
 # substep), then with smaller window batches. Run from the repo root after the wheel install line.
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-$PWD} JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.cache/jax}
 PY=${PY:-python3}
-STEPS=${STEPS:-150}
+STEPS=${STEPS:-100}
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$OUT/gpu.txt"
 bench() {  # name, extra args
   local name=$1; shift
-  timeout ${T_EACH:-200} $PY experiments/bench/cell_bench.py --batches "${BATCHES:-4096,16384}" --steps "$STEPS" --repeats 2 \
+  timeout ${T_EACH:-200} $PY experiments/bench/cell_bench.py --batches "${BATCHES:-16384}" --steps "$STEPS" --repeats ${REPEATS:-1} \
       --out "$OUT/cell_bench_gated_$name.json" "$@" 2>&1 | grep -v -i warp | tail -n 3
   echo "$name rc=${PIPESTATUS[0]}"
 }
