@@ -177,12 +177,10 @@ def test_grouped_first_stage_equals_the_plain_vmap():
     jax.tree.map(lambda a, r: np.testing.assert_allclose(a, r, rtol=1e-5), out.moments, ref.moments)
 
 
-def test_lanes_update_is_the_vmapped_update_per_lane(monkeypatch):
+def test_lanes_update_is_the_vmapped_update_per_lane():
     """es.make_lanes_update: three runs (their own states, seeds and env params: a target offset
     per lane, as players' throw boxes) in one compacted batch of 3 x 8 x 2 x 2 episodes give each
     run the update `jax.vmap(make_update)` gives it."""
-    monkeypatch.setattr(es, "COMPACT_MIN_BATCH", 1)      # compact even this small batch, in both
-    monkeypatch.setattr(es, "COMPACT_FRACTION", 2)
     base = Reacher(q_limit=0.8)
 
     class Shifted(Reacher):
@@ -197,8 +195,9 @@ def test_lanes_update_is_the_vmapped_update_per_lane(monkeypatch):
 
     fp = policies.flat(policies.cnn((8, 11), 8), jax.random.PRNGKey(0))
     # no fault filter: the faults (at different steps) end episodes early but still move theta
+    # learner.speed: compact even this small batch, in both
     cfg = es.preset("bgs_sim", n_directions=8, n_repeats=2, horizon=40, sigma=0.3, step_size=0.05,
-                    filter_faults=False)
+                    filter_faults=False, speed=es.ESSpeed(compact_min_batch=1, compact_fraction=2))
     offsets = jnp.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.1], [-0.4, 0.2, 0.0]])
     strategy = es.Strategy(cfg)
     thetas0 = fp.theta0 + 0.1 * jax.random.normal(jax.random.PRNGKey(1), (3, fp.dim))

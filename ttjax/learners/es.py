@@ -28,8 +28,41 @@ RANKINGS = ("abs_diff", "diff", "max")
 
 
 @dataclasses.dataclass(frozen=True)
+class ESSpeed:
+    """How one device plays an update's batch of episodes (`make_batch_rollout`): speed only, the
+    numbers are the plain vmap's (returns, faults, steps equal; observation moments to float
+    round-off). Not part of a preset, and a resumed run may change it. Over a mesh the batch is
+    never compacted (a compaction would gather across devices).
+
+    A batch of at least `compact_min_batch` episodes steps until at most 1 / `compact_fraction`
+    of them are still playing; those go on in a batch of that size, `compact_stages` times, and
+    once more while a stage still holds at least `compact_more_above` episodes: a sweep's 15
+    paper-size runs (90,000 episodes) play 90,000 -> 11,250 -> 1,407; one run 6,000 -> 750. H100,
+    from the trained policy (experiments/bench/bgs_update_h100_s22_*.json): 15 runs 0.295 s per
+    update with one stage, 0.288 s with two; one run 0.088 s with one, 0.092 s with two at 1/4.
+    """
+
+    compact_min_batch: float | None = config.bounded(
+        1024.0, lo=1.0, doc="episodes; smaller batches (CPU tests, small runs) play the plain vmap; "
+                            "null or .inf: never compact")
+    compact_fraction: int = config.bounded(
+        8, lo=1, doc="a stage goes on once at most 1 / this of its episodes still play (1: no compaction)")
+    compact_stages: int = config.bounded(1, lo=0, doc="compactions of a batch (more while compact_more_above holds)")
+    compact_more_above: float | None = config.bounded(
+        8192.0, lo=1.0, doc="episodes; one more compaction while a stage holds at least this many "
+                            "(null or .inf: none)")
+    compact_group: bool = dataclasses.field(default=True, metadata={
+        "doc": "the first stage steps the m repeats of one perturbed policy as a group (its weights read "
+               "once per step for the group); false: every episode with its own weights"})
+
+
+_SPEED = ESSpeed()      # the defaults, for make_batch_rollout's and compact_stages' keywords
+
+
+@dataclasses.dataclass(frozen=True)
 class ESConfig:
-    """One ES run's hyperparameters. Fields left None come from `preset` (es_presets.yaml)."""
+    """One ES run's hyperparameters. Fields left None come from `preset` (es_presets.yaml);
+    `speed` (ESSpeed) is not a preset's: how the update runs, not what it computes."""
 
     preset: str = config.choice("bgs_sim", "bgs_sim", "bgs_real", "ars",
                                 doc="seed 000 Table 3 'Simulation' / 'Real fine-tuning', or ARS V2-t")
@@ -44,6 +77,7 @@ class ESConfig:
     ranking: str | None = config.choice(None, None, *RANKINGS)
     filter_faults: bool | None = None
     common_env_keys: bool | None = None
+    speed: ESSpeed = config.nested(ESSpeed)
 
     def resolved(self) -> "ESConfig":
         """This config with every None filled from its preset."""
@@ -70,6 +104,7 @@ def _presets() -> dict:
 
 
 NON_PRESET_KEYS = ("evaluation",)
+NON_PRESET_FIELDS = ("preset", "speed")     # ESConfig fields a preset does not set
 
 
 def evaluation_protocol() -> dict:
@@ -82,7 +117,7 @@ def preset_values(name: str) -> dict:
     if name not in presets:
         raise InputError(f"unknown ES preset {name!r} (known: {', '.join(presets)})", field="preset")
     values = dict(presets[name])
-    fields = {f.name for f in dataclasses.fields(ESConfig)} - {"preset"}
+    fields = {f.name for f in dataclasses.fields(ESConfig)} - set(NON_PRESET_FIELDS)
     if set(values) != fields:
         raise InputError(f"preset {name!r} must set exactly {sorted(fields)}",
                          file="ttjax/data/es_presets.yaml", field=name)
@@ -311,23 +346,8 @@ def make_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: 
     return rollout
 
 
-# Batches of at least this many episodes are compacted as their episodes end (make_batch_rollout):
-# once no more than 1 / COMPACT_FRACTION of the batch is still playing, those go on in a batch of
-# that size, COMPACT_STAGES times over.
-COMPACT_MIN_BATCH = 1024
-COMPACT_FRACTION = 8
-COMPACT_STAGES = 1
-# ... and once more while a stage still holds at least this many episodes: a sweep's 15 paper-size
-# runs (90,000 episodes) play 90,000 -> 11,250 -> 1,407; one run 6,000 -> 750. H100, from the trained
-# policy (experiments/bench/bgs_update_h100_s22_*.json): 15 runs 0.295 s per update with one stage,
-# 0.288 s with two; one run 0.088 s with one, 0.092 s with two at 1/4.
-COMPACT_MORE_ABOVE = 8192
-# The first stage steps the m repeats of one perturbed policy as a group (make_batch_rollout `group`).
-COMPACT_GROUP = True
-
-
-def compact_stages(b: int, fraction: int = COMPACT_FRACTION, stages: int = COMPACT_STAGES,
-                   more_above: float = COMPACT_MORE_ABOVE) -> list[int]:
+def compact_stages(b: int, fraction: int = _SPEED.compact_fraction, stages: int = _SPEED.compact_stages,
+                   more_above: float = _SPEED.compact_more_above) -> list[int]:
     """Batch sizes the compaction plays a batch of `b` episodes in: b, ceil(b / f), ... (`stages`
     compactions, more while the last stage holds at least `more_above` episodes, fewer where a
     stage would hold a single episode)."""
@@ -338,10 +358,10 @@ def compact_stages(b: int, fraction: int = COMPACT_FRACTION, stages: int = COMPA
 
 
 def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_clip: float,
-                       use_obs_norm: bool, keys: EnvKeys = EnvKeys(), min_batch: float = COMPACT_MIN_BATCH,
-                       fraction: int = COMPACT_FRACTION, stages: int = COMPACT_STAGES,
+                       use_obs_norm: bool, keys: EnvKeys = EnvKeys(), min_batch: float = _SPEED.compact_min_batch,
+                       fraction: int = _SPEED.compact_fraction, stages: int = _SPEED.compact_stages,
                        group: int = 1, per_episode: bool = False, env_for: Callable | None = None,
-                       more_above: float = COMPACT_MORE_ABOVE) -> Callable:
+                       more_above: float = _SPEED.compact_more_above) -> Callable:
     """rollouts(thetas (B, d), obs_norm, keys (B,), params=None) -> Rollout (B,): `make_rollout`
     over a batch, compacted as its episodes end: the same returns, faults and steps (observation
     moments to float round-off: other compiled loops sum them).
@@ -359,7 +379,8 @@ def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_
     paper-size update, back to back) one compaction at 1/8 took 28.7 s per update (compile 71 s),
     two at 1/4 28.1 s (88 s), six halvings 25.5 s (164 s); session 17's plain vmap took 21.7 / 14.8 s
     against 11.3 / 9.6 s for one compaction on a faster VM.
-    Batches under `min_batch` (CPU tests, small runs) run the plain vmap.
+    Batches under `min_batch` (CPU tests, small runs) run the plain vmap. The defaults are
+    ESSpeed's (make_update and make_lanes_update pass the config's `speed`).
 
     `group`: the rows of `thetas` come in runs of `group` equal rows (the m repeats of one
     perturbed policy). The first stage then steps the batch as (B / group, group) episodes, the
@@ -410,6 +431,15 @@ def make_batch_rollout(env, policy: FlatPolicy, horizon: int, action_scale, obs_
         return Rollout(ret, sparse, faulted, steps, moments)
 
     return rollouts
+
+
+def _compaction(speed: ESSpeed, n_repeats: int, mesh=None) -> dict:
+    """make_batch_rollout's compaction keywords from an ESSpeed: over a mesh each device's directions
+    play in the plain vmap (a compaction would gather across devices)."""
+    never = lambda x: math.inf if x is None else x    # noqa: E731  (null: JSON's inf)
+    return dict(min_batch=never(speed.compact_min_batch) if mesh is None else math.inf,
+                fraction=speed.compact_fraction, stages=speed.compact_stages,
+                group=n_repeats if speed.compact_group else 1, more_above=never(speed.compact_more_above))
 
 
 def _sum_moments(m: ObsMoments, weight) -> ObsMoments:
@@ -489,9 +519,7 @@ def make_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_clip: 
     # One device: the batch is compacted as episodes end. Over a mesh each device's directions
     # play in the plain vmap (a compaction would gather across devices).
     batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys,
-                                       min_batch=COMPACT_MIN_BATCH if mesh is None else math.inf,
-                                       fraction=COMPACT_FRACTION, stages=COMPACT_STAGES,
-                                       group=cfg.n_repeats if COMPACT_GROUP else 1, more_above=COMPACT_MORE_ABOVE)
+                                       **_compaction(cfg.speed, cfg.n_repeats, mesh))
 
     def update(state: ESState, seed_key):
         state, thetas, flat_keys = prepare(state, seed_key)
@@ -518,10 +546,8 @@ def make_lanes_update(env, policy: FlatPolicy, cfg: ESConfig, action_scale, obs_
     cfg = cfg.resolved()
     prepare, finish = _update_parts(cfg, Strategy(cfg))
     batch_rollout = make_batch_rollout(env, policy, cfg.horizon, action_scale, obs_clip, cfg.obs_norm, keys,
-                                       min_batch=COMPACT_MIN_BATCH, fraction=COMPACT_FRACTION, stages=COMPACT_STAGES,
-                                       group=cfg.n_repeats if COMPACT_GROUP else 1, per_episode=True,
-                                       env_for=env_for if lane_params is not None else None,
-                                       more_above=COMPACT_MORE_ABOVE)
+                                       per_episode=True, env_for=env_for if lane_params is not None else None,
+                                       **_compaction(cfg.speed, cfg.n_repeats))
 
     def update(states: ESState, seed_keys):
         states, thetas, flat_keys = jax.vmap(prepare)(states, seed_keys)
