@@ -34,7 +34,7 @@ from flax import struct
 from envs import rewards
 from envs.base import Env, State
 from ttjax import ball, constants, latency, robot, samplers
-from ttjax.config import bounded, choice
+from ttjax.config import bounded, choice, nested
 from ttjax.errors import InputError
 from ttjax.robot import servo
 from ttjax.rotation import vee_over_dt
@@ -43,6 +43,20 @@ N_FRAMES = 8          # seed 000 E: 8 timesteps
 N_CHANNELS = 11       # ball xyz + 8 joints
 MISS_Y_M = -2.3       # an incoming ball past this y (behind the robot base) can no longer be hit
 OUT_Y_M = 4.0         # a returned ball this far beyond the far end is gone
+
+
+@dataclasses.dataclass(frozen=True)
+class RallySpeed:
+    """How the env's step is compiled (the `speed:` section of its config): speed only, the same
+    numbers to float round-off. A resumed run may change it."""
+
+    unroll_impacts: bool = dataclasses.field(default=False, metadata={
+        "doc": "unroll the ball step's loop over its contacts (ttjax.ball.BallModel.unroll_impacts): "
+               "false, one compiled pass body (compile time flat); true, the passes can fuse on a GPU"})
+    chain_products: str = choice("auto", *robot.CHAIN_PRODUCTS,
+                                 doc="the robot chain's 3 x 3 products (KinematicChain.products, the safety "
+                                     "layer's and kinematics: chain's): auto = broadcast multiply-adds off the "
+                                     "CPU and `@` on the CPU; broadcast or matmul on any backend")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,6 +89,7 @@ class RallyConfig:
     kinematics: str = choice("mjx", "mjx", "chain",
                              doc="paddle pose by mjx.kinematics, or by ttjax.robot's plain-array chain "
                                  "extracted from the same MJCF (same numbers; far cheaper on CPU)")
+    speed: RallySpeed = nested(RallySpeed)
 
 
 @struct.dataclass
@@ -132,7 +147,9 @@ class RallyEnv(Env):
         self.config = config
         self._sim_dt = 1.0 / (config.policy_hz * config.substeps)
         self.ball_model, self.ball_params = ball.model_from_spec(config.ball_model)
-        self.limits = robot.default_limits()
+        self.ball_model = self.ball_model.replace(unroll_impacts=config.speed.unroll_impacts)
+        limits = robot.default_limits()
+        self.limits = limits.replace(chain=limits.chain.replace(products=config.speed.chain_products))
         self.servo_params = robot.load_servo_params(config.servo_model or None)
         # A fitted servo model's actuator delays (drawn per episode) ride on the command line after the
         # Table 4 action latency; its second-order term steps with servo_step_2nd (a qdd state).

@@ -80,6 +80,19 @@ def test_validate_refuses_impossible_params(field, value):
         ball.validate(params.replace(**{field: jnp.float32(value)}))
 
 
+def test_unroll_impacts_is_a_speed_switch_only(gao):
+    """BallModel.unroll_impacts (the rally env's speed.unroll_impacts) unrolls the step's loop over
+    its contacts: the same trajectory and events."""
+    model, params = gao
+    s0 = ball.BallState.make(THROWS_P0, THROWS_V0, THROWS_W0)
+    run = lambda m: jax.jit(jax.vmap(lambda s: ball.rollout(m, params, s, 150)))(s0)   # noqa: E731
+    (states, events), (states_u, events_u) = run(model), run(model.replace(unroll_impacts=True))
+    assert bool(events.table_bounce.any(axis=1).all())
+    np.testing.assert_allclose(states_u.pos, states.pos, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(states_u.spin, states.spin, rtol=1e-6, atol=1e-5)
+    np.testing.assert_array_equal(events_u.table_bounce, events.table_bounce)
+
+
 def test_save_load_round_trip_and_bad_files(tmp_path):
     model, params = ball.gao_model()
     model = model.replace(post_contact_integrator="rk2")
@@ -92,6 +105,7 @@ def test_save_load_round_trip_and_bad_files(tmp_path):
             np.testing.assert_array_equal(v, getattr(params2, k))
     doc = json.loads(path.read_text())
     assert doc["source"] == "seed 001"
+    assert "unroll_impacts" not in doc["model"]          # a speed switch, not part of the model
 
     def bad(mutate, field):
         d = json.loads(path.read_text())

@@ -141,6 +141,19 @@ def test_bad_env_config_is_one_line_input_error(tmp_path):
     f.write_text("ball_distribution: player7_M0\n")
     with pytest.raises(InputError, match="unknown ball distribution"):
         RallyEnv(config.load(RallyConfig, f))
+    f.write_text("speed:\n  chain_products: fast\n")
+    with pytest.raises(InputError, match=r"env.yaml:2.*speed.chain_products.*one of"):
+        config.load(RallyConfig, f)
+
+
+def test_speed_switches_reach_the_ball_and_the_chain():
+    """env.speed sets the ball step's unroll and the chain's products (defaults: today's behaviour)."""
+    from envs.rally import RallySpeed
+
+    default = RallyConfig()
+    assert default.speed == RallySpeed(unroll_impacts=False, chain_products="auto")
+    env = RallyEnv(RallyConfig(kinematics="chain", speed=RallySpeed(unroll_impacts=True, chain_products="matmul")))
+    assert env.ball_model.unroll_impacts and env.limits.chain.products == "matmul"
 
 
 def test_a_fitted_bounce_scatter_is_drawn_per_episode_and_turns_the_bounce(tmp_path):

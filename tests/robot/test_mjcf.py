@@ -170,6 +170,26 @@ def test_plain_chain_equals_mjx_kinematics(mjx_kin):
     np.testing.assert_allclose(np.einsum("ni,ni->n", np.asarray(rot_ch[:, :, 2]), tool_x), 0, atol=1e-5)
 
 
+def test_chain_products_are_a_speed_switch_only(mjx_kin):
+    """KinematicChain.products (the rally env's speed.chain_products): broadcast multiply-adds and
+    `@` give the same poses and velocities; "auto" is `@` on the CPU; a bad value names the field."""
+    from ttjax.errors import InputError
+
+    lim = robot.default_limits()
+    qs = mjx_kin["qs"]
+    assert lim.chain.products == "auto" and robot.resolve_products("auto") == "matmul"   # the CPU's rule
+    out = {}
+    for products in robot.CHAIN_PRODUCTS:
+        chain = lim.chain.replace(products=products)
+        pose = jax.jit(jax.vmap(lambda q: robot.chain_paddle_pose(chain, q)))(qs)
+        vel = jax.jit(jax.vmap(lambda q: robot.chain_paddle_velocity(chain, q, HOME_QD)))(qs)
+        out[products] = jax.tree.map(np.asarray, (pose, vel))
+    for products in ("broadcast", "matmul"):
+        jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, atol=1e-6), out[products], out["auto"])
+    with pytest.raises(InputError, match="chain_products.*one of"):
+        robot.chain_paddle_pose(lim.chain.replace(products="fast"), qs[0])
+
+
 def test_paddle_velocity_matches_finite_difference(mjx_kin):
     lim = robot.default_limits()
     q, qd = robot.home_q(), HOME_QD

@@ -119,6 +119,11 @@ class BallModel:
       ("" = `integrator`). Without a contact that rest is empty, but batched code (vmap) pays for
       it in every step: the sysid fits' 16 ms RK4 steps fly it by "rk2" (half the cost, within
       ~10 um over the rest of a step).
+    unroll_impacts: a speed switch, not part of the model (save_model does not write it): unroll
+      the step's loop over its contacts (max_impacts_per_step > 1). Off: one compiled pass body,
+      compile time flat in the budget; on a GPU each loop pass is its own kernels and loop
+      control, and unrolled passes can fuse, at more compile time. The rally env sets it from
+      its `speed.unroll_impacts` (experiments/bench/bgs_update.py --unroll-impacts).
     """
 
     flight_terms: tuple[str, ...] = ("gravity", "drag")
@@ -127,6 +132,7 @@ class BallModel:
     dt_s: float = 0.0005
     max_impacts_per_step: int = 2
     post_contact_integrator: str = ""
+    unroll_impacts: bool = False
 
     def replace(self, **kw) -> "BallModel":
         return dataclasses.replace(self, **kw)

@@ -29,10 +29,6 @@ _INF = jnp.inf
 # Newton steps then find the root inside the bracket.
 _PADDLE_SAMPLES = 4
 _PADDLE_NEWTON_STEPS = 3
-# Unroll the loop over a step's contacts (max_impacts_per_step > 1)? Off: one compiled pass body.
-# A bench knob (experiments/bench/bgs_update.py --unroll-impacts): on a GPU each loop pass is its
-# own kernels and loop control; unrolled, the passes can fuse, at more compile time.
-UNROLL_IMPACTS = False
 
 
 def first_fall_time(g0, g1, g2, t_max, max_depth):
@@ -228,14 +224,14 @@ def step(model: BallModel, params: BallParams, state: BallState, dt_s=None,
         # One contact per step (the sysid fits): no loop to trace, batch and differentiate.
         state, t, ev = _segment(model, params, state, t, dt, paddle, ev)
     else:
-        # A loop, not unrolled: one compiled pass body keeps compile time flat in the budget.
-        # Its clock and events start batched wherever the state is, so the loop's batching
-        # fixpoint holds after one pass over the body (ttjax.batching).
+        # A loop, not unrolled unless `model.unroll_impacts`: one compiled pass body keeps compile
+        # time flat in the budget. Its clock and events start batched wherever the state is, so
+        # the loop's batching fixpoint holds after one pass over the body (ttjax.batching).
         t, ev = batched_like(state.pos, (t, ev))
         state, t, ev = jax.lax.fori_loop(
             0, model.max_impacts_per_step,
             lambda _, c: _segment(model, params, c[0], c[1], dt, paddle, c[2]), (state, t, ev),
-            unroll=bool(UNROLL_IMPACTS))
+            unroll=bool(model.unroll_impacts))
     remaining = dt - t
     before = state
     state = fly(model, params, state, remaining, model.post_contact_integrator)

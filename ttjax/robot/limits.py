@@ -36,6 +36,11 @@ class KinematicChain:
     rotation about `joint_axis[i]` (hinge) or a translation along it (slide). Fixed bodies
     between joints are folded into the next offset. `paddle_*` and `flange_*` are the
     site frames in the last joint's frame.
+
+    `products` (static, a speed switch): how the chain's 3 x 3 products are computed,
+    ttjax.robot.model.CHAIN_PRODUCTS: "auto" (broadcast multiply-adds off the CPU, `@` on the
+    CPU), "broadcast" or "matmul" on any backend; the same numbers to float round-off. The rally
+    env sets it from its `speed.chain_products`.
     """
     joint_pos: jnp.ndarray       # (8, 3) m, in the previous joint frame
     joint_rot: jnp.ndarray       # (8, 3, 3)
@@ -45,6 +50,7 @@ class KinematicChain:
     paddle_rot: jnp.ndarray      # (3, 3)
     flange_pos: jnp.ndarray      # (3,)
     flange_rot: jnp.ndarray      # (3, 3)
+    products: str = struct.field(pytree_node=False, default="auto")   # model.CHAIN_PRODUCTS
 
 
 @struct.dataclass

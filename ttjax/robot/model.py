@@ -117,19 +117,28 @@ def paddle_velocity(mjx_model, q, qd):
 # BGS update (a kernel profile of 2026-12-23, in the git history of experiments/bench/RESULTS.md):
 # small GEMM kernels, 45 a step, took ~55 ms of a 15-run update's 295 ms (read as these dots: the
 # env step has no other matrix products). On the CPU `@` is faster (2-core VM, 20 steps of 6000
-# rally envs: 1.43 s with `@`, 2.40 s broadcast), so it stays there.
-def _broadcast_products() -> bool:
-    return jax.default_backend() != "cpu"
+# rally envs: 1.43 s with `@`, 2.40 s broadcast), so it stays there. `KinematicChain.products`
+# picks: "auto" is that backend rule, "broadcast" / "matmul" force one on any backend.
+CHAIN_PRODUCTS = ("auto", "broadcast", "matmul")
 
 
-def _mm(a, b):
-    """a @ b for (3, 3) matrices (numpy or jax arrays)."""
-    return (a[:, :, None] * b[None, :, :]).sum(axis=1) if _broadcast_products() else a @ b
+def resolve_products(products: str = "auto") -> str:
+    """"broadcast" or "matmul": what `products` (CHAIN_PRODUCTS) means on the default backend."""
+    if products not in CHAIN_PRODUCTS:
+        raise InputError(f"must be one of {list(CHAIN_PRODUCTS)}, got {products!r}", field="chain_products")
+    if products == "auto":
+        return "broadcast" if jax.default_backend() != "cpu" else "matmul"
+    return products
 
 
-def _mv(a, v):
-    """a @ v for a (3, 3) matrix and a (3,) vector."""
-    return (a * v[None, :]).sum(axis=1) if _broadcast_products() else a @ v
+def _mm(a, b, products: str = "auto"):
+    """a @ b for (3, 3) matrices (numpy or jax arrays), by `products` (CHAIN_PRODUCTS)."""
+    return (a[:, :, None] * b[None, :, :]).sum(axis=1) if resolve_products(products) == "broadcast" else a @ b
+
+
+def _mv(a, v, products: str = "auto"):
+    """a @ v for a (3, 3) matrix and a (3,) vector, by `products` (CHAIN_PRODUCTS)."""
+    return (a * v[None, :]).sum(axis=1) if resolve_products(products) == "broadcast" else a @ v
 
 
 def chain_frames(chain: KinematicChain, q, xp=jnp):
@@ -137,34 +146,37 @@ def chain_frames(chain: KinematicChain, q, xp=jnp):
 
     `xp` is `jax.numpy` or `numpy`: the exporter runs the same arithmetic without JAX.
     The 8 joints are unrolled (a fixed, tiny chain), so this traces to a flat graph.
+    The 3 x 3 products follow `chain.products`.
     """
+    p = chain.products
+    mm = lambda a, b: _mm(a, b, p)   # noqa: E731
     pos = xp.zeros(3)
     rot = xp.eye(3)
     for i in range(len(JOINT_NAMES)):
-        pos = pos + _mv(rot, chain.joint_pos[i])
-        rot = _mm(rot, chain.joint_rot[i])
+        pos = pos + _mv(rot, chain.joint_pos[i], p)
+        rot = mm(rot, chain.joint_rot[i])
         if chain.joint_is_slide[i]:
-            pos = pos + _mv(rot, chain.joint_axis[i] * q[i])
+            pos = pos + _mv(rot, chain.joint_axis[i] * q[i], p)
         else:
-            rot = _mm(rot, rotation.axis_angle(chain.joint_axis[i], q[i], xp, mm=_mm))
+            rot = mm(rot, rotation.axis_angle(chain.joint_axis[i], q[i], xp, mm=mm))
     return pos, rot
 
 
 def chain_paddle_pose(chain: KinematicChain, q, xp=jnp):
     """Paddle centre and rotation by the plain-array chain (agrees with `paddle_pose`)."""
     pos, rot = chain_frames(chain, q, xp)
-    return pos + _mv(rot, chain.paddle_pos), _mm(rot, chain.paddle_rot)
+    return pos + _mv(rot, chain.paddle_pos, chain.products), _mm(rot, chain.paddle_rot, chain.products)
 
 
 def chain_paddle_velocity(chain: KinematicChain, q, qd):
     """`paddle_velocity` on the plain-array chain (JAX only): cheaper to compile."""
     (_, rot), (vel, rot_dot) = jax.jvp(lambda x: chain_paddle_pose(chain, x), (q,), (qd,))
-    return vel, rotation.vee(_mm(rot_dot, rot.T))
+    return vel, rotation.vee(_mm(rot_dot, rot.T, chain.products))
 
 
 def chain_flange_pose(chain: KinematicChain, q, xp=jnp):
     pos, rot = chain_frames(chain, q, xp)
-    return pos + _mv(rot, chain.flange_pos), _mm(rot, chain.flange_rot)
+    return pos + _mv(rot, chain.flange_pos, chain.products), _mm(rot, chain.flange_rot, chain.products)
 
 
 def paddle_lowest_z(limits, pos, rot, xp=jnp):
