@@ -53,6 +53,12 @@ def test_outputs(uninterrupted):
     assert set(summary["eval"]) >= {"hit_rate", "return_rate", "mean_sparse_reward"}
     assert summary["eval_initial"]["mean_return"] != summary["eval"]["mean_return"]
     assert summary["updates"] == 4 and summary["env_steps"] == 4 * 6 * 2 * 2 * 20 and summary["n_params"] == 976
+    # the speed switches it ran with, by config section (the reacher env's config has none)
+    assert summary["speed"] == {"speed": {"lanes_one_batch": True},
+                                "learner.speed": {"compact_min_batch": 1024.0, "compact_fraction": 8,
+                                                  "compact_stages": 1, "compact_more_above": 8192.0,
+                                                  "compact_group": True},
+                                "resolved": {"lanes_one_batch": True}}
     lines = (uninterrupted / "metrics.csv").read_text().splitlines()
     assert len(lines) == 5 and lines[0].startswith("update,env_steps,wall_s")
     assert (uninterrupted / "learning_curve.png").stat().st_size > 1000
@@ -78,6 +84,8 @@ def test_resume_equals_uninterrupted(cfg_path, uninterrupted, tmp_path):
     ("task=golf", "field 'task': unknown task 'golf'"),
     ("env_class=nowhere:Env", "field 'env_class': cannot import"),
     ("env.gravity=3", "field 'env.gravity': unknown key"),
+    ("learner.speed.compact_fraction=0", "field 'learner.speed.compact_fraction': must be >= 1"),
+    ("speed.lanes_one_batch=maybe", "field 'speed.lanes_one_batch': must be true or false"),
 ])
 def test_config_errors_exit_2_and_write_nothing(cfg_path, tmp_path, capsys, override, message):
     out = tmp_path / "never"
@@ -85,6 +93,23 @@ def test_config_errors_exit_2_and_write_nothing(cfg_path, tmp_path, capsys, over
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1, err
     assert not out.exists()
+
+
+def test_resume_may_change_the_speed_switches_only():
+    """learner.speed and env.speed are not what a checkpoint holds: a resumed run may change them,
+    and a checkpoint written before they were config fields (no speed keys) resumes."""
+    from ttjax import config
+    from ttjax.errors import InputError
+    from ttjax.trainers import rally
+
+    saved = rally._config_dict(rally.RallyConfig())
+    del saved["speed"], saved["learner"]["speed"]              # a config.json of before
+    here = rally._config_dict(config.from_dict(rally.RallyConfig, {
+        "speed": {"lanes_one_batch": False}, "env": {"speed": {"unroll_impacts": True}},
+        "learner": {"speed": {"compact_fraction": 2, "compact_group": False}}}))
+    rally._check_resume(here, saved, 0, None)
+    with pytest.raises(InputError, match="learner.sigma"):
+        rally._check_resume({**here, "learner": {**here["learner"], "sigma": 0.5}}, saved, 0, None)
 
 
 def test_unknown_key_names_line(tmp_path, capsys):
@@ -110,6 +135,7 @@ def test_sweep_vmaps_seeds_and_selects_best(tmp_path):
         scores = [e["mean_sparse_reward"] for e in r["eval"]]
         assert len(scores) == 2 and r["best_seed"] == r["seeds"][int(np.argmax(scores))]
         assert len(r["curves"]) == 2
+        assert r["speed"]["speed"] == {"lanes_one_batch": True} and r["speed"]["learner.speed"]["compact_fraction"] == 8
     assert "| bgs_sim | reacher |" in (out / "sweep.md").read_text()
     assert (out / "sweep.png").stat().st_size > 1000
 

@@ -31,8 +31,21 @@ from ttjax.errors import InputError, read_json
 from ttjax.learners import es
 from ttjax.runs import Progress, RunDir, write_json
 
-# Config sections that fix what a checkpoint contains: a resumed run must not change them.
+# Config sections that fix what a checkpoint contains: a resumed run must not change them
+# (except their speed switches, _RESUME_FREE: how the updates run, not what they compute).
 _RESUME_FIXED = ("player", "seed", "env_class", "env", "policy", "learner", "init_from")
+_RESUME_FREE = ("learner.speed", "env.speed")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainSpeed:
+    """How the trainer runs a group's updates (the `speed:` section): speed only, each run's
+    numbers are the same (returns to float round-off). A resumed run may change it."""
+
+    lanes_one_batch: bool = dataclasses.field(default=True, metadata={
+        "doc": "one device: a group's runs (seeds, or players x seeds) update as one batch of episodes "
+               "(es.make_lanes_update, one compaction for all); false: a vmap of the one-run update (each "
+               "run's loops under a per-run condition). Over a mesh always the vmap"})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,6 +70,9 @@ class RallyConfig:
         "doc": "a rally run folder (ttjax train, ttjax pretrain): every seed starts from its policy "
                "and observation statistics; empty = the policy's own random init (seed 000)"})
     pretrain: pretrain_mod.PretrainConfig = config.nested(pretrain_mod.PretrainConfig)
+    # Speed switches (also learner.speed, es.ESSpeed, and env.speed, e.g. envs.rally.RallySpeed): the
+    # values a run used are in its summary.json ("speed").
+    speed: TrainSpeed = config.nested(TrainSpeed)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,12 +145,6 @@ def action_scale(env) -> jax.Array:
     return jnp.asarray(scale, jnp.float32)
 
 
-# One device: a group's runs (seeds, or players x seeds) update as one batch of episodes
-# (es.make_lanes_update); False: a vmap of the one-run update (each run's loops under a per-run
-# condition). Over a mesh always the vmap.
-LANES_ONE_BATCH = True
-
-
 @dataclasses.dataclass
 class Group:
     """Compiled pieces of one (player, learner) training over a batch of seeds."""
@@ -146,6 +156,25 @@ class Group:
     update: Any          # jitted: (states, train_keys) -> (states, metrics), a leading run axis
     evaluate: Any        # jit(vmap(evaluate)): (theta, obs_norm, eval_keys) -> dict
     eval_episodes: int
+    speed: dict = dataclasses.field(default_factory=dict)   # the speed switches it was built with (speed_used)
+
+
+def speed_used(cfg: RallyConfig, env, es_cfg: es.ESConfig, mesh) -> dict:
+    """The speed switches of a group, by config section, for summary.json: `speed`, `learner.speed`,
+    `env.speed` (where the env's config has one) as set, and `resolved`: what they came to on this
+    backend (`lanes_one_batch` is off over a mesh, where no batch is compacted either;
+    `chain_products` "auto" is the backend's rule)."""
+    from ttjax.robot import resolve_products
+
+    out = {"speed": config.to_dict(cfg.speed), "learner.speed": config.to_dict(es_cfg.speed)}
+    resolved = {"lanes_one_batch": mesh is None and cfg.speed.lanes_one_batch}
+    env_speed = getattr(getattr(env, "config", None), "speed", None)
+    if dataclasses.is_dataclass(env_speed):
+        out["env.speed"] = config.to_dict(env_speed)
+        if hasattr(env_speed, "chain_products"):
+            resolved["chain_products"] = resolve_products(env_speed.chain_products)
+    out["resolved"] = resolved
+    return out
 
 
 def _learner_parts(cfg: RallyConfig, env, learner: es.ESConfig):
@@ -163,13 +192,14 @@ def build_group(cfg: RallyConfig, player: str, learner: es.ESConfig, file: str |
     env = make_env(cfg, player, file)
     pol, fp, es_cfg, scale, keys, n_eval = _learner_parts(cfg, env, learner)
     mesh = distributed.mesh_for(es_cfg.n_directions)
-    if mesh is None and LANES_ONE_BATCH:
+    if mesh is None and cfg.speed.lanes_one_batch:
         update = es.make_lanes_update(env, fp, es_cfg, scale, cfg.policy.obs_clip, keys)
     else:
         update = jax.vmap(es.make_update(env, fp, es_cfg, scale, cfg.policy.obs_clip, keys, mesh))
     evaluate = es.make_evaluate(env, fp, es_cfg.horizon, scale, n_eval, cfg.policy.obs_clip,
                                 es_cfg.obs_norm, keys)
-    return Group(env, pol, fp, es_cfg, jax.jit(update), jax.jit(jax.vmap(evaluate)), n_eval)
+    return Group(env, pol, fp, es_cfg, jax.jit(update), jax.jit(jax.vmap(evaluate)), n_eval,
+                 speed_used(cfg, env, es_cfg, mesh))
 
 
 def _throw_hook(env):
@@ -223,14 +253,15 @@ def build_player_batch(cfg: RallyConfig, players, n_seeds: int, learner: es.ESCo
         return es.make_evaluate(env_with(b), fp, es_cfg.horizon, scale, n_eval, cfg.policy.obs_clip,
                                 es_cfg.obs_norm, keys)(theta, norm, key)
 
-    if mesh is None and LANES_ONE_BATCH:
+    if mesh is None and cfg.speed.lanes_one_batch:
         lanes_update = jax.jit(es.make_lanes_update(env, fp, es_cfg, scale, cfg.policy.obs_clip, keys,
                                                     env_for=env_with, lane_params=stacked))
     else:
         upd = jax.jit(jax.vmap(update))
         lanes_update = lambda st, k: upd(stacked, st, k)
     ev = jax.jit(jax.vmap(evaluate))
-    return Group(env, pol, fp, es_cfg, lanes_update, lambda th, n, k: ev(stacked, th, n, k), n_eval)
+    return Group(env, pol, fp, es_cfg, lanes_update, lambda th, n, k: ev(stacked, th, n, k), n_eval,
+                 speed_used(cfg, env, es_cfg, mesh))
 
 
 def seed_keys(seeds) -> dict[str, jax.Array]:
@@ -373,6 +404,8 @@ def _config_dict(cfg) -> dict:
 
 
 def _first_difference(a, b, prefix: str) -> str | None:
+    if prefix in _RESUME_FREE:
+        return None
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b)):
             found = _first_difference(a.get(k), b.get(k), f"{prefix}.{k}")
@@ -451,6 +484,7 @@ def train(config_path, overrides, out_dir, resume=None) -> dict:
                "eval_initial": meta["eval_initial"],
                "preset": cfg.learner.preset, "policy": cfg.policy.kind, "n_params": group.flat.dim,
                "init_from": cfg.init_from or None,
+               "speed": group.speed,
                "device": _device()}
     run.summary(summary)
     run.close()
@@ -526,7 +560,7 @@ def pretrain(config_path, overrides, out_dir) -> dict:
                "wall_s": wall, "eval": {"hit_rate": last["eval_hit_rate"], "return_rate": last["eval_return_rate"],
                                         "mean_sparse_reward": last["eval_mean_sparse_reward"],
                                         "mean_return": last["eval_mean_return"], "episodes": group.eval_episodes},
-               "policy": cfg.policy.kind, "n_params": group.flat.dim, "device": _device()}
+               "policy": cfg.policy.kind, "n_params": group.flat.dim, "speed": group.speed, "device": _device()}
     run.summary(summary)
     run.close()
     return summary
@@ -582,7 +616,7 @@ def sweep(config_path, overrides, out_dir) -> dict:
                                title=f"{preset_name} on {player}, seeds {seeds}")
             results.append({"preset": preset_name, "algo": algo_of(preset_name), "player": player, "seeds": seeds,
                             "eval": evals, "best_seed": seeds[best], "best": evals[best],
-                            "wall_s": wall, "batched_players": len(players),
+                            "wall_s": wall, "batched_players": len(players), "speed": group.speed,
                             "updates": cfg.updates, "env_steps_per_seed": cfg.updates * group.es_cfg.env_steps_per_update,
                             # relative to the sweep folder, so a moved or committed folder still says where
                             "checkpoints": os.path.relpath(ckpt.dir, out_dir),
