@@ -47,22 +47,23 @@ def main(argv=None) -> int:
                     help="paddle pose by mjx.kinematics or by the plain-array chain (envs.rally)")
     ap.add_argument("--updates", type=int, default=5, help="timed updates (median reported)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    # The speed switches are config fields (learner.speed, speed, env.speed): these options set them.
     ap.add_argument("--compact", default=None, metavar="FRACTION:STAGES[:MORE_ABOVE]",
                     help="es.make_batch_rollout: a batch goes on at 1/FRACTION of its size, STAGES times, and "
-                         "once more while a stage holds MORE_ABOVE episodes or more (default es.COMPACT_FRACTION:"
-                         "es.COMPACT_STAGES:es.COMPACT_MORE_ABOVE, 8:1:8192; 2:6 halves a paper-size batch "
+                         "once more while a stage holds MORE_ABOVE episodes or more (learner.speed.compact_fraction, "
+                         "compact_stages, compact_more_above; default 8:1:8192; 2:6 halves a paper-size batch "
                          "down to 94 episodes; 8:1:inf is one compaction whatever the batch)")
     ap.add_argument("--no-group", action="store_true",
-                    help="the first stage steps every episode with its own weights (es.COMPACT_GROUP off; "
-                         "default: the m repeats of one perturbation as a group)")
+                    help="the first stage steps every episode with its own weights (learner.speed.compact_group "
+                         "false; default: the m repeats of one perturbation as a group)")
     ap.add_argument("--vmap-lanes", action="store_true",
-                    help="runs (seeds, players) as a vmap of the one-run update (rally.LANES_ONE_BATCH off; "
+                    help="runs (seeds, players) as a vmap of the one-run update (speed.lanes_one_batch false; "
                          "default: their episodes in one batch, es.make_lanes_update)")
     ap.add_argument("--chain-matmul", action="store_true",
-                    help="the robot chain's 3x3 products by `@` on any backend (default: broadcast sums "
-                         "off the CPU, ttjax.robot.model._broadcast_products)")
+                    help="the robot chain's 3x3 products by `@` on any backend (env.speed.chain_products "
+                         "matmul; default auto: broadcast sums off the CPU, `@` on the CPU)")
     ap.add_argument("--unroll-impacts", action="store_true",
-                    help="unroll the ball step's loop over contacts (ttjax.ball.step.UNROLL_IMPACTS)")
+                    help="unroll the ball step's loop over contacts (env.speed.unroll_impacts true)")
     ap.add_argument("--init-from", default="", metavar="RUN",
                     help="start every lane from this rally run folder's policy and normaliser (a trained "
                          "policy plays longer episodes than the random init, so its update costs more)")
@@ -71,42 +72,42 @@ def main(argv=None) -> int:
                          "device's kernel summary (per update: launches, busy time, the top kernels)")
     args = ap.parse_args(argv)
 
-    from ttjax import policies
+    from ttjax import config, policies
+    from ttjax.errors import InputError
     from ttjax.learners import es
     from ttjax.trainers import rally
 
+    learner_speed = {}
     if args.compact:
         try:
             parts = args.compact.split(":")
             if len(parts) not in (2, 3):
                 raise ValueError
-            es.COMPACT_FRACTION, es.COMPACT_STAGES = int(parts[0]), int(parts[1])
+            learner_speed.update(compact_fraction=int(parts[0]), compact_stages=int(parts[1]))
             if len(parts) == 3:
-                es.COMPACT_MORE_ABOVE = float(parts[2])
+                learner_speed["compact_more_above"] = float(parts[2])
         except ValueError:
             ap.error(f"--compact: expected FRACTION:STAGES[:MORE_ABOVE] (integers; MORE_ABOVE may be inf), "
                      f"got {args.compact!r}")
     if args.no_group:
-        es.COMPACT_GROUP = False
-    if args.chain_matmul:
-        from ttjax.robot import model as robot_model
-
-        robot_model._broadcast_products = lambda: False
-    if args.vmap_lanes:
-        rally.LANES_ONE_BATCH = False
-    if args.unroll_impacts:
-        from ttjax.ball import step as ball_step
-
-        ball_step.UNROLL_IMPACTS = True
+        learner_speed["compact_group"] = False
+    env_speed = {**({"chain_products": "matmul"} if args.chain_matmul else {}),
+                 **({"unroll_impacts": True} if args.unroll_impacts else {})}
     overrides = {k: v for k, v in (("n_directions", args.directions), ("n_repeats", args.repeats),
                                    ("horizon", args.horizon)) if v is not None}
-    learner = es.ESConfig(preset=args.preset, **overrides)
+    try:   # validated as a YAML config's fields are
+        speed = config.from_dict(es.ESSpeed, learner_speed, file="--compact", prefix="learner.speed.")
+        train_speed = config.from_dict(rally.TrainSpeed, {"lanes_one_batch": not args.vmap_lanes}, prefix="speed.")
+    except InputError as err:
+        ap.error(str(err))
+    learner = es.ESConfig(preset=args.preset, speed=speed, **overrides)
     resolved = learner.resolved()
     seeds = list(range(args.seeds))
-    env = {"robot_mode": args.mode, "episode_steps": resolved.horizon, "kinematics": args.kinematics}
+    env = {"robot_mode": args.mode, "episode_steps": resolved.horizon, "kinematics": args.kinematics,
+           **({"speed": env_speed} if env_speed else {})}
     players = list(PLAYERS[:args.players])
     cfg = rally.RallyConfig(player=players[0], env=env, policy=policies.PolicyConfig(kind=args.policy),
-                            learner=learner)
+                            learner=learner, speed=train_speed)
     batch = None if args.loop_players else rally.build_player_batch(cfg, players, len(seeds), learner)
     if batch is not None:
         built = [(batch, [s for _ in players for s in seeds])]
@@ -144,9 +145,11 @@ def main(argv=None) -> int:
            "n_params": groups[0][0].flat.dim, "n_directions": resolved.n_directions,
            "n_repeats": resolved.n_repeats, "horizon": resolved.horizon, "seeds": len(seeds),
            "players": len(players), "players_vmapped": batch is not None,
-           "kinematics": args.kinematics, "compact": f"{es.COMPACT_FRACTION}:{es.COMPACT_STAGES}:{es.COMPACT_MORE_ABOVE:g}", "group": es.COMPACT_GROUP,
-           "lanes_one_batch": rally.LANES_ONE_BATCH, "chain_matmul": args.chain_matmul,
-           "unroll_impacts": args.unroll_impacts,
+           "kinematics": args.kinematics,
+           "compact": f"{speed.compact_fraction}:{speed.compact_stages}:{speed.compact_more_above:g}",
+           "group": speed.compact_group, "lanes_one_batch": train_speed.lanes_one_batch,
+           "chain_matmul": args.chain_matmul, "unroll_impacts": args.unroll_impacts,
+           "speed": groups[0][0].speed,     # by config section, as a run's summary.json has it
            "env_steps_per_update": steps, "compile_s": compile_s,
            "update_s_median": med, "update_s": times, "env_steps_per_s": steps / med,
            "episode_steps_mean": float(np.mean(metrics["episode_steps"])),
