@@ -21,5 +21,8 @@ for v in ${VARIANTS:-default cmdbuf cap}; do
     cmdbuf) XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" bench cmdbuf;;
     cap) BATCHES=16384 bench cap03 --set ball.mjx.window_capacity_fraction=0.03125;;
     fine) BATCHES=16384 STEPS=10 bench fine --set ball.mjx.gated=false;;
+    m05) bench m05 --set ball.mjx.gate_margin_m=0.0005;;
+    w20) bench w20 --set ball.mjx.window_s=0.002;;
+    m05c32) bench m05c32 --set ball.mjx.gate_margin_m=0.0005 --set ball.mjx.window_capacity_fraction=0.03125;;
   esac
 done

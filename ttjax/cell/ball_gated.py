@@ -306,7 +306,7 @@ class GatedMjxBall:
               "n_table_bounces": c["n_bounces"], "net_hit": c["net_hit"], "net_cross": cross, "cross_out": out,
               "net_cross_height_m": jnp.where(out, c["cross_z"] - self.params.net_height_m, 0.0),
               "floor_hit": c["floor_hit"], "pass_through": c["n_through"] > 0, "nonfinite": ~finite,
-              "unresolved": c["unresolved"]}
+              "unresolved": c["unresolved"], "windows": c["windows"]}
         new = GatedState(qpos=c["qpos"], qvel=c["qvel"], in_contact=c["in_contact"],
                          n_pass_throughs=st.n_pass_throughs + c["n_through"])
         return new, ev, c["rec"]

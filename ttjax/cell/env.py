@@ -45,7 +45,7 @@ ALL_CELL = {f: "cell" for f in FACTORS}
 
 METRIC_NAMES = ("reward", "sparse_reward", "physics_fault", "hit", "land_opponent", "net_hit", "floor_hit", "missed",
                 "own_side_after_hit", "throw_valid", "throw_rejected", "safety_scale", "episode_done", "timeout",
-                "robot_fault", "ball_fault", "pass_through", "ball_unresolved")
+                "robot_fault", "ball_fault", "pass_through", "ball_unresolved", "ball_windows")
 
 
 @struct.dataclass
@@ -270,7 +270,7 @@ class CellEnv(Env):
             "hit": e["paddle_hit"], "cross_out": e["cross_out"], "cross_h": e["net_cross_height_m"],
             "bounce": e["table_bounce"], "bounce_pos": e["table_bounce_pos"], "n_bounces": e["n_table_bounces"],
             "net_hit": e["net_hit"], "floor_hit": e["floor_hit"], "robot_bad": robot_bad,
-            "ball_bad": e["nonfinite"] | e["unresolved"], "unresolved": e["unresolved"],
+            "ball_bad": e["nonfinite"] | e["unresolved"], "unresolved": e["unresolved"], "windows": e["windows"],
             "pass_through": e["pass_through"],
             "min_dist": jnp.min(jnp.linalg.norm(bpos - r["ppos"], axis=1)),
         }
@@ -306,7 +306,8 @@ class CellEnv(Env):
         fault = ev["robot_bad"] | ev["ball_bad"] | ev["pass_through"] | ~finite
         f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
         extra = {"robot_fault": f32(ev["robot_bad"] | ~finite), "ball_fault": f32(ev["ball_bad"]),
-                 "pass_through": f32(ev["pass_through"]), "ball_unresolved": f32(ev["unresolved"])}
+                 "pass_through": f32(ev["pass_through"]), "ball_unresolved": f32(ev["unresolved"]),
+                 "ball_windows": f32(ev["windows"])}
         noisy = self.obs_noise_ball_m > 0 or self.obs_noise_joint > 0
         return finish_step(self, state, data, new, ev, cmd, scale, fault, self.cell_config.episode_steps, noisy,
                            extra_metrics=extra, extra_info={"record": rec} if self.record else None)
