@@ -232,3 +232,39 @@ def test_a_soft_racket_touch_under_the_sets_threshold_is_cut():
     pieces, _, info = segment.split_at_unmodelled(traj, seg)
     assert info["weak_unmodelled_impacts"] == int(weak.sum())
     assert pieces.n_trajectories == traj.n_trajectories + int(weak.sum())
+
+
+def _touched_throws(after_bounce_s: float, duration_s: float, seed: int):
+    """Throws with a soft racket touch (2.5 m/s, sideways and backward) `after_bounce_s` after the bounce
+    in every other one (those with 0.12 s of flight after it): the trajectories, their segmentation,
+    which are touched, and when."""
+    model, params = ball.isr_model()
+    rig = synth.Rig(duration_s=duration_s, noise_m=0.002, outlier_fraction=0.02)
+    traj = synth.record(model.replace(integrator="rk4", dt_s=0.002), params, synth.throws(24, seed), rig, seed)
+    bounce = segment.segment(traj).first_table_impact_t_s()
+    t_touch = bounce + after_bounce_s
+    touched = (np.arange(traj.n_trajectories) % 2 == 0) & np.isfinite(bounce) & (t_touch + 0.12 < traj.t_s.max(1))
+    after = touched[:, None] & (traj.t_s > t_touch[:, None]) & traj.valid
+    dv = np.array([1.5, 2.0, 0.0])
+    traj = dataclasses.replace(traj, pos_m=traj.pos_m + np.where(after[..., None], (traj.t_s - t_touch[:, None])[..., None] * dv, 0.0))
+    return traj, segment.segment(traj), touched, t_touch
+
+
+@pytest.mark.parametrize("after_bounce_s, duration_s", [(0.10, 0.9), (0.19, 0.75)])
+def test_a_soft_racket_touch_soon_after_the_bounce_is_cut(after_bounce_s, duration_s):
+    """The weak-hit search fits each side inside its own flight. 0.10 s after the bounce (1.04 side windows:
+    the cell's throws 86 and 263) the search used to ignore every point, because fits reaching across the
+    bounce showed its kink there; in short recordings (0.75 s, a touch 0.19 s after the bounce: throw 276)
+    those tails raised the trajectory's median jump, its threshold, over the touch (0 of 12 found either
+    way). Each touch is found within 1.5 samples of its time, and no untouched throw is cut (their net hits
+    a few samples before the bounce, merged with it, leave a side lobe in the free flight before them,
+    whose window does not fit one parabola)."""
+    traj, seg, touched, t_touch = _touched_throws(after_bounce_s, duration_s, 5)
+    with np.errstate(invalid="ignore"):     # the set's threshold misses the touches
+        assert not (np.abs(seg.impact_t_s - t_touch[:, None]) < 0.02)[touched].any()
+    weak, weak_t = segment.weak_unmodelled_impacts(traj, seg)
+    found = np.array([bool(np.any(np.abs(weak_t[i][weak[i]] - t_touch[i]) < 0.012)) for i in range(len(weak))])
+    assert touched.sum() >= 10
+    assert found[touched].mean() >= 0.9, (found[touched], t_touch[touched])
+    assert weak[touched].sum() == found[touched].sum()      # nothing else cut in the touched throws
+    assert not weak[~touched].any()

@@ -278,7 +278,8 @@ def flagged_flights(problem: Problem, ev: Evaluation, factor: float = FLAG_OVER_
     """The flights the fit `ev` leaves above `factor` x the noise floor (RMS 3-D distance over the flight's
     inliers), worst first, each with its likely cause: the largest velocity change inside it that the
     segmentation did not cut (`segment.uncut_jumps`: an impact it has no surface for, e.g. a racket touch),
-    else a flight the laws do not fit. (A jump within 1.25 side windows of a cut impact is not seen.)"""
+    else a flight the laws do not fit. (A jump with fewer than segment.WEAK_HIT_MIN_SIDE detections between
+    it and a cut impact is not seen.)"""
     from ttjax.sysid import segment as S
 
     d = np.linalg.norm(residuals(problem, ev), axis=-1)
@@ -288,7 +289,8 @@ def flagged_flights(problem: Problem, ev: Evaluation, factor: float = FLAG_OVER_
     bad = np.nonzero((count > 0) & (per > factor * problem.seg.noise_floor_m))[0]
     if not len(bad):
         return []
-    jump, _, t_hit, p_hit, _ = S.uncut_jumps(problem.traj, problem.seg)
+    uncut = S.uncut_jumps(problem.traj, problem.seg)
+    jump, t_hit, p_hit = uncut.jump_mps, uncut.t_s, uncut.pos_m
     out = []
     for i in bad[np.argsort(-per[bad])]:
         k = int(np.argmax(jump[i]))

@@ -173,16 +173,23 @@ def _impacts(traj: Trajectories, inlier: np.ndarray, side_window: int = SIDE_WIN
     return impact_t, impact_p, impact_table, threshold
 
 
-def _jumps(traj: Trajectories, inlier: np.ndarray, side_window: int):
+def _side_windows(length: int, side_window: int):
+    """(L, W) window members of each point's two sides: the left window ends at the point, the right
+    one starts at the next sample (the pair is the point and the next inlier)."""
+    left = np.arange(length)[:, None] - np.arange(side_window)[::-1]
+    right = np.arange(length)[:, None] + 1 + np.arange(side_window)
+    return left, right
+
+
+def _jumps(traj: Trajectories, inlier: np.ndarray, side_window: int, windows=None):
     """Per point: the velocity jump (m/s) between quadratic fits of the `side_window` samples on its two
     sides, whether both fits stand, where and when the two flights meet (the impact's time, position,
-    and whether the ball went down before and up after), and the fewer of the two sides' inlier counts."""
+    and whether the ball went down before and up after), and the fewer of the two sides' inlier counts.
+    `windows`: the (left, right) members when not `_side_windows`' ((L, W) or per row (N, L, W))."""
     t, pos = traj.t_s, traj.pos_m
     n, length = t.shape
     w = inlier.astype(float)
-    # Pair (i, next inlier): left window ends at i, right window starts after it.
-    left = np.arange(length)[:, None] - np.arange(side_window)[::-1]
-    right = np.arange(length)[:, None] + 1 + np.arange(side_window)
+    left, right = _side_windows(length, side_window) if windows is None else windows
     t_next = np.concatenate([t[:, 1:], t[:, -1:] + 1.0], axis=1)
     t_mid = 0.5 * (t + t_next)
     pl, vl, _, nl, okl = _window_fit(t, pos, w, left, t_mid, 2)
@@ -209,17 +216,57 @@ def _jumps(traj: Trajectories, inlier: np.ndarray, side_window: int):
 
 
 def _window_acc(t, pos, w, index, t_eval):
+    """The acceleration of `_window_fit`'s quadratic fits (index (L, W) or per row (N, L, W))."""
     length = t.shape[1]
-    in_range = (index >= 0) & (index < length)
-    idx = np.clip(index, 0, length - 1)
-    tau = (t[:, idx] - t_eval[..., None]) / TIME_UNIT_S
-    ww = w[:, idx] * in_range[None]
+    if index.ndim == 2:
+        in_range = (index >= 0) & (index < length)
+        idx = np.clip(index, 0, length - 1)
+        tw, ww, pw = t[:, idx], w[:, idx] * in_range[None], pos[:, idx]
+    else:
+        n = t.shape[0]
+        in_range = (index >= 0) & (index < length)
+        flat = np.clip(index, 0, length - 1).reshape(n, -1)
+        tw = np.take_along_axis(t, flat, 1).reshape(index.shape)
+        ww = np.take_along_axis(w, flat, 1).reshape(index.shape) * in_range
+        pw = np.take_along_axis(pos, flat[..., None], 1).reshape(index.shape + (3,))
+    tau = (tw - t_eval[..., None]) / TIME_UNIT_S
     design = tau[..., None] ** np.arange(3)
     normal = np.einsum("nlwd,nlw,nlwe->nlde", design, ww, design) + 1e-9 * np.eye(3)
     normal = np.where((ww.sum(-1) >= 3)[..., None, None], normal, np.eye(3))
-    rhs = np.einsum("nlwd,nlw,nlwk->nldk", design, ww, pos[:, idx])
+    rhs = np.einsum("nlwd,nlw,nlwk->nldk", design, ww, pw)
     coef = np.linalg.solve(normal, rhs)
     return 2.0 * coef[:, :, 2] / TIME_UNIT_S ** 2
+
+
+def _within_flight(index: np.ndarray, flight: np.ndarray, member: np.ndarray) -> np.ndarray:
+    """(L, W) window members -> (N, L, W): -1 (no member) where a sample is outside the row's range, of
+    another flight than the window's point (`flight` (N, L)), or not a `member` (N, L) sample."""
+    length = flight.shape[1]
+    idx = np.clip(index, 0, length - 1)
+    ok = ((index >= 0) & (index < length))[None] & (flight[:, idx] == flight[..., None]) & member[:, idx]
+    return np.where(ok, index[None], -1)
+
+
+def _fit_spread(t, pos, w, index, t_eval):
+    """For the quadratic fits of `_window_fit` (index per row (N, L, W)): the variance of the fitted
+    velocity at t_eval per unit noise variance ((s/m)^2 x m^2 = 1/s^2, inf where the fit does not stand)
+    and the RMS of the fit's residuals over its members (3-D, 3 dof per axis removed; m)."""
+    n, length = t.shape
+    in_range = (index >= 0) & (index < length)
+    flat = np.clip(index, 0, length - 1).reshape(n, -1)
+    tw = np.take_along_axis(t, flat, 1).reshape(index.shape)
+    pw = np.take_along_axis(pos, flat[..., None], 1).reshape(index.shape + (3,))
+    ww = np.take_along_axis(w, flat, 1).reshape(index.shape) * in_range
+    design = ((tw - t_eval[..., None]) / TIME_UNIT_S)[..., None] ** np.arange(3)
+    count = ww.sum(-1)
+    ok = count >= 4
+    normal = np.einsum("nlwd,nlw,nlwe->nlde", design, ww, design) + 1e-9 * np.eye(3)
+    normal = np.where(ok[..., None, None], normal, np.eye(3))
+    coef = np.linalg.solve(normal, np.einsum("nlwd,nlw,nlwk->nldk", design, ww, pw))
+    resid = np.einsum("nlwd,nldk->nlwk", design, coef) - pw
+    rms = np.sqrt(np.einsum("nlw,nlwk->nl", ww, resid ** 2) / np.maximum(count - 3, 1))
+    var = np.linalg.inv(normal)[..., 1, 1] / TIME_UNIT_S ** 2
+    return np.where(ok, var, np.inf), np.where(ok, rms, np.inf)
 
 
 def _noise(traj: Trajectories, inlier: np.ndarray, segment: np.ndarray):
@@ -383,27 +430,60 @@ def _near_net(p: np.ndarray) -> np.ndarray:
 
 
 WEAK_HIT_SIDE_WINDOW = 2 * SIDE_WINDOW   # samples per side: averages the noise down to find slow hits
-# Points this many windows (in time) from a known impact are left out of the weak-hit search: their fits
-# reach across it (at 1.0, a bounce's tail on rig_a and the MPI throws still showed as 1.5-2.8 m/s jumps
-# 80-90 ms from it; at 1.25 neither set has a weak hit, and the cell's racket touches 1-3 windows from
-# their bounce are found).
-WEAK_HIT_CLEARANCE = 1.25
+WEAK_HIT_MIN_SIDE = 8    # inliers each side's fit needs (a shorter side's velocity is noise)...
+WEAK_HIT_WHOLE_SIDE = WEAK_HIT_SIDE_WINDOW - 2   # ...and that the jumps setting a trajectory's scale have
+# The weak-hit fits hold the samples of the point's own flight only (between the impacts the segmentation
+# has), none within this many sample intervals of one (a detection during the contact, or one that the
+# impact's estimated time put on the wrong side, belongs to neither flight). Fits that reached across a
+# known impact saw its kink: a bounce showed as 1.5-3 m/s jumps up to a window from it (rig_a, the MPI
+# throws, the cell), so the search ignored 1.25 windows after every impact, where the cell's racket
+# touches come (0.1 s after the bounce), and those jumps raised a trajectory's median jump (its threshold).
+KNOWN_IMPACT_GUARD = 1.0
+# A kink is where two free flights meet: each side's parabola fits its samples to the noise (the bounce
+# readings' test). A side holding another kink (an impact the set's search merged with a neighbour: a net
+# hit 7 samples before the bounce) does not, and the jump beside such a kink (its side lobe, 0.05 s off)
+# is no impact.
+WEAK_HIT_FIT_TOLERANCE = BOUNCE_FIT_TOLERANCE    # x noise floor: RMS of each side's fit
 
 
-def uncut_jumps(traj: Trajectories, seg: Segmentation):
-    """Per point, over WEAK_HIT_SIDE_WINDOW-sample side windows: the velocity jump (m/s; 0 where either
-    side's fit is short of samples or within WEAK_HIT_CLEARANCE windows of an impact `seg` already has,
-    whose tail would raise it), the kink's time (s) and position (m), and whether the ball went down
-    before and up after; also the jumps of every point with both fits whole (NaN elsewhere), known impacts'
-    neighbourhoods included (a trajectory's typical jump: the scale of its threshold)."""
+@dataclasses.dataclass(frozen=True)
+class UncutJumps:
+    """Per point (N, L), over WEAK_HIT_SIDE_WINDOW-sample side windows inside the point's own flight
+    (between the impacts the segmentation has, KNOWN_IMPACT_GUARD sample intervals clear of them):
+    jump_mps: the velocity jump (0 where a side has fewer than WEAK_HIT_MIN_SIDE inliers); z: the jump
+    over the spread unit noise gives it (the two fits' velocity variances from their samples' times, 1/s:
+    z in m, comparable across side lengths; 0 where jump_mps is); whole: both sides hold
+    WEAK_HIT_WHOLE_SIDE inliers or more;
+    fit_rms_m: the worse side's fit RMS; t_s, pos_m, down_up: where and when the two flights meet and
+    whether the ball went down before and up after."""
+
+    jump_mps: np.ndarray
+    z: np.ndarray
+    whole: np.ndarray
+    fit_rms_m: np.ndarray
+    t_s: np.ndarray
+    pos_m: np.ndarray
+    down_up: np.ndarray
+
+
+def uncut_jumps(traj: Trajectories, seg: Segmentation) -> UncutJumps:
+    """The velocity jumps inside the flights `seg` cut the trajectories into (`UncutJumps`)."""
     w = WEAK_HIT_SIDE_WINDOW
-    jump, usable, t_hit, p_hit, is_table, count = _jumps(traj, seg.inlier, w)
-    # Both sides' fits whole (most of the window's samples inliers): a short side's velocity is noise.
-    usable = usable & (count >= w - 2)
-    dt = np.nanmedian(np.where(traj.valid[:, 1:] & traj.valid[:, :-1], np.diff(traj.t_s, axis=1), np.nan))
+    t = traj.t_s
+    dt = np.nanmedian(np.where(traj.valid[:, 1:] & traj.valid[:, :-1], np.diff(t, axis=1), np.nan))
     with np.errstate(invalid="ignore"):
-        near_known = (np.abs(traj.t_s[..., None] - seg.impact_t_s[:, None, :]) <= WEAK_HIT_CLEARANCE * w * dt).any(-1)
-    return np.where(usable & ~near_known, jump, 0.0), np.where(usable, jump, np.nan), t_hit, p_hit, is_table
+        near_known = (np.abs(t[..., None] - seg.impact_t_s[:, None, :]) < KNOWN_IMPACT_GUARD * dt).any(-1)
+    windows = tuple(_within_flight(side, seg.segment, ~near_known) for side in _side_windows(t.shape[1], w))
+    jump, usable, t_hit, p_hit, down_up, count = _jumps(traj, seg.inlier, w, windows)
+    t_next = np.concatenate([t[:, 1:], t[:, -1:] + 1.0], axis=1)
+    (var_l, rms_l), (var_r, rms_r) = (_fit_spread(t, traj.pos_m, seg.inlier.astype(float), side, 0.5 * (t + t_next))
+                                      for side in windows)
+    usable = usable & (count >= WEAK_HIT_MIN_SIDE)
+    jump = np.where(usable, jump, 0.0)
+    with np.errstate(invalid="ignore"):
+        z = np.where(usable, jump / np.sqrt(var_l + var_r), 0.0)
+    return UncutJumps(jump, z, usable & (count >= WEAK_HIT_WHOLE_SIDE), np.maximum(rms_l, rms_r), t_hit, p_hit,
+                      down_up)
 
 
 def weak_unmodelled_impacts(traj: Trajectories, seg: Segmentation) -> tuple[np.ndarray, np.ndarray]:
@@ -411,16 +491,17 @@ def weak_unmodelled_impacts(traj: Trajectories, seg: Segmentation) -> tuple[np.n
     modelled surface that the data set's one jump threshold missed, found against each trajectory's own
     threshold: a racket touching the ball softly (a 2-3 m/s jump, under the 3.65 m/s that 2 mm noise
     at 125 Hz sets for the whole set) turns a flight without a table, net or floor there. Such a
-    flight, left whole, fits at 50-80 mm (the robot cell's recordings). A jump (`uncut_jumps`) is taken
-    where it exceeds IMPACT_JUMP_SCALE x the trajectory's own median jump (and IMPACT_MIN_JUMP_MPS), is
-    the largest within the window, and is not at a surface (world frame)."""
-    jump, every, t_hit, p_hit, is_table = uncut_jumps(traj, seg)
+    flight, left whole, fits at 35-80 mm (the robot cell's recordings). A jump (`uncut_jumps`) is taken
+    where, in units of its own noise, it exceeds IMPACT_JUMP_SCALE x the median over the trajectory's
+    whole-sided points and is the largest within the window, exceeds IMPACT_MIN_JUMP_MPS, both sides fit
+    to WEAK_HIT_FIT_TOLERANCE x the noise floor, and it is not at a surface (world frame)."""
+    j = uncut_jumps(traj, seg)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)     # a trajectory with no whole window: no threshold
-        med = np.nan_to_num(np.nanmedian(every, axis=1), nan=np.inf)
-    threshold = np.maximum(IMPACT_MIN_JUMP_MPS, IMPACT_JUMP_SCALE * med)[:, None]
-    peak = (jump > threshold) & _local_max(jump, WEAK_HIT_SIDE_WINDOW)
-    return peak & ~_at_surface(p_hit, is_table, _bounce_plane(seg)), t_hit
+        med = np.nan_to_num(np.nanmedian(np.where(j.whole, j.z, np.nan), axis=1), nan=np.inf)
+    peak = ((j.z > IMPACT_JUMP_SCALE * med[:, None]) & _local_max(j.z, WEAK_HIT_SIDE_WINDOW)
+            & (j.jump_mps > IMPACT_MIN_JUMP_MPS) & (j.fit_rms_m <= WEAK_HIT_FIT_TOLERANCE * seg.noise_floor_m))
+    return peak & ~_at_surface(j.pos_m, j.down_up, _bounce_plane(seg)), j.t_s
 
 
 def at_net(seg: Segmentation) -> np.ndarray:
