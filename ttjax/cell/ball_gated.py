@@ -16,18 +16,23 @@ steps (the paddle's path known: the robot is stepped first, and the ball cannot 
    so the spin is constant and the orientation turns at it exactly), stopping at every robot-step
    boundary, where the ball's position is recorded for the observation line and the recorders.
 2. an env whose ball is within `gate_margin_m` of a surface is queued; up to a capacity of queued
-   envs (a fraction of the batch) are gathered into a compact batch and stepped by mjx.step at
-   the fine step (the robot step cut into ceil(robot dt / dt_s) equal parts, as ball_mjx) for
-   `window_s`: contacts, events and pass-through checks exactly as ball_mjx's substep. They are
-   scattered back; envs still short of the step's end go back to 1.
+   envs (a fraction of the batch) are gathered into a compact batch for a window of
+   window_s / (fine step) substeps: an mjx.step at the fine step (the robot step cut into
+   ceil(robot dt / dt_s) equal parts, as ball_mjx) while the ball is in contact or within the
+   margin, with contacts, events and pass-through checks exactly as ball_mjx's substep, and a
+   free-flight step as in 1 once it is clear again (so one window carries a ball through its
+   contact and, usually, to the step's end: measured on the CPU, a table bounce took two
+   windows in a row when windows were fine steps only, and that chain set the rounds a batch
+   needs). They are scattered back; envs still short of the step's end go back to 1.
 3. repeated until every env has reached the step's end. An env that needs more than
    `max_windows` windows in one policy step (a ball resting or rolling on a surface) is
    stopped there and reported `unresolved`: the env counts it as a ball fault, never trains on it.
 
 Under `jax.vmap` (the envs, as every trainer runs them) a custom batching rule
 (jax.custom_batching.custom_vmap) does the gather/scatter and the batch-level loops; one env alone
-runs the same code with a batch of one. The fine windows are the only mjx.steps, so a policy step
-costs ~window_s / dt_s sequential substeps instead of ~1,070, on a fraction of the envs.
+runs the same code with a batch of one. The windows hold the only mjx.steps, so a policy step
+costs ~window_s / dt_s sequential substeps per round of windows instead of ~1,070, on a
+fraction of the envs (the cell's `ball_windows` and `ball_window_rounds` metrics count them).
 
 Equivalence with stepping finely everywhere: experiments/bench/cell_ball_convergence.py runs the
 36 table and 36 paddle impacts through both; see its output for the numbers.
@@ -132,6 +137,21 @@ class GatedMjxBall:
         h = jnp.minimum(g / (2.0 * vrel + 1e-9), jnp.sqrt(g / (2.0 * a + 1e-9)))
         return jnp.min(gaps), jnp.min(h)
 
+    def _flight(self, x, v, quat, wloc, w_world, h):
+        """Free flight over h s: RK4 of gravity, drag and Magnus (w_world constant: no torque acts), the
+        orientation turned at the body-frame spin. Returns (position, velocity, orientation)."""
+        def f(y):
+            return jnp.concatenate([y[3:], self._accel(y[3:], w_world)])
+
+        y0 = jnp.concatenate([x, v])
+        k1 = f(y0)
+        k2 = f(y0 + 0.5 * h * k1)
+        k3 = f(y0 + 0.5 * h * k2)
+        k4 = f(y0 + h * k3)
+        y1 = y0 + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        quat1 = rotation.quat_mul(quat, rotation.quat_exp(wloc * h))
+        return y1[:3], y1[3:], quat1 / jnp.linalg.norm(quat1)
+
     def _free_flight_iter(self, c, seg, S: int, dt_r: float):
         """One conservative-advancement step of one env (c: its carry dict): queued once within the
         gate margin of a surface, else moved by the longest safe step (cut at the robot-step boundary)."""
@@ -152,23 +172,12 @@ class GatedMjxBall:
         reached = h_safe >= left
         move = live & ~queue
 
-        def f(y):
-            return jnp.concatenate([y[3:], self._accel(y[3:], w_world)])
-
-        y0 = jnp.concatenate([x, v])
-        k1 = f(y0)
-        k2 = f(y0 + 0.5 * h * k1)
-        k3 = f(y0 + 0.5 * h * k2)
-        k4 = f(y0 + h * k3)
-        y1 = y0 + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-        quat1 = rotation.quat_mul(quat, rotation.quat_exp(wloc * h))
-        quat1 = quat1 / jnp.linalg.norm(quat1)
-        x1 = y1[:3]
+        x1, v1, quat1 = self._flight(x, v, quat, wloc, w_world, h)
         c = self._cross(c, x, x1, move)
         c = self._boundary(c, move & reached, x1, S)
         return c | {
             "qpos": jnp.where(move, jnp.concatenate([x1, quat1]), c["qpos"]),
-            "qvel": jnp.where(move, jnp.concatenate([y1[3:], wloc]), c["qvel"]),
+            "qvel": jnp.where(move, jnp.concatenate([v1, wloc]), c["qvel"]),
             "tau": jnp.where(move, jnp.where(reached, 0.0, c["tau"] + h), c["tau"]),
             # A ball beyond the gate margin of every surface touches none.
             "in_contact": c["in_contact"] & ~move,
@@ -192,7 +201,10 @@ class GatedMjxBall:
         return c | {"rec": jnp.where(oh[:, None], x, c["rec"]), "k": c["k"] + hit_boundary.astype(jnp.int32)}
 
     def _window(self, c, seg, S: int, dt_r: float, n_sub: int, n_win: int):
-        """`n_win` fine mjx.steps of one env (each <= dt_r / n_sub, cut at robot-step boundaries)."""
+        """`n_win` substeps of one env, each cut at robot-step boundaries: an mjx.step of <= dt_r / n_sub
+        while the ball is in contact or within the gate margin of a surface, else a free-flight step
+        as `_free_flight_iter`'s (so a window carries a ball through its contact and on, and the
+        next contact in the step takes another round only if the window's substeps run out)."""
         p = self.params
         p0, vseg, q0, wseg = seg
         h_fine = dt_r / n_sub
@@ -211,17 +223,28 @@ class GatedMjxBall:
             live = c["k"] < S
             kk = jnp.minimum(c["k"], S - 1)
             left = dt_r - c["tau"]
-            h = jnp.minimum(h_fine, left)
-            reached = h_fine >= left * (1 - 1e-6)
             pos_a, quat_a, oh = pose(kk, c["tau"])
-            d1 = sim._set_paddle(d, pos_a, quat_a, oh @ vseg, oh @ wseg)
-            x0, v = d1.qpos[0:3], d1.qvel[0:3]
-            w = rotation.quat_to_mat(d1.qpos[3:7]) @ d1.qvel[3:6]
+            pv, wl = oh @ vseg, oh @ wseg
+            x0, v = d.qpos[0:3], d.qvel[0:3]
+            quat0, wloc = d.qpos[3:7], d.qvel[3:6]
+            w = rotation.quat_to_mat(quat0) @ wloc
+            gap, h_safe = self._gap_step(x0, v, w, pos_a, quat_a, pv, jnp.linalg.norm(wl))
+            fine = (gap <= p.gate_margin_m) | jnp.any(c["in_contact"])
+            h_mjx = jnp.minimum(h_fine, left)
+            h_free = jnp.minimum(h_safe, left)
+            h = jnp.where(fine, h_mjx, h_free)
+            reached = jnp.where(fine, h_fine >= left * (1 - 1e-6), h_safe >= left)
+            # Near a surface: MuJoCo's step.
+            d1 = sim._set_paddle(d, pos_a, quat_a, pv, wl)
             force = m_ * (-kd * jnp.linalg.norm(v) * v + km * jnp.cross(w, v))
             d1 = d1.replace(xfrc_applied=d1.xfrc_applied.at[ball_body, 0:3].set(force))
-            model = self.model.replace(opt=self.model.opt.replace(timestep=h))
+            model = self.model.replace(opt=self.model.opt.replace(timestep=h_mjx))
             d1 = mjx.step(model, d1)
-            on = sim._contacts(d1)
+            # Clear of every surface: free flight (both are computed under vmap; the mode selects).
+            xf, vf, qf = self._flight(x0, v, quat0, wloc, w, h_free)
+            df = d.replace(qpos=d.qpos.at[0:3].set(xf).at[3:7].set(qf), qvel=d.qvel.at[0:3].set(vf))
+            d1 = jax.tree_util.tree_map(lambda a, b: jnp.where(fine, a, b), d1, df)
+            on = sim._contacts(d1) & fine
             onset = live & on & ~c["in_contact"]
             x1 = d1.qpos[0:3]
             pos_b, quat_b, _ = pose(kk, c["tau"] + h)
@@ -295,10 +318,13 @@ class GatedMjxBall:
             c = jax.lax.cond(jnp.any(want), run, lambda c: c, c)
             return c, r + 1
 
-        c, _ = jax.lax.while_loop(lambda cr: jnp.any(cr[0]["k"] < S) & (cr[1] < max_rounds), round_body, (c, 0))
-        return jax.vmap(self._finish)(st, c)
+        c, rounds = jax.lax.while_loop(lambda cr: jnp.any(cr[0]["k"] < S) & (cr[1] < max_rounds), round_body, (c, 0))
+        new, ev, rec = jax.vmap(self._finish)(st, c)
+        # The batch's rounds of windows this policy step (the sequential cost), the same in every env.
+        return new, ev | {"rounds": jnp.broadcast_to(jnp.asarray(rounds, jnp.int32), (B,))}, rec
 
     def _finish(self, st: GatedState, c):
+        """One env's state, events and recorded positions from its carry (`rounds` is added per batch)."""
         finite = jnp.all(jnp.isfinite(c["qpos"])) & jnp.all(jnp.isfinite(c["qvel"]))
         cross = c["any_cross"] & ~c["net_on"]
         out = c["cross_out"] & ~c["net_on"]
