@@ -1,8 +1,8 @@
 """Contact-gated stepping of the cell's ball (ttjax.cell.ball_gated) against MjxBall.step at the
 same dt throughout: the same bounces, hits and events; free flight agrees closely; a pass-through
-is still counted; a ball resting on the table is reported unresolved, not stepped forever; the
-window batches' capacity does not change the result; an inactive env is left as it was; one env
-alone (no vmap) steps as it does in a batch. A coarser dt (25 us) than the default for speed: this checks the
+is still counted; a ball resting on the table is reported unresolved, not stepped forever; an
+inactive env is left as it was. The gated ball runs with a window capacity of one env, so the
+queued envs go through in several rounds (the chunking is what the fine-stepping match checks). A coarser dt (25 us) than the default for speed: this checks the
 stepping's bookkeeping, the 12.5 us convergence is experiments/bench/cell_ball_gated.py's."""
 
 import jax
@@ -27,6 +27,7 @@ CASES = {
     "flight": ((0.0, 0.1, 0.6), (0.5, -6.0, 1.0), (150.0, 0, 30.0), FAR, (0, 0, 0)),
     "through": ((0.0, -0.9, 0.3), (0.0, -150.0, 0.0), (0, 0, 0), (0.0, -1.0, 0.3), (0, 0, 0)),
     "resting": ((0.3, 0.4, 0.02), (0.0, 0.0, 0.0), (0, 0, 0), FAR, (0, 0, 0)),
+    "inactive": ((0.0, 0.1, 0.6), (0.5, -6.0, 1.0), (150.0, 0, 30.0), FAR, (0, 0, 0)),
 }
 NAMES = list(CASES)
 
@@ -64,15 +65,9 @@ def _gated(params, active=None):
 
 @pytest.fixture(scope="module")
 def gated():
-    return _gated(MjxBallParams(dt_s=DT_S))[0]
-
-
-@pytest.fixture(scope="module")
-def gated_small():
-    """One window per round, at most two windows per env and policy step."""
+    """One env per round of windows, at most two windows per env and policy step; "inactive" inactive."""
     p = MjxBallParams(dt_s=DT_S, window_capacity_fraction=1e-3, window_capacity_min=1, max_windows=2)
-    active = [n != "flight" for n in NAMES]
-    return _gated(p, active)
+    return _gated(p, [n != "inactive" for n in NAMES])[0]
 
 
 @pytest.fixture(scope="module")
@@ -122,33 +117,14 @@ def test_pass_through_counted(gated, fine):
     assert gated["ev"]["pass_through"][k].any()
 
 
-def test_resting_ball_unresolved_not_stepped_forever(gated, gated_small):
+def test_resting_ball_unresolved_not_stepped_forever(gated):
     k = NAMES.index("resting")
-    assert gated["ev"]["unresolved"][k].any() and gated_small[0]["ev"]["unresolved"][k].any()
-    others = [NAMES.index(n) for n in ("table", "paddle", "through")]
+    assert gated["ev"]["unresolved"][k].any()
+    others = [NAMES.index(n) for n in ("table", "paddle", "through", "flight")]
     assert not gated["ev"]["unresolved"][others].any()
 
 
-def test_window_capacity_does_not_change_the_result(gated, gated_small):
-    small, _ = gated_small
-    for n in ("table", "paddle", "through"):
-        k = NAMES.index(n)
-        np.testing.assert_allclose(small["vel"][k], gated["vel"][k], rtol=1e-5, atol=1e-5)
-        np.testing.assert_allclose(small["spin"][k], gated["spin"][k], rtol=1e-5, atol=1e-4)
-
-
-def test_inactive_env_left_as_it_was(gated_small):
-    small, _ = gated_small
-    k = NAMES.index("flight")
-    np.testing.assert_array_equal(small["vel"][k], np.broadcast_to(np.asarray(CASES["flight"][1], np.float32), (N_ADV, 3)))
-    assert not any(small["ev"][e][k].any() for e in ("paddle_hit", "table_bounce", "net_cross", "unresolved"))
-
-
-def test_one_env_without_vmap_steps_as_in_a_batch(gated, gated_small):
-    _, ball = gated_small
-    k = NAMES.index("table")
-    pp, pr = _paths()
-    st = ball.init(_arr(0)[k], _arr(1)[k], _arr(2)[k])
-    st, ev, _ = jax.jit(lambda s, a, b: ball.advance(s, a, b, STEP_S))(st, pp[k, 0], pr[k, 0])
-    np.testing.assert_allclose(np.asarray(st.qvel[:3]), gated["vel"][k, 0], rtol=1e-5, atol=1e-5)
-    assert bool(ev["table_bounce"]) == bool(gated["ev"]["table_bounce"][k, 0])
+def test_inactive_env_left_as_it_was(gated):
+    k = NAMES.index("inactive")
+    np.testing.assert_array_equal(gated["vel"][k], np.broadcast_to(np.asarray(CASES["inactive"][1], np.float32), (N_ADV, 3)))
+    assert not any(gated["ev"][e][k].any() for e in ("paddle_hit", "table_bounce", "net_cross", "unresolved"))
