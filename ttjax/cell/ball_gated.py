@@ -79,6 +79,15 @@ def _segments(pos, rot, dt_r: float):
     return pos[:-1], (pos[1:] - pos[:-1]) / dt_r, q0, w_loc
 
 
+def _paddle_at(seg, S: int, kk, tau):
+    """The paddle of robot step kk, tau s into it: (position (3,), wxyz orientation, linear velocity,
+    body-frame angular velocity), from `_segments`' arrays."""
+    p0, vseg, q0, wseg = seg
+    oh = jax.nn.one_hot(kk, S, dtype=jnp.float32)
+    pv, wl = oh @ vseg, oh @ wseg
+    return oh @ p0 + pv * tau, rotation.quat_mul(oh @ q0, rotation.quat_exp(wl * tau)), pv, wl
+
+
 def _box_sdf(p, c, h):
     q = jnp.abs(p - c) - h
     return jnp.linalg.norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q), 0.0)
@@ -156,13 +165,9 @@ class GatedMjxBall:
         """One conservative-advancement step of one env (c: its carry dict): queued once within the
         gate margin of a surface, else moved by the longest safe step (cut at the robot-step boundary)."""
         p = self.params
-        p0, vseg, q0, wseg = seg
         live = (c["k"] < S) & ~c["queued"]
         kk = jnp.minimum(c["k"], S - 1)
-        oh = jax.nn.one_hot(kk, S, dtype=jnp.float32)
-        pv, wl = oh @ vseg, oh @ wseg
-        pad_pos = oh @ p0 + pv * c["tau"]
-        pad_quat = rotation.quat_mul(oh @ q0, rotation.quat_exp(wl * c["tau"]))
+        pad_pos, pad_quat, pv, wl = _paddle_at(seg, S, kk, c["tau"])
         x, v, quat, wloc = c["qpos"][:3], c["qvel"][:3], c["qpos"][3:7], c["qvel"][3:6]
         w_world = rotation.quat_to_mat(quat) @ wloc
         gap, h_safe = self._gap_step(x, v, w_world, pad_pos, pad_quat, pv, jnp.linalg.norm(wl))
@@ -206,7 +211,6 @@ class GatedMjxBall:
         as `_free_flight_iter`'s (so a window carries a ball through its contact and on, and the
         next contact in the step takes another round only if the window's substeps run out)."""
         p = self.params
-        p0, vseg, q0, wseg = seg
         h_fine = dt_r / n_sub
         sim = self.sim
         ball_body = sim._ball_body
@@ -214,17 +218,12 @@ class GatedMjxBall:
         d = self._d0
         d = d.replace(qpos=d.qpos.at[0:7].set(c["qpos"]), qvel=d.qvel.at[0:6].set(c["qvel"]))
 
-        def pose(kk, tau):
-            oh = jax.nn.one_hot(kk, S, dtype=jnp.float32)
-            return oh @ p0 + (oh @ vseg) * tau, rotation.quat_mul(oh @ q0, rotation.quat_exp((oh @ wseg) * tau)), oh
-
         def substep(carry, _):
             d, c = carry
             live = c["k"] < S
             kk = jnp.minimum(c["k"], S - 1)
             left = dt_r - c["tau"]
-            pos_a, quat_a, oh = pose(kk, c["tau"])
-            pv, wl = oh @ vseg, oh @ wseg
+            pos_a, quat_a, pv, wl = _paddle_at(seg, S, kk, c["tau"])
             x0, v = d.qpos[0:3], d.qvel[0:3]
             quat0, wloc = d.qpos[3:7], d.qvel[3:6]
             w = rotation.quat_to_mat(quat0) @ wloc
@@ -247,7 +246,7 @@ class GatedMjxBall:
             on = sim._contacts(d1) & fine
             onset = live & on & ~c["in_contact"]
             x1 = d1.qpos[0:3]
-            pos_b, quat_b, _ = pose(kk, c["tau"] + h)
+            pos_b, quat_b, _, _ = _paddle_at(seg, S, kk, c["tau"] + h)
             b0 = rotation.quat_to_mat(quat_a).T @ (x0 - pos_a)
             b1 = rotation.quat_to_mat(quat_b).T @ (x1 - pos_b)
             crossed = (b0[2] * b1[2] < 0) | ((b0[2] != 0) & (b1[2] == 0))
