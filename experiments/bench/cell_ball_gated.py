@@ -70,15 +70,19 @@ def main(argv=None) -> int:
     ap.add_argument("--contact-ms", type=float, default=1.0)
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--set", action="append", default=[], help="MjxBallParams field=value, e.g. gate_margin_m=0.0005")
+    ap.add_argument("--set-gated", action="append", default=[],
+                    help="MjxBallParams field=value for the gated run only (the dt and dt/4 references keep --set's), "
+                         "e.g. solver_iterations=1: a cheaper solve judged against the converged reference")
     a = ap.parse_args(argv)
     base = MjxBallParams().replace(dt_s=a.dt_us * 1e-6)
     over = {k: type(getattr(base, k))(float(v)) for k, v in (x.split("=") for x in a.set)}
     base = base.replace(**over)
+    over_g = {k: type(getattr(base, k))(float(v)) for k, v in (x.split("=") for x in a.set_gated)}
     step_s, n_steps = a.robot_step_ms * 1e-3, int(round(a.window_ms / a.robot_step_ms))
     cs = cases(a.contact_ms * 1e-3, base.ball_radius_m, base.paddle_half_thickness_m)
     ref = run(base.replace(dt_s=base.dt_s / 4), cs, step_s, n_steps)
     fine = run(base, cs, step_s, n_steps)
-    gated = run_gated(base, cs, step_s, n_steps)
+    gated = run_gated(base.replace(**over_g), cs, step_s, n_steps)
     kinds = np.array([c["kind"] for c in cs])
     w_in = np.linalg.norm(np.array([c["spin"] for c in cs]), axis=1)
     vr, wr = ref["vel"][:, -1], ref["spin"][:, -1]
@@ -102,7 +106,7 @@ def main(argv=None) -> int:
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                command="JAX_PLATFORMS=cpu .venv/bin/python experiments/bench/cell_ball_gated.py "
                        + " ".join(sys.argv[1:] if argv is None else argv),
-               dt_us=a.dt_us, params_overrides=over, robot_step_ms=a.robot_step_ms, window_ms=a.window_ms, bar=BAR, cases=[c["label"] for c in cs],
+               dt_us=a.dt_us, params_overrides=over, gated_overrides=over_g, robot_step_ms=a.robot_step_ms, window_ms=a.window_ms, bar=BAR, cases=[c["label"] for c in cs],
                errors=res, same_event_counts=same_events,
                pass_throughs={"fine": int(ev_f.n_pass_throughs.sum()), "gated": int(gated["n_pass"].sum())},
                unresolved=int(ev_g["unresolved"].sum()),

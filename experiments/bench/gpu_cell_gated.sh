@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # One lent-GPU call: the cell's policy steps/s with the contact-gated ball (ttjax/cell/ball_gated.py)
 # at 16,384 envs, auto-reset, a smooth command (experiments/bench/cell_bench.py), then the
-# same with XLA's command buffers for while loops and conditionals (fewer host round trips per
-# substep), then with smaller window batches. Run from the repo root after the wheel install line.
+# same with 2 Newton iterations (within the convergence bar on the CPU: cell_ball_gated.py
+# --set-gated solver_iterations=2), then with every contact stepped through (no stop surfaces).
+# VARIANTS= picks others (it1, chunk16, cmdbuf, cap, fine). Run from the repo root after the wheel
+# install line (assets/ is needed: not from a git-archive copy).
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-$PWD} JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.cache/jax}
@@ -15,14 +17,15 @@ bench() {  # name, extra args
       --out "$OUT/cell_bench_gated_$name.json" "$@" 2>&1 | grep -v -i warp | tail -n 3
   echo "$name rc=${PIPESTATUS[0]}"
 }
-for v in ${VARIANTS:-default cmdbuf cap}; do
+for v in ${VARIANTS:-default it2 nostop}; do
   case $v in
     default) bench default;;
+    it2) bench it2 --set ball.mjx.solver_iterations=2;;
+    it1) bench it1 --set ball.mjx.solver_iterations=1;;
+    nostop) bench nostop --set 'ball.mjx.stop_surfaces=[]';;
+    chunk16) bench chunk16 --set ball.mjx.window_chunk_substeps=16;;
     cmdbuf) XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" bench cmdbuf;;
-    cap) BATCHES=16384 bench cap03 --set ball.mjx.window_capacity_fraction=0.03125;;
-    fine) BATCHES=16384 STEPS=10 bench fine --set ball.mjx.gated=false;;
-    m05) bench m05 --set ball.mjx.gate_margin_m=0.0005;;
-    w20) bench w20 --set ball.mjx.window_s=0.002;;
-    m05c32) bench m05c32 --set ball.mjx.gate_margin_m=0.0005 --set ball.mjx.window_capacity_fraction=0.03125;;
+    cap) bench cap03 --set ball.mjx.window_capacity_fraction=0.03125;;
+    fine) STEPS=10 bench fine --set ball.mjx.gated=false;;
   esac
 done

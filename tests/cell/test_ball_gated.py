@@ -1,7 +1,7 @@
 """Contact-gated stepping of the cell's ball (ttjax.cell.ball_gated) against MjxBall.step at the
 same dt throughout: the same bounces, hits and events; free flight agrees closely; a pass-through
 is still counted; a ball resting on the table is reported unresolved, not stepped forever; an
-inactive env is left as it was. The gated ball runs with a window capacity of one env, so the
+inactive env is left as it was; a floor touch ends the step where it began. The gated ball runs with a window capacity of one env, so the
 queued envs go through in several rounds (the chunking is what the fine-stepping match checks). A coarser dt (25 us) than the default for speed: this checks the
 stepping's bookkeeping, the 12.5 us convergence is experiments/bench/cell_ball_gated.py's."""
 
@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from ttjax import constants as C
 from ttjax.cell.ball_gated import GatedMjxBall
 from ttjax.cell.ball_mjx import MjxBall, MjxBallParams
 
@@ -28,6 +29,7 @@ CASES = {
     "through": ((0.0, -0.9, 0.3), (0.0, -150.0, 0.0), (0, 0, 0), (0.0, -1.0, 0.3), (0, 0, 0)),
     "resting": ((0.3, 0.4, 0.02), (0.0, 0.0, 0.0), (0, 0, 0), FAR, (0, 0, 0)),
     "inactive": ((0.0, 0.1, 0.6), (0.5, -6.0, 1.0), (150.0, 0, 30.0), FAR, (0, 0, 0)),
+    "floor": ((0.0, -2.0, C.FLOOR_Z_M + C.BALL_RADIUS_M + 0.01), (0.0, -1.0, -2.0), (0, 0, 0), FAR, (0, 0, 0)),
 }
 NAMES = list(CASES)
 
@@ -128,3 +130,18 @@ def test_inactive_env_left_as_it_was(gated):
     k = NAMES.index("inactive")
     np.testing.assert_array_equal(gated["vel"][k], np.broadcast_to(np.asarray(CASES["inactive"][1], np.float32), (N_ADV, 3)))
     assert not any(gated["ev"][e][k].any() for e in ("paddle_hit", "table_bounce", "net_cross", "unresolved"))
+
+
+def test_floor_touch_ends_the_step_where_it_began(gated):
+    """A stop surface (the floor, by default): the touch is an event, the ball is held at its onset
+    for the rest of the step (no MuJoCo contact is resolved), the step's later positions too."""
+    k = NAMES.index("floor")
+    ev = gated["ev"]
+    assert ev["floor_hit"][k, 0] and ev["stopped_step"][k, 0] < S
+    j = int(ev["stopped_step"][k, 0])
+    np.testing.assert_array_equal(gated["bpos"][k, 0, j:], np.broadcast_to(gated["pos"][k, 0], (S - j, 3)))
+    assert abs(gated["pos"][k, 0, 2] - (C.FLOOR_Z_M + C.BALL_RADIUS_M)) < 1e-3
+    # The others ran to the step's end; the windows' substeps in sequence were counted.
+    others = [NAMES.index(n) for n in ("table", "paddle", "flight")]
+    assert (ev["stopped_step"][others] == S).all()
+    assert (ev["sequential_substeps"][:, 0] > 0).all() and (ev["fine_substeps"][NAMES.index("flight")] == 0).all()

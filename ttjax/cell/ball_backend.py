@@ -10,8 +10,10 @@ was. Events of the policy step (scalars unless noted): paddle_hit, table_bounce,
 (the first onset), n_table_bounces, net_hit, net_cross, cross_out (a crossing toward the opponent),
 net_cross_height_m (of that crossing), floor_hit, pass_through, nonfinite, unresolved (a ball the
 gated stepper could not carry through the step: a fault), windows (fine-stepping windows the gated
-stepper ran for this env; 0 for the others), rounds (the rounds of windows its batch needed: the
-sequential cost; 0 for the others).
+stepper ran for this env; 0 for the others), rounds and sequential_substeps (the rounds of windows
+its batch needed and their mjx.steps in sequence: the sequential cost; 0 for the others),
+stopped_step (the robot step in which a stop-surface contact ended the ball's step, its later
+positions held: not camera frames; S if none, always S for the others).
 """
 
 from __future__ import annotations
@@ -48,18 +50,20 @@ def advance_by_steps(ball, st, pos, rot, dt_r: float, active=True):
             "n_table_bounces": ev["n_table_bounces"] + jnp.asarray(e["n_table_bounces"], jnp.int32),
             "cross_out": ev["cross_out"] | out,
             "net_cross_height_m": jnp.where(out, e["net_cross_height_m"], ev["net_cross_height_m"]),
-            "unresolved": ev["unresolved"], "windows": ev["windows"], "rounds": ev["rounds"]}
+            "unresolved": ev["unresolved"], "windows": ev["windows"], "rounds": ev["rounds"],
+            "sequential_substeps": ev["sequential_substeps"], "stopped_step": ev["stopped_step"]}
         return (s2, ev), bpos
 
     f = jnp.zeros((), bool)
     ev0 = {k: f for k in ("paddle_hit", "table_bounce", "net_hit", "net_cross", "floor_hit", "pass_through",
                           "nonfinite", "cross_out", "unresolved")} | {
         "table_bounce_pos": jnp.zeros(3, jnp.float32), "n_table_bounces": jnp.zeros((), jnp.int32),
-        "net_cross_height_m": jnp.zeros((), jnp.float32), "windows": jnp.zeros((), jnp.int32), "rounds": jnp.zeros((), jnp.int32)}
+        "net_cross_height_m": jnp.zeros((), jnp.float32), "windows": jnp.zeros((), jnp.int32), "rounds": jnp.zeros((), jnp.int32),
+        "sequential_substeps": jnp.zeros((), jnp.int32), "stopped_step": jnp.asarray(S, jnp.int32)}
     (st2, ev), bpos = jax.lax.scan(body, (st, ev0), jnp.arange(S))
     active = jnp.asarray(active, bool)
     st2 = jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), st2, st)
-    ev = jax.tree_util.tree_map(lambda a: jnp.where(active, a, jnp.zeros_like(a)), ev)
+    ev = jax.tree_util.tree_map(lambda a: jnp.where(active, a, jnp.zeros_like(a)), ev) | {"stopped_step": ev["stopped_step"]}
     bpos = jnp.where(active, bpos, ball.ball(st)[0])
     return st2, ev, bpos
 

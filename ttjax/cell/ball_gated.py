@@ -16,14 +16,16 @@ steps (the paddle's path known: the robot is stepped first, and the ball cannot 
    so the spin is constant and the orientation turns at it exactly), stopping at every robot-step
    boundary, where the ball's position is recorded for the observation line and the recorders.
 2. an env whose ball is within `gate_margin_m` of a surface is queued; up to a capacity of queued
-   envs (a fraction of the batch) are gathered into a compact batch for a window of
-   window_s / (fine step) substeps: an mjx.step at the fine step (the robot step cut into
+   envs (a fraction of the batch) are gathered into a compact batch for a window: chunks of
+   `window_chunk_substeps` substeps, each an mjx.step at the fine step (the robot step cut into
    ceil(robot dt / dt_s) equal parts, as ball_mjx) while the ball is in contact or within the
    margin, with contacts, events and pass-through checks exactly as ball_mjx's substep, and a
-   free-flight step as in 1 once it is clear again (so one window carries a ball through its
-   contact and, usually, to the step's end: measured on the CPU, a table bounce took two
-   windows in a row when windows were fine steps only, and that chain set the rounds a batch
-   needs). They are scattered back; envs still short of the step's end go back to 1.
+   free-flight step as in 1 once it is clear again. The window ends after the first chunk in
+   which none of its envs needed MuJoCo's step (or at window_s), so it lasts as long as its
+   slowest contact. They are scattered back; envs still short of the step's end go back to 1.
+   A first touch of a `stop_surfaces` surface (net, floor: they end a cell episode) ends the
+   env's step where it began: MuJoCo need not resolve a contact nobody reads (the floor's 1.9 ms
+   is the longest), and the cameras see no ball after it.
 3. repeated until every env has reached the step's end. An env that needs more than
    `max_windows` windows in one policy step (a ball resting or rolling on a surface) is
    stopped there and reported `unresolved`: the env counts it as a ball fault, never trains on it.
@@ -31,8 +33,9 @@ steps (the paddle's path known: the robot is stepped first, and the ball cannot 
 Under `jax.vmap` (the envs, as every trainer runs them) a custom batching rule
 (jax.custom_batching.custom_vmap) does the gather/scatter and the batch-level loops; one env alone
 runs the same code with a batch of one. The windows hold the only mjx.steps, so a policy step
-costs ~window_s / dt_s sequential substeps per round of windows instead of ~1,070, on a
-fraction of the envs (the cell's `ball_windows` and `ball_window_rounds` metrics count them).
+costs its windows' substeps in sequence (about one contact's, ~90-110 at 12.5 us) instead of ~1,070,
+on a fraction of the envs (the cell's `ball_windows`, `ball_window_rounds` and
+`ball_window_substeps` metrics count them).
 
 Equivalence with stepping finely everywhere: experiments/bench/cell_ball_convergence.py runs the
 36 table and 36 paddle impacts through both; see its output for the numbers.
@@ -111,6 +114,7 @@ class GatedMjxBall:
         n = bm.BLADE_SIDES
         self._blade_r = p.paddle_radius_m * math.sqrt(2 * math.pi / (n * math.sin(2 * math.pi / n)))  # circumradius
         self._blade_outer = math.hypot(self._blade_r, p.paddle_half_thickness_m)
+        self._stop_mask = jnp.asarray([s in p.stop_surfaces for s in bm.SURFACES])
         self._advance = self._make_advance()
 
     # ----------------------------------------------------------- state I/O
@@ -205,18 +209,23 @@ class GatedMjxBall:
         oh = jax.nn.one_hot(c["k"], S, dtype=bool) & hit_boundary
         return c | {"rec": jnp.where(oh[:, None], x, c["rec"]), "k": c["k"] + hit_boundary.astype(jnp.int32)}
 
-    def _window(self, c, seg, S: int, dt_r: float, n_sub: int, n_win: int):
-        """`n_win` substeps of one env, each cut at robot-step boundaries: an mjx.step of <= dt_r / n_sub
+    def _window_begin(self, c):
+        """One env's MuJoCo data at the start of its window (the ball's qpos and qvel from its carry)."""
+        d = self._d0
+        return d.replace(qpos=d.qpos.at[0:7].set(c["qpos"]), qvel=d.qvel.at[0:6].set(c["qvel"]))
+
+    def _window_chunk(self, d, c, seg, S: int, dt_r: float, n_sub: int, n: int):
+        """`n` substeps of one env, each cut at robot-step boundaries: an mjx.step of <= dt_r / n_sub
         while the ball is in contact or within the gate margin of a surface, else a free-flight step
-        as `_free_flight_iter`'s (so a window carries a ball through its contact and on, and the
-        next contact in the step takes another round only if the window's substeps run out)."""
+        as `_free_flight_iter`'s (so a window carries a ball through its contact and on). `fine`
+        in the carry: the last substep needed MuJoCo's step (a window ends once no env does). A first
+        contact with a `stop_surfaces` surface ends the env's policy step there (`stop_k`)."""
         p = self.params
         h_fine = dt_r / n_sub
         sim = self.sim
         ball_body = sim._ball_body
         m_, kd, km = p.ball_mass_kg, p.drag_kd_per_m, p.magnus_km
-        d = self._d0
-        d = d.replace(qpos=d.qpos.at[0:7].set(c["qpos"]), qvel=d.qvel.at[0:6].set(c["qvel"]))
+        steps = jnp.arange(S)
 
         def substep(carry, _):
             d, c = carry
@@ -262,12 +271,21 @@ class GatedMjxBall:
                 "net_hit": c["net_hit"] | onset[2], "net_on": c["net_on"] | (live & on[2]),
                 "floor_hit": c["floor_hit"] | onset[3], "n_through": c["n_through"] + through.astype(jnp.int32),
                 "in_contact": jnp.where(live, on, c["in_contact"]),
-                "tau": jnp.where(live, jnp.where(reached, 0.0, c["tau"] + h), c["tau"])}
+                "tau": jnp.where(live, jnp.where(reached, 0.0, c["tau"] + h), c["tau"]),
+                "fine": live & fine, "fine_substeps": c["fine_substeps"] + (live & fine).astype(jnp.int32)}
             c = self._boundary(c, live & reached, x1, S)
+            # A ball's first touch of a stop surface ends its step: held there for the step's rest.
+            stop = live & jnp.any(onset & self._stop_mask)
+            c = c | {"rec": jnp.where((stop & (steps >= kk))[:, None], x1, c["rec"]),
+                     "k": jnp.where(stop, S, c["k"]), "stop_k": jnp.where(stop, kk, c["stop_k"])}
             d = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), d1, d)
             return (d, c), None
 
-        (d, c), _ = jax.lax.scan(substep, (d, c), None, length=n_win)
+        (d, c), _ = jax.lax.scan(substep, (d, c), None, length=n)
+        return d, c
+
+    @staticmethod
+    def _window_end(d, c):
         return c | {"qpos": d.qpos[0:7], "qvel": d.qvel[0:6]}
 
     # ----------------------------------------------------------- the policy step
@@ -277,7 +295,8 @@ class GatedMjxBall:
                 "tau": jnp.zeros((), jnp.float32), "queued": f, "ff_iters": z, "windows": z,
                 "rec": jnp.broadcast_to(st.qpos[:3], (S, 3)), "hit": f, "bounce": f, "bounce_pos": jnp.zeros(3, jnp.float32),
                 "n_bounces": z, "net_hit": f, "net_on": f, "floor_hit": f, "n_through": z, "any_cross": f,
-                "cross_out": f, "cross_z": jnp.zeros((), jnp.float32), "unresolved": f}
+                "cross_out": f, "cross_z": jnp.zeros((), jnp.float32), "unresolved": f, "fine": f,
+                "fine_substeps": z, "stop_k": jnp.asarray(S, jnp.int32)}
 
     def _batched(self, st, pos, rot, active, S: int, dt_r: float):
         """advance() over a leading batch axis B (the custom batching rule's body)."""
@@ -285,18 +304,36 @@ class GatedMjxBall:
         B = active.shape[0]
         cap = int(min(B, max(p.window_capacity_min, math.ceil(p.window_capacity_fraction * B))))
         n_sub = max(1, int(math.ceil(dt_r / p.dt_s - 1e-9)))
-        n_win = max(1, int(math.ceil(p.window_s / (dt_r / n_sub) - 1e-9)))
+        chunk = max(1, int(p.window_chunk_substeps))
+        n_chunks = max(1, int(math.ceil(p.window_s / (dt_r / n_sub) / chunk - 1e-9)))
         seg = jax.vmap(lambda a, b: _segments(a, b, dt_r))(pos, rot)
         c = jax.vmap(lambda s, a: self._carry0(s, a, S))(st, active)
         ff = jax.vmap(lambda cc, sg: self._free_flight_iter(cc, sg, S, dt_r))
-        win = jax.vmap(lambda cc, sg: self._window(cc, sg, S, dt_r, n_sub, n_win))
+        begin = jax.vmap(self._window_begin)
+        step_chunk = jax.vmap(lambda d, cc, sg: self._window_chunk(d, cc, sg, S, dt_r, n_sub, chunk))
+        end = jax.vmap(self._window_end)
         max_rounds = p.max_windows * int(math.ceil(B / cap)) + p.max_windows + 2
+
+        def window(sub, sub_seg):
+            """Chunks of substeps while any env of the window still needs MuJoCo's step (in contact
+            or within the margin) and has time left in the step, up to window_s."""
+            def cond(carry):
+                _, cc, i = carry
+                return (i == 0) | ((i < n_chunks) & jnp.any((cc["k"] < S) & cc["fine"]))
+
+            def body(carry):
+                d, cc, i = carry
+                d, cc = step_chunk(d, cc, sub_seg)
+                return d, cc, i + 1
+
+            d, sub, i = jax.lax.while_loop(cond, body, (begin(sub), sub, 0))
+            return end(d, sub), i * chunk
 
         def ff_cond(c):
             return jnp.any((c["k"] < S) & ~c["queued"]) & (jnp.max(c["ff_iters"]) < p.free_flight_iterations)
 
         def round_body(carry):
-            c, r = carry
+            c, r, n_seq = carry
             c = c | {"queued": jnp.zeros_like(c["queued"]), "ff_iters": jnp.zeros_like(c["ff_iters"])}
             c = jax.lax.while_loop(ff_cond, lambda cc: ff(cc, seg), c)
             pending = c["k"] < S
@@ -310,17 +347,20 @@ class GatedMjxBall:
                 take = lambda a: a.at[idx].get(mode="fill", fill_value=0)  # noqa: E731
                 sub = jax.tree_util.tree_map(take, c)
                 sub = sub | {"k": jnp.where(idx < B, sub["k"], S)}
-                out = win(sub, jax.tree_util.tree_map(take, seg))
+                out, n = window(sub, jax.tree_util.tree_map(take, seg))
                 out = out | {"windows": out["windows"] + 1}
-                return jax.tree_util.tree_map(lambda a, b: a.at[idx].set(b, mode="drop"), c, out)
+                return jax.tree_util.tree_map(lambda a, b: a.at[idx].set(b, mode="drop"), c, out), n
 
-            c = jax.lax.cond(jnp.any(want), run, lambda c: c, c)
-            return c, r + 1
+            c, n = jax.lax.cond(jnp.any(want), run, lambda c: (c, 0), c)
+            return c, r + 1, n_seq + n
 
-        c, rounds = jax.lax.while_loop(lambda cr: jnp.any(cr[0]["k"] < S) & (cr[1] < max_rounds), round_body, (c, 0))
+        c, rounds, n_seq = jax.lax.while_loop(lambda cr: jnp.any(cr[0]["k"] < S) & (cr[1] < max_rounds), round_body,
+                                              (c, 0, 0))
         new, ev, rec = jax.vmap(self._finish)(st, c)
-        # The batch's rounds of windows this policy step (the sequential cost), the same in every env.
-        return new, ev | {"rounds": jnp.broadcast_to(jnp.asarray(rounds, jnp.int32), (B,))}, rec
+        # The batch's rounds of windows and its window substeps in sequence this policy step (the
+        # sequential cost: each is an mjx.step of the window's compact batch), the same in every env.
+        per_batch = lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.int32), (B,))  # noqa: E731
+        return new, ev | {"rounds": per_batch(rounds), "sequential_substeps": per_batch(n_seq)}, rec
 
     def _finish(self, st: GatedState, c):
         """One env's state, events and recorded positions from its carry (`rounds` is added per batch)."""
@@ -331,7 +371,8 @@ class GatedMjxBall:
               "n_table_bounces": c["n_bounces"], "net_hit": c["net_hit"], "net_cross": cross, "cross_out": out,
               "net_cross_height_m": jnp.where(out, c["cross_z"] - self.params.net_height_m, 0.0),
               "floor_hit": c["floor_hit"], "pass_through": c["n_through"] > 0, "nonfinite": ~finite,
-              "unresolved": c["unresolved"], "windows": c["windows"]}
+              "unresolved": c["unresolved"], "windows": c["windows"], "fine_substeps": c["fine_substeps"],
+              "stopped_step": c["stop_k"]}
         new = GatedState(qpos=c["qpos"], qvel=c["qvel"], in_contact=c["in_contact"],
                          n_pass_throughs=st.n_pass_throughs + c["n_through"])
         return new, ev, c["rec"]

@@ -149,7 +149,14 @@ class MjxBallParams:
       windows carries (a fraction of the batch, at least the minimum); max_windows, windows one env
       may take in a policy step before its ball counts as unresolved (a fault); and
       free_flight_iterations, conservative-advancement steps per round before an env is handed
-      to a window anyway.
+      to a window anyway; window_chunk_substeps, the substeps between a window's checks whether
+      any of its envs still needs MuJoCo's step (a window ends once none is in contact or within
+      the margin, so its length is its slowest contact's, not window_s).
+    stop_surfaces: surfaces whose first contact ends the ball's policy step (the ball is held where
+      that contact began, its positions after it are not camera frames): a net or floor touch ends
+      a cell episode (envs.rally.finish_step's dead ball), so MuJoCo need not resolve it, and the
+      floor's 1.9 ms contact set the windows in sequence per policy step. Empty: every contact is
+      stepped through (the reference stepping, `gated: false`, always does).
     """
 
     dt_s: float = 1.25e-5
@@ -205,6 +212,8 @@ class MjxBallParams:
     window_capacity_min: int = 32
     max_windows: int = 6
     free_flight_iterations: int = 64
+    window_chunk_substeps: int = 8
+    stop_surfaces: tuple[str, ...] = ("net", "floor")
 
     def replace(self, **kw) -> "MjxBallParams":
         return dataclasses.replace(self, **kw)
@@ -219,6 +228,8 @@ def validate(p: MjxBallParams, file: str | None = None, prefix: str = "") -> Non
         raise InputError(why, file=file, field=prefix + field)
 
     for f in dataclasses.fields(p):
+        if f.name == "stop_surfaces":
+            continue
         v = getattr(p, f.name)
         vals = v if isinstance(v, tuple) else (v,)
         if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in vals):
@@ -248,7 +259,9 @@ def validate(p: MjxBallParams, file: str | None = None, prefix: str = "") -> Non
             bad(name, f"must be > 0, got {getattr(p, name)}")
     if not 0 < p.window_capacity_fraction <= 1:
         bad("window_capacity_fraction", f"must be in (0, 1], got {p.window_capacity_fraction}")
-    for name in ("window_capacity_min", "max_windows", "free_flight_iterations"):
+    if not isinstance(p.stop_surfaces, tuple) or any(x not in SURFACES for x in p.stop_surfaces):
+        bad("stop_surfaces", f"must be a list of {', '.join(SURFACES)}, got {p.stop_surfaces!r}")
+    for name in ("window_capacity_min", "max_windows", "free_flight_iterations", "window_chunk_substeps"):
         v = getattr(p, name)
         if isinstance(v, bool) or int(v) != v or v < 1:
             bad(name, f"must be an integer >= 1, got {v!r}")

@@ -46,7 +46,7 @@ ALL_CELL = {f: "cell" for f in FACTORS}
 METRIC_NAMES = ("reward", "sparse_reward", "physics_fault", "hit", "land_opponent", "net_hit", "floor_hit", "missed",
                 "own_side_after_hit", "throw_valid", "throw_rejected", "safety_scale", "episode_done", "timeout",
                 "robot_fault", "ball_fault", "pass_through", "ball_unresolved", "ball_windows",
-                "ball_window_rounds")
+                "ball_window_rounds", "ball_window_substeps")
 
 
 @struct.dataclass
@@ -272,11 +272,14 @@ class CellEnv(Env):
             "bounce": e["table_bounce"], "bounce_pos": e["table_bounce_pos"], "n_bounces": e["n_table_bounces"],
             "net_hit": e["net_hit"], "floor_hit": e["floor_hit"], "robot_bad": robot_bad,
             "ball_bad": e["nonfinite"] | e["unresolved"], "unresolved": e["unresolved"], "windows": e["windows"],
-            "rounds": e["rounds"],
+            "rounds": e["rounds"], "sequential_substeps": e["sequential_substeps"],
             "pass_through": e["pass_through"],
             "min_dist": jnp.min(jnp.linalg.norm(bpos - r["ppos"], axis=1)),
         }
-        rec = {"ball_pos": bpos, "q": r["q"], "qd": r["qd"], "cmd": r["cmd"]} if self.record else None
+        # The cameras see no ball after a stop-surface contact ended its step (held there, not moving).
+        seen = jnp.arange(S) < e["stopped_step"]
+        rec = ({"ball_pos": jnp.where(seen[:, None], bpos, jnp.nan), "q": r["q"], "qd": r["qd"], "cmd": r["cmd"]}
+               if self.record else None)
         b = tball.BallState(*self.ball.ball(bsim))
         return data.replace(q=q, qd=qd, robot=rst, ball=b, ball_sim=bsim, paddle_pos=r["ppos"][-1],
                             paddle_rot=r["prot"][-1], obs_line=obs_line), ev, rec
@@ -309,7 +312,8 @@ class CellEnv(Env):
         f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
         extra = {"robot_fault": f32(ev["robot_bad"] | ~finite), "ball_fault": f32(ev["ball_bad"]),
                  "pass_through": f32(ev["pass_through"]), "ball_unresolved": f32(ev["unresolved"]),
-                 "ball_windows": f32(ev["windows"]), "ball_window_rounds": f32(ev["rounds"])}
+                 "ball_windows": f32(ev["windows"]), "ball_window_rounds": f32(ev["rounds"]),
+                 "ball_window_substeps": f32(ev["sequential_substeps"])}
         noisy = self.obs_noise_ball_m > 0 or self.obs_noise_joint > 0
         return finish_step(self, state, data, new, ev, cmd, scale, fault, self.cell_config.episode_steps, noisy,
                            extra_metrics=extra, extra_info={"record": rec} if self.record else None)

@@ -26,7 +26,8 @@ from ttjax.sysid.io import MIN_POINTS_PER_TRAJECTORY
 class Recording:
     """N episodes of T policy steps x S robot steps = K robot steps each (numpy, host side).
 
-    ball_pos: (N, K, 3) the ball at the end of robot step k, time (k + 1) dt_s from the throw;
+    ball_pos: (N, K, 3) the ball at the end of robot step k, time (k + 1) dt_s from the throw (NaN after a
+    contact that ended its flight, ball_mjx.MjxBallParams.stop_surfaces: no camera frame);
     q, qd, cmd: (N, K, 8) joints at the start of robot step k (time k dt_s) and the command the
     controller applied over it; alive: (N, K) the episode was running during step k;
     hit, returned, fault, valid: (N,) outcomes."""
@@ -175,6 +176,8 @@ def camera_detections(rec: Recording, rcfg, seed: int, first_id: int = 0):
             ft = t[false] + rng.uniform(0.15, 0.85, int(false.sum())) * frame_dt
             fp = np.stack([np.interp(ft, t_track, track[:, a]) for a in range(3)], axis=1)
             fp = fp + rng.normal(0.0, 0.15, fp.shape)
+            ok = np.all(np.isfinite(fp), axis=1)                 # not next to a frame with no ball
+            ft, fp = ft[ok], fp[ok]
             det_t, det_p = np.concatenate([det_t, ft]), np.concatenate([det_p, fp])
             order = np.argsort(det_t, kind="stable")
             det_t, det_p = det_t[order], det_p[order]
