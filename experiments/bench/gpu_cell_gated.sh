@@ -27,8 +27,8 @@ for v in ${VARIANTS:-default it2 nostop}; do
     cmdbuf) XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" bench cmdbuf;;
     cap) bench cap03 --set ball.mjx.window_capacity_fraction=0.03125;;
     fine) STEPS=10 bench fine --set ball.mjx.gated=false;;
-    substep) for it in 4 2 1; do  # one mjx.step of the ball model by batch size (the windows' unit cost)
-        timeout ${T_EACH:-200} $PY experiments/bench/cell_ball_substep.py --batches 64,1024,4096 --set solver_iterations=$it \
+    substep) for it in ${SUB_ITS:-4 2 1}; do  # one mjx.step of the ball model by batch size (the windows' unit cost)
+        timeout ${T_EACH:-200} $PY experiments/bench/cell_ball_substep.py --batches ${SUB_BATCHES:-64,1024,4096} --set solver_iterations=$it \
           --out "$OUT/cell_ball_substep_it$it.json" 2>&1 | grep -v -i warp | tail -n 3; done;;
   esac
 done
