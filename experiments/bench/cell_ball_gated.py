@@ -1,9 +1,10 @@
 """Contact-gated stepping of the cell's ball (ttjax/cell/ball_gated.py) against stepping at dt throughout.
 
 The 72 impacts of cell_ball_convergence.py (36 table, 36 paddle up to 25 m/s relative) are run
-1. by `MjxBall.step` at dt/4 (the reference of issue 33's convergence bar),
-2. by `MjxBall.step` at dt (what the cell ran before gating),
-3. by `GatedMjxBall.advance` at dt: one policy step of --window-ms in robot steps of --robot-step-ms,
+1. by `MjxBall.step` at dt/4 (the reference of issue 33's convergence bar), with mjx.step's own
+   solver loop of 4 Newton iterations (converged),
+2. by `MjxBall.step` at dt, the same solver (what the cell ran before gating),
+3. by `GatedMjxBall.advance` at dt with the default solver (2 unrolled iterations): one policy step of --window-ms in robot steps of --robot-step-ms,
    free flight by conservative advancement and RK4, fine mjx.steps only within the gate margin.
 and the exit velocity and spin of 2 and 3 are compared with 1 (the bar's measure: within 1 %), as well
 as 3 with 2. Pass-throughs and contact events are counted in each.
@@ -32,6 +33,9 @@ from cell_ball_convergence import BAR, OUT, SPIN_FLOOR_RADPS, cases, paddle_pose
 
 from ttjax.cell.ball_gated import GatedMjxBall  # noqa: E402
 from ttjax.cell.ball_mjx import MjxBallParams  # noqa: E402
+
+
+REF_SOLVER = {"solver_unrolled": False, "solver_iterations": 4}
 
 
 def run_gated(params: MjxBallParams, cs, step_s: float, n_steps: int) -> dict:
@@ -80,8 +84,11 @@ def main(argv=None) -> int:
     over_g = {k: type(getattr(base, k))(float(v)) for k, v in (x.split("=") for x in a.set_gated)}
     step_s, n_steps = a.robot_step_ms * 1e-3, int(round(a.window_ms / a.robot_step_ms))
     cs = cases(a.contact_ms * 1e-3, base.ball_radius_m, base.paddle_half_thickness_m)
-    ref = run(base.replace(dt_s=base.dt_s / 4), cs, step_s, n_steps)
-    fine = run(base, cs, step_s, n_steps)
+    # The references step MuJoCo's solver as mjx.step does (its while loop, 4 iterations up to its
+    # tolerance: converged); the gated ball runs the defaults (2 unrolled iterations) unless set.
+    conv = base.replace(**{k: v for k, v in REF_SOLVER.items() if k not in over})
+    ref = run(conv.replace(dt_s=base.dt_s / 4), cs, step_s, n_steps)
+    fine = run(conv, cs, step_s, n_steps)
     gated = run_gated(base.replace(**over_g), cs, step_s, n_steps)
     kinds = np.array([c["kind"] for c in cs])
     w_in = np.linalg.norm(np.array([c["spin"] for c in cs]), axis=1)
@@ -106,7 +113,7 @@ def main(argv=None) -> int:
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                command="JAX_PLATFORMS=cpu .venv/bin/python experiments/bench/cell_ball_gated.py "
                        + " ".join(sys.argv[1:] if argv is None else argv),
-               dt_us=a.dt_us, params_overrides=over, gated_overrides=over_g, robot_step_ms=a.robot_step_ms, window_ms=a.window_ms, bar=BAR, cases=[c["label"] for c in cs],
+               dt_us=a.dt_us, params_overrides=over, gated_overrides=over_g, reference_solver=REF_SOLVER, robot_step_ms=a.robot_step_ms, window_ms=a.window_ms, bar=BAR, cases=[c["label"] for c in cs],
                errors=res, same_event_counts=same_events,
                pass_throughs={"fine": int(ev_f.n_pass_throughs.sum()), "gated": int(gated["n_pass"].sum())},
                unresolved=int(ev_g["unresolved"].sum()),

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # One lent-GPU call: the cell's policy steps/s with the contact-gated ball (ttjax/cell/ball_gated.py)
 # at 16,384 envs, auto-reset, a smooth command (experiments/bench/cell_bench.py), then the
-# same with 2 Newton iterations (within the convergence bar on the CPU: cell_ball_gated.py
-# --set-gated solver_iterations=2), then with every contact stepped through (no stop surfaces).
+# same with mjx's own solver loop of 4 iterations (the defaults before: 2 unrolled iterations now),
+# with a 0.05 mm gate margin, and with every contact stepped through (no stop surfaces).
 # VARIANTS= picks others (it1, chunk16, cmdbuf, cap, fine, substep: cell_ball_substep.py). Run from the repo root after the wheel
 # install line (assets/ is needed: not from a git-archive copy).
 set -u -o pipefail
@@ -17,18 +17,21 @@ bench() {  # name, extra args
       --out "$OUT/cell_bench_gated_$name.json" "$@" 2>&1 | grep -v -i warp | tail -n 3
   echo "$name rc=${PIPESTATUS[0]}"
 }
-for v in ${VARIANTS:-default it2 nostop}; do
+for v in ${VARIANTS:-default loop4 m005 nostop}; do
   case $v in
     default) bench default;;
-    it2) bench it2 --set ball.mjx.solver_iterations=2;;
+    loop4) bench loop4 --set ball.mjx.solver_unrolled=false --set ball.mjx.solver_iterations=4;;
     it1) bench it1 --set ball.mjx.solver_iterations=1;;
+    m005) bench m005 --set ball.mjx.gate_margin_m=0.00005;;
     nostop) bench nostop --set 'ball.mjx.stop_surfaces=[]';;
     chunk16) bench chunk16 --set ball.mjx.window_chunk_substeps=16;;
     cmdbuf) XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" bench cmdbuf;;
     cap) bench cap03 --set ball.mjx.window_capacity_fraction=0.03125;;
     fine) STEPS=10 bench fine --set ball.mjx.gated=false;;
-    substep) for it in ${SUB_ITS:-4 2 1}; do  # one mjx.step of the ball model by batch size (the windows' unit cost)
-        timeout ${T_EACH:-200} $PY experiments/bench/cell_ball_substep.py --batches ${SUB_BATCHES:-64,1024,4096} --set solver_iterations=$it \
-          --out "$OUT/cell_ball_substep_it$it.json" 2>&1 | grep -v -i warp | tail -n 3; done;;
+    substep) for sv in "unrolled2:solver_unrolled=1 solver_iterations=2" "loop4:solver_unrolled=0 solver_iterations=4"; do
+        # one mjx.step of the ball model by batch size (the windows' unit cost)
+        name=${sv%%:*}; sets=""; for kv in ${sv#*:}; do sets="$sets --set $kv"; done
+        timeout ${T_EACH:-200} $PY experiments/bench/cell_ball_substep.py --batches ${SUB_BATCHES:-64,1024,4096} $sets \
+          --out "$OUT/cell_ball_substep_$name.json" 2>&1 | grep -v -i warp | tail -n 3; done;;
   esac
 done

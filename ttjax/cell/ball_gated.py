@@ -247,7 +247,7 @@ class GatedMjxBall:
             force = m_ * (-kd * jnp.linalg.norm(v) * v + km * jnp.cross(w, v))
             d1 = d1.replace(xfrc_applied=d1.xfrc_applied.at[ball_body, 0:3].set(force))
             model = self.model.replace(opt=self.model.opt.replace(timestep=h_mjx))
-            d1 = mjx.step(model, d1)
+            d1 = sim.mjx_step(model, d1)
             # Clear of every surface: free flight (both are computed under vmap; the mode selects).
             xf, vf, qf = self._flight(x0, v, quat0, wloc, w, h_free)
             df = d.replace(qpos=d.qpos.at[0:3].set(xf).at[3:7].set(qf), qvel=d.qvel.at[0:3].set(vf))

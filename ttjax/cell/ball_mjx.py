@@ -132,7 +132,9 @@ class MjxBallParams:
     restitution exp(-dampratio pi / sqrt(1 - dampratio^2)): table 2886 1/s, 1.1 ms, 0.90; paddle
     2405 1/s, 1.3 ms, 0.80, so a 25 m/s face-on hit presses ~10 mm into the 25 mm between the ball
     centre and the blade's mid-plane.
-    solver_iterations, ls_iterations: MuJoCo Newton solver.
+    solver_iterations, ls_iterations: MuJoCo Newton solver; solver_unrolled: its iterations as a
+      fixed sequence, no while loop (MjxBall.mjx_step). 2 unrolled iterations stay within the
+      convergence bar against the dt/4 run of 4 iterations under mjx's loop (cell_ball_gated.py).
     gated: step the ball finely only near a surface (ttjax.cell.ball_gated, the default) or at dt_s
       all the time (this module's `MjxBall.step`, the reference). The rest are the gating's knobs
       (speed and bookkeeping, not physics): gate_margin_m, the gap to a surface (m) at which free
@@ -202,8 +204,9 @@ class MjxBallParams:
     floor_friction_timeconst_s: float = 1e-3
     floor_condim: int = 3
     # solver
-    solver_iterations: int = 4
+    solver_iterations: int = 2
     ls_iterations: int = 8
+    solver_unrolled: bool = True
     # contact-gated stepping (ttjax.cell.ball_gated)
     gated: bool = True
     gate_margin_m: float = 0.0005
@@ -265,8 +268,9 @@ def validate(p: MjxBallParams, file: str | None = None, prefix: str = "") -> Non
         v = getattr(p, name)
         if isinstance(v, bool) or int(v) != v or v < 1:
             bad(name, f"must be an integer >= 1, got {v!r}")
-    if not isinstance(p.gated, bool):
-        bad("gated", f"must be true or false, got {p.gated!r}")
+    for name in ("gated", "solver_unrolled"):
+        if not isinstance(getattr(p, name), bool):
+            bad(name, f"must be true or false, got {getattr(p, name)!r}")
 
 
 def _fmt(x) -> str:
@@ -391,6 +395,20 @@ class MjxBall:
         # qpos/qvel layout: ball free joint then paddle free joint.
         assert self.mj_model.nq == 14 and self.mj_model.nv == 12
 
+    def mjx_step(self, model, d):
+        """One mjx.step of `model` (this ball's, its timestep set by the caller). With
+        `solver_unrolled`, the Newton solver's iterations run as a fixed sequence: mjx.forward with
+        one iteration, then mjx.solve warm-started from its result for each further one, then
+        mjx.euler. No while loop (on a GPU each trip of mjx's loop is a host round trip) and no early
+        exit, so never fewer iterations than the loop would run."""
+        if not self.params.solver_unrolled:
+            return mjx.step(model, d)
+        m1 = model.replace(opt=model.opt.replace(iterations=1))
+        d = mjx.forward(m1, d)
+        for _ in range(self.params.solver_iterations - 1):
+            d = mjx.solve(m1, d.replace(qacc_warmstart=d.qacc))
+        return mjx.euler(m1, d)
+
     # ----------------------------------------------------------- state I/O
     def _set_paddle(self, d, pos, quat, vel, ang_vel_local):
         return d.replace(qpos=d.qpos.at[7:10].set(pos).at[10:14].set(quat),
@@ -464,7 +482,7 @@ class MjxBall:
             w = rotation.quat_to_mat(d.qpos[3:7]) @ d.qvel[3:6]
             force = m * (-kd * jnp.linalg.norm(v) * v + km * jnp.cross(w, v))
             d = d.replace(xfrc_applied=d.xfrc_applied.at[ball_body, 0:3].set(force))
-            d = mjx.step(model, d)
+            d = self.mjx_step(model, d)
             on = self._contacts(d)                                           # from this substep's collision pass
             onset = on & ~prev_on
             x1 = d.qpos[0:3]
