@@ -2,7 +2,7 @@
 # One lent-GPU call: the cell's policy steps/s with the contact-gated ball (ttjax/cell/ball_gated.py)
 # at 16,384 envs, auto-reset, a smooth command (experiments/bench/cell_bench.py), then the
 # same with mjx's own solver loop of 4 iterations (the defaults before: 2 unrolled iterations now),
-# with a 0.05 mm gate margin, and with every contact stepped through (no stop surfaces).
+# with a 0.5 mm gate margin (0.05 now), and with every contact stepped through (no stop surfaces).
 # VARIANTS= picks others (it1, chunk16, cmdbuf, cap, fine, substep: cell_ball_substep.py). Run from the repo root after the wheel
 # install line (assets/ is needed: not from a git-archive copy).
 set -u -o pipefail
@@ -17,12 +17,12 @@ bench() {  # name, extra args
       --out "$OUT/cell_bench_gated_$name.json" "$@" 2>&1 | grep -v -i warp | tail -n 3
   echo "$name rc=${PIPESTATUS[0]}"
 }
-for v in ${VARIANTS:-default loop4 m005 nostop}; do
+for v in ${VARIANTS:-default loop4 m05 nostop}; do
   case $v in
     default) bench default;;
     loop4) bench loop4 --set ball.mjx.solver_unrolled=false --set ball.mjx.solver_iterations=4;;
     it1) bench it1 --set ball.mjx.solver_iterations=1;;
-    m005) bench m005 --set ball.mjx.gate_margin_m=0.00005;;
+    m05) bench m05 --set ball.mjx.gate_margin_m=0.0005;;
     nostop) bench nostop --set 'ball.mjx.stop_surfaces=[]';;
     chunk16) bench chunk16 --set ball.mjx.window_chunk_substeps=16;;
     cmdbuf) XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" bench cmdbuf;;

@@ -138,16 +138,12 @@ class MjxBallParams:
     gated: step the ball finely only near a surface (ttjax.cell.ball_gated, the default) or at dt_s
       all the time (this module's `MjxBall.step`, the reference). The rest are the gating's knobs
       (speed and bookkeeping, not physics): gate_margin_m, the gap to a surface (m) at which free
-      flight hands over to mjx.step (0.5 mm: the 72 impacts of cell_ball_gated.py stay within the
-      bar); window_s, the substeps of one window (window_s / the fine step; a contact lasts 1.1 ms
-      on the table, 1.3 on the paddle, 1.9 on the floor; substeps clear of every surface are
-      free-flight steps, so one window usually carries a ball through its contact to the step's
-      end). A batch needs as many rounds of windows per policy step as its longest chain of
-      windows, so the length trades substeps per window against chains: on the CPU (64 envs, 150
-      auto-reset steps of the cell bench's smooth command, the chain at 16,384 envs resampled
-      from the per-env counts) 1.2 / 1.6 / 2.4 ms gave chains of 2.98 / 2.00 / 1.98, i.e. 286 /
-      256 / 379 fine substeps per policy step (fine-only windows with a 1 mm margin, the H200
-      bench's 26,865 policy steps/s: 1.6 ms, 2.98, 381). window_capacity_fraction / window_capacity_min, how many envs one round of
+      flight hands over to mjx.step (0.05 mm: the 72 impacts of cell_ball_gated.py stay within the
+      bar, as at 0.5 mm; the approach and the departure through it are fine substeps too: 0.5 mm
+      cost ~18 % more of them on the CPU bench); window_s, the longest window (a window ends
+      once none of its envs needs MuJoCo's step; a contact lasts 1.1 ms on the table, 1.3 on the
+      paddle; a longer one goes on in the next round);
+      window_capacity_fraction / window_capacity_min, how many envs one round of
       windows carries (a fraction of the batch, at least the minimum); max_windows, windows one env
       may take in a policy step before its ball counts as unresolved (a fault); and
       free_flight_iterations, conservative-advancement steps per round before an env is handed
@@ -209,7 +205,7 @@ class MjxBallParams:
     solver_unrolled: bool = True
     # contact-gated stepping (ttjax.cell.ball_gated)
     gated: bool = True
-    gate_margin_m: float = 0.0005
+    gate_margin_m: float = 5e-5
     window_s: float = 1.6e-3
     window_capacity_fraction: float = 0.0625
     window_capacity_min: int = 32
