@@ -3,7 +3,7 @@
 # at 16,384 envs, auto-reset, a smooth command (experiments/bench/cell_bench.py), then the
 # same with mjx's own solver loop of 4 iterations (the defaults before: 2 unrolled iterations now),
 # with a 0.5 mm gate margin (0.05 now), and with every contact stepped through (no stop surfaces).
-# VARIANTS= picks others (it1, chunk16, cmdbuf, cap, fine, substep: cell_ball_substep.py). Run from the repo root after the wheel
+# VARIANTS= picks others (it1, ls4, ff256, chunk16, cmdbuf, cap, fine, substep: cell_ball_substep.py). Run from the repo root after the wheel
 # install line (assets/ is needed: not from a git-archive copy).
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT"
@@ -22,6 +22,8 @@ for v in ${VARIANTS:-default loop4 m05 nostop}; do
     default) bench default;;
     loop4) bench loop4 --set ball.mjx.solver_unrolled=false --set ball.mjx.solver_iterations=4;;
     it1) bench it1 --set ball.mjx.solver_iterations=1;;
+    ls4) bench ls4 --set ball.mjx.ls_iterations=4;;
+    ff256) bench ff256 --set ball.mjx.free_flight_iterations=256;;
     m05) bench m05 --set ball.mjx.gate_margin_m=0.0005;;
     nostop) bench nostop --set 'ball.mjx.stop_surfaces=[]';;
     chunk16) bench chunk16 --set ball.mjx.window_chunk_substeps=16;;

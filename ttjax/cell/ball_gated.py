@@ -146,9 +146,20 @@ class GatedMjxBall:
         speed = jnp.linalg.norm(v)
         vrel = jnp.stack([speed, jnp.linalg.norm(v - pad_v) + pad_w_norm * self._blade_outer, speed, speed])
         a = 2.0 * (p.gravity_mps2 + p.drag_kd_per_m * speed * speed + p.magnus_km * jnp.linalg.norm(w_world) * speed)
-        g = jnp.maximum(gaps - 0.5 * p.gate_margin_m, 0.0)
+        half = 0.5 * p.gate_margin_m
+        g = jnp.maximum(gaps - half, 0.0)
         h = jnp.minimum(g / (2.0 * vrel + 1e-9), jnp.sqrt(g / (2.0 * a + 1e-9)))
-        return jnp.min(gaps), jnp.min(h)
+        # A second bound where the ball is on the far side of a plane that holds the whole surface:
+        # the table top (z = 0, the table below it), the floor, the net's faces (|y| = its half
+        # thickness): the gap is at least the distance to that plane, which moves at the velocity's
+        # normal component, so a ball leaving the table (or skimming it) takes long steps that the
+        # speed bound above cuts into ~35 (the largest h with gap + v_n h - a h^2 / 2 >= half).
+        y_side = jnp.sign(x[1])
+        plane_gap = jnp.stack([x[2], jnp.full((), -1.0), jnp.abs(x[1]) - p.net_half_thickness_m, x[2] - C.FLOOR_Z_M]) - r
+        v_n = jnp.stack([v[2], jnp.zeros(()), y_side * v[1], v[2]])
+        gp = plane_gap - half
+        h_plane = jnp.where(gp > 0, (v_n + jnp.sqrt(v_n * v_n + 2.0 * a * jnp.maximum(gp, 0.0))) / (a + 1e-9), 0.0)
+        return jnp.min(gaps), jnp.min(jnp.maximum(h, h_plane))
 
     def _flight(self, x, v, quat, wloc, w_world, h):
         """Free flight over h s: RK4 of gravity, drag and Magnus (w_world constant: no torque acts), the
