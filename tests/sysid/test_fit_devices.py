@@ -40,3 +40,26 @@ print("ok")
 def test_two_cpu_devices_fit_like_one():
     run = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0 and run.stdout.strip().endswith("ok"), run.stderr[-3000:]
+
+
+PIN_SCRIPT = r"""
+import os
+os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=1"
+os.environ["JAX_PLATFORMS"] = "cpu"
+from ttjax.sysid import PINNED_CPU_FLAGS, _has_avx2, use_cpu_cores
+assert use_cpu_cores() == 2
+import jax
+assert len(jax.local_devices()) == 2
+flags = os.environ["XLA_FLAGS"].split()
+assert flags.count("--xla_force_host_platform_device_count=2") == 1, flags
+assert all((f in flags) == _has_avx2() for f in PINNED_CPU_FLAGS), flags
+print("ok")
+"""
+
+
+def test_the_cli_asks_for_two_devices_at_least_and_pins_the_cpu_code():
+    """`ttjax sysid` (use_cpu_cores): a one-device program compiles to other bits than the per-chunk
+    program of 2-8 devices, so even a 1-device request gets 2; on x86-64 with AVX2, XLA's CPU code is
+    pinned to AVX2 without YNNPACK fusions (an AVX-512 host otherwise computes other bits)."""
+    run = subprocess.run([sys.executable, "-c", PIN_SCRIPT], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0 and run.stdout.strip().endswith("ok"), run.stderr[-3000:]

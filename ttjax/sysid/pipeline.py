@@ -7,6 +7,7 @@ folder. `ttjax sysid` (ttjax.cli.sysid) and `ttjax isr2`'s identification step b
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -125,6 +126,11 @@ def identify(data, out_dir, *, frame: str = "world", transform=None, folds: int 
     import jax
 
     applied["xla_devices"] = len(jax.local_devices())
+    # Whether XLA's CPU code was pinned (ttjax.sysid.use_cpu_cores): then the figures are the same bits on
+    # any x86-64 host with AVX2, whatever its cores.
+    from ttjax.sysid import PINNED_CPU_FLAGS
+
+    applied["xla_cpu_code_pinned"] = all(f in os.environ.get("XLA_FLAGS", "").split() for f in PINNED_CPU_FLAGS)
     log(f"[sysid] {traj.n_trajectories} trajectories, {traj.n_points} points; {seg.outliers_rejected} false "
         f"detections rejected; noise floor {seg.noise_floor_m * 1e3:.2f} mm "
         f"(per axis {np.round(seg.noise_sigma_m * 1e3, 2).tolist()} mm)")
