@@ -29,8 +29,8 @@ def measure(cell_file, overrides, batch: int, steps: int, repeats: int = 2) -> d
         env, batch, steps, repeats,
         lambda e: (e.done.sum(), e.metrics["physics_fault"].sum(), e.metrics["pass_through"].sum(),
                    e.metrics["hit"].sum(), e.metrics["ball_unresolved"].sum(), e.metrics["ball_windows"].sum(), e.metrics["ball_window_rounds"].mean(-1),
-                   e.metrics["ball_window_substeps"].mean(-1)))
-    done, faults, passes, hits, unresolved, windows, rounds, seq = (float(jnp.sum(x)) for x in out)
+                   e.metrics["ball_window_substeps"].mean(-1), e.metrics["ball_windows"].max(-1)))
+    done, faults, passes, hits, unresolved, windows, rounds, seq, chain = (float(jnp.sum(x)) for x in out)
     return {"batch": batch, "steps": steps, "ball": env.ball.kind, "robot_dt_s": env.sim_dt,
             "substeps": env.n_substeps, "policy_steps_per_s": batch * steps / best, "rollout_s": best,
             "reset_compile_s": round(reset_s, 2), "rollout_compile_plus_run_s": round(compile_s, 2),
@@ -38,6 +38,8 @@ def measure(cell_file, overrides, batch: int, steps: int, repeats: int = 2) -> d
             "ball_unresolved": unresolved, "ball_windows_per_policy_step": windows / steps,
             "window_rounds_per_policy_step": rounds / steps,
             "window_substeps_in_sequence_per_policy_step": seq / steps,
+            # the most windows one env took in a step (rounds above it: envs handed on, not chains)
+            "max_windows_of_one_env_per_policy_step": chain / steps,
             "device": str(jax.devices()[0].device_kind)}
 
 

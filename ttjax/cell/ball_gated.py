@@ -323,7 +323,7 @@ class GatedMjxBall:
         begin = jax.vmap(self._window_begin)
         step_chunk = jax.vmap(lambda d, cc, sg: self._window_chunk(d, cc, sg, S, dt_r, n_sub, chunk))
         end = jax.vmap(self._window_end)
-        max_rounds = p.max_windows * int(math.ceil(B / cap)) + p.max_windows + 2
+        max_rounds = p.max_windows * int(math.ceil(B / cap)) + 2 * p.max_windows + 2
 
         def window(sub, sub_seg):
             """Chunks of substeps while any env of the window still needs MuJoCo's step (in contact
@@ -344,13 +344,14 @@ class GatedMjxBall:
             return jnp.any((c["k"] < S) & ~c["queued"]) & (jnp.max(c["ff_iters"]) < p.free_flight_iterations)
 
         def round_body(carry):
-            c, r, n_seq = carry
+            c, r, rw, n_seq = carry
             c = c | {"queued": jnp.zeros_like(c["queued"]), "ff_iters": jnp.zeros_like(c["ff_iters"])}
             c = jax.lax.while_loop(ff_cond, lambda cc: ff(cc, seg), c)
-            pending = c["k"] < S
-            # Free flight that ran out of iterations goes to a window too (always exact there).
-            want = pending & (c["windows"] < p.max_windows)
-            over = pending & ~want
+            # Only balls at a surface go to a window; free flight that ran out of iterations goes on
+            # in the next round (a window would step it in free flight too, at 8 mjx.steps a chunk).
+            queued = (c["k"] < S) & c["queued"]
+            want = queued & (c["windows"] < p.max_windows)
+            over = queued & ~want
             c = c | {"unresolved": c["unresolved"] | over, "k": jnp.where(over, S, c["k"])}
             idx = jnp.nonzero(want, size=cap, fill_value=B)[0]
 
@@ -363,10 +364,12 @@ class GatedMjxBall:
                 return jax.tree_util.tree_map(lambda a, b: a.at[idx].set(b, mode="drop"), c, out), n
 
             c, n = jax.lax.cond(jnp.any(want), run, lambda c: (c, 0), c)
-            return c, r + 1, n_seq + n
+            return c, r + 1, rw + (n > 0).astype(jnp.int32), n_seq + n
 
-        c, rounds, n_seq = jax.lax.while_loop(lambda cr: jnp.any(cr[0]["k"] < S) & (cr[1] < max_rounds), round_body,
-                                              (c, 0, 0))
+        c, _, rounds, n_seq = jax.lax.while_loop(lambda cr: jnp.any(cr[0]["k"] < S) & (cr[1] < max_rounds), round_body,
+                                                 (c, 0, 0, 0))
+        left = c["k"] < S                       # out of rounds: counted as unresolved, never trained on
+        c = c | {"unresolved": c["unresolved"] | left, "k": jnp.where(left, S, c["k"])}
         new, ev, rec = jax.vmap(self._finish)(st, c)
         # The batch's rounds of windows and its window substeps in sequence this policy step (the
         # sequential cost: each is an mjx.step of the window's compact batch), the same in every env.
