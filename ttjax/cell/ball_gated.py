@@ -33,8 +33,8 @@ steps (the paddle's path known: the robot is stepped first, and the ball cannot 
 Under `jax.vmap` (the envs, as every trainer runs them) a custom batching rule
 (jax.custom_batching.custom_vmap) does the gather/scatter and the batch-level loops; one env alone
 runs the same code with a batch of one. The windows hold the only mjx.steps, so a policy step
-costs its windows' substeps in sequence (about one contact's, ~90-110 at 12.5 us) instead of ~1,070,
-on a fraction of the envs (the cell's `ball_windows`, `ball_window_rounds` and
+costs its windows' substeps in sequence instead of ~1,070 (at 16,384 envs on an H100, 6ab1a33: 259
+over 3.3 rounds of windows, 73,763 policy steps/s), on a fraction of the envs (the cell's `ball_windows`, `ball_window_rounds` and
 `ball_window_substeps` metrics count them).
 
 Equivalence with stepping finely everywhere: experiments/bench/cell_ball_convergence.py runs the
