@@ -232,7 +232,7 @@ def safety_section(limits, dt_s: float) -> dict:
     c = limits.chain
     arr = lambda x: np.asarray(x, np.float64).tolist()  # noqa: E731
     return {"dt_s": float(dt_s), "table_scale_iters": int(robot_safety.TABLE_SCALE_ITERS),
-            "table_scale_aim_m": float(getattr(robot_safety, "TABLE_SCALE_AIM_M", 0.0)),
+            "table_scale_aim_m": float(robot_safety.TABLE_SCALE_AIM_M),
             "table_brake_mps2": float(limits.table_brake_mps2),
             "paddle_radius_m": float(limits.paddle_radius_m),
             "paddle_half_thickness_m": float(limits.paddle_half_thickness_m),

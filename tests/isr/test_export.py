@@ -137,7 +137,7 @@ def test_numpy_safety_layer_property_and_agreement(exported_cnn, limits):
     lim = exp.limits
     dt = exp.dt_s
     rng = np.random.default_rng(1)
-    n = 4000
+    n = 10000
     q = rng.uniform(lim.q_min, lim.q_max, (n, 8))
     # Half the cases sit right at a limit, where the braking rule bites.
     edge = rng.random((n, 8)) < 0.15

@@ -29,7 +29,7 @@ SCHEMA_KEYS = {
     "rates_hz": {"policy": _NUM},
     "limits": {"joints": list, "q_min": list, "q_max": list, "qd_max": list, "qdd_max": list,
                "units": dict},
-    "safety": {"dt_s": _NUM, "table_scale_iters": int},
+    "safety": {"dt_s": _NUM, "table_scale_iters": int, "table_scale_aim_m": _NUM},
     "latency_ms": dict,
     "files": dict,
 }

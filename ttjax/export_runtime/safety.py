@@ -11,10 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# Must equal ttjax.robot.safety.TABLE_SCALE_ITERS; the exporter writes it into the manifest
-# and the loader passes the manifest's value here.
-TABLE_SCALE_ITERS = 3
-TABLE_SCALE_AIM_M = 2e-4  # = ttjax.robot.safety.TABLE_SCALE_AIM_M (numerical margin inside the drop)
+# The table veto's iteration count and aim come from the manifest (`safety.table_scale_iters`,
+# `safety.table_scale_aim_m`), which the exporter writes from ttjax.robot.safety: no copy here.
 
 
 @dataclass(frozen=True)
@@ -43,8 +41,8 @@ class Limits:
     table_clearance_m: float = 0.0
     table_brake_mps2: float = 1.0
     table_half_extent_m: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    table_scale_iters: int = TABLE_SCALE_ITERS
-    table_scale_aim_m: float = TABLE_SCALE_AIM_M
+    table_scale_iters: int | None = None     # the manifest's; required with a chain
+    table_scale_aim_m: float | None = None
 
 
 def braking_speed(qdd_max, dist, dt_s):
@@ -108,6 +106,8 @@ def table_scale(limits: Limits, q, qd, dt_s):
     braking step toward the clearance height (regula falsi from the feasible scale 0)."""
     if limits.chain is None:
         return np.ones(q.shape[:-1])
+    if limits.table_scale_iters is None or limits.table_scale_aim_m is None:
+        raise ValueError("Limits with a chain need table_scale_iters and table_scale_aim_m (the manifest's safety section)")
     h_now, over_now = _lowest_z(limits, q)
     gap = np.maximum(h_now - limits.table_clearance_m, 0.0)
     drop = np.minimum(braking_speed(limits.table_brake_mps2, gap, dt_s) * dt_s, gap)
@@ -158,5 +158,4 @@ def limits_from_manifest(lim: dict, safety: dict) -> Limits:
                   float(safety.get("paddle_radius_m", 0.0)), float(safety.get("paddle_half_thickness_m", 0.0)),
                   float(safety.get("table_clearance_m", 0.0)), float(safety.get("table_brake_mps2", 1.0)),
                   a(safety.get("table_half_extent_m", [0.0, 0.0])),
-                  int(safety.get("table_scale_iters", TABLE_SCALE_ITERS)),
-                  float(safety.get("table_scale_aim_m", TABLE_SCALE_AIM_M)))
+                  int(safety["table_scale_iters"]), float(safety["table_scale_aim_m"]))
