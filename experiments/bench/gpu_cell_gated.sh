@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # One lent-GPU call: the cell's policy steps/s with the contact-gated ball (ttjax/cell/ball_gated.py)
 # at 16,384 envs, auto-reset, a smooth command (experiments/bench/cell_bench.py), then the
-# same with mjx's own solver loop of 4 iterations (the defaults before: 2 unrolled iterations now),
-# with a 0.5 mm gate margin (0.05 now), and with every contact stepped through (no stop surfaces).
-# VARIANTS= picks others (it1, ls4, ff256, chunk16, cmdbuf, cap, fine, substep: cell_ball_substep.py). Run from the repo root after the wheel
-# install line (assets/ is needed: not from a git-archive copy).
+# same with 4 line-search iterations (within the convergence bar on the CPU: cell_ball_gated.py
+# --set-gated ls_iterations=4), windows checked every 4 substeps, 256 free-flight iterations per
+# round, and mjx's own solver loop of 4 iterations (the defaults before c667ed8: the baseline on
+# whatever card comes). VARIANTS= picks others (it1, m05, nostop, chunk16, cmdbuf, cap, fine,
+# substep: cell_ball_substep.py). Run from the repo root after the wheel install line (assets/ is
+# needed: not from a git-archive copy).
 set -u -o pipefail
 OUT=${OUT:-runs/gpu}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 PYTHONPATH=${PYTHONPATH:-$PWD} JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.cache/jax}
@@ -17,7 +19,7 @@ bench() {  # name, extra args
       --out "$OUT/cell_bench_gated_$name.json" "$@" 2>&1 | grep -v -i warp | tail -n 3
   echo "$name rc=${PIPESTATUS[0]}"
 }
-for v in ${VARIANTS:-default loop4 m05 nostop}; do
+for v in ${VARIANTS:-default ls4 chunk4 ff256 loop4}; do
   case $v in
     default) bench default;;
     loop4) bench loop4 --set ball.mjx.solver_unrolled=false --set ball.mjx.solver_iterations=4;;
@@ -27,6 +29,7 @@ for v in ${VARIANTS:-default loop4 m05 nostop}; do
     m05) bench m05 --set ball.mjx.gate_margin_m=0.0005;;
     nostop) bench nostop --set 'ball.mjx.stop_surfaces=[]';;
     chunk16) bench chunk16 --set ball.mjx.window_chunk_substeps=16;;
+    chunk4) bench chunk4 --set ball.mjx.window_chunk_substeps=4;;
     cmdbuf) XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" bench cmdbuf;;
     cap) bench cap03 --set ball.mjx.window_capacity_fraction=0.03125;;
     fine) STEPS=10 bench fine --set ball.mjx.gated=false;;
