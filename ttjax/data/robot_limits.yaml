@@ -66,7 +66,8 @@ paddle:
   table_clearance_m: 0.02  # safety layer (chosen): lowest blade point kept this far above the surface
   table_brake_mps2: 20.0   # safety layer (chosen): deceleration of the blade's descent near the table
 
-# Physics step (assets/README.md "Timestep"): 4 substeps per 75 Hz policy step.
+# Physics step of the servo fit (ttjax/robot/fit_servo.py; assets/README.md "Timestep"): MJX at 1/300 s,
+# 4 substeps per 75 Hz policy step. The rally env runs its own `env.substeps` (default 3, 4.44 ms: envs/rally.py).
 policy_rate_hz: 75       # seed 000 D.1
 substeps_per_policy_step: 4
 
