@@ -1,6 +1,7 @@
 """The i-Sim2Real rally env (seed 000): an 8-DOF robot in MJX returns thrown balls, vectorized.
 
-Robot by MJX (`servo`: ttjax.robot.servo_step + mjx.kinematics; `dynamics`: mjx.step), ball by
+Robot (`servo`: ttjax.robot.servo_step, the paddle pose by mjx.kinematics or, with `kinematics: chain`
+as the shipped configs run, by the plain-array chain of the same MJCF; `dynamics`: mjx.step), ball by
 ttjax.ball meeting the paddle at every substep, observations and commands through Table 4 latency.
 
 Physics step. The policy runs at 75 Hz (seed 000 D.2); each policy step is `substeps` physics
@@ -64,7 +65,7 @@ class RallyConfig:
     """Everything that defines a rally env (YAML-loadable through ttjax.config)."""
 
     robot_mode: str = choice("servo", "servo", "dynamics",
-                             doc="servo: servo_step + mjx.kinematics; dynamics: mjx.step")
+                             doc="servo: servo_step (paddle pose per `kinematics`); dynamics: mjx.step")
     substeps: int = bounded(3, lo=1, hi=16, doc="physics steps per 75 Hz policy step")
     policy_hz: float = bounded(75.0, lo=1.0, hi=1000.0, doc="seed 000 D.2: 75 Hz")
     episode_steps: int = bounded(200, lo=1, hi=100000, doc="seed 000 Table 3: 200 steps")
