@@ -3,7 +3,10 @@ same dt throughout: the same bounces, hits and events; free flight agrees closel
 is still counted; a ball resting on the table is reported unresolved, not stepped forever; an
 inactive env is left as it was; a floor touch ends the step where it began. The gated ball runs with a window capacity of one env, so the
 queued envs go through in several rounds (the chunking is what the fine-stepping match checks). A coarser dt (25 us) than the default for speed: this checks the
-stepping's bookkeeping, the 12.5 us convergence is experiments/bench/cell_ball_gated.py's."""
+stepping's bookkeeping, the 12.5 us convergence is experiments/bench/cell_ball_gated.py's.
+The MuJoCo ball's own physics (a table bounce and a paddle hit with plausible restitution, drag,
+the Magnus dip, a net crossing, a pass-through) is checked on the same MjxBall.step rollout at the
+end: one compile for both (tests/cell/test_ball_mjx.py keeps the parameter checks)."""
 
 import jax
 import jax.numpy as jnp
@@ -30,6 +33,10 @@ CASES = {
     "resting": ((0.3, 0.4, 0.02), (0.0, 0.0, 0.0), (0, 0, 0), FAR, (0, 0, 0)),
     "inactive": ((0.0, 0.1, 0.6), (0.5, -6.0, 1.0), (150.0, 0, 30.0), FAR, (0, 0, 0)),
     "floor": ((0.0, -2.0, C.FLOOR_Z_M + C.BALL_RADIUS_M + 0.01), (0.0, -1.0, -2.0), (0, 0, 0), FAR, (0, 0, 0)),
+    # the MuJoCo ball's own physics (MjxBall.step, the `fine` fixture; tests at the end)
+    "table0": ((0.2, -0.5, 0.06), (0.0, -2.0, -3.0), (0, 0, 0), FAR, (0, 0, 0)),
+    "topspin": ((0.0, 0.1, 0.6), (0.0, -6.0, 0.0), (150.0, 0, 0), FAR, (0, 0, 0)),
+    "nospin": ((0.0, 0.1, 0.6), (0.0, -6.0, 0.0), (0, 0, 0), FAR, (0, 0, 0)),
 }
 NAMES = list(CASES)
 
@@ -84,12 +91,12 @@ def fine():
 
         def body(st, k):
             st, ev = ball.step(st, pp[k], pr[k], pp[k + 1], pr[k + 1], STEP_S)
-            return st, (MjxBall.ball(st), ev)
+            return st, (MjxBall.ball(st), st.in_contact, ev)
         return jax.lax.scan(body, st, jnp.arange(N_ADV * S))
 
-    st, ((p, v, w), ev) = jax.jit(jax.vmap(one))(_arr(0), _arr(1), _arr(2), pp, pr)
-    return dict(pos=np.asarray(p), vel=np.asarray(v), spin=np.asarray(w), ev=jax.tree_util.tree_map(np.asarray, ev),
-                n_pt=np.asarray(st.n_pass_throughs))
+    st, ((p, v, w), on, ev) = jax.jit(jax.vmap(one))(_arr(0), _arr(1), _arr(2), pp, pr)
+    return dict(pos=np.asarray(p), vel=np.asarray(v), spin=np.asarray(w), on=np.asarray(on),
+                ev=jax.tree_util.tree_map(np.asarray, ev), n_pt=np.asarray(st.n_pass_throughs))
 
 
 def test_gated_matches_fine_stepping(gated, fine):
@@ -145,3 +152,71 @@ def test_floor_touch_ends_the_step_where_it_began(gated):
     others = [NAMES.index(n) for n in ("table", "paddle", "flight")]
     assert (ev["stopped_step"][others] == S).all()
     assert (ev["sequential_substeps"][:, 0] > 0).all() and (ev["fine_substeps"][NAMES.index("flight")] == 0).all()
+
+
+# ---------------------------------------------------------------- the MuJoCo ball's own physics
+# (MjxBall.step at 25 us, the `fine` fixture: the same compile serves the comparison above)
+def _case(fine, name):
+    k = NAMES.index(name)
+    return {"pos": fine["pos"][k], "vel": fine["vel"][k], "spin": fine["spin"][k], "on": fine["on"][k],
+            "ev": jax.tree_util.tree_map(lambda a: a[k], fine["ev"]), "n_pt": fine["n_pt"][k]}
+
+
+def _around(r, hit):
+    """Velocities at the end of the step before the contact began (`hit`: the step events) and at the
+    end of the first step after it that ends out of contact (a contact is ~1 ms: shorter than a step)."""
+    first = int(np.argmax(hit))
+    k = 0 if hit is r["ev"].table_bounce else 1
+    after = first + int(np.argmax(~r["on"][first:, k]))
+    return r["vel"][first - 1], r["vel"][after]
+
+
+def test_mujoco_table_bounce(fine):
+    r = _case(fine, "table0")
+    ev = r["ev"]
+    assert ev.n_table_bounces.sum() == 1 and ev.table_bounce.sum() == 1
+    assert not ev.paddle_hit.any() and not ev.net_hit.any() and not ev.floor_hit.any() and not ev.nonfinite.any()
+    v_in, v_out = _around(r, ev.table_bounce)
+    e = -v_out[2] / v_in[2]
+    assert 0.8 < e < 0.97, e                    # REFERENCE.md: e 0.85-0.97 across sources
+    assert v_out[1] < 0 and abs(v_out[0]) < 1e-3  # keeps going toward the robot, no sideways kick
+    assert v_out[1] > v_in[1]                   # friction takes some of the forward speed
+    assert r["spin"][-1][0] > 5.0               # and turns it into topspin (+x for a ball going -y)
+    bp = ev.table_bounce_pos[int(np.argmax(ev.table_bounce))]
+    assert abs(bp[2] - C.BALL_RADIUS_M) < 3e-3 and abs(bp[0] - 0.2) < 1e-3 and -0.8 < bp[1] < -0.5
+
+
+def test_mujoco_paddle_hit(fine):
+    r = _case(fine, "paddle")
+    ev = r["ev"]
+    assert ev.paddle_hit.sum() == 1 and not ev.pass_through.any() and r["n_pt"] == 0
+    assert not ev.table_bounce.any()
+    v_in, v_out = _around(r, ev.paddle_hit)
+    v_pad = np.array([0, 3.0, 0])
+    e = -(v_out - v_pad)[1] / (v_in - v_pad)[1]
+    assert v_out[1] > 5.0                       # returned toward the opponent, faster than the paddle
+    assert 0.6 < e < 0.95, e                    # rubber 0.69-0.77 (Gossard), Gao's racket 0.9
+    assert abs(v_out[0]) < 1e-2
+
+
+def test_mujoco_drag_slows_topspin_dips_and_net_cross(fine):
+    top, flat = _case(fine, "topspin"), _case(fine, "nospin")
+    for r in (top, flat):
+        assert not r["ev"].table_bounce.any() and not r["ev"].net_hit.any()
+    t = N_ADV * S * STEP_S
+    assert -6.0 < flat["vel"][-1][1] < -5.0     # drag: |v| falls (Kd 0.12 1/m: about 0.25 m/s in 40 ms)
+    assert abs(0.6 - flat["pos"][-1][2] - 0.5 * C.GRAVITY_MPS2 * t ** 2) < 2e-3
+    extra = flat["pos"][-1][2] - top["pos"][-1][2]
+    want = 0.5 * MjxBallParams().magnus_km * 150.0 * 6.0 * t ** 2    # w x v = (150, 0, 0) x (0, -6, 0) = (0, 0, -900)
+    assert 0.7 * want < extra < 1.3 * want, (extra, want)
+    assert abs(top["pos"][-1][0]) < 1e-4
+    ev = flat["ev"]
+    assert ev.net_cross.sum() == 1 and not ev.net_hit.any()
+    h = ev.net_cross_height_m[int(np.argmax(ev.net_cross))]
+    assert abs(h - (0.6 - 0.5 * C.GRAVITY_MPS2 * (0.1 / 6.0) ** 2 - C.NET_HEIGHT_M)) < 2e-3
+
+
+def test_mujoco_pass_through_keeps_going(fine):
+    r = _case(fine, "through")
+    assert r["ev"].pass_through.sum() >= 1 and r["ev"].n_pass_throughs.sum() == r["n_pt"] >= 1
+    assert r["vel"][-1][1] < 0                  # it went through the blade, not back
