@@ -205,35 +205,6 @@ def test_fits_resolve_two_contacts_per_step_only_where_the_data_show_net_hits():
     assert loop.contacts_per_step(seg, loop.LoopConfig(fit_contacts_per_step=1)) == 1
 
 
-def test_a_soft_racket_touch_under_the_sets_threshold_is_cut():
-    """A racket touching the ball softly (a 2.5 m/s velocity change in the air, well away from the table)
-    sits under the jump threshold that 2 mm of noise at 125 Hz sets for the whole set; each trajectory's
-    own threshold finds it, and the flight is cut there. Untouched throws are not cut."""
-    model, params = ball.isr_model()
-    rig = synth.Rig(duration_s=0.9, noise_m=0.002, outlier_fraction=0.02)
-    traj = synth.record(model.replace(integrator="rk4", dt_s=0.002), params, synth.throws(24, 5), rig, 5)
-    seg0 = segment.segment(traj)
-    bounce = seg0.first_table_impact_t_s()
-    touched = np.arange(traj.n_trajectories) % 2 == 0
-    t_touch = bounce + 0.14                       # 1.2 side windows after the bounce: the ball ~20 cm up
-    touched &= np.isfinite(bounce) & (t_touch + 0.12 < traj.t_s.max(1))
-    dv = np.array([1.5, 2.0, 0.0])                # m/s: 2.5 m/s, a sideways and backward touch
-    after = touched[:, None] & (traj.t_s > t_touch[:, None]) & traj.valid
-    pos = traj.pos_m + np.where(after[..., None], (traj.t_s - t_touch[:, None])[..., None] * dv, 0.0)
-    traj = dataclasses.replace(traj, pos_m=pos)
-    seg = segment.segment(traj)
-    with np.errstate(invalid="ignore"):     # the set's threshold misses the touches
-        assert not (np.abs(seg.impact_t_s - t_touch[:, None]) < 0.02)[touched].any()
-    weak, weak_t = segment.weak_unmodelled_impacts(traj, seg)
-    found = np.array([bool(np.any(np.abs(weak_t[i][weak[i]] - t_touch[i]) < 0.02)) for i in range(len(weak))])
-    assert touched.sum() >= 8
-    assert found[touched].mean() >= 0.8, (found[touched], t_touch[touched])
-    assert not weak[~touched].any()
-    pieces, _, info = segment.split_at_unmodelled(traj, seg)
-    assert info["weak_unmodelled_impacts"] == int(weak.sum())
-    assert pieces.n_trajectories == traj.n_trajectories + int(weak.sum())
-
-
 def _touched_throws(after_bounce_s: float, duration_s: float, seed: int):
     """Throws with a soft racket touch (2.5 m/s, sideways and backward) `after_bounce_s` after the bounce
     in every other one (those with 0.12 s of flight after it): the trajectories, their segmentation,
@@ -248,6 +219,23 @@ def _touched_throws(after_bounce_s: float, duration_s: float, seed: int):
     dv = np.array([1.5, 2.0, 0.0])
     traj = dataclasses.replace(traj, pos_m=traj.pos_m + np.where(after[..., None], (traj.t_s - t_touch[:, None])[..., None] * dv, 0.0))
     return traj, segment.segment(traj), touched, t_touch
+
+
+def test_a_soft_racket_touch_under_the_sets_threshold_is_cut():
+    """A racket touching the ball softly (a 2.5 m/s velocity change in the air, well away from the table)
+    sits under the jump threshold that 2 mm of noise at 125 Hz sets for the whole set; each trajectory's
+    own threshold finds it, and the flight is cut there. Untouched throws are not cut."""
+    traj, seg, touched, t_touch = _touched_throws(0.14, 0.9, 5)   # 1.2 side windows after the bounce: the ball ~20 cm up
+    with np.errstate(invalid="ignore"):     # the set's threshold misses the touches
+        assert not (np.abs(seg.impact_t_s - t_touch[:, None]) < 0.02)[touched].any()
+    weak, weak_t = segment.weak_unmodelled_impacts(traj, seg)
+    found = np.array([bool(np.any(np.abs(weak_t[i][weak[i]] - t_touch[i]) < 0.02)) for i in range(len(weak))])
+    assert touched.sum() >= 8
+    assert found[touched].mean() >= 0.8, (found[touched], t_touch[touched])
+    assert not weak[~touched].any()
+    pieces, _, info = segment.split_at_unmodelled(traj, seg)
+    assert info["weak_unmodelled_impacts"] == int(weak.sum())
+    assert pieces.n_trajectories == traj.n_trajectories + int(weak.sum())
 
 
 @pytest.mark.parametrize("after_bounce_s, duration_s", [(0.10, 0.9), (0.19, 0.75)])

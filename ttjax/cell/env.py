@@ -276,10 +276,11 @@ class CellEnv(Env):
             "pass_through": e["pass_through"],
             "min_dist": jnp.min(jnp.linalg.norm(bpos - r["ppos"], axis=1)),
         }
-        # The cameras see no ball after a stop-surface contact ended its step (held there, not moving).
-        seen = jnp.arange(S) < e["stopped_step"]
-        rec = ({"ball_pos": jnp.where(seen[:, None], bpos, jnp.nan), "q": r["q"], "qd": r["qd"], "cmd": r["cmd"]}
-               if self.record else None)
+        rec = None
+        if self.record:
+            # The cameras see no ball after a stop-surface contact ended its step (held there, not moving).
+            seen = jnp.arange(S) < e["stopped_step"]
+            rec = {"ball_pos": jnp.where(seen[:, None], bpos, jnp.nan), "q": r["q"], "qd": r["qd"], "cmd": r["cmd"]}
         b = tball.BallState(*self.ball.ball(bsim))
         return data.replace(q=q, qd=qd, robot=rst, ball=b, ball_sim=bsim, paddle_pos=r["ppos"][-1],
                             paddle_rot=r["prot"][-1], obs_line=obs_line), ev, rec
