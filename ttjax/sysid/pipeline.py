@@ -44,17 +44,10 @@ def check_out(out) -> None:
                          "name a new or empty folder", file=str(out), field="--out")
 
 
-def identify(data, out_dir, *, frame: str = "world", transform=None, folds: int | None = None,
-             search_trajectories: int | None = None, max_rounds: int | None = None, seed: int | None = None,
-             fit_step_ms: str | float = "auto", timestamps: str = "repair", same_time: str = "drop",
-             fit_contacts: str | int = "auto", max_trajectories: int | None = None, log=_stderr) -> dict:
-    """Fit the ball model to the detections CSV `data` (traj_id,t,x,y,z) and write report.json, the
-    PNGs, fit.npz and ball_model.json into `out_dir` (whole, only when the fit succeeds); returns the
-    report. `transform`: None, 'TX,TY,TZ,YAW_DEG' or (rotation, offset). `max_trajectories`: keep the
-    first that many trajectories (in file order) after the timestamp checks. Defaults are
-    ttjax.sysid.loop.LoopConfig's. A bad file or option is one InputError, nothing written."""
-    from ttjax.sysid import frame as frame_mod
-    from ttjax.sysid import io, loop, report, segment
+def _options(out_dir, frame: str, folds, search_trajectories, max_rounds, seed, fit_step_ms) -> tuple:
+    """The search's options checked (LoopConfig's defaults where None), the out folder too, and the
+    XLA cache set up: (folds, search_trajectories, max_rounds, seed, fit step in ms or None for auto)."""
+    from ttjax.sysid import loop
 
     d = loop.LoopConfig()
     folds = d.folds if folds is None else int(folds)
@@ -65,6 +58,7 @@ def identify(data, out_dir, *, frame: str = "world", transform=None, folds: int 
         raise InputError(f"must be 'world' or 'auto', got {frame!r}", field="--frame")
     check_out(out_dir)
     loop.use_compilation_cache()
+    step_ms = None
     if fit_step_ms != "auto":
         try:
             step_ms = float(fit_step_ms)
@@ -77,10 +71,15 @@ def identify(data, out_dir, *, frame: str = "world", transform=None, folds: int 
     if search_trajectories < 2 * folds:
         raise InputError(f"must be >= 2 x folds ({2 * folds}), got {search_trajectories}",
                          field="--search-trajectories")
-    if isinstance(transform, str):
-        transform = parse_transform(transform)
-    data = str(data)
-    t0 = time.perf_counter()
+    return folds, search_trajectories, max_rounds, seed, step_ms
+
+
+def _read(data: str, frame: str, transform, timestamps: str, same_time: str, max_trajectories, folds: int):
+    """The detections read, repaired, cut at gaps, transformed, segmented and brought into the world
+    frame (and checked there): (traj, seg, applied (the report's record of it), notes to log)."""
+    from ttjax.sysid import frame as frame_mod
+    from ttjax.sysid import io, segment
+
     traj, repairs = io.read_detections(data, timestamps=timestamps, same_time=same_time)
     notes = []   # logged once the data passed every check: a refused file gets its one error line only
     if repairs["trajectories_repaired"]:
@@ -110,10 +109,14 @@ def identify(data, out_dir, *, frame: str = "world", transform=None, folds: int 
         traj, seg, info = frame_mod.to_world(traj, seg)
         applied["auto_frame"] = info
     frame_mod.check_world(traj, seg, data)
-    for note in notes:
-        log(note)
-    # Impacts with no surface in the model (a paddle, the launcher's mouth, the table's edge):
-    # each flight between them is fitted as a trajectory of its own.
+    return traj, seg, applied, notes
+
+
+def _cut_unmodelled(traj, seg, applied: dict, log):
+    """Impacts with no surface in the model (a paddle, the launcher's mouth, the table's edge):
+    each flight between them is fitted as a trajectory of its own. Returns (traj, seg)."""
+    from ttjax.sysid import segment
+
     traj, seg, applied["unmodelled_impacts"] = segment.split_at_unmodelled(traj, seg)
     cuts = applied["unmodelled_impacts"]
     if cuts["unmodelled_impacts"]:
@@ -123,14 +126,42 @@ def identify(data, out_dir, *, frame: str = "world", transform=None, folds: int 
     if cuts["pieces_not_in_free_flight"]:
         log(f"[sysid] {cuts['pieces_not_in_free_flight']} flights not in free flight (slow and falling at under a "
             f"third of gravity: a ball held or rolling; {cuts['points_not_in_free_flight']} points) dropped")
+    return traj, seg
+
+
+def _xla_record(applied: dict) -> None:
+    """The XLA devices, and whether XLA's CPU code was pinned (ttjax.sysid.use_cpu_cores): then the
+    figures are the same bits on any x86-64 host with AVX2, whatever its cores."""
     import jax
 
-    applied["xla_devices"] = len(jax.local_devices())
-    # Whether XLA's CPU code was pinned (ttjax.sysid.use_cpu_cores): then the figures are the same bits on
-    # any x86-64 host with AVX2, whatever its cores.
     from ttjax.sysid import PINNED_CPU_FLAGS
 
+    applied["xla_devices"] = len(jax.local_devices())
     applied["xla_cpu_code_pinned"] = all(f in os.environ.get("XLA_FLAGS", "").split() for f in PINNED_CPU_FLAGS)
+
+
+def identify(data, out_dir, *, frame: str = "world", transform=None, folds: int | None = None,
+             search_trajectories: int | None = None, max_rounds: int | None = None, seed: int | None = None,
+             fit_step_ms: str | float = "auto", timestamps: str = "repair", same_time: str = "drop",
+             fit_contacts: str | int = "auto", max_trajectories: int | None = None, log=_stderr) -> dict:
+    """Fit the ball model to the detections CSV `data` (traj_id,t,x,y,z) and write report.json, the
+    PNGs, fit.npz and ball_model.json into `out_dir` (whole, only when the fit succeeds); returns the
+    report. `transform`: None, 'TX,TY,TZ,YAW_DEG' or (rotation, offset). `max_trajectories`: keep the
+    first that many trajectories (in file order) after the timestamp checks. Defaults are
+    ttjax.sysid.loop.LoopConfig's. A bad file or option is one InputError, nothing written."""
+    from ttjax.sysid import loop, report
+
+    folds, search_trajectories, max_rounds, seed, step_ms = _options(
+        out_dir, frame, folds, search_trajectories, max_rounds, seed, fit_step_ms)
+    if isinstance(transform, str):
+        transform = parse_transform(transform)
+    data = str(data)
+    t0 = time.perf_counter()
+    traj, seg, applied, notes = _read(data, frame, transform, timestamps, same_time, max_trajectories, folds)
+    for note in notes:
+        log(note)
+    traj, seg = _cut_unmodelled(traj, seg, applied, log)
+    _xla_record(applied)
     log(f"[sysid] {traj.n_trajectories} trajectories, {traj.n_points} points; {seg.outliers_rejected} false "
         f"detections rejected; noise floor {seg.noise_floor_m * 1e3:.2f} mm "
         f"(per axis {np.round(seg.noise_sigma_m * 1e3, 2).tolist()} mm)")
