@@ -30,6 +30,90 @@ def residuals(problem: Problem, ev: Evaluation, idx=None) -> np.ndarray:
     return problem.fitter.residuals(ev.shared, ev.local, data)
 
 
+def _speed(t: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """(N, L) speed between consecutive points (the first point: the first step's)."""
+    speed = np.zeros_like(t)
+    dt = np.diff(t, axis=1)
+    step = np.linalg.norm(np.diff(pos, axis=1), axis=-1) / np.where(dt > 0, dt, 1)
+    speed[:, 1:] = step
+    speed[:, 0] = step[:, 0]
+    return speed
+
+
+def _rms(d: np.ndarray, m: np.ndarray, mask: np.ndarray) -> float | None:
+    mask = mask & m
+    return float(np.sqrt(np.mean(d[mask] ** 2))) if mask.any() else None
+
+
+def _corr(x: np.ndarray, d: np.ndarray, m: np.ndarray) -> float:
+    x, y = x[m], d[m]
+    if x.std() == 0:
+        return 0.0
+    return float(np.corrcoef(x, y)[0, 1])
+
+
+def _lag1(r: np.ndarray, m: np.ndarray) -> float:
+    """Lag-1 autocorrelation of the residual along each trajectory (white noise ~ 0)."""
+    pair = m[:, 1:] & m[:, :-1]
+    a, b = r[:, 1:][pair], r[:, :-1][pair]
+    a, b = a - a.mean(0), b - b.mean(0)
+    return float(np.sum(a * b) / np.sqrt(np.sum(a * a) * np.sum(b * b)))
+
+
+def _dominant_period(r: np.ndarray, m: np.ndarray, median_dt: float) -> dict:
+    """Dominant period: power of the residual (pooled over trajectories and axes) by frequency."""
+    n_fft = 64
+    seg = np.where(m[..., None], r, 0.0)[:, :n_fft]
+    spec = (np.abs(np.fft.rfft(seg, axis=1)) ** 2).sum((0, 2))
+    freqs = np.fft.rfftfreq(seg.shape[1], d=median_dt)
+    peak = int(np.argmax(spec[1:]) + 1) if len(spec) > 1 else 0
+    return {"dominant_frequency_hz": float(freqs[peak]) if peak else 0.0,
+            "dominant_power_fraction": float(spec[peak] / spec.sum()) if peak else 0.0,
+            # The lowest non-zero bin is one period per window: power there is a slow trend, not a period.
+            "frequency_resolution_hz": float(freqs[1]) if len(freqs) > 1 else 0.0}
+
+
+def _flight_frame_rms(ev: Evaluation, r: np.ndarray, m: np.ndarray) -> dict:
+    """Each trajectory's residual in its own flight frame (horizontal direction of travel, across
+    it, vertical): timing errors show along the flight, a bad bounce or lift vertically."""
+    vel = ev.local[:, E.LOCAL_INDEX["vel0_mps"]].astype(np.float64)
+    along = vel * np.array([1.0, 1.0, 0.0])
+    along /= np.maximum(np.linalg.norm(along, axis=1, keepdims=True), 1e-9)
+    across = np.cross(np.array([0.0, 0.0, 1.0]), along)
+    frame_rms = {}
+    for name, axis in (("along_flight", along), ("across_flight", across)):
+        comp = np.einsum("nlk,nk->nl", r, axis)
+        frame_rms[name] = float(np.sqrt(np.mean(comp[m] ** 2)))
+    frame_rms["vertical"] = float(np.sqrt(np.mean(r[..., 2][m] ** 2)))
+    return frame_rms
+
+
+def _common_fraction(t: np.ndarray, r: np.ndarray, d: np.ndarray, m: np.ndarray, median_dt: float) -> float:
+    """How much of the error all trajectories share at the same time since their first detection
+    (a missing shared effect) rather than each its own."""
+    bins = np.floor(t / max(2.0 * median_dt, 1e-6)).astype(int)
+    rb, inv = np.unique(bins[m], return_inverse=True)
+    cnt_b = np.bincount(inv)
+    mean_b = np.stack([np.bincount(inv, r[..., k][m]) / cnt_b for k in range(3)], 1)
+    left = np.mean(np.sum((r[m] - mean_b[inv]) ** 2, -1))
+    return float(1.0 - left / max(np.mean(d[m] ** 2), 1e-30))
+
+
+def _spin_vs_rmse(ev: Evaluation, count: np.ndarray, per: np.ndarray) -> dict:
+    """Does the fit get worse the less a trajectory spins? (A ball with little spin can wobble:
+    erratic aerodynamic forces no deterministic per-throw spin reproduces.)"""
+    spin = E.LOCAL_INDEX["spin0_radps"]
+    w = np.linalg.norm(ev.local[count > 0][:, spin], axis=1)
+    rank = lambda x: np.argsort(np.argsort(x)).astype(float)
+    rho = float(np.corrcoef(rank(w), rank(per))[0, 1])
+    low = w <= np.median(w)
+    return {"rank_correlation": rho,
+            "median_rmse_m_lower_half_spin": float(np.median(per[low])),
+            "median_rmse_m_upper_half_spin": float(np.median(per[~low])),
+            "median_spin_radps_lower_half": float(np.median(w[low])),
+            "median_spin_radps_upper_half": float(np.median(w[~low]))}
+
+
 def residual_structure(problem: Problem, ev: Evaluation) -> dict:
     """How the residual of a fit looks: by phase around impacts, its correlation with time,
     speed and height, lag-1 autocorrelation, dominant period, per-axis bias, the flight-frame
@@ -40,95 +124,35 @@ def residual_structure(problem: Problem, ev: Evaluation) -> dict:
     d = np.linalg.norm(r, axis=-1)
     t = problem.traj.t_s
     pos = problem.traj.pos_m
-    speed = np.zeros_like(t)
     dt = np.diff(t, axis=1)
-    step = np.linalg.norm(np.diff(pos, axis=1), axis=-1) / np.where(dt > 0, dt, 1)
-    speed[:, 1:] = step
-    speed[:, 0] = step[:, 0]
     t_imp = problem.seg.impact_t_s
     near = np.zeros_like(m)
     median_dt = float(np.median(dt[problem.traj.valid[:, 1:]]))
     for k in range(t_imp.shape[1]):
         near |= np.abs(t - np.nan_to_num(t_imp[:, k:k + 1], nan=-1e9)) <= IMPACT_WINDOW * median_dt
-    after = problem.late
-
-    def rms(mask):
-        mask = mask & m
-        return float(np.sqrt(np.mean(d[mask] ** 2))) if mask.any() else None
-
-    def corr(x):
-        x, y = x[m], d[m]
-        if x.std() == 0:
-            return 0.0
-        return float(np.corrcoef(x, y)[0, 1])
-
-    # Lag-1 autocorrelation of the residual along each trajectory (white noise ~ 0).
-    pair = m[:, 1:] & m[:, :-1]
-    a, b = r[:, 1:][pair], r[:, :-1][pair]
-    a, b = a - a.mean(0), b - b.mean(0)
-    lag1 = float(np.sum(a * b) / np.sqrt(np.sum(a * a) * np.sum(b * b)))
-    # Dominant period: power of the residual (pooled over trajectories and axes) by frequency.
-    n_fft = 64
-    seg = np.where(m[..., None], r, 0.0)[:, :n_fft]
-    spec = (np.abs(np.fft.rfft(seg, axis=1)) ** 2).sum((0, 2))
-    freqs = np.fft.rfftfreq(seg.shape[1], d=median_dt)
-    peak = int(np.argmax(spec[1:]) + 1) if len(spec) > 1 else 0
-    bias = r[m].mean(0)
-    # Each trajectory's residual in its own flight frame (horizontal direction of travel, across
-    # it, vertical): timing errors show along the flight, a bad bounce or lift vertically.
-    vel = ev.local[:, E.LOCAL_INDEX["vel0_mps"]].astype(np.float64)
-    along = vel * np.array([1.0, 1.0, 0.0])
-    along /= np.maximum(np.linalg.norm(along, axis=1, keepdims=True), 1e-9)
-    across = np.cross(np.array([0.0, 0.0, 1.0]), along)
-    frame_rms = {}
-    for name, axis in (("along_flight", along), ("across_flight", across)):
-        comp = np.einsum("nlk,nk->nl", r, axis)
-        frame_rms[name] = float(np.sqrt(np.mean(comp[m] ** 2)))
-    frame_rms["vertical"] = float(np.sqrt(np.mean(r[..., 2][m] ** 2)))
-    # How the error is spread over trajectories, and how much of it all trajectories share at the
-    # same time since their first detection (a missing shared effect) rather than each its own.
+    # How the error is spread over trajectories.
     count = m.sum(1)
     per = np.sqrt(np.where(m, d ** 2, 0.0).sum(1) / np.maximum(count, 1))[count > 0]
-    bins = np.floor(t / max(2.0 * median_dt, 1e-6)).astype(int)
-    rb, inv = np.unique(bins[m], return_inverse=True)
-    cnt_b = np.bincount(inv)
-    mean_b = np.stack([np.bincount(inv, r[..., k][m]) / cnt_b for k in range(3)], 1)
-    left = np.mean(np.sum((r[m] - mean_b[inv]) ** 2, -1))
-    common = float(1.0 - left / max(np.mean(d[m] ** 2), 1e-30))
     out = {
         "rmse_m": float(np.sqrt(np.mean(d[m] ** 2))),
-        "rmse_before_first_bounce_m": rms(problem.early > 0),
-        "rmse_within_3_samples_of_impacts_m": rms(near),
-        "rmse_after_first_bounce_m": rms(after),
-        "corr_abs_residual_with_time": corr(t),
-        "corr_abs_residual_with_speed": corr(speed),
-        "corr_abs_residual_with_height": corr(pos[..., 2]),
-        "lag1_autocorrelation": lag1,
-        "dominant_frequency_hz": float(freqs[peak]) if peak else 0.0,
-        "dominant_power_fraction": float(spec[peak] / spec.sum()) if peak else 0.0,
-        # The lowest non-zero bin is one period per window: power there is a slow trend, not a period.
-        "frequency_resolution_hz": float(freqs[1]) if len(freqs) > 1 else 0.0,
-        "mean_residual_m": bias.tolist(),
-        "rmse_flight_frame_m": frame_rms,
+        "rmse_before_first_bounce_m": _rms(d, m, problem.early > 0),
+        "rmse_within_3_samples_of_impacts_m": _rms(d, m, near),
+        "rmse_after_first_bounce_m": _rms(d, m, problem.late),
+        "corr_abs_residual_with_time": _corr(t, d, m),
+        "corr_abs_residual_with_speed": _corr(_speed(t, pos), d, m),
+        "corr_abs_residual_with_height": _corr(pos[..., 2], d, m),
+        "lag1_autocorrelation": _lag1(r, m),
+        **_dominant_period(r, m, median_dt),
+        "mean_residual_m": r[m].mean(0).tolist(),
+        "rmse_flight_frame_m": _flight_frame_rms(ev, r, m),
         "per_trajectory_rmse_m": {"median": float(np.median(per)), "p90": float(np.percentile(per, 90)),
                                   "max": float(per.max()), "fraction_within_1.3x_floor":
                                   float(np.mean(per <= 1.3 * problem.seg.noise_floor_m))},
-        "common_over_trajectories_fraction": common,
+        "common_over_trajectories_fraction": _common_fraction(t, r, d, m, median_dt),
     }
     spin = E.LOCAL_INDEX["spin0_radps"]
     if E.free_masks(ev.effects)[1][spin].any() and (count > 0).sum() >= 8:
-        # Does the fit get worse the less a trajectory spins? (A ball with little spin can wobble:
-        # erratic aerodynamic forces no deterministic per-throw spin reproduces.)
-        w = np.linalg.norm(ev.local[count > 0][:, spin], axis=1)
-        rank = lambda x: np.argsort(np.argsort(x)).astype(float)
-        rho = float(np.corrcoef(rank(w), rank(per))[0, 1])
-        low = w <= np.median(w)
-        out["spin_vs_per_trajectory_rmse"] = {
-            "rank_correlation": rho,
-            "median_rmse_m_lower_half_spin": float(np.median(per[low])),
-            "median_rmse_m_upper_half_spin": float(np.median(per[~low])),
-            "median_spin_radps_lower_half": float(np.median(w[low])),
-            "median_spin_radps_upper_half": float(np.median(w[~low]))}
+        out["spin_vs_per_trajectory_rmse"] = _spin_vs_rmse(ev, count, per)
     return out
 
 
@@ -324,6 +348,51 @@ def on_bounds(ev: Evaluation) -> list[dict]:
     return out
 
 
+def _scatter_notes(final: Evaluation) -> str:
+    """The summary's words on the scatters of last resort in `final` (their spreads, what is systematic
+    or law-like in them), each starting with "; "."""
+    note = ""
+    if "bounce_scatter" in final.effects:
+        sx, sy = (1e3 * E.normal_scatter(final.local, final.local_sd)).tolist()
+        se = float(E.scatter(final.local, final.local_sd, ball.TABLE_RESTITUTION_KICK)[0])
+        note += (f"; the bounces do not repeat: each throw's contact normal is turned its own way, by {sx:.1f} and "
+                 f"{sy:.1f} mrad (spread about x and y), and its restitution by {se:.3f}, from throw to throw, which "
+                 f"nothing before a bounce shows, so a forecast across a bounce keeps that scatter")
+    if "bounce_spin_scatter" in final.effects:
+        kick = scatter_latent(final, ball.TABLE_SPIN_KICK)
+        note += (f"; the spin a bounce leaves with does not repeat either: {np.round(kick['scatter'], 1).tolist()} "
+                 f"rad/s (spread about x, y, z) about the contact law")
+        if kick["systematic"]:
+            note += (f", with a mean of {np.round(kick['mean'], 1).tolist()} rad/s over the throws: a part common to "
+                     "the bounces that the contact laws of the library miss")
+    if "drag_scatter" in final.effects:
+        drag = scatter_latent(final, ball.DRAG_KD_OFFSET)
+        kd = float(final.shared[E.SHARED_INDEX["drag_kd_per_m"]][0])
+        note += (f"; the drag does not repeat: each throw's quadratic drag departs from the law's Kd {kd:.4f} 1/m by its "
+                 f"own {drag['scatter'][0]:.4f} 1/m (spread)")
+        r2 = (drag["r2_on_initial_velocity"] or [0.0])[0]
+        law_like = ([f"with a mean of {drag['mean'][0]:+.4f} 1/m"] if drag["systematic"] else []) + (
+            [f"{r2:.0%} of its variance explained by the initial velocity"] if r2 > LAW_LIKE_R2 else [])
+        if law_like:
+            note += ", " + " and ".join(law_like) + ": partly a law of the throw that the library's drag laws miss"
+    if E.scatter_slots(final.effects):
+        note += "; ball_model.json carries the spreads for the envs to draw each episode's bounce and drag from"
+    return note
+
+
+def _flag_notes(bounded: list[dict], flagged: list[dict]) -> str:
+    """The summary's words on the quantities on a bound and the flights flagged, each starting with "; "."""
+    note = ""
+    if bounded:
+        note += "; on a bound: " + ", ".join(f"{b['quantity']} ({b['count']} {'trajectories' if b['scope'] != 'shared' else 'value'})"
+                                             for b in bounded)
+    if flagged:
+        uncut = sum(f["likely_cause"].startswith("an impact") for f in flagged)
+        note += (f"; {len(flagged)} flights fit above {FLAG_OVER_FLOOR:g}x the floor (diagnosis.flagged_flights, by id"
+                 f"{f', {uncut} with an impact the segmentation did not cut' if uncut else ''})")
+    return note
+
+
 def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> dict:
     base, final = result["baseline"], result["final"]
     floor = problem.seg.noise_floor_m
@@ -353,40 +422,10 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
                                   float(final.shared[E.SHARED_INDEX["drag_kd_per_m"]][0]))
         if "note" in shared_spin:
             summary += "; " + shared_spin["note"]
-    if "bounce_scatter" in final.effects:
-        sx, sy = (1e3 * E.normal_scatter(final.local, final.local_sd)).tolist()
-        se = float(E.scatter(final.local, final.local_sd, ball.TABLE_RESTITUTION_KICK)[0])
-        summary += (f"; the bounces do not repeat: each throw's contact normal is turned its own way, by {sx:.1f} and "
-                    f"{sy:.1f} mrad (spread about x and y), and its restitution by {se:.3f}, from throw to throw, which "
-                    f"nothing before a bounce shows, so a forecast across a bounce keeps that scatter")
-    if "bounce_spin_scatter" in final.effects:
-        kick = scatter_latent(final, ball.TABLE_SPIN_KICK)
-        summary += (f"; the spin a bounce leaves with does not repeat either: {np.round(kick['scatter'], 1).tolist()} "
-                    f"rad/s (spread about x, y, z) about the contact law")
-        if kick["systematic"]:
-            summary += (f", with a mean of {np.round(kick['mean'], 1).tolist()} rad/s over the throws: a part common to "
-                        "the bounces that the contact laws of the library miss")
-    if "drag_scatter" in final.effects:
-        drag = scatter_latent(final, ball.DRAG_KD_OFFSET)
-        kd = float(final.shared[E.SHARED_INDEX["drag_kd_per_m"]][0])
-        summary += (f"; the drag does not repeat: each throw's quadratic drag departs from the law's Kd {kd:.4f} 1/m by its "
-                    f"own {drag['scatter'][0]:.4f} 1/m (spread)")
-        r2 = (drag["r2_on_initial_velocity"] or [0.0])[0]
-        law_like = ([f"with a mean of {drag['mean'][0]:+.4f} 1/m"] if drag["systematic"] else []) + (
-            [f"{r2:.0%} of its variance explained by the initial velocity"] if r2 > LAW_LIKE_R2 else [])
-        if law_like:
-            summary += ", " + " and ".join(law_like) + ": partly a law of the throw that the library's drag laws miss"
-    if E.scatter_slots(final.effects):
-        summary += "; ball_model.json carries the spreads for the envs to draw each episode's bounce and drag from"
+    summary += _scatter_notes(final)
     flagged = flagged_flights(problem, final)
     bounded = on_bounds(final)
-    if bounded:
-        summary += "; on a bound: " + ", ".join(f"{b['quantity']} ({b['count']} {'trajectories' if b['scope'] != 'shared' else 'value'})"
-                                                for b in bounded)
-    if flagged:
-        uncut = sum(f["likely_cause"].startswith("an impact") for f in flagged)
-        summary += (f"; {len(flagged)} flights fit above {FLAG_OVER_FLOOR:g}x the floor (diagnosis.flagged_flights, by id"
-                    f"{f', {uncut} with an impact the segmentation did not cut' if uncut else ''})")
+    summary += _flag_notes(bounded, flagged)
     terms = lambda ev: {"flight_terms": list(E.final_ball_model(problem.spec, problem.base_model, ev.effects).flight_terms),
                         "table_impact": E.final_ball_model(problem.spec, problem.base_model, ev.effects).table_impact,
                         "effects": list(ev.effects)}
@@ -422,17 +461,12 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
     }
 
 
-def _plots(problem: Problem, result: dict, out: Path) -> list[str]:
+def _plot_time(problem: Problem, base: Evaluation, final: Evaluation, rb: np.ndarray, ra: np.ndarray, out: Path) -> str:
+    """residuals_time.png: |residual| over time, baseline and final (rb, ra: their |residual|s)."""
     pyplot = plt()
-    base, final = result["baseline"], result["final"]
     m = problem.seg.inlier
     t = problem.traj.t_s
-    pos = problem.traj.pos_m
-    rb = np.linalg.norm(residuals(problem, base), axis=-1)
-    ra = np.linalg.norm(residuals(problem, final), axis=-1)
     floor = problem.seg.noise_floor_m
-    names = []
-
     fig, ax = pyplot.subplots(1, 1, figsize=(8, 4))
     ax.scatter(t[m], rb[m] * 1e3, s=1, alpha=0.3, label=f"baseline ({base.rmse * 1e3:.1f} mm RMS)")
     ax.scatter(t[m], ra[m] * 1e3, s=1, alpha=0.3, label=f"final ({final.rmse * 1e3:.1f} mm RMS)")
@@ -443,8 +477,15 @@ def _plots(problem: Problem, result: dict, out: Path) -> list[str]:
     ax.legend(markerscale=8, fontsize=8)
     ax.set_title("residuals over time, before and after")
     save_figure(fig, out / "residuals_time.png")
-    names.append("residuals_time.png")
+    return "residuals_time.png"
 
+
+def _plot_position(problem: Problem, base: Evaluation, final: Evaluation, rb: np.ndarray, ra: np.ndarray, out: Path) -> str:
+    """residuals_position.png: |residual| against y and z."""
+    pyplot = plt()
+    m = problem.seg.inlier
+    floor = problem.seg.noise_floor_m
+    pos = problem.traj.pos_m
     fig, axes = pyplot.subplots(1, 2, figsize=(11, 4), sharey=True)
     for ax, (k, label) in zip(axes, ((1, "y (m)"), (2, "z (m)"))):
         ax.scatter(pos[..., k][m], rb[m] * 1e3, s=1, alpha=0.3, label="baseline")
@@ -456,8 +497,15 @@ def _plots(problem: Problem, result: dict, out: Path) -> list[str]:
     axes[0].legend(markerscale=8, fontsize=8)
     fig.suptitle("residuals vs position")
     save_figure(fig, out / "residuals_position.png")
-    names.append("residuals_position.png")
+    return "residuals_position.png"
 
+
+def _plot_impact(problem: Problem, base: Evaluation, final: Evaluation, rb: np.ndarray, ra: np.ndarray, out: Path) -> str:
+    """residuals_impact.png: RMS residual by time from the first table bounce."""
+    pyplot = plt()
+    m = problem.seg.inlier
+    t = problem.traj.t_s
+    floor = problem.seg.noise_floor_m
     t_imp = problem.seg.first_table_impact_t_s()
     has = np.isfinite(t_imp)
     rel = (t - np.nan_to_num(t_imp)[:, None])
@@ -482,15 +530,24 @@ def _plots(problem: Problem, result: dict, out: Path) -> list[str]:
     ax.legend(fontsize=8)
     ax.set_title("residuals around the bounce")
     save_figure(fig, out / "residuals_impact.png")
-    names.append("residuals_impact.png")
+    return "residuals_impact.png"
 
+
+def _per_traj(m: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) RMS of |residual| `r` over each trajectory's inliers `m`, and which have any."""
+    cnt = m.sum(1)
+    return np.sqrt(np.where(m, r ** 2, 0.0).sum(1) / np.maximum(cnt, 1)), cnt > 0
+
+
+def _plot_trajectories(problem: Problem, base: Evaluation, final: Evaluation, rb: np.ndarray, ra: np.ndarray, out: Path) -> str:
+    """residuals_trajectories.png: per-trajectory RMS, sorted (and with a free spin, against |spin|)."""
+    pyplot = plt()
+    m = problem.seg.inlier
+    floor = problem.seg.noise_floor_m
     # Per trajectory: is the error everywhere or in a few throws, and (with a free spin) does it
     # follow how much a throw spins?
-    def per_traj(r):
-        cnt = m.sum(1)
-        return np.sqrt(np.where(m, r ** 2, 0.0).sum(1) / np.maximum(cnt, 1)), cnt > 0
-    pb_, ok = per_traj(rb)
-    pa_, _ = per_traj(ra)
+    pb_, ok = _per_traj(m, rb)
+    pa_, _ = _per_traj(m, ra)
     spin = E.LOCAL_INDEX["spin0_radps"]
     spin_free = bool(E.free_masks(final.effects)[1][spin].any())
     fig, axes = pyplot.subplots(1, 2 if spin_free else 1, figsize=(11 if spin_free else 6, 4), squeeze=False)
@@ -513,8 +570,15 @@ def _plots(problem: Problem, result: dict, out: Path) -> list[str]:
         ax.set_yscale("log")
     fig.suptitle("residuals per trajectory")
     save_figure(fig, out / "residuals_trajectories.png")
-    names.append("residuals_trajectories.png")
-    return names
+    return "residuals_trajectories.png"
+
+
+def _plots(problem: Problem, result: dict, out: Path) -> list[str]:
+    base, final = result["baseline"], result["final"]
+    rb = np.linalg.norm(residuals(problem, base), axis=-1)
+    ra = np.linalg.norm(residuals(problem, final), axis=-1)
+    return [plot(problem, base, final, rb, ra, out)
+            for plot in (_plot_time, _plot_position, _plot_impact, _plot_trajectories)]
 
 
 def _save_fit(path: Path, problem: Problem, result: dict) -> None:
