@@ -44,6 +44,54 @@ class FitResult:
     n_nonfinite: int
 
 
+def _clip(x, a, b):
+    return x if a is None else np.clip(x, a, b)
+
+
+def _finite(c):
+    return np.where(np.isfinite(c), c, np.inf)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _LMBatch:
+    """The constants of one Fitter.fit call (per row R, per problem G)."""
+
+    rows: int
+    group: np.ndarray           # (R,) problem of each row
+    n_groups: int
+    free_shared: np.ndarray     # (G, q)
+    free_local: np.ndarray      # (G, p)
+    coupled: np.ndarray         # (G,) problems with a free theta
+    informs: np.ndarray         # (R,) rows whose points estimate their problem's theta
+    w: np.ndarray               # (R, L) point weights
+    data: dict
+    basis: np.ndarray
+    scale: np.float32           # Huber scale
+    fs_rows: np.ndarray         # (R, q) float32
+    fl_rows: np.ndarray         # (R, p) float32
+    fl_np: np.ndarray           # (R, p) float64
+    prior_mean: np.ndarray      # (R, p)
+    prior_prec: np.ndarray      # (R, p, p)
+    lo: np.ndarray | None
+    hi: np.ndarray | None
+    local_lo: np.ndarray | None
+    local_hi: np.ndarray | None
+    tolerance: float
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _LMState:
+    """The LM iterate: values, per-trajectory cost, damping, convergence."""
+
+    shared: np.ndarray          # (G, q)
+    local: np.ndarray           # (R, p)
+    cost: np.ndarray            # (R,)
+    lam_s: np.ndarray           # (G,) float32
+    lam_l: np.ndarray           # (R,) float32
+    row_done: np.ndarray        # (R,) bool
+    group_done: np.ndarray      # (G,) bool
+
+
 def _huber(dist, scale):
     c = HUBER_SCALE * scale
     cost = jnp.where(dist <= c, 0.5 * dist ** 2, c * dist - 0.5 * c ** 2)
@@ -198,6 +246,32 @@ class Fitter:
         quantities, in units of the robust cost (1/m^2 per unit^2): it pins directions the seen
         points cannot (spin about the velocity axis before any bounce).
         """
+        b, shared, local = self._batch(shared0, local0, data, free_shared, free_local, informs_shared,
+                                       point_weight, noise_floor_m, group, local_prior,
+                                       (lo, hi, local_lo, local_hi), tolerance)
+        st = _LMState(shared, local, self._total_cost(b, shared, local),
+                      np.full(b.n_groups, LAMBDA_INIT, np.float32), np.full(b.rows, LAMBDA_INIT, np.float32),
+                      # Convergence is tracked per row (rows of problems without free theta) and per problem
+                      # (with free theta: its rows move together); finished rows leave the batch, so the few
+                      # slow ones get every iteration without the cost of relinearising the rest.
+                      np.zeros(b.rows, bool), ~np.bincount(b.group, minlength=b.n_groups).astype(bool))
+        it = 0
+        for it in range(1, max_iterations + 1):
+            nxt = self._lm_iteration(b, st)
+            if nxt is None:
+                break
+            st = nxt
+        shared, local, cost = st.shared, st.local, st.cost
+        good = np.isfinite(cost)
+        if not uncertainties:
+            return FitResult(shared, local, cost, np.zeros((b.n_groups, self.q, self.q)), np.zeros_like(local), it,
+                             int((~good).sum()))
+        shared_cov, local_sd = self._uncertainties(b, shared, local, cost, point_weight)
+        return FitResult(shared, local, cost, shared_cov, local_sd, it, int((~good).sum()))
+
+    def _batch(self, shared0, local0, data, free_shared, free_local, informs_shared, point_weight,
+               noise_floor_m, group, local_prior, bounds, tolerance):
+        """The fit's constants (_LMBatch) and its starting shared (G, q) and local (R, p)."""
         rows = local0.shape[0]
         group = np.zeros(rows, np.int32) if group is None else np.asarray(group, np.int32)
         n_groups = int(group.max()) + 1
@@ -215,144 +289,144 @@ class Fitter:
         # far-off starting model is still fitted by (fast) least squares while false detections
         # decimetres away stay down-weighted.
         scale = self._scale(shared[group], local, data, point_weight, noise_floor_m)
-        fs_rows = free_shared[group].astype(np.float32)
-        fl_rows = free_local[group].astype(np.float32)
-        fl_np = free_local[group].astype(np.float64)
-        g_idx = group
-        lam_s = np.full(n_groups, LAMBDA_INIT, np.float32)
-        lam_l = np.full(rows, LAMBDA_INIT, np.float32)
-        clip = lambda x, a, b: x if a is None else np.clip(x, a, b)
         if local_prior is None:
             prior_mean, prior_prec = np.zeros((rows, self.p)), np.zeros((rows, self.p, self.p))
         else:
             fl2 = free_local[group].astype(np.float64)
             prior_mean = np.asarray(local_prior[0], np.float64)
             prior_prec = np.asarray(local_prior[1], np.float64) * fl2[:, :, None] * fl2[:, None, :]
+        b = _LMBatch(rows, group, n_groups, free_shared, free_local, coupled, informs, w, data, basis, scale,
+                     free_shared[group].astype(np.float32), free_local[group].astype(np.float32),
+                     free_local[group].astype(np.float64), prior_mean, prior_prec, *bounds, tolerance)
+        return b, shared, local
 
-        def prior_cost(loc):
-            d = np.asarray(loc, np.float64) - prior_mean
-            return 0.5 * np.einsum("np,npq,nq->n", d, prior_prec, d)
+    def _total_cost(self, b: "_LMBatch", sh, loc):
+        d = np.asarray(loc, np.float64) - b.prior_mean
+        return np.asarray(self._cost(sh[b.group], loc, b.data, b.w, b.scale)) + 0.5 * np.einsum(
+            "np,npq,nq->n", d, b.prior_prec, d)
 
-        def total_cost(sh, loc):
-            return np.asarray(self._cost(sh[group], loc, data, w, scale)) + prior_cost(loc)
+    def _total_cost_rows(self, b: "_LMBatch", sh, loc, rows_sel):
+        """_total_cost of the rows `rows_sel` (bool (R,)) only."""
+        sel = np.flatnonzero(rows_sel)
+        sub = jax.tree.map(lambda x: x[sel], b.data)
+        c = np.asarray(self._cost(sh[b.group][sel], loc[sel], sub, b.w[sel], b.scale))
+        d = np.asarray(loc[sel], np.float64) - b.prior_mean[sel]
+        return c + 0.5 * np.einsum("np,npq,nq->n", d, b.prior_prec[sel], d)
 
-        def total_cost_rows(sh, loc, rows_sel):
-            """total_cost of the rows `rows_sel` (bool (R,)) only."""
-            sel = np.flatnonzero(rows_sel)
-            sub = jax.tree.map(lambda x: x[sel], data)
-            c = np.asarray(self._cost(sh[group][sel], loc[sel], sub, w[sel], scale))
-            d = np.asarray(loc[sel], np.float64) - prior_mean[sel]
-            return c + 0.5 * np.einsum("np,npq,nq->n", d, prior_prec[sel], d)
+    def _linearize_rows(self, b: "_LMBatch", sh, loc, rows_sel=None):
+        """(R, q+p, q+p), (R, q+p) in float64; rows outside `rows_sel` get zeros (no step)."""
+        sel = np.arange(b.rows) if rows_sel is None else np.flatnonzero(rows_sel)
+        hess = np.zeros((b.rows, self.q + self.p, self.q + self.p))
+        grad = np.zeros((b.rows, self.q + self.p))
+        if len(sel):
+            sub = jax.tree.map(lambda x: x[sel], b.data)
+            h, g, _ = self._linearize(sh[b.group][sel], loc[sel], sub, b.w[sel], b.basis[sel], b.scale)
+            hess[sel], grad[sel] = np.asarray(h, np.float64), np.asarray(g, np.float64)
+            hess[sel, self.q:, self.q:] += b.prior_prec[sel]
+            grad[sel, self.q:] += np.einsum("npq,nq->np", b.prior_prec[sel],
+                                            np.asarray(loc[sel], np.float64) - b.prior_mean[sel])
+        return hess, grad
 
-        def linearize(sh, loc, rows_sel=None):
-            """(R, q+p, q+p), (R, q+p) in float64; rows outside `rows_sel` get zeros (no step)."""
-            sel = np.arange(rows) if rows_sel is None else np.flatnonzero(rows_sel)
-            hess = np.zeros((rows, self.q + self.p, self.q + self.p))
-            grad = np.zeros((rows, self.q + self.p))
-            if len(sel):
-                sub = jax.tree.map(lambda x: x[sel], data)
-                h, g, _ = self._linearize(sh[group][sel], loc[sel], sub, w[sel],
-                                          basis[sel], scale)
-                hess[sel], grad[sel] = np.asarray(h, np.float64), np.asarray(g, np.float64)
-                hess[sel, self.q:, self.q:] += prior_prec[sel]
-                grad[sel, self.q:] += np.einsum("npq,nq->np", prior_prec[sel],
-                                                np.asarray(loc[sel], np.float64) - prior_mean[sel])
-            return hess, grad
+    def _flat_rows(self, b: "_LMBatch", hess, grad, act, cost) -> np.ndarray:
+        """(R,) bool: the active rows (of problems without free theta) whose full Gauss-Newton step
+        would lower their cost by less than `tolerance` of it: converged, whatever their damping (at
+        the optimum float32 round-off rejects every step, and raising the damping to its ceiling would
+        cost a dozen more linearisations)."""
+        flat = np.zeros(b.rows, bool)
+        solo_rows = act & ~b.coupled[b.group]
+        if solo_rows.any():
+            fl_sel = b.fl_np[solo_rows]
+            a_blk = hess[solo_rows, self.q:, self.q:]
+            a_blk = a_blk + np.eye(self.p) * ((1.0 - fl_sel)[:, None, :] + 1e-9 * np.abs(a_blk).max((1, 2))[:, None, None])
+            g_blk = grad[solo_rows, self.q:] * fl_sel
+            dec = 0.5 * np.einsum("np,np->n", g_blk, np.linalg.solve(a_blk, g_blk[..., None])[..., 0])
+            flat[solo_rows] = np.isfinite(cost[solo_rows]) & (dec < b.tolerance * np.maximum(cost[solo_rows], 1e-30))
+        return flat
 
-        cost = total_cost(shared, local)
-        coupled_rows = coupled[group]
-        finite = lambda c: np.where(np.isfinite(c), c, np.inf)
-        # Convergence is tracked per row (rows of problems without free theta) and per problem
-        # (with free theta: its rows move together); finished rows leave the batch, so the few
-        # slow ones get every iteration without the cost of relinearising the rest.
-        row_done = np.zeros(rows, bool)
-        group_done = ~np.bincount(group, minlength=n_groups).astype(bool)
-        it = 0
-        for it in range(1, max_iterations + 1):
-            act = np.where(coupled_rows, ~group_done[group], ~row_done)
+    def _lm_iteration(self, b: "_LMBatch", st: "_LMState") -> "_LMState | None":
+        """One LM iteration over the rows and problems not yet converged: the state after it, or None
+        where none is left (the fit ends)."""
+        coupled_rows = b.coupled[b.group]
+        act = np.where(coupled_rows, ~st.group_done[b.group], ~st.row_done)
+        if not act.any():
+            return None
+        hess, grad = self._linearize_rows(b, st.shared, st.local, act)
+        flat = self._flat_rows(b, hess, grad, act, st.cost)
+        row_done = st.row_done | flat
+        if flat.any():
+            act = act & ~flat
             if not act.any():
-                break
-            hess, grad = linearize(shared, local, act)
-            # A row (of a problem without free theta) whose full Gauss-Newton step would lower its
-            # cost by less than `tolerance` of it has converged, whatever its damping: at the
-            # optimum float32 round-off rejects every step, and raising the damping to its
-            # ceiling would cost a dozen more linearisations.
-            solo_rows = act & ~coupled_rows
-            if solo_rows.any():
-                fl_sel = fl_np[solo_rows]
-                a_blk = hess[solo_rows, self.q:, self.q:]
-                a_blk = a_blk + np.eye(self.p) * ((1.0 - fl_sel)[:, None, :] + 1e-9 * np.abs(a_blk).max((1, 2))[:, None, None])
-                g_blk = grad[solo_rows, self.q:] * fl_sel
-                dec = 0.5 * np.einsum("np,np->n", g_blk, np.linalg.solve(a_blk, g_blk[..., None])[..., 0])
-                flat = np.zeros(rows, bool)
-                flat[solo_rows] = np.isfinite(cost[solo_rows]) & (dec < tolerance * np.maximum(cost[solo_rows], 1e-30))
-                row_done |= flat
-                act = act & ~flat
-                if not act.any():
-                    break
-                hess[flat], grad[flat] = 0.0, 0.0
-            d_s, d_l, (_, _, own_step) = self._solve(hess, grad, informs, fs_rows, fl_rows, g_idx,
-                                                     n_groups, lam_s, lam_l)
-            d_s, d_l = np.asarray(d_s), np.asarray(d_l)
-            g_act = np.bincount(group, act, n_groups) > 0
-            new_shared = np.where((coupled & g_act)[:, None], clip(shared + d_s, lo, hi), shared)
-            new_local = np.where(act[:, None], clip(local + d_l, local_lo, local_hi), local)
-            joint = np.full(rows, np.inf)
-            joint[act] = finite(total_cost_rows(new_shared, new_local, act))   # both stepped
-            # Steps are judged per row: one trajectory whose linearisation is poor (a bounce that
-            # moved to another step, a spin far off) must not block the steps of all the others.
-            # A problem with free theta takes its theta step when its informing rows, each with
-            # the better of its joint step and its old quantities under the new theta, lower
-            # their total; otherwise theta stays and each row tries its own step given theta.
-            keep_old = np.full(rows, np.inf)
-            worse = act & coupled_rows & ~(joint <= cost)
-            if worse.any():
-                keep_old[worse] = finite(total_cost_rows(new_shared, local, worse))
-            best_new = np.where(act, np.minimum(joint, keep_old), cost)
-            old_total = np.bincount(group, informs * np.where(np.isfinite(cost), cost, 1e30), n_groups)
-            new_total = np.bincount(group, informs * np.where(np.isfinite(best_new), best_new, 1e30), n_groups)
-            group_ok = coupled & g_act & (new_total <= old_total)
-            row_group_ok = group_ok[group]
-            own_local = clip(local + own_step, local_lo, local_hi)
-            # Rows without a theta step (no free theta, or theta rejected): their own step.
-            solo = act & ~row_group_ok
-            own_cost = np.full(rows, np.inf)
-            uncoupled = solo & ~coupled_rows
-            own_cost[uncoupled] = joint[uncoupled]            # no theta: the joint step is the own step
-            need = solo & coupled_rows
-            if need.any():
-                own_cost[need] = finite(total_cost_rows(shared, own_local, need))
-            take_joint = row_group_ok & (joint <= keep_old)
-            take_own = solo & (own_cost <= cost)
-            shared = np.where(group_ok[:, None], new_shared, shared)
-            new_cost = np.where(take_joint, joint, np.where(row_group_ok, keep_old, np.where(take_own, own_cost, cost)))
-            local = np.where(take_joint[:, None], new_local,
-                             np.where(take_own[:, None], np.where(uncoupled[:, None], new_local, own_local), local))
-            stepped = take_joint | take_own
-            lam_s = np.where(g_act, np.clip(np.where(group_ok, lam_s * LAMBDA_DOWN, lam_s * LAMBDA_UP), 1e-9,
-                                            LAMBDA_MAX), lam_s).astype(np.float32)
-            lam_l = np.where(act, np.clip(np.where(stepped, lam_l * LAMBDA_DOWN, lam_l * LAMBDA_UP), 1e-9,
-                                          LAMBDA_MAX), lam_l).astype(np.float32)
-            # Converged on an accepted step that no longer lowers the cost (a rejected step changes
-            # nothing and only raises the damping), or when the damping is at its ceiling.
-            c_old = np.where(np.isfinite(cost), cost, 0.0)
-            c_new = np.where(np.isfinite(new_cost), new_cost, 0.0)
-            row_rel = np.abs(c_old - c_new) / (c_old + 1e-12)
-            row_done |= act & ~coupled_rows & ((stepped & (row_rel < tolerance)) | (lam_l >= LAMBDA_MAX))
-            old_sum = np.bincount(group, c_old, n_groups)
-            new_sum = np.bincount(group, c_new, n_groups)
-            rel = np.abs(old_sum - new_sum) / (old_sum + 1e-12)
-            stuck = np.bincount(group, lam_l < LAMBDA_MAX, n_groups) == 0
-            group_done |= coupled & g_act & ((group_ok & (rel < tolerance)) | ((lam_s >= LAMBDA_MAX) & stuck))
-            cost = new_cost
+                return None
+            hess[flat], grad[flat] = 0.0, 0.0
+        d_s, d_l, (_, _, own_step) = self._solve(hess, grad, b.informs, b.fs_rows, b.fl_rows, b.group,
+                                                 b.n_groups, st.lam_s, st.lam_l)
+        return self._take_steps(b, dataclasses.replace(st, row_done=row_done), act, np.asarray(d_s),
+                                np.asarray(d_l), own_step)
 
-        good = np.isfinite(cost)
-        if not uncertainties:
-            return FitResult(shared, local, cost, np.zeros((n_groups, self.q, self.q)), np.zeros_like(local), it,
-                             int((~good).sum()))
-        hess, grad = linearize(shared, local)
-        _, _, (schur, a, _) = self._solve(hess, grad, informs, fs_rows, fl_rows, g_idx, n_groups,
-                                       np.zeros(n_groups), np.zeros(rows))
+    def _take_steps(self, b: "_LMBatch", st: "_LMState", act, d_s, d_l, own_step) -> "_LMState":
+        """The steps judged and taken (or not), the damping and the convergence updated. Steps are
+        judged per row: one trajectory whose linearisation is poor (a bounce that moved to another
+        step, a spin far off) must not block the steps of all the others. A problem with free theta
+        takes its theta step when its informing rows, each with the better of its joint step and its
+        old quantities under the new theta, lower their total; otherwise theta stays and each row tries
+        its own step given theta."""
+        group, n_groups, coupled, cost = b.group, b.n_groups, b.coupled, st.cost
+        shared, local = st.shared, st.local
+        coupled_rows = coupled[group]
+        g_act = np.bincount(group, act, n_groups) > 0
+        new_shared = np.where((coupled & g_act)[:, None], _clip(shared + d_s, b.lo, b.hi), shared)
+        new_local = np.where(act[:, None], _clip(local + d_l, b.local_lo, b.local_hi), local)
+        joint = np.full(b.rows, np.inf)
+        joint[act] = _finite(self._total_cost_rows(b, new_shared, new_local, act))   # both stepped
+        keep_old = np.full(b.rows, np.inf)
+        worse = act & coupled_rows & ~(joint <= cost)
+        if worse.any():
+            keep_old[worse] = _finite(self._total_cost_rows(b, new_shared, local, worse))
+        best_new = np.where(act, np.minimum(joint, keep_old), cost)
+        old_total = np.bincount(group, b.informs * np.where(np.isfinite(cost), cost, 1e30), n_groups)
+        new_total = np.bincount(group, b.informs * np.where(np.isfinite(best_new), best_new, 1e30), n_groups)
+        group_ok = coupled & g_act & (new_total <= old_total)
+        row_group_ok = group_ok[group]
+        own_local = _clip(local + own_step, b.local_lo, b.local_hi)
+        # Rows without a theta step (no free theta, or theta rejected): their own step.
+        solo = act & ~row_group_ok
+        own_cost = np.full(b.rows, np.inf)
+        uncoupled = solo & ~coupled_rows
+        own_cost[uncoupled] = joint[uncoupled]            # no theta: the joint step is the own step
+        need = solo & coupled_rows
+        if need.any():
+            own_cost[need] = _finite(self._total_cost_rows(b, shared, own_local, need))
+        take_joint = row_group_ok & (joint <= keep_old)
+        take_own = solo & (own_cost <= cost)
+        shared = np.where(group_ok[:, None], new_shared, shared)
+        new_cost = np.where(take_joint, joint, np.where(row_group_ok, keep_old, np.where(take_own, own_cost, cost)))
+        local = np.where(take_joint[:, None], new_local,
+                         np.where(take_own[:, None], np.where(uncoupled[:, None], new_local, own_local), local))
+        stepped = take_joint | take_own
+        lam_s = np.where(g_act, np.clip(np.where(group_ok, st.lam_s * LAMBDA_DOWN, st.lam_s * LAMBDA_UP), 1e-9,
+                                        LAMBDA_MAX), st.lam_s).astype(np.float32)
+        lam_l = np.where(act, np.clip(np.where(stepped, st.lam_l * LAMBDA_DOWN, st.lam_l * LAMBDA_UP), 1e-9,
+                                      LAMBDA_MAX), st.lam_l).astype(np.float32)
+        # Converged on an accepted step that no longer lowers the cost (a rejected step changes
+        # nothing and only raises the damping), or when the damping is at its ceiling.
+        c_old = np.where(np.isfinite(cost), cost, 0.0)
+        c_new = np.where(np.isfinite(new_cost), new_cost, 0.0)
+        row_rel = np.abs(c_old - c_new) / (c_old + 1e-12)
+        row_done = st.row_done | (act & ~coupled_rows & ((stepped & (row_rel < b.tolerance)) | (lam_l >= LAMBDA_MAX)))
+        old_sum = np.bincount(group, c_old, n_groups)
+        new_sum = np.bincount(group, c_new, n_groups)
+        rel = np.abs(old_sum - new_sum) / (old_sum + 1e-12)
+        stuck = np.bincount(group, lam_l < LAMBDA_MAX, n_groups) == 0
+        group_done = st.group_done | (coupled & g_act & ((group_ok & (rel < b.tolerance)) | ((lam_s >= LAMBDA_MAX) & stuck)))
+        return _LMState(shared, local, new_cost, lam_s, lam_l, row_done, group_done)
+
+    def _uncertainties(self, b: "_LMBatch", shared, local, cost, point_weight):
+        """(shared_cov (G, q, q), local_sd (R, p)) at the optimum, from the Gauss-Newton Hessian scaled
+        by each problem's residual variance."""
+        group, n_groups, free_shared, free_local = b.group, b.n_groups, b.free_shared, b.free_local
+        hess, grad = self._linearize_rows(b, shared, local)
+        _, _, (schur, a, _) = self._solve(hess, grad, b.informs, b.fs_rows, b.fl_rows, group, n_groups,
+                                       np.zeros(n_groups), np.zeros(b.rows))
         good = np.isfinite(cost)
         pw = np.asarray(point_weight)
         # Residual variance per problem: weighted squared residuals over the degrees of freedom.
@@ -362,15 +436,14 @@ class Fitter:
         sigma2 = sq / np.maximum(n_obs - n_par, 1.0)
         schur = np.asarray(schur, np.float64)
         shared_cov = np.zeros((n_groups, self.q, self.q))
-        for g in np.flatnonzero(coupled):      # a handful of tiny q x q inverses
+        for g in np.flatnonzero(b.coupled):      # a handful of tiny q x q inverses
             sub = np.ix_(free_shared[g], free_shared[g])
             shared_cov[g][sub] = np.linalg.pinv(schur[g][sub]) * sigma2[g]
         a = np.asarray(a, np.float64)
         fl_mask = free_local[group]
         a_reg = a + np.eye(self.p) * (~fl_mask)[:, None, :]
         local_var = np.abs(np.diagonal(np.linalg.pinv(a_reg), axis1=1, axis2=2)) * sigma2[group][:, None]
-        local_sd = np.sqrt(local_var) * fl_mask
-        return FitResult(shared, local, cost, shared_cov, local_sd, it, int((~good).sum()))
+        return shared_cov, np.sqrt(local_var) * fl_mask
 
     def _scale(self, shared_rows, local, data, point_weight, noise_floor_m):
         r0 = np.linalg.norm(np.asarray(self._residuals(np.asarray(shared_rows, np.float32), np.asarray(local, np.float32),
