@@ -97,6 +97,12 @@ def paddle_pose(paddle, t):
     return c0 + vp * t, _rz(w[2] * t) @ rot0
 
 
+# The dt is chosen under MuJoCo's solver converged: mjx.step's own loop of 4 Newton iterations (to its
+# tolerance) and 8 line-search iterations, as MjxBallParams' defaults were when this was measured;
+# cell_ball_gated.py judges cheaper solves against the same.
+REF_SOLVER = {"solver_unrolled": False, "solver_iterations": 4, "ls_iterations": 8}
+
+
 def run(params: MjxBallParams, cs, step_s: float, n_steps: int):
     ball = MjxBall(params)
     times = np.arange(n_steps + 1) * step_s
@@ -161,7 +167,7 @@ def main(argv=None):
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--set", action="append", default=[], help="MjxBallParams field=value (a float), e.g. table_dampratio=0.04")
     a = ap.parse_args(argv)
-    base = MjxBallParams()
+    base = MjxBallParams().replace(**REF_SOLVER)
     over = {}
     for s in a.set:
         k, v = s.split("=")

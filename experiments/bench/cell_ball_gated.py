@@ -29,13 +29,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from cell_ball_convergence import BAR, OUT, SPIN_FLOOR_RADPS, cases, paddle_pose, run  # noqa: E402
+from cell_ball_convergence import BAR, OUT, REF_SOLVER, SPIN_FLOOR_RADPS, cases, paddle_pose, run  # noqa: E402
 
 from ttjax.cell.ball_gated import GatedMjxBall  # noqa: E402
 from ttjax.cell.ball_mjx import MjxBallParams  # noqa: E402
-
-
-REF_SOLVER = {"solver_unrolled": False, "solver_iterations": 4}
 
 
 def run_gated(params: MjxBallParams, cs, step_s: float, n_steps: int) -> dict:

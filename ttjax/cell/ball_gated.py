@@ -33,9 +33,12 @@ steps (the paddle's path known: the robot is stepped first, and the ball cannot 
 Under `jax.vmap` (the envs, as every trainer runs them) a custom batching rule
 (jax.custom_batching.custom_vmap) does the gather/scatter and the batch-level loops; one env alone
 runs the same code with a batch of one. The windows hold the only mjx.steps, so a policy step
-costs its windows' substeps in sequence instead of ~1,070 (at 16,384 envs on an H100, 6ab1a33: 259
-over 3.3 rounds of windows, 73,763 policy steps/s), on a fraction of the envs (the cell's `ball_windows`, `ball_window_rounds` and
-`ball_window_substeps` metrics count them).
+costs its windows' substeps in sequence instead of ~1,070 (at 16,384 envs on an H100: 250 over 2.3
+rounds of windows, 102,452 policy steps/s with the defaults; 1.16M with the analytic ball on an H200,
+so the windows are ~90 % of the cost), on a fraction of the envs (the cell's `ball_windows`,
+`ball_window_rounds` and `ball_window_substeps` metrics count them). The sequence is set by the
+slowest env: the most windows one env takes in a policy step is 2.3 on average, and a window lasts
+about one contact (1.1-1.3 ms, ~90-105 substeps); which contacts chain is not yet measured.
 
 Equivalence with stepping finely everywhere: experiments/bench/cell_ball_convergence.py runs the
 36 table and 36 paddle impacts through both; see its output for the numbers.
@@ -292,7 +295,7 @@ class GatedMjxBall:
             d = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), d1, d)
             return (d, c), None
 
-        (d, c), _ = jax.lax.scan(substep, (d, c), None, length=n)
+        (d, c), _ = jax.lax.scan(substep, (d, c), None, length=n, unroll=bool(p.chunk_unrolled))
         return d, c
 
     @staticmethod

@@ -82,8 +82,11 @@ and 0.805-0.809 on the paddle (5-25 m/s relative).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import unittest.mock
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
@@ -133,8 +136,20 @@ class MjxBallParams:
     2405 1/s, 1.3 ms, 0.80, so a 25 m/s face-on hit presses ~10 mm into the 25 mm between the ball
     centre and the blade's mid-plane.
     solver_iterations, ls_iterations: MuJoCo Newton solver; solver_unrolled: its iterations as a
-      fixed sequence, no while loop (MjxBall.mjx_step). 2 unrolled iterations stay within the
-      convergence bar against the dt/4 run of 4 iterations under mjx's loop (cell_ball_gated.py).
+      fixed sequence, no while loop (MjxBall.mjx_step). 2 unrolled iterations of 4 line-search
+      iterations stay within the convergence bar against the dt/4 run of 4 iterations of 8 under
+      mjx's loop (cell_ball_gated.py: table velocity / spin, paddle velocity / spin 0.90 / 0.63 /
+      0.16 / 0.25 %); 3 line-search iterations miss it (table spin 2.0 %), 1 Newton iteration too
+      (3.3 %). On an H100 at 16,384 envs, 4 line-search iterations instead of 8: 85,021 -> 96,775
+      policy steps/s (both unrolled).
+    ls_unrolled, chunk_unrolled: the line search's scan (mjx's `_while_loop_scan`, ls_iterations
+      trips of a cond, a select under vmap; MjxBall.mjx_step) and the gated window's chunk of
+      substeps (ball_gated) as straight-line code: the same arithmetic with no XLA while loop, whose
+      every trip costs a GPU a host round trip. Only speed and compile time change (float rounding:
+      4.8e-7 m/s after 60 substeps in contact on the CPU). ls_unrolled "auto": on a GPU or TPU, where
+      it took the cell from 73,746 to 85,021 policy steps/s at 16,384 envs (H100), not on the CPU,
+      where a loop trip is free and the unrolled line search doubles the compile time. A chunk
+      unrolled compiles for minutes (486 s on the 2-core CPU): off.
     gated: step the ball finely only near a surface (ttjax.cell.ball_gated, the default) or at dt_s
       all the time (this module's `MjxBall.step`, the reference). The rest are the gating's knobs
       (speed and bookkeeping, not physics): gate_margin_m, the gap to a surface (m) at which free
@@ -144,7 +159,9 @@ class MjxBallParams:
       once none of its envs needs MuJoCo's step; a contact lasts 1.1 ms on the table, 1.3 on the
       paddle; a longer one goes on in the next round);
       window_capacity_fraction / window_capacity_min, how many envs one round of
-      windows carries (a fraction of the batch, at least the minimum); max_windows, windows one env
+      windows carries (a fraction of the batch, at least the minimum; 1/32: a window's substep
+      costs less on fewer envs, and ~340 windows per policy step at 16,384 envs need no more
+      rounds: 96,775 -> 102,452 policy steps/s against 1/16 on an H100); max_windows, windows one env
       may take in a policy step before its ball counts as unresolved (a fault); and
       free_flight_iterations, conservative-advancement steps per round before an env is handed
       to a window anyway; window_chunk_substeps, the substeps between a window's checks whether
@@ -201,13 +218,15 @@ class MjxBallParams:
     floor_condim: int = 3
     # solver
     solver_iterations: int = 2
-    ls_iterations: int = 8
+    ls_iterations: int = 4
     solver_unrolled: bool = True
+    ls_unrolled: bool | Literal["auto"] = "auto"
+    chunk_unrolled: bool = False
     # contact-gated stepping (ttjax.cell.ball_gated)
     gated: bool = True
     gate_margin_m: float = 5e-5
     window_s: float = 1.6e-3
-    window_capacity_fraction: float = 0.0625
+    window_capacity_fraction: float = 0.03125
     window_capacity_min: int = 32
     max_windows: int = 6
     free_flight_iterations: int = 64
@@ -227,7 +246,7 @@ def validate(p: MjxBallParams, file: str | None = None, prefix: str = "") -> Non
         raise InputError(why, file=file, field=prefix + field)
 
     for f in dataclasses.fields(p):
-        if f.name == "stop_surfaces":
+        if f.name in ("stop_surfaces", "ls_unrolled"):
             continue
         v = getattr(p, f.name)
         vals = v if isinstance(v, tuple) else (v,)
@@ -264,7 +283,9 @@ def validate(p: MjxBallParams, file: str | None = None, prefix: str = "") -> Non
         v = getattr(p, name)
         if isinstance(v, bool) or int(v) != v or v < 1:
             bad(name, f"must be an integer >= 1, got {v!r}")
-    for name in ("gated", "solver_unrolled"):
+    if p.ls_unrolled not in (True, False, "auto"):
+        bad("ls_unrolled", f"must be true, false or auto, got {p.ls_unrolled!r}")
+    for name in ("gated", "solver_unrolled", "chunk_unrolled"):
         if not isinstance(getattr(p, name), bool):
             bad(name, f"must be true or false, got {getattr(p, name)!r}")
 
@@ -375,6 +396,36 @@ class BallEvents:
     nonfinite: jnp.ndarray
 
 
+def _while_loop_unrolled(cond_fun, body_fun, init_val, max_iter):
+    """mjx.solver._while_loop_scan (the line search's loop: `max_iter` trips, each a cond that turns
+    into a no-op once `cond_fun` fails) with its scan unrolled into straight-line code."""
+    def _iter(val):
+        next_val = body_fun(val)
+        return next_val, cond_fun(next_val)
+
+    def _fun(tup, it):
+        val, cond = tup
+        return jax.lax.cond(cond, _iter, lambda x: (x, False), val), it
+
+    init = (init_val, cond_fun(init_val))
+    return jax.lax.scan(_fun, init, None, length=max_iter, unroll=True)[0][0]
+
+
+@contextlib.contextmanager
+def _line_search_unrolled(on: bool):
+    """While tracing: mjx's line search loop unrolled (`_while_loop_unrolled`) when `on`."""
+    if not on:
+        yield
+        return
+    from mujoco.mjx._src import solver
+
+    if not callable(getattr(solver, "_while_loop_scan", None)):
+        raise RuntimeError("ball.mjx.ls_unrolled: this mujoco-mjx has no solver._while_loop_scan "
+                           "(the pinned 3.17.0 has); set ls_unrolled: false")
+    with unittest.mock.patch.object(solver, "_while_loop_scan", _while_loop_unrolled):
+        yield
+
+
 class MjxBall:
     """The cell's MuJoCo-contact ball. `init` and `step` are pure functions of arrays (jit / vmap
     them; `duration_s` is a Python float and static)."""
@@ -397,13 +448,15 @@ class MjxBall:
         one iteration, then mjx.solve warm-started from its result for each further one, then
         mjx.euler. No while loop (on a GPU each trip of mjx's loop is a host round trip) and no early
         exit, so never fewer iterations than the loop would run."""
-        if not self.params.solver_unrolled:
-            return mjx.step(model, d)
-        m1 = model.replace(opt=model.opt.replace(iterations=1))
-        d = mjx.forward(m1, d)
-        for _ in range(self.params.solver_iterations - 1):
-            d = mjx.solve(m1, d.replace(qacc_warmstart=d.qacc))
-        return mjx.euler(m1, d)
+        unroll = self.params.ls_unrolled
+        with _line_search_unrolled(jax.default_backend() != "cpu" if unroll == "auto" else unroll):
+            if not self.params.solver_unrolled:
+                return mjx.step(model, d)
+            m1 = model.replace(opt=model.opt.replace(iterations=1))
+            d = mjx.forward(m1, d)
+            for _ in range(self.params.solver_iterations - 1):
+                d = mjx.solve(m1, d.replace(qacc_warmstart=d.qacc))
+            return mjx.euler(m1, d)
 
     # ----------------------------------------------------------- state I/O
     def _set_paddle(self, d, pos, quat, vel, ang_vel_local):
