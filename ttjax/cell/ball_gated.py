@@ -135,8 +135,7 @@ class GatedMjxBall:
     # ----------------------------------------------------------- per-env pieces
     def _accel(self, v, w_world):
         p = self.params
-        return (jnp.asarray([0.0, 0.0, -p.gravity_mps2], jnp.float32)
-                - p.drag_kd_per_m * jnp.linalg.norm(v) * v + p.magnus_km * jnp.cross(w_world, v))
+        return jnp.asarray([0.0, 0.0, -p.gravity_mps2], jnp.float32) + bm.air_accel(p, v, w_world)
 
     def _gap_step(self, x, v, w_world, pad_pos, pad_quat, pad_v, pad_w_norm):
         """(min gap to any surface (m), longest safe free-flight step (s))."""
@@ -210,9 +209,8 @@ class GatedMjxBall:
     @staticmethod
     def _cross(c, x0, x1, on):
         """The centre crossing y = 0 between x0 and x1 (toward +y: `cross_out`, with its height)."""
-        y_cross = on & ((x0[1] * x1[1] < 0) | ((x0[1] != 0) & (x1[1] == 0)))
-        fy = x0[1] / jnp.where(y_cross, x0[1] - x1[1], 1.0)
-        z = x0[2] + fy * (x1[2] - x0[2])
+        y_cross, z = bm.centre_line_crossing(x0, x1)
+        y_cross = on & y_cross
         out = y_cross & (x1[1] > x0[1])
         return c | {"any_cross": c["any_cross"] | y_cross, "cross_out": c["cross_out"] | out,
                     "cross_z": jnp.where(out, z, c["cross_z"])}
@@ -238,7 +236,6 @@ class GatedMjxBall:
         h_fine = dt_r / n_sub
         sim = self.sim
         ball_body = sim._ball_body
-        m_, kd, km = p.ball_mass_kg, p.drag_kd_per_m, p.magnus_km
         steps = jnp.arange(S)
 
         def substep(carry, _):
@@ -258,8 +255,7 @@ class GatedMjxBall:
             reached = jnp.where(fine, h_fine >= left * (1 - 1e-6), h_safe >= left)
             # Near a surface: MuJoCo's step.
             d1 = sim._set_paddle(d, pos_a, quat_a, pv, wl)
-            force = m_ * (-kd * jnp.linalg.norm(v) * v + km * jnp.cross(w, v))
-            d1 = d1.replace(xfrc_applied=d1.xfrc_applied.at[ball_body, 0:3].set(force))
+            d1 = d1.replace(xfrc_applied=d1.xfrc_applied.at[ball_body, 0:3].set(bm.air_force(p, v, w)))
             model = self.model.replace(opt=self.model.opt.replace(timestep=h_mjx))
             d1 = sim.mjx_step(model, d1)
             # Clear of every surface: free flight (both are computed under vmap; the mode selects).
@@ -270,12 +266,7 @@ class GatedMjxBall:
             onset = live & on & ~c["in_contact"]
             x1 = d1.qpos[0:3]
             pos_b, quat_b, _, _ = _paddle_at(seg, S, kk, c["tau"] + h)
-            b0 = rotation.quat_to_mat(quat_a).T @ (x0 - pos_a)
-            b1 = rotation.quat_to_mat(quat_b).T @ (x1 - pos_b)
-            crossed = (b0[2] * b1[2] < 0) | ((b0[2] != 0) & (b1[2] == 0))
-            frac = b0[2] / jnp.where(crossed, b0[2] - b1[2], 1.0)
-            at = b0 + frac * (b1 - b0)
-            through = live & crossed & (jnp.hypot(at[0], at[1]) < p.paddle_radius_m)
+            through = live & bm.passes_through_blade(p, x0, x1, pos_a, quat_a, pos_b, quat_b)
             first_tb = onset[0] & ~c["bounce"]
             c = self._cross(c, x0, x1, live)
             c = c | {

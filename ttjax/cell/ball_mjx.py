@@ -396,6 +396,34 @@ class BallEvents:
     nonfinite: jnp.ndarray
 
 
+def air_accel(p: MjxBallParams, v, w_world):
+    """Drag and Magnus acceleration of the ball (m/s^2, world): -Kd |v| v + k_M w x v (w in rad/s)."""
+    return -p.drag_kd_per_m * jnp.linalg.norm(v) * v + p.magnus_km * jnp.cross(w_world, v)
+
+
+def air_force(p: MjxBallParams, v, w_world):
+    """The same as a force (N, world), what the model gets through xfrc_applied."""
+    return p.ball_mass_kg * air_accel(p, v, w_world)
+
+
+def passes_through_blade(p: MjxBallParams, x0, x1, pos_a, quat_a, pos_b, quat_b):
+    """Did the ball centre, from x0 (paddle at pos_a, wxyz quat_a) to x1 (paddle at pos_b, quat_b),
+    cross the blade's mid-plane within its radius? (A soft contact too slow for the substep.)"""
+    b0 = rotation.quat_to_mat(quat_a).T @ (x0 - pos_a)                  # ball centre, paddle frame
+    b1 = rotation.quat_to_mat(quat_b).T @ (x1 - pos_b)
+    crossed = (b0[2] * b1[2] < 0) | ((b0[2] != 0) & (b1[2] == 0))
+    frac = b0[2] / jnp.where(crossed, b0[2] - b1[2], 1.0)
+    at = b0 + frac * (b1 - b0)
+    return crossed & (jnp.hypot(at[0], at[1]) < p.paddle_radius_m)
+
+
+def centre_line_crossing(x0, x1):
+    """(crossed the y = 0 plane between x0 and x1, the height z (m) where it did)."""
+    y_cross = (x0[1] * x1[1] < 0) | ((x0[1] != 0) & (x1[1] == 0))
+    fy = x0[1] / jnp.where(y_cross, x0[1] - x1[1], 1.0)
+    return y_cross, x0[2] + fy * (x1[2] - x0[2])
+
+
 def _while_loop_unrolled(cond_fun, body_fun, init_val, max_iter):
     """mjx.solver._while_loop_scan (the line search's loop: `max_iter` trips, each a cond that turns
     into a no-op once `cond_fun` fails) with its scan unrolled into straight-line code."""
@@ -511,15 +539,10 @@ class MjxBall:
         q_rel = q_rel * jnp.where(q_rel[0] < 0, -1.0, 1.0)
         w_local = rotation.quat_log(q_rel) / duration_s                     # rad/s, paddle frame
         v_pad = (p1 - p0) / duration_s
-        radius_pad, r_ball = p.paddle_radius_m, p.ball_radius_m
-        m, kd, km = p.ball_mass_kg, p.drag_kd_per_m, p.magnus_km
         ball_body = self._ball_body
 
         def pose(t):
             return p0 + v_pad * t, rotation.quat_mul(q0, rotation.quat_exp(w_local * t))
-
-        def blade_coords(ball_pos, pad_pos, pad_quat):
-            return rotation.quat_to_mat(pad_quat).T @ (ball_pos - pad_pos)  # ball centre, paddle frame
 
         def substep(carry, i):
             d, prev_on = carry
@@ -529,22 +552,14 @@ class MjxBall:
             x0 = d.qpos[0:3]
             v = d.qvel[0:3]
             w = rotation.quat_to_mat(d.qpos[3:7]) @ d.qvel[3:6]
-            force = m * (-kd * jnp.linalg.norm(v) * v + km * jnp.cross(w, v))
-            d = d.replace(xfrc_applied=d.xfrc_applied.at[ball_body, 0:3].set(force))
+            d = d.replace(xfrc_applied=d.xfrc_applied.at[ball_body, 0:3].set(air_force(p, v, w)))
             d = self.mjx_step(model, d)
             on = self._contacts(d)                                           # from this substep's collision pass
             onset = on & ~prev_on
             x1 = d.qpos[0:3]
             pos_b, quat_b = pose(t0 + h)
-            b0 = blade_coords(x0, pos_a, quat_a)
-            b1 = blade_coords(x1, pos_b, quat_b)
-            crossed = (b0[2] * b1[2] < 0) | ((b0[2] != 0) & (b1[2] == 0))
-            frac = b0[2] / jnp.where(crossed, b0[2] - b1[2], 1.0)
-            at = b0 + frac * (b1 - b0)
-            through = crossed & (jnp.hypot(at[0], at[1]) < radius_pad)
-            y_cross = (x0[1] * x1[1] < 0) | ((x0[1] != 0) & (x1[1] == 0))
-            fy = x0[1] / jnp.where(y_cross, x0[1] - x1[1], 1.0)
-            z_cross = x0[2] + fy * (x1[2] - x0[2])
+            through = passes_through_blade(p, x0, x1, pos_a, quat_a, pos_b, quat_b)
+            y_cross, z_cross = centre_line_crossing(x0, x1)
             out = dict(onset=onset, on=on, through=through, y_cross=y_cross, z_cross=z_cross, x_at=x0)
             return (d, on), out
 
