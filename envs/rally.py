@@ -195,13 +195,19 @@ class RallyEnv(Env):
                               if config.robot_mode == "dynamics" else None)
 
     # -------------------------------------------------------------- sizes
+    @staticmethod
+    def spaces() -> tuple[tuple[int, int], int]:
+        """(observation shape (frames, channels), action size): the task's, whatever the config, so a
+        checkpoint's policy is rebuilt without building an env (ttjax.trainers.rally.load_policy)."""
+        return (N_FRAMES, N_CHANNELS), robot.N_JOINTS
+
     @property
     def observation_size(self) -> tuple[int, int]:
-        return (N_FRAMES, N_CHANNELS)
+        return self.spaces()[0]
 
     @property
     def action_size(self) -> int:
-        return robot.N_JOINTS
+        return self.spaces()[1]
 
     @property
     def sim_dt(self) -> float:

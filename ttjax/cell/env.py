@@ -32,7 +32,7 @@ from flax import struct
 
 from envs import rewards
 from envs.base import Env, State
-from envs.rally import N_CHANNELS, N_FRAMES, finish_step, physics_finite
+from envs.rally import N_CHANNELS, N_FRAMES, RallyEnv, finish_step, physics_finite
 from ttjax import ball as tball
 from ttjax import latency, robot, samplers
 from ttjax.cell import ball_backend
@@ -156,13 +156,18 @@ class CellEnv(Env):
         self.config = _ScriptedView(latency=cfg.sensing.latency, episode_steps=cfg.episode_steps)
 
     # -------------------------------------------------------------- sizes
+    @staticmethod
+    def spaces() -> tuple[tuple[int, int], int]:
+        """(observation shape, action size): the rally env's (a policy moves between the two)."""
+        return RallyEnv.spaces()
+
     @property
     def observation_size(self) -> tuple[int, int]:
-        return (N_FRAMES, N_CHANNELS)
+        return self.spaces()[0]
 
     @property
     def action_size(self) -> int:
-        return robot.N_JOINTS
+        return self.spaces()[1]
 
     @property
     def sim_dt(self) -> float:

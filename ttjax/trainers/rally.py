@@ -492,23 +492,41 @@ def train(config_path, overrides, out_dir, resume=None) -> dict:
     return summary
 
 
+def policy_spaces(cfg: RallyConfig, file: str | None = None) -> tuple[tuple[int, ...], int]:
+    """(observation shape, action size) of `cfg`'s env: its class's `spaces()` where it has one
+    (envs.rally.RallyEnv, ttjax.cell.env.CellEnv: fixed by the task), else those of a built env."""
+    _, cls = _import_env_class(cfg.env_class, file)
+    spaces = getattr(cls, "spaces", None)
+    if callable(spaces):
+        obs, act = spaces()
+    else:
+        env = make_env(cfg, cfg.player, file)
+        obs, act = env.observation_size, env.action_size
+    return tuple(int(x) for x in obs), int(act)
+
+
 def load_policy(run_dir) -> tuple[dict, dict, policies.ObsNorm]:
-    """(params pytree, config dict, obs normalizer) of a finished or checkpointed rally run."""
+    """(params pytree, config dict, obs normalizer) of a finished or checkpointed rally run. The
+    policy is rebuilt from the config and the env class's sizes: no env is built or compiled."""
     from ttjax.checkpoint import Checkpointer
 
     run_dir = Path(run_dir)
+    file = str(run_dir / "config.json")
     cfg_dict = read_json(run_dir / "config.json", what="run config")
     if not isinstance(cfg_dict, dict):
-        raise InputError("top level must be a JSON object (a rally run's config)", file=str(run_dir / "config.json"), line=1)
-    cfg = config.from_dict(RallyConfig, cfg_dict, file=str(run_dir / "config.json"))
+        raise InputError("top level must be a JSON object (a rally run's config)", file=file, line=1)
+    cfg = config.from_dict(RallyConfig, cfg_dict, file=file)
     ckpt = Checkpointer(run_dir, must_exist=True)
-    ckpt.meta()                     # a missing or unreadable checkpoint is refused before the env is built
-    group = build_group(cfg, cfg.player, cfg.learner)
-    like = init_states(group, [cfg.seed])
-    state, _ = ckpt.restore(like)
-    theta = state.theta[0]
+    try:
+        ckpt.meta()                 # a missing or unreadable checkpoint is refused before anything is built
+        obs_shape, n_act = policy_spaces(cfg, file)
+        flat = policies.flat(policies.make(cfg.policy, obs_shape, n_act), jax.random.PRNGKey(0))
+        one = es.Strategy(cfg.learner.resolved()).init(jax.random.PRNGKey(0), flat.theta0, obs_shape[-1])
+        state, _ = ckpt.restore(jax.tree_util.tree_map(lambda x: x[None], one))    # a run of one seed
+    finally:
+        ckpt.close()
     norm = jax.tree_util.tree_map(lambda x: x[0], state.obs_norm)
-    return group.flat.unravel(theta), cfg_dict, norm
+    return flat.unravel(state.theta[0]), cfg_dict, norm
 
 
 def save_policy(out_dir: Path, cfg: RallyConfig, theta, obs_norm, update: int, wall_s: float = 0.0) -> Path:
