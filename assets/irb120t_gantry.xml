@@ -1,7 +1,9 @@
 <!--
   ABB IRB 120T on a 2-axis Festo gantry with a table-tennis paddle: 8 DOF
-  (gantry_x, gantry_y, j1..j6). Every number's source: assets/README.md and
-  ttjax/data/robot_limits.yaml (the file this model must agree with; a test checks it).
+  (gantry_x, gantry_y, j1..j6). Every number's source: assets/README.md. This file is the one
+  home of the joint ranges, the speed limits (the actuators' ctrlrange), masses, link offsets,
+  placement and the paddle's geometry (ttjax.robot.limits reads them from it); what MJCF cannot
+  hold (acceleration limits, the safety layer's table clearance) is in ttjax/data/robot_limits.yaml.
   Link offsets, axes, ranges and inertials: ROS-Industrial abb_irb120_support
   urdf/irb120t_3_58_macro.xacro (Apache-2.0). Geometry is primitive and visual only:
   the ball is analytic (REFERENCE.md "Why the ball is not an MJX contact body"), so no
@@ -45,7 +47,7 @@
   </default>
 
   <worldbody>
-    <!-- gantry_x = 0 puts the arm base at (rail_x_m, rail_y_m) of robot_limits.yaml; the
+    <!-- gantry_x = 0 puts the arm base at (0, -1.75, 0) (assets/README.md "Placement"); the
          rails are world-fixed, so their visuals belong to the scene (scene.xml). -->
     <body name="gantry_x_carriage" pos="0 -1.75 0">
       <inertial pos="0 0 0" mass="8.0" diaginertia="0.3 0.3 0.3"/>
@@ -117,7 +119,7 @@
   </worldbody>
 
   <actuator>
-    <!-- ctrlrange = joint speed limits (robot_limits.yaml), in m/s and rad/s.
+    <!-- ctrlrange = the joint speed limits (their one home; assets/README.md), in m/s and rad/s.
          kp = I w^2, kv = 2 I w: critically damped at w = 60 rad/s for the joint-space inertia
          diagonal I at the zero pose (README "Actuation"). -->
     <intvelocity name="gantry_x" class="gantry" joint="gantry_x" kp="109000" kv="3640" ctrlrange="-2.0 2.0"/>

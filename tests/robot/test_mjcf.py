@@ -1,5 +1,6 @@
-"""The MJCF agrees with robot_limits.yaml and REFERENCE.md, loads in MuJoCo and MJX, has no
-contact pairs, and its forward kinematics puts the flange where the link offsets say."""
+"""The MJCF (the one home of the robot's ranges, speed limits, masses, offsets and paddle: assets/
+README.md) agrees with REFERENCE.md, is what ttjax.robot.limits reads, loads in MuJoCo and MJX, has
+no contact pairs, and its forward kinematics puts the flange where the link offsets say."""
 
 import re
 from pathlib import Path
@@ -64,27 +65,47 @@ def test_loads_in_mujoco_and_mjx(mj):
     assert d.ncon == 0
 
 
-def test_joint_names_and_ranges_equal_limits_file(mj, limits_file):
+def test_joint_names_ranges_and_speeds_are_the_limits(mj, limits_file):
     names = [mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(mj.njnt)]
     assert tuple(names) == robot.JOINT_NAMES
-    np.testing.assert_allclose(mj.jnt_range[:, 0], limits_file["q_min"], atol=1e-7)
-    np.testing.assert_allclose(mj.jnt_range[:, 1], limits_file["q_max"], atol=1e-7)
     assert np.all(mj.jnt_limited)
     assert [mj.jnt_type[i] for i in range(2)] == [mujoco.mjtJoint.mjJNT_SLIDE] * 2
     assert all(mj.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE for i in range(2, 8))
-    # Actuators: velocity command range = speed limit; integrated target range = joint range.
-    np.testing.assert_allclose(mj.actuator_ctrlrange[:, 1], limits_file["qd_max"], rtol=1e-7)
-    np.testing.assert_allclose(mj.actuator_ctrlrange[:, 0], -limits_file["qd_max"], rtol=1e-7)
+    # Actuators: velocity command range = speed limit (symmetric); integrated target range = joint range.
+    np.testing.assert_array_equal(mj.actuator_trnid[:, 0], np.arange(8))
+    np.testing.assert_array_equal(mj.actuator_ctrlrange[:, 0], -mj.actuator_ctrlrange[:, 1])
     np.testing.assert_allclose(mj.actuator_actrange, mj.jnt_range)
+    # What the limits module reads is the MJCF's, and the safety layer's blade is its blade.
+    np.testing.assert_array_equal(limits_file["q_min"], mj.jnt_range[:, 0])
+    np.testing.assert_array_equal(limits_file["q_max"], mj.jnt_range[:, 1])
+    np.testing.assert_array_equal(limits_file["qd_max"], mj.actuator_ctrlrange[:, 1])
     lim = robot.default_limits()
-    np.testing.assert_allclose(lim.q_min, mj.jnt_range[:, 0], atol=1e-6)
-    np.testing.assert_allclose(lim.qd_max, limits_file["qd_max"], rtol=1e-6)
+    np.testing.assert_array_equal(lim.q_min, np.float32(mj.jnt_range[:, 0]))
+    np.testing.assert_array_equal(lim.qd_max, np.float32(mj.actuator_ctrlrange[:, 1]))
+    a, b, h = mj.geom("paddle_blade").size
+    assert float(lim.paddle_radius_m) == pytest.approx(np.sqrt(a * b), rel=1e-7)
+    assert float(lim.paddle_half_thickness_m) == pytest.approx(h, rel=1e-7)
 
 
-def test_ranges_and_speeds_match_reference_md(limits_file):
+def _reference():
     if not REFERENCE_MD.is_file():
         pytest.skip(f"{REFERENCE_MD} not present")
-    text = REFERENCE_MD.read_text()
+    return REFERENCE_MD.read_text()
+
+
+def _reference_offsets():
+    """The IRB 120 link offsets of REFERENCE.md "Robot" (xacro <origin>), joint -> (3,) m."""
+    text = _reference()
+    block = re.search(r"IRB 120 link offsets.*?:\n(.*?)\n- ", text, re.S).group(1)
+    off = {"j1": np.zeros(3)}
+    for m in re.finditer(r"j(\d) \+([\d.]+) ([xyz])", block):
+        off[f"j{m.group(1)}"] = float(m.group(2)) * np.eye(3)["xyz".index(m.group(3))]
+    assert sorted(off) == [f"j{i}" for i in range(1, 7)]
+    return off
+
+
+def test_ranges_speeds_masses_offsets_match_reference_md(mj):
+    text = _reference()
     ranges = re.search(r"Joint ranges \(deg\): (.*?)\.\n", text, re.S).group(1)
     lo, hi = [], []
     for m in re.finditer(r"j(\d) (?:\+-(\d+)|(-?\d+)\.\.\+?(-?\d+))", ranges):
@@ -95,29 +116,19 @@ def test_ranges_and_speeds_match_reference_md(limits_file):
     speeds = re.search(r"Max joint speeds IRB 120T \(deg/s\): ([\d, ]+)", text).group(1)
     speeds = [float(s) for s in speeds.split(",")]
     assert len(lo) == 6 and len(speeds) == 6
-    np.testing.assert_allclose(np.rad2deg(limits_file["q_min"][2:]), lo, atol=1e-9)
-    np.testing.assert_allclose(np.rad2deg(limits_file["q_max"][2:]), hi, atol=1e-9)
-    np.testing.assert_allclose(np.rad2deg(limits_file["qd_max"][2:]), speeds, atol=1e-9)
+    # The MJCF writes radians to 8 decimals: 4e-9 rad, 2.4e-7 deg (float32's resolution is 2.4e-7 rad).
+    np.testing.assert_allclose(np.rad2deg(mj.jnt_range[2:, 0]), lo, atol=1e-6)
+    np.testing.assert_allclose(np.rad2deg(mj.jnt_range[2:, 1]), hi, atol=1e-6)
+    np.testing.assert_allclose(np.rad2deg(mj.actuator_ctrlrange[2:, 1]), speeds, atol=1e-6)
     masses = re.search(r"URDF masses \(kg\): base ([\d.]+), links ([\d.,\s]+)", text)
     ref = [float(masses.group(1))] + [float(x) for x in re.findall(r"\d+\.\d+", masses.group(2))]
-    got = [limits_file["masses_kg"][b] for b in ("base_link", "link_1", "link_2", "link_3", "link_4",
-                                                  "link_5", "link_6")]
+    got = [mj.body(b).mass[0] for b in ("base_link", "link_1", "link_2", "link_3", "link_4", "link_5", "link_6")]
     np.testing.assert_allclose(got, ref)
-
-
-def test_masses_and_offsets_equal_limits_file(mj, limits_file):
-    for body, mass in limits_file["masses_kg"].items():
-        assert mj.body(body).mass[0] == pytest.approx(mass, rel=1e-9), body
-    for joint, offset in limits_file["link_offsets_m"].items():
+    for joint, offset in _reference_offsets().items():
         np.testing.assert_allclose(mj.body(mj.joint(joint).bodyid[0]).pos, offset, atol=1e-12, err_msg=joint)
-    paddle = limits_file["paddle"]
-    np.testing.assert_allclose(mj.body("paddle").pos, [paddle["extension_m"] + paddle["blade_length_m"] / 2, 0, 0],
-                               atol=1e-9)
-    np.testing.assert_allclose(mj.geom("paddle_blade").size, [paddle["blade_length_m"] / 2,
-                                                              paddle["blade_width_m"] / 2, paddle["thickness_m"] / 2])
-    place = limits_file["placement"]
-    np.testing.assert_allclose(mj.body("gantry_x_carriage").pos, [place["rail_x_m"], place["rail_y_m"],
-                                                                  place["base_z_m"]])
+    # The paddle: the blade's centre half a blade length past the end of seed 000's extension.
+    ext_m = float(re.search(r"on a ([\d.]+) mm extension", text).group(1)) / 1000
+    np.testing.assert_allclose(mj.body("paddle").pos, [ext_m + mj.geom("paddle_blade").size[0], 0, 0], atol=1e-9)
 
 
 def test_timestep_is_policy_step_over_substeps(mj, limits_file):
@@ -132,13 +143,13 @@ def _rot_z(angle):
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def test_zero_pose_flange_where_link_offsets_say(limits_file, mjx_kin):
-    """By hand: base at the placement, arm frame turned +90 deg about z, upright arm with
-    j2..j4 offsets stacked on z and j5, j6 offsets along the arm's x."""
-    off = limits_file["link_offsets_m"]
-    place = limits_file["placement"]
+def test_zero_pose_flange_where_link_offsets_say(mj, mjx_kin):
+    """By hand: base at the placement (the carriage's position, assets/README.md "Placement"), arm
+    frame turned +90 deg about z, upright arm with REFERENCE.md's j2..j4 offsets stacked on z and
+    j5, j6 offsets along the arm's x."""
+    off = _reference_offsets()
     arm = np.sum([off[j] for j in ("j1", "j2", "j3", "j4", "j5", "j6")], axis=0)  # (0.374, 0, 0.63)
-    expected = np.array([place["rail_x_m"], place["rail_y_m"], place["base_z_m"]]) + _rot_z(np.pi / 2) @ arm
+    expected = mj.body("gantry_x_carriage").pos + _rot_z(np.pi / 2) @ arm
     pos, rot = (np.asarray(x) for x in mjx_kin["flange"])
     np.testing.assert_allclose(pos[0], expected, atol=1e-3)
     np.testing.assert_allclose(rot[0], _rot_z(np.pi / 2), atol=1e-5)
@@ -146,7 +157,7 @@ def test_zero_pose_flange_where_link_offsets_say(limits_file, mjx_kin):
     np.testing.assert_allclose(pos[1], expected + [*GANTRY_SHIFT_M, 0], atol=1e-3)
 
 
-def test_plain_chain_equals_mjx_kinematics(mjx_kin):
+def test_plain_chain_equals_mjx_kinematics(mj, mjx_kin):
     lim = robot.default_limits()
     qs = mjx_kin["qs"]
     pos_mjx, rot_mjx = mjx_kin["paddle"]
@@ -159,14 +170,13 @@ def test_plain_chain_equals_mjx_kinematics(mjx_kin):
     np.testing.assert_allclose(p_np, np.asarray(pos_mjx[0]), atol=1e-5)
     # The paddle centre is the extension + half a blade out along the flange x axis, and the
     # blade plane holds that axis (face normal perpendicular to it).
-    paddle = read_limits_file()["paddle"]
+    reach = mj.body("paddle").pos[0]                     # extension + half a blade
     f_pos, f_rot = jax.vmap(lambda q: robot.chain_flange_pose(lim.chain, q))(qs)
     arm = np.asarray(pos_ch - f_pos)
     tool_x = np.asarray(f_rot[:, :, 0])
     np.testing.assert_allclose(np.einsum("ni,ni->n", arm, tool_x),
-                               paddle["extension_m"] + paddle["blade_length_m"] / 2, atol=1e-5)
-    np.testing.assert_allclose(np.linalg.norm(arm, axis=-1), paddle["extension_m"] + paddle["blade_length_m"] / 2,
-                               atol=1e-5)
+                               reach, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(arm, axis=-1), reach, atol=1e-5)
     np.testing.assert_allclose(np.einsum("ni,ni->n", np.asarray(rot_ch[:, :, 2]), tool_x), 0, atol=1e-5)
 
 

@@ -31,8 +31,8 @@ HIDDEN = {
     "damping_frac_kv": (N_J, "x MJCF kv", "joint viscous damping (dof_damping) as a fraction of the MJCF's kv"),
     "frictionloss": (N_J, "N or N m", "joint dry friction (dof_frictionloss)"),
     "delay_ms": (N_J, "ms", "command-to-motion delay of the joint's controller"),
-    "qd_limit_frac": (N_J, "x qd_max", "the controller's own speed limit as a fraction of robot_limits.yaml"),
-    "qdd_limit_frac": (N_J, "x qdd_max", "the controller's own acceleration limit as a fraction of robot_limits.yaml"),
+    "qd_limit_frac": (N_J, "x qd_max", "the controller's own speed limit as a fraction of the robot's (the MJCF's ctrlrange)"),
+    "qdd_limit_frac": (N_J, "x qdd_max", "the controller's own acceleration limit as a fraction of the robot's (robot_limits.yaml)"),
     "latency_offset_ms": (N_LAT, "ms", "the cell's offset of each Table 4 latency component's mean"),
 }
 

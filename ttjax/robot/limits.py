@@ -1,7 +1,10 @@
-"""Joint limits and the kinematic chain of the 8-DOF robot, read from robot_limits.yaml.
+"""Joint limits and the kinematic chain of the 8-DOF robot.
 
-`robot_limits.yaml` is the single source of the joint ranges, speeds, accelerations and
-masses (cited there); the kinematic chain is read from the MJCF so the two cannot drift.
+One home per number: the MJCF (assets/irb120t_gantry.xml, sources in assets/README.md) holds
+what MJCF can say (joint ranges, the speed limits as its actuators' ctrlrange, masses, link
+offsets, placement, the paddle's geometry); robot_limits.yaml holds the rest (acceleration
+limits, the safety layer's table clearance and braking, the home pose, the control timing).
+Both are read here; nothing is copied from one into the other.
 """
 
 from __future__ import annotations
@@ -78,7 +81,13 @@ def _need(entry: dict, key: str, where: str):
 
 @functools.lru_cache(maxsize=4)
 def read_limits_file(path: str | None = None) -> dict:
-    """The parsed limits file, with every joint converted to SI (m, rad)."""
+    """The limits file parsed, with per joint (in JOINT_NAMES order, SI: m, rad) `q_min`, `q_max`
+    (the MJCF's joint ranges), `qd_max` (its intvelocity actuators' ctrlrange) and `qdd_max` (the
+    file's `accel_max_mps2` for a slide joint, `accel_max_degps2` for a hinge)."""
+    import mujoco
+
+    from ttjax.robot.model import load_mjmodel
+
     path = Path(path) if path else LIMITS_PATH
     if not path.is_file():
         raise InputError("robot limits file not found", file=str(path))
@@ -90,25 +99,31 @@ def read_limits_file(path: str | None = None) -> dict:
     if names != JOINT_NAMES:
         raise InputError(f"joints must be {list(JOINT_NAMES)} in this order, got {list(names)}",
                          file=str(path), field="joints")
-    out = {"q_min": [], "q_max": [], "qd_max": [], "qdd_max": []}
-    for j in joints:
+    mj = load_mjmodel()
+    accel = []
+    for i, j in enumerate(joints):
         where = f"joints.{j['name']}"
-        if j.get("type") == "slide":
-            lo, hi = _need(j, "range_m", where)
-            v, a = _need(j, "speed_max_mps", where), _need(j, "accel_max_mps2", where)
-        elif j.get("type") == "hinge":
-            lo, hi = np.deg2rad(_need(j, "range_deg", where))
-            v = np.deg2rad(_need(j, "speed_max_degps", where))
-            a = np.deg2rad(_need(j, "accel_max_degps2", where))
-        else:
-            raise InputError(f"type must be slide or hinge, got {j.get('type')!r}", file=str(path),
-                             field=f"{where}.type")
-        if not (lo < hi and v > 0 and a > 0):
-            raise InputError("need range lo < hi and positive speed and acceleration", file=str(path),
-                             field=where)
-        for k, x in zip(out, (lo, hi, v, a)):
-            out[k].append(float(x))
-    result = {k: np.asarray(v) for k, v in out.items()}
+        slide = mj.jnt_type[i] == mujoco.mjtJoint.mjJNT_SLIDE
+        key, other = ("accel_max_mps2", "accel_max_degps2") if slide else ("accel_max_degps2", "accel_max_mps2")
+        if other in j:
+            raise InputError(f"'{other}' on a {'slide' if slide else 'hinge'} joint (the MJCF's): use '{key}'",
+                             file=str(path), field=f"{where}.{other}")
+        a = float(_need(j, key, where))
+        if not a > 0:
+            raise InputError(f"must be > 0, got {a}", file=str(path), field=f"{where}.{key}")
+        accel.append(a if slide else float(np.deg2rad(a)))
+    qd_max = np.zeros(N_JOINTS)
+    for k in range(mj.nu):
+        jid = int(mj.actuator_trnid[k, 0])
+        lo, hi = mj.actuator_ctrlrange[k]
+        if not (mj.actuator_ctrllimited[k] and lo == -hi and hi > 0):
+            raise InputError("each joint's actuator needs a symmetric ctrlrange (its speed limit)",
+                             file=str(ROBOT_XML), field=f"actuator {JOINT_NAMES[jid]}")
+        qd_max[jid] = hi
+    if not np.all(qd_max > 0) or not np.all(mj.jnt_limited[:N_JOINTS]):
+        raise InputError("every joint needs a range and an actuator with a ctrlrange", file=str(ROBOT_XML))
+    result = {"q_min": mj.jnt_range[:N_JOINTS, 0].copy(), "q_max": mj.jnt_range[:N_JOINTS, 1].copy(),
+              "qd_max": qd_max, "qdd_max": np.asarray(accel)}
     result.update({k: raw[k] for k in raw if k != "joints"})
     return result
 
@@ -169,18 +184,21 @@ def chain_from_mjmodel(model) -> KinematicChain:
 
 @functools.lru_cache(maxsize=1)
 def default_limits() -> RobotLimits:
-    """Limits of robot_limits.yaml and the chain of assets/irb120t_gantry.xml."""
+    """The limits (`read_limits_file`) and the chain of assets/irb120t_gantry.xml; the safety layer's
+    blade is the equal-area disc of the MJCF's elliptical blade, its half thickness the blade's."""
     from ttjax.constants import TABLE_HALF_LENGTH_M, TABLE_HALF_WIDTH_M
     from ttjax.robot.model import load_mjmodel
 
     lim = read_limits_file()
     paddle = lim["paddle"]
+    mj = load_mjmodel()
+    blade = mj.geom("paddle_blade").size                 # ellipsoid semi-axes (m): length, width, thickness
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     return RobotLimits(
         q_min=f32(lim["q_min"]), q_max=f32(lim["q_max"]), qd_max=f32(lim["qd_max"]),
-        qdd_max=f32(lim["qdd_max"]), chain=chain_from_mjmodel(load_mjmodel()),
-        paddle_radius_m=f32(np.sqrt(paddle["blade_length_m"] * paddle["blade_width_m"]) / 2),
-        paddle_half_thickness_m=f32(paddle["thickness_m"] / 2),
+        qdd_max=f32(lim["qdd_max"]), chain=chain_from_mjmodel(mj),
+        paddle_radius_m=f32(np.sqrt(blade[0] * blade[1])),
+        paddle_half_thickness_m=f32(blade[2]),
         table_clearance_m=f32(paddle["table_clearance_m"]),
         table_brake_mps2=f32(paddle["table_brake_mps2"]),
         table_half_extent_m=f32([TABLE_HALF_WIDTH_M, TABLE_HALF_LENGTH_M]))

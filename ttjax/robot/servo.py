@@ -13,7 +13,7 @@ Both take a joint-velocity command (8,) per policy step. The servo surrogate, pe
 - the actuator's speed and acceleration limits `qd_max`, `qdd_max` (None: the RobotLimits').
 
 The defaults (ttjax/data/servo_params.json, written by ttjax.robot.fit_servo) have no delay, no
-second-order term and the robot_limits.yaml limits; a fitted `servo_model.json` (`ttjax
+second-order term and the robot's limits (ttjax.robot.default_limits); a fitted `servo_model.json` (`ttjax
 sysid-robot`, `save_servo_model`) carries them all, per joint, with its provenance.
 """
 

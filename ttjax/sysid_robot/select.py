@@ -35,7 +35,7 @@ class Context:
     windows: object
     arrays: dict
     limits: object
-    default: np.ndarray          # (8, 5) the robot's default parameters (limits from robot_limits.yaml)
+    default: np.ndarray          # (8, 5) the robot's default parameters (limits from ttjax.robot.default_limits)
     lo: np.ndarray
     hi: np.ndarray
     weights: np.ndarray          # (F + 1, N): train windows of each fold, then all windows
