@@ -256,19 +256,23 @@ def test_finds_the_hidden_effect(kind, expected):
 def test_a_candidate_near_significance_on_the_subset_is_confirmed_on_all():
     """LoopConfig.confirm_z: a candidate that the search subset finds only nearly significant is
     tested again on every trajectory by the same rule, and accepted there. A 0.3 m/s wind on 24
-    throws, a 6-throw subset, and a held-out bar raised for the test (z 16; the subset scores the
-    wind z ~11, all 24 throws ~21). Magnus with a free spin explains the subset about as well (z ~11,
-    a gain within the equal margin): the re-test takes the simpler, shared explanation."""
+    throws, a 6-throw subset, and a bar raised for the test (z 21: the subset scores the wind's
+    held-out error z ~11 and its forecast z ~20, which since the rule also passes on the forecast
+    alone (9a68496) a bar of 16 let through on the subset; all 24 throws: held-out z ~21, forecast
+    z ~34). Magnus with a free spin explains the subset about as well (z ~11, a gain within the
+    equal margin) and passes on all too: the re-test takes the simpler, shared explanation."""
     traj = _data("wind", 1, n=24, wind_mps=0.3)
     seg = segment.segment(traj)
     traj, seg, _ = segment.split_at_unmodelled(traj, seg)
-    cfg = dataclasses.replace(CONFIG, search_trajectories=6, significance_z=16.0, confirm_z=8.0, seed=2)
+    cfg = dataclasses.replace(CONFIG, search_trajectories=6, significance_z=21.0, confirm_z=8.0, seed=2)
     problem = loop.prepare(traj, seg, cfg)
     res = loop.search(problem, cfg, log=lambda m: None)
     wind = [s for s in res["steps"] if s["effect"] == "wind" and "paired_z" in s]
-    assert wind and wind[0]["accepted"] and wind[0]["paired_z"] < cfg.significance_z      # not on the subset alone
+    assert wind and wind[0]["accepted"] and not wind[0]["significant"]      # not on the subset alone
+    assert max(wind[0]["paired_z"], wind[0]["forecast_paired_z"]) < cfg.significance_z
     confirmed = wind[0]["on_all_trajectories"]
-    assert confirmed["significant"] and confirmed["n_trajectories"] == 24 and confirmed["paired_z"] > cfg.significance_z
+    assert confirmed["significant"] and confirmed["n_trajectories"] == 24
+    assert max(confirmed["paired_z"], confirmed["forecast_paired_z"]) > cfg.significance_z
     assert res["final"].effects == ("wind",)
     assert res["final"].holdout_rmse <= 1.2 * problem.seg.noise_floor_m
 
