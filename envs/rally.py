@@ -24,6 +24,7 @@ the ABB/Festo action delays to the robot.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Any
 
@@ -129,6 +130,10 @@ def _sampler(spec: str, model, params, n_candidates: int, spin=None):
         return lambda key: samplers.sample_recorded(key, rec)
     boxes = samplers.distribution_from_file(spec.split(":", 1)[1]) if spec.startswith("file:") \
         else samplers.distribution(spec)
+    return _box_sampler(boxes, model, params, n_candidates, spin)
+
+
+def _box_sampler(boxes, model, params, n_candidates: int, spin=None):
     return lambda key: samplers.sample_throw(key, boxes, model, params, n_candidates, spin=spin)
 
 
@@ -193,6 +198,15 @@ class RallyEnv(Env):
         self.home_paddle = jax.tree_util.tree_map(np.asarray, jax.jit(self._paddle_pose)(self.q_home))
         self.home_mjx_data = (jax.jit(robot.make_dynamics_data)(self.mjx_model, self.q_home)
                               if config.robot_mode == "dynamics" else None)
+
+    def with_throw_boxes(self, boxes) -> "RallyEnv":
+        """This env with its table throws drawn from `boxes` (a samplers.distribution pytree; its arrays
+        may be traced: a sweep's players batched as an env parameter, ttjax/trainers/_rally/players.py),
+        everything else shared."""
+        env = copy.copy(self)
+        env.sample_throw = _box_sampler(boxes, self.ball_model, self.ball_params, self.config.throw_candidates,
+                                        self.throw_spin)
+        return env
 
     # -------------------------------------------------------------- sizes
     @staticmethod

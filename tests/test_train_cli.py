@@ -102,14 +102,14 @@ def test_resume_may_change_the_speed_switches_only():
     from ttjax.errors import InputError
     from ttjax.trainers import rally
 
-    saved = rally._config_dict(rally.RallyConfig())
+    saved = rally.config_dict(rally.RallyConfig())
     del saved["speed"], saved["learner"]["speed"]              # a config.json of before
-    here = rally._config_dict(config.from_dict(rally.RallyConfig, {
+    here = rally.config_dict(config.from_dict(rally.RallyConfig, {
         "speed": {"lanes_one_batch": False}, "env": {"speed": {"unroll_impacts": True}},
         "learner": {"speed": {"compact_fraction": 2, "compact_group": False}}}))
-    rally._check_resume(here, saved, 0, None)
+    rally.check_resume(here, saved, 0, None)
     with pytest.raises(InputError, match="learner.sigma"):
-        rally._check_resume({**here, "learner": {**here["learner"], "sigma": 0.5}}, saved, 0, None)
+        rally.check_resume({**here, "learner": {**here["learner"], "sigma": 0.5}}, saved, 0, None)
 
 
 def test_unknown_key_names_line(tmp_path, capsys):
@@ -145,8 +145,9 @@ def test_sweep_splits_a_players_batch_into_runs(tmp_path, monkeypatch):
     # The reacher has no throw boxes, so stand in one compiled batch of its lanes for two
     # "players": the sweep must split lanes player-major into per-player runs and tables.
     from ttjax.trainers import rally
+    from ttjax.trainers._rally import sweep as sweep_mod
 
-    monkeypatch.setattr(rally, "build_player_batch",
+    monkeypatch.setattr(sweep_mod, "build_player_batch",
                         lambda cfg, players, n, learner, file=None: rally.build_group(cfg, players[0], learner, file))
     p = tmp_path / "sweep.yaml"
     p.write_text(CONFIG.replace("updates: 4", "updates: 2") + "players: [a, b]\npresets: [bgs_sim]\nseeds: [0, 1]\n")

@@ -315,7 +315,7 @@ def train_sim(cfg: ISR2Config, distribution: str, updates: int, out_dir: Path, i
         states = states.replace(theta=jnp.broadcast_to(jnp.asarray(theta), states.theta.shape),
                                 obs_norm=jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), norm))
     ckpt = Checkpointer(out_dir)
-    cfg_dict = rally._config_dict(rcfg)
+    cfg_dict = rally.config_dict(rcfg)
     meta = {"config": cfg_dict, "seeds": seeds, "update": 0, "wall_s": 0.0}
     resumed = ckpt.latest() is not None
     if resumed:  # a rerun continues the round from its last checkpoint (same seeds, same keys)
@@ -324,7 +324,7 @@ def train_sim(cfg: ISR2Config, distribution: str, updates: int, out_dir: Path, i
     if resumed:
         run.truncate("update", int(meta["update"]))
     write_json(out_dir / "config.json", {**cfg_dict, "seeds": seeds})
-    states, _ = rally._train_group(rcfg, group, seeds, run, ckpt, states, meta, label=label)
+    states, _ = rally.train_group(rcfg, group, seeds, run, ckpt, states, meta, label=label)
     run.learning_curve("update", ["return_mean"] + [f"return_mean_seed{s}" for s in seeds], title=label)
     run.close()
     ckpt.close()
@@ -974,7 +974,7 @@ def _summary(r: dict) -> dict:
 def _device() -> str:
     from ttjax.trainers import rally
 
-    return rally._device()
+    return rally.device_name()
 
 
 def _strip(report: dict) -> dict:

@@ -204,3 +204,25 @@ def test_a_fitted_bounce_scatter_is_drawn_per_episode_and_turns_the_bounce(tmp_p
     slow, fast = (step(air.replace(info={**air.info, "drag_kd_offset_per_m": jnp.float32(d)}), jnp.zeros(8))
                   for d in (0.05, 0.0))
     assert float(slow.data.ball.vel[1]) > float(fast.data.ball.vel[1]) + 1e-3     # less speed along -y
+
+
+def test_throw_boxes_are_an_env_parameter(rig):
+    """A sweep batches its players as the env's throw boxes (with_throw_boxes, vmapped over the
+    boxes): with player 3's boxes the rig's env (s2r_oracle) draws what player 3's own env draws."""
+    from ttjax import samplers
+
+    env, _, _ = rig
+    p3 = RallyEnv(RallyConfig(kinematics="chain", ball_distribution="player3_M0"))
+    keys = jax.random.split(jax.random.PRNGKey(4), 4)
+    both = jax.tree_util.tree_map(lambda *x: jnp.stack(x), samplers.distribution("s2r_oracle"),
+                                  samplers.distribution("player3_M0"))
+
+    @jax.jit
+    def draw(keys, both):                                    # one compile for both sides
+        return (jax.vmap(p3.sample_throw)(keys),
+                jax.vmap(lambda b: jax.vmap(env.with_throw_boxes(b).sample_throw)(keys))(both))
+
+    want, per_box = draw(keys, both)
+    jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a[1], b, rtol=1e-5, atol=1e-6), per_box, want)
+    first = jax.tree_util.tree_leaves(per_box)[0]
+    assert not np.allclose(np.asarray(first[0]), np.asarray(first[1]))   # the other player's throws differ
