@@ -1,9 +1,11 @@
 """Rally env throughput at batch sizes 1k..64k on the device at hand, everything on, as JSON.
 
-Usage (GPU, the lead): python experiments/bench/env_bench.py --json
+Usage (GPU, the lead): python experiments/bench/env_bench.py --json [--rollout training|open-loop]
    [--modes servo,dynamics] [--kinematics mjx,chain] [--batches 1024,...] [--steps 200] [--out FILE]
-Each row is one `ttjax.cli.bench.measure_env` (auto-reset lax.scan of --steps policy steps:
-latency lines, ball with impacts, safety layer, rewards, observation history), compile excluded.
+Each row is one `ttjax.cli.bench.measure_training_rollout` (the default: B BGS training episodes of
+the shipped policy, compacted as they end, the env steps the live episodes took) or, with
+--rollout open-loop, `measure_env` (auto-reset lax.scan of --steps policy steps of a smooth
+command); latency lines, ball with impacts, safety layer, rewards, observation history; compile excluded.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from ttjax.cli.bench import device_name, measure_env  # noqa: E402
+from ttjax.cli.bench import device_name, measure_env, measure_training_rollout  # noqa: E402
 from ttjax.runs import write_json  # noqa: E402
 
 
@@ -24,7 +26,9 @@ def main(argv=None) -> int:
     p.add_argument("--batches", default="1024,4096,16384,65536")
     p.add_argument("--modes", default="servo,dynamics")
     p.add_argument("--kinematics", default="mjx,chain")
-    p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--steps", type=int, default=100, help="open-loop steps (the training rollout: the preset's horizon)")
+    p.add_argument("--rollout", choices=["training", "open-loop"], default="training")
+    p.add_argument("--policy", default="shipped", help="training rollout's policy (ttjax bench env --policy)")
     p.add_argument("--dynamics-max-batch", type=int, default=65536)
     p.add_argument("--out", default=None, help="JSON file (default experiments/bench/env_bench_<device>.json)")
     p.add_argument("--json", action="store_true", help="print the JSON to stdout")
@@ -36,7 +40,8 @@ def main(argv=None) -> int:
                 if mode == "dynamics" and b > a.dynamics_max_batch:
                     continue
                 try:
-                    r = measure_env(b, a.steps, mode, kin)
+                    r = (measure_training_rollout(b, mode, kin, policy=a.policy) if a.rollout == "training"
+                         else measure_env(b, a.steps, mode, kin))
                 except Exception as err:  # e.g. out of memory at the largest batch: record it, go on
                     r = {"batch": b, "mode": mode, "kinematics": kin, "error": f"{type(err).__name__}: {str(err)[:200]}"}
                 rows.append(r)

@@ -1,7 +1,13 @@
 """`ttjax bench env`: policy steps per second of the rally env, everything on, on this device.
 
-Latency lines, ball with impacts, safety layer, rewards, observation history and auto-reset are
-all in the measured step; the rollout is one `lax.scan` over K steps of B envs, timed after compile.
+`--rollout training` (the default) times what BGS trains on: B episodes of the policy (the
+shipped update-24700 CNN with its observation statistics, or `--policy DIR|random`), each a
+perturbation theta + sigma eps as a `bgs_sim` update draws them, normalised observations, played
+until every episode has ended or the preset's horizon (es.make_batch_rollout, compacted as
+episodes end, the learner's default speed switches); the figure counts the env steps the live
+episodes took. `--rollout open-loop` times B envs under a smooth command through `AutoReset` for
+`--steps` steps, the env alone. Latency lines, ball with impacts, safety layer, rewards and the
+observation history are in both; timed after compile, best of `--repeats`.
 """
 
 from __future__ import annotations
@@ -24,6 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--substeps", type=int, default=None, help="physics steps per policy step (default: the env's)")
     parser.add_argument("--no-latency", action="store_true", help="turn the Table 4 delays off")
     parser.add_argument("--repeats", type=int, default=2, help="timed rollouts; the best is reported")
+    parser.add_argument("--rollout", choices=["training", "open-loop"], default="training",
+                        help="training: BGS's episodes of a policy; open-loop: a smooth command through AutoReset")
+    parser.add_argument("--policy", default="shipped",
+                        help="training rollout's policy: 'shipped' (experiments/results/h200_bgs_warm_24700), "
+                             "'random' (the CNN's init) or a rally run folder")
     parser.add_argument("--json", action="store_true", help="print one JSON object only")
 
 
@@ -101,12 +112,98 @@ def measure_env(batch: int, steps: int, mode: str = "servo", kinematics: str = "
             "pool_refills": int(state.refills)}
 
 
+SHIPPED = "experiments/results/h200_bgs_warm_24700"
+
+
+def _policy_dir(spec: str):
+    """--policy's run folder (None: 'random'), checked before any work."""
+    from pathlib import Path
+
+    from ttjax.trainers import rally
+
+    if spec == "random":
+        return None
+    path = Path(__file__).resolve().parents[2] / SHIPPED if spec == "shipped" else Path(spec)
+    return rally.check_run_folder(str(path), field="--policy")
+
+
+def _policy(spec: str, obs_shape, n_act):
+    """(FlatPolicy, theta (d,), ObsNorm, its normalised-observation clip, what it is) of --policy."""
+    import jax
+    from jax.flatten_util import ravel_pytree
+
+    from ttjax import config, policies
+    from ttjax.trainers import rally
+
+    path = _policy_dir(spec)
+    if path is None:
+        pcfg = policies.PolicyConfig()
+        flat = policies.flat(policies.make(pcfg, obs_shape, n_act), jax.random.PRNGKey(0))
+        return flat, flat.theta0, policies.ObsNorm.create(obs_shape[-1]), pcfg.obs_clip, f"random init ({pcfg.kind})"
+    params, cfg, norm = rally.load_policy(path)
+    pcfg = config.from_dict(policies.PolicyConfig, cfg.get("policy", {}), file=str(path / "config.json"),
+                            prefix="policy.")
+    flat = policies.flat(policies.make(pcfg, obs_shape, n_act), jax.random.PRNGKey(0))
+    what = "update-24700, shipped" if spec == "shipped" else str(path)
+    return flat, ravel_pytree(params)[0], norm, pcfg.obs_clip, f"{what} ({pcfg.kind})"
+
+
+def measure_training_rollout(batch: int, mode: str = "servo", kinematics: str = "mjx", substeps: int | None = None,
+                             latency: bool = True, repeats: int = 2, policy: str = "shipped") -> dict:
+    """Env steps per second of `batch` BGS training episodes (module docstring), compile excluded."""
+    import jax
+    import jax.numpy as jnp
+
+    from envs.rally import RallyConfig, RallyEnv
+    from ttjax.errors import InputError
+    from ttjax.learners import es
+    from ttjax.trainers import rally
+
+    for name, value in (("batch", batch), ("repeats", repeats), ("substeps", substeps)):
+        if value is not None and value < 1:
+            raise InputError(f"must be >= 1, got {value}", field=f"--{name}")
+    _policy_dir(policy)                                  # a bad --policy before any work
+    kw = {} if substeps is None else {"substeps": substeps}
+    env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, **kw))
+    obs_shape, n_act = env.spaces()
+    flat, theta, norm, obs_clip, what = _policy(policy, obs_shape, n_act)
+    lcfg = es.ESConfig(preset="bgs_sim").resolved()
+    sp = lcfg.speed
+    rollouts = es.make_batch_rollout(env, flat, lcfg.horizon, rally.action_scale(env), obs_clip, lcfg.obs_norm,
+                                     min_batch=sp.compact_min_batch, fraction=sp.compact_fraction,
+                                     stages=sp.compact_stages, more_above=sp.compact_more_above)
+    k_eps, k_env = jax.random.split(jax.random.PRNGKey(0))
+    thetas = theta + lcfg.sigma * jax.random.normal(k_eps, (batch, theta.shape[0]), jnp.float32)
+    keys = jax.random.split(k_env, batch)
+    run = jax.jit(lambda th, k: rollouts(th, norm, k))
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(run(thetas, keys))
+    first_s = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(run(thetas, keys))
+        best = min(best, time.perf_counter() - t0)
+    steps = jax.device_get(out.steps)
+    live = float(steps.sum())
+    return {"rollout": "training", "policy": what, "policy_steps_per_s": live / best,
+            "physics_steps_per_s": live * env.n_substeps / best, "episodes": batch, "horizon": lcfg.horizon,
+            "mean_episode_steps": float(steps.mean()), "longest_episode_steps": int(steps.max()),
+            "faulted_episodes": int(jax.device_get(out.faulted).sum()), "sigma": lcfg.sigma,
+            "batch": batch, "mode": mode, "kinematics": kinematics, "substeps": env.n_substeps, "latency": latency,
+            "device": device_name(), "wall_s": best, "compile_and_first_run_s": first_s}
+
+
 def run(args) -> int:
-    res = measure_env(args.batch, args.steps, args.mode, args.kinematics, args.substeps,
-                      not args.no_latency, args.repeats)
+    if args.rollout == "training":
+        res = measure_training_rollout(args.batch, args.mode, args.kinematics, args.substeps, not args.no_latency,
+                                       args.repeats, args.policy)
+    else:
+        res = measure_env(args.batch, args.steps, args.mode, args.kinematics, args.substeps,
+                          not args.no_latency, args.repeats)
     if args.json:
         print(json.dumps(res))
     else:
         print(f"{res['policy_steps_per_s'] / 1e6:.3f}M policy steps/s, {res['physics_steps_per_s'] / 1e6:.3f}M "
-              f"physics steps/s ({args.mode}, {args.kinematics}, batch {args.batch}, {res['device']})")
+              f"physics steps/s ({args.rollout}, {args.mode}, {args.kinematics}, batch {args.batch}, {res['device']})")
     return 0
