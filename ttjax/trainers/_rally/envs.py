@@ -68,7 +68,7 @@ def action_scale(env) -> jax.Array:
 
 def policy_spaces(cfg: RallyConfig, file: str | None = None) -> tuple[tuple[int, ...], int]:
     """(observation shape, action size) of `cfg`'s env: its class's `spaces()` where it has one
-    (envs.rally.RallyEnv, ttjax.cell.env.CellEnv: fixed by the task), else those of a built env."""
+    (envs.rally.RallyEnv and the envs that share its sizes: fixed by the task), else those of a built env."""
     _, cls = import_env_class(cfg.env_class, file)
     spaces = getattr(cls, "spaces", None)
     if callable(spaces):
