@@ -11,7 +11,10 @@
   to the fitted surrogate's response to the same commands (servo_model.json simulated from rest at home);
 - tracking: report.json's held-out RMSE of the fit over the default surrogate's, per joint;
 - and, per joint the single-joint test ran on, the same delay and step readings of its single-joint second-order
-  fit (what the actuator was identified as, whether or not servo_model.json kept it).
+  fit (what the actuator was identified as, whether or not servo_model.json kept it);
+- and, where the fit ran with --coupled, the same readings of the coupled fit (ttjax.sysid_robot.coupled: its
+  delay, its own simulated step at home through the chain's mass matrix, its held-out q RMSE on all windows
+  over the default surrogate's).
 """
 
 from __future__ import annotations
@@ -55,6 +58,14 @@ def bars(logs: Path, fit: Path) -> dict:
                                    wn_radps=jnp.where(jnp.asarray(tested), pick("wn_radps", wn_own), wn_own))
         sj_steps = steps.step_time_constants(record.surrogate_log(sj_params, lim, jnp.asarray(sc), home_q(), tick),
                                              lim, tick)
+    coupled = {n: report["per_joint"][n].get("coupled") for n in JOINT_NAMES}
+    coupled_steps = None
+    if all(coupled.values()):
+        from ttjax.sysid_robot import coupled as C
+
+        p = np.array([[np.log(coupled[n]["kp_scale"]), np.log(coupled[n]["c_scale"]), coupled[n]["delay_s"],
+                       np.log(coupled[n]["slew_qdd_max"] / lim.qdd_max[j])] for j, n in enumerate(JOINT_NAMES)])
+        coupled_steps = C.step_response(p, lim, params.qd_max, tick, coupled[JOINT_NAMES[0]].get("servo_dt_s", 0.0))
     out = {}
     for j, name in enumerate(JOINT_NAMES):
         d_true = hidden["hidden"]["delay_ms"][j] * 1e-3
@@ -77,6 +88,14 @@ def bars(logs: Path, fit: Path) -> dict:
                                          "step_tau_s": sj_steps[name]["tau_s"],
                                          "step_tau_rel_err": sj_steps[name]["tau_s"] / c["tau_s"] - 1,
                                          "passed": sj[name].get("passed"), "kept": sj[name].get("kept")}
+        if coupled_steps is not None:
+            cp = coupled[name]
+            out[name]["coupled"] = {"delay_s": cp["delay_s"], "delay_rel_err": cp["delay_s"] / d_true - 1,
+                                    "step_tau_s": coupled_steps[name]["tau_s"],
+                                    "step_tau_rel_err": coupled_steps[name]["tau_s"] / c["tau_s"] - 1,
+                                    "track_q_ratio_all_windows": cp["all_windows_q_over_default"],
+                                    "kp_scale": cp["kp_scale"], "c_scale": cp["c_scale"], "slew_qdd_max": cp["slew_qdd_max"],
+                                    "kp_scale_hidden": hidden["hidden"].get("kp_scale", [None] * 8)[j]}
     e = out.values()
     summary = {
         "delay_within_10pct": int(sum(abs(v["delay_rel_err"]) <= BAR_DELAY for v in e)),
@@ -92,6 +111,14 @@ def bars(logs: Path, fit: Path) -> dict:
         summary["single_joint_identified"] = {
             "joints": len(own), "delay_within_10pct": int(sum(abs(v["delay_rel_err"]) <= BAR_DELAY for v in own)),
             "step_tau_within_10pct": int(sum(abs(v["step_tau_rel_err"]) <= BAR_TAU for v in own))}
+    cpl = [v["coupled"] for v in e if "coupled" in v]
+    if cpl:
+        summary["coupled"] = {
+            "delay_within_10pct": int(sum(abs(v["delay_rel_err"]) <= BAR_DELAY for v in cpl)),
+            "delay_rel_err_max": max(abs(v["delay_rel_err"]) for v in cpl),
+            "step_tau_within_10pct": int(sum(abs(v["step_tau_rel_err"]) <= BAR_TAU for v in cpl)),
+            "step_tau_rel_err_max": max(abs(v["step_tau_rel_err"]) for v in cpl),
+            "track_q_within_third_all_windows": int(sum(v["track_q_ratio_all_windows"] <= BAR_TRACK for v in cpl))}
     return {"logs": str(logs), "fit": str(fit), "source": hidden.get("source", "cell"), "per_joint": out,
             "summary": summary}
 
@@ -114,6 +141,11 @@ def main(argv=None) -> int:
             print(f"{'':9s} single-joint identification ({'kept' if o['kept'] else 'passed, refused' if o['passed'] else 'not passed'}): "
                   f"delay {o['delay_s'] * 1e3:6.2f} ms ({o['delay_rel_err']:+.0%}), step tau {o['step_tau_s'] * 1e3:5.1f} ms "
                   f"({o['step_tau_rel_err']:+.0%})")
+        if "coupled" in v:
+            o = v["coupled"]
+            print(f"{'':9s} coupled: delay {o['delay_s'] * 1e3:6.2f} ms ({o['delay_rel_err']:+.1%}), step tau "
+                  f"{o['step_tau_s'] * 1e3:5.1f} ms ({o['step_tau_rel_err']:+.1%}), held-out q RMSE all windows / default "
+                  f"{o['track_q_ratio_all_windows']:.3f}")
     print(json.dumps(res["summary"]))
     if args.json:
         from ttjax.runs import write_json

@@ -1,6 +1,7 @@
 """The robot identification's measured results on a CPU (experiments/bench/RESULTS.md quotes them):
 
-    python experiments/bench/sysid_robot_bench.py [--cell-logs DIR] [--out experiments/bench/sysid_robot_cpu.json]
+    python experiments/bench/sysid_robot_bench.py [--cell-logs DIR [--cell-coupled [--cell-servo-dt-s H]]]
+        [--out experiments/bench/sysid_robot_cpu.json]
 
 1. control: logs of the default surrogate itself (servo_step from fit_servo's safe command sequences,
    16 smooth random + 8 step sequences of 2.4 s, and 8 more per fraction in --extra-steps) -> its
@@ -10,7 +11,8 @@
    long-tier test) with and without an injected delay -> the fitted delays' difference against the
    injected, and the absolute fit (which also holds the MJCF's own second-order lag);
 4. with --cell-logs (experiments/bench/sysid_robot_logs.py's output): the fit on the cell's log and the
-   issue's bars (experiments/bench/sysid_robot_bars.py).
+   issue's bars (experiments/bench/sysid_robot_bars.py); --cell-coupled: that fit with --coupled (the coupled
+   fit's bars too).
 """
 
 from __future__ import annotations
@@ -69,6 +71,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("sysid_robot_cpu.json"))
     ap.add_argument("--extra-steps", default=EXTRA_STEPS, metavar="F1,F2,...",
                     help="more single-joint step sequences per joint at these fractions of the speed limit")
+    ap.add_argument("--cell-coupled", action="store_true", help="the cell's fit with --coupled")
+    ap.add_argument("--cell-servo-dt-s", type=float, default=0.0, help="and its --servo-dt-s")
     args = ap.parse_args(argv)
     lim, q0, default = robot.default_limits(), robot.home_q(), load_servo_params()
     extra = tuple(float(v) for v in args.extra_steps.split(",") if v)
@@ -117,8 +121,10 @@ def main(argv=None) -> int:
 
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            assert cli_main(["sysid-robot", str(args.cell_logs / "joints.csv"), "--out", f"{tmp}/fit"]) == 0
-            res["cell"] = {"cli_wall_s": round(time.perf_counter() - t0, 1), **bars(args.cell_logs, Path(tmp) / "fit")}
+            cli_args = ["--coupled", "--servo-dt-s", repr(args.cell_servo_dt_s)] if args.cell_coupled else []
+            assert cli_main(["sysid-robot", str(args.cell_logs / "joints.csv"), "--out", f"{tmp}/fit", *cli_args]) == 0
+            res["cell"] = {"cli_wall_s": round(time.perf_counter() - t0, 1), "cli_args": cli_args,
+                           **bars(args.cell_logs, Path(tmp) / "fit")}
         print("cell", res["cell"]["summary"])
     write_json(args.out, res)
     return 0

@@ -77,6 +77,9 @@ def main(argv=None) -> int:
                     help="dynamics: mjx.step or the same MJCF and step in plain MuJoCo (C speed on a CPU)")
     ap.add_argument("--extra-steps", default="", metavar="F1,F2,...",
                     help="one more single-joint step sequence per joint at each fraction of the speed limit")
+    ap.add_argument("--extra-stairs", default="", metavar="B1,B2,...",
+                    help="one more single-joint staircase sequence per joint at each base fraction of the speed limit "
+                         "(ttjax.sysid_robot.record.staircase: small steps while moving)")
     ap.add_argument("--cell-set", action="append", default=[], metavar="KEY=VALUE",
                     help="cell: an override of the default cell file (e.g. robot.hidden.frictionloss=[0,0,0,0,0,0,0,0])")
     args = ap.parse_args(argv)
@@ -97,7 +100,9 @@ def main(argv=None) -> int:
             return lg.q, lg.qd
         robot_dt = tick / n_sub
     extra = tuple(float(v) for v in args.extra_steps.split(",") if v)
-    cmds = record.commands(lim, q0, args.seed, args.episodes, args.duration, dt_s=tick, extra_step_fractions=extra)
+    stairs = tuple(float(v) for v in args.extra_stairs.split(",") if v)
+    cmds = record.commands(lim, q0, args.seed, args.episodes, args.duration, dt_s=tick, extra_step_fractions=extra,
+                           extra_stair_fractions=stairs)
     q, qd = run(cmds)
     t = np.broadcast_to(np.arange(cmds.shape[1]) * tick, cmds.shape[:2])
     args.out.mkdir(parents=True, exist_ok=True)
@@ -108,7 +113,7 @@ def main(argv=None) -> int:
     (args.out / "hidden.json").write_text(json.dumps(
         {"hidden": {k: np.asarray(v).tolist() for k, v in hidden.items()}, "source": args.source, "tick_s": tick,
          "robot_dt_s": robot_dt,
-         "episodes": int(cmds.shape[0]), "extra_steps": list(extra), "cell_set": args.cell_set, "duration_s": args.duration, "seed": args.seed,
+         "episodes": int(cmds.shape[0]), "extra_steps": list(extra), "extra_stairs": list(stairs), "cell_set": args.cell_set, "duration_s": args.duration, "seed": args.seed,
          "device": str(jax.devices()[0]), "wall_s": time.perf_counter() - t0}, indent=1))
     print(f"{args.out}: {cmds.shape[0]} episodes, {time.perf_counter() - t0:.0f} s on {jax.devices()[0]}")
     return 0

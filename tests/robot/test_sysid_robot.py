@@ -204,3 +204,32 @@ def test_the_fits_delay_is_the_env_command_lines_delay_and_first_order_steps_agr
     a = servo_step(default, lim, q0, qd, seq[31], 0.004)
     b = servo_step_2nd(p2, lim, q0, qd, jnp.zeros(8), seq[31], 0.004)
     assert all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(a, b[:2]))
+
+
+def test_coupled_model_is_the_mjcf_servo_through_the_mass_matrix():
+    """ttjax.sysid_robot.coupled's linear model (M(q0)^-1 of the MJCF, its kp, kv, a delay, no slew binding)
+    against plain MuJoCo of the same MJCF (dynamics mode, 0.5 ms steps, the same delay): a 3 % step of one joint
+    at home, the stepped joint's qd and a neighbour's (moved only through the chain's coupling)."""
+    from ttjax.sysid_robot import coupled as C
+    from ttjax.sysid_robot import steps
+
+    lim, q0 = robot.default_limits(), np.asarray(robot.home_q())
+    tick, delay = 0.004, np.asarray(DELAYS_S)
+    sc = steps.step_commands(lim, tick)[[1, 3]] * 1.5                       # gantry_y, j2 (the most coupled)
+    lg = record.dynamics_log(sc, q0, delay_s=delay, dt_s=tick, n_substeps=8, backend="mujoco")
+    n, length = sc.shape[:2]
+    win = {"q": jnp.asarray(lg.q[:, :1].repeat(length + 1, 1), jnp.float32), "qd": jnp.zeros((n, length + 1, 8)),
+           "qdd0": jnp.zeros((n, 8)), "cmd": jnp.asarray(np.concatenate([sc[:, :1] * 0, sc], 1), jnp.float32)}
+    kp, c = C.nominal_gains()
+    const = {"kp": jnp.asarray(kp, jnp.float32), "c": jnp.asarray(c, jnp.float32),
+             "amax": jnp.asarray(lim.qdd_max, jnp.float32), "vmax": jnp.asarray(lim.qd_max, jnp.float32)}
+    p = np.zeros((8, 4), np.float32)
+    p[:, 2], p[:, 3] = delay, C.SLEW_BOUNDS[1]
+    minv = jnp.asarray(C.inverse_mass_matrices(np.broadcast_to(q0, (n, 8))), jnp.float32)
+    _, qd = C.simulate(jnp.asarray(p), minv, win, const, tick, 1)
+    qd = np.asarray(qd)[:, :-1]
+    for e, (j, other) in enumerate(((1, 3), (3, 4))):
+        amp = float(sc[e, -1, j])
+        np.testing.assert_allclose(qd[e, :, j], lg.qd[e, 1:, j], atol=0.02 * amp)
+        assert np.abs(lg.qd[e, :, other]).max() > 0.01 * amp                    # the coupling is there ...
+        np.testing.assert_allclose(qd[e, :, other], lg.qd[e, 1:, other], atol=0.02 * amp)   # ... and modelled

@@ -22,6 +22,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the fold assignment")
     parser.add_argument("--window-s", type=float, default=WINDOW_S,
                         help="open-loop window (s) over which the surrogate is simulated from the measured state")
+    parser.add_argument("--coupled", action="store_true",
+                        help="also fit the coupled model (the chain's mass matrix, the command slew) on the single-joint "
+                             "windows: report.json's 'coupled' (delays, gains; minutes on a CPU); servo_model.json unchanged")
+    parser.add_argument("--servo-dt-s", type=float, default=0.0,
+                        help="with --coupled: the logged qd is the position step over the robot's last servo step of "
+                             "this length (s; 0: the instantaneous velocity)")
 
 
 def run(args) -> int:
@@ -30,6 +36,7 @@ def run(args) -> int:
     from ttjax.sysid_robot.entry import identify_file
 
     progress = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
-    identify_file(args.data, out, folds=args.folds, seed=args.seed, window_s=args.window_s, progress=progress)
+    identify_file(args.data, out, folds=args.folds, seed=args.seed, window_s=args.window_s, progress=progress,
+                  coupled=args.coupled, servo_dt_s=args.servo_dt_s)
     print(f"{out}/servo_model.json")
     return 0

@@ -43,16 +43,21 @@ def score_params(ident, params) -> dict:
 
 
 def identify_file(data, out_dir, *, folds: int = 4, seed: int = 0, window_s: float | None = None,
-                  previous: str | Path | None = None, progress=print) -> dict:
+                  previous: str | Path | None = None, progress=print, coupled: bool = False,
+                  servo_dt_s: float = 0.0) -> dict:
     """Fit the servo surrogate to the joint log CSV `data`; write servo_model.json, report.json and
     the residual PNGs into `out_dir` (whole); returns report.json's content. `previous`: an
     earlier servo_model.json, scored on the same windows (report['previous_fit'], not written to
-    report.json; the fit itself starts from its own grid, not from it). InputError on bad input."""
+    report.json; the fit itself starts from its own grid, not from it). coupled: also the coupled fit
+    (ttjax.sysid_robot.coupled; report.json's `coupled`, servo_model.json unchanged), servo_dt_s its velocity
+    sample's servo step. InputError on bad input."""
     from ttjax.robot.joint_log import read_joint_log
     from ttjax.sysid_robot import identify, report
     from ttjax.sysid_robot.windows import WINDOW_S
 
     window_s = WINDOW_S if window_s is None else float(window_s)
+    if not 0.0 <= servo_dt_s <= 0.02:
+        raise InputError(f"must be between 0 and 0.02 s, got {servo_dt_s:g}", field="--servo-dt-s")
     if folds < 2:
         raise InputError(f"must be >= 2, got {folds}", field="--folds")
     if not 0.02 <= window_s <= 2.0:
@@ -64,9 +69,11 @@ def identify_file(data, out_dir, *, folds: int = 4, seed: int = 0, window_s: flo
         prev_params = load_servo_params(previous)
     t0 = time.perf_counter()
     log = read_joint_log(str(data))
-    ident = identify.identify(log, folds=folds, seed=seed, window_s=window_s, progress=progress)
+    ident = identify.identify(log, folds=folds, seed=seed, window_s=window_s, progress=progress, coupled=coupled,
+                              coupled_servo_dt_s=servo_dt_s)
     made = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     rep = report.write(Path(out_dir), ident, {"folds": folds, "seed": seed, "window_s": window_s, "made": made,
+                                              **({"coupled": True, "servo_dt_s": servo_dt_s} if coupled else {}),
                                               "cpu_time_s": time.process_time()})
     s = rep["summary"]
     progress(f"[sysid-robot] terms {s['terms']}; held-out q RMSE fit / default: median "

@@ -36,11 +36,16 @@ class Identification:
     wall_time_s: float
     source: str
     single: dict | None = None   # the second-order test on single-joint windows (ttjax.sysid_robot.single)
+    coupled: dict | None = None  # the coupled fit on single-joint windows (ttjax.sysid_robot.coupled), if asked
 
 
 def identify(log: JointLog, folds: int = 4, seed: int = 0, window_s: float = W.WINDOW_S, progress=print,
-             default_params: ServoParams | None = None) -> Identification:
-    """Fit the servo surrogate to a joint log (see the package docstring); InputError on a bad log."""
+             default_params: ServoParams | None = None, coupled: bool = False,
+             coupled_servo_dt_s: float = 0.0) -> Identification:
+    """Fit the servo surrogate to a joint log (see the package docstring); InputError on a bad log.
+    coupled: also the coupled fit on the single-joint windows (ttjax.sysid_robot.coupled: the chain's
+    mass matrix, the command slew; coupled_servo_dt_s: its qd sample's servo step), reported only; the
+    surrogate is the same either way."""
     t0 = time.perf_counter()
     limits = default_limits()
     default_params = default_params or load_servo_params()
@@ -71,6 +76,12 @@ def identify(log: JointLog, folds: int = 4, seed: int = 0, window_s: float = W.W
                          qd_max=f32(np.where(terms[:, S.QD_MAX], theta[:, M.VMAX], default[:, M.VMAX])),
                          qdd_max=f32(np.where(terms[:, S.QDD_MAX], theta[:, M.AMAX], default[:, M.AMAX])),
                          wn_radps=f32(np.where(second, theta[:, M.WN], 0.0)) if second.any() else None)
+    coupled_fit = None
+    if coupled:
+        from ttjax.sysid_robot import coupled as C
+
+        coupled_fit = C.identify_coupled(ctx, SJ.own_windows(windows, default[:, M.VMAX]), final.theta, single,
+                                         servo_dt_s=coupled_servo_dt_s, progress=progress)
     return Identification(params=params, default_theta=default, before=before, base=base, final=final, rounds=rounds,
                           spread=spread, ctx=ctx, wall_time_s=time.perf_counter() - t0, source=log.source,
-                          single=single)
+                          single=single, coupled=coupled_fit)

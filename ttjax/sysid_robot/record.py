@@ -21,13 +21,29 @@ from ttjax.robot.servo import ServoParams, delayed_commands, draw_delays_s, serv
 TICK_S = 0.004               # EGM's ~250 Hz control tick
 
 
+STAIR_S = 0.1               # a stair's length (s): two stairs per 0.2 s window
+STAIR_FRACTION = 0.25       # a stair's height as a fraction of the staircase's base speed
+
+
+def staircase(t: np.ndarray, base: float) -> np.ndarray:
+    """(T,) the staircase of extra_stair_fractions, as a fraction of the speed limit: base for the first half of
+    the episode, -base for the second (the joint comes back), plus STAIR_FRACTION x base up, 0, down, 0 every
+    STAIR_S: small sharp velocity steps while the joint moves (no dry-friction breakaway, the controller's slew
+    limit spans a robot step or two, not a ramp)."""
+    sign = np.where(t < 0.5 * (t[-1] + (t[1] - t[0])), 1.0, -1.0)
+    stair = np.asarray([0.0, 1.0, 0.0, -1.0])[(np.floor(t / STAIR_S).astype(int)) % 4]
+    return sign * base * (1.0 + STAIR_FRACTION * stair)
+
+
 def commands(limits, q0, seed: int, n_random: int, duration_s: float, dt_s: float = TICK_S,
-             safe: bool = True, extra_step_fractions=()) -> np.ndarray:
+             safe: bool = True, extra_step_fractions=(), extra_stair_fractions=()) -> np.ndarray:
     """(n_random + 8 (1 + len(extra_step_fractions)), T, 8) joint-velocity commands:
     fit_servo.command_sequences (smooth random plus one step sequence per joint at 60 % of the speed
     limit, made safe by the safety layer), then, per fraction in extra_step_fractions, one more step
     sequence per joint at that fraction of its speed limit (single-joint excitation in more episodes, so
-    a held-out test by episode has some per joint). safe=False skips the safety layer
+    a held-out test by episode has some per joint); per fraction in extra_stair_fractions, one staircase
+    sequence per joint (`staircase`: small steps on top of that fraction of the speed limit). safe=False skips
+    the safety layer
     (its compile costs seconds) and keeps to 10-15 % of the speed limits (extra step fractions as given:
     keep them as small): for surrogate logs only, where the joint stops
     the commands may reach are part of the model being fitted."""
@@ -37,13 +53,14 @@ def commands(limits, q0, seed: int, n_random: int, duration_s: float, dt_s: floa
     n_steps = int(round(duration_s / dt_s))
     if safe:
         out = command_sequences(limits, jnp.asarray(q0), jax.random.PRNGKey(seed), n_random, n_steps, dt_s)
-        if not len(extra_step_fractions):
+        if not len(extra_step_fractions) and not len(extra_stair_fractions):
             return out
         t = np.arange(n_steps) * dt_s
         square = np.where((t % 1.2) < 0.3, 1.0, np.where(((t - 0.6) % 1.2) < 0.3, -1.0, 0.0))
         n_j = out.shape[-1]
-        raw = np.concatenate([square[None, :, None] * f * np.asarray(limits.qd_max)[None, None, :]
-                              * np.eye(n_j)[:, None, :] for f in extra_step_fractions]).astype(np.float32)
+        shapes = [square * f for f in extra_step_fractions] + [staircase(t, f) for f in extra_stair_fractions]
+        raw = np.concatenate([s[None, :, None] * np.asarray(limits.qd_max)[None, None, :]
+                              * np.eye(n_j)[:, None, :] for s in shapes]).astype(np.float32)
         extra, _ = jax.jit(jax.vmap(lambda r: safe_sequence(limits, jnp.asarray(q0), r, dt_s)))(jnp.asarray(raw))
         return np.concatenate([out, np.asarray(extra)])
     keys = jax.random.split(jax.random.PRNGKey(seed), n_random)

@@ -58,6 +58,16 @@ def _joint_entry(j: int, ident, errs: dict) -> dict:
                        second_order={"tau_s": float(f2[M.TAU]), "wn_radps": float(f2[M.WN]), "delay_s": float(f2[M.DELAY]),
                                      "damping_ratio": float(f2[M.TAU] * f2[M.WN] / 2)})
         entry["single_joint_second_order"] = rec
+    cp = getattr(ident, "coupled", None)
+    if cp is not None and "p" in cp:
+        entry["coupled"] = {"fitted": bool(cp["fitted"][j]), "own_windows": int(cp["own_windows"][j]),
+                            "delay_s": float(cp["delay_s"][j]), "kp_scale": float(cp["kp_scale"][j]),
+                            "c_scale": float(cp["c_scale"][j]), "slew_qdd_max": float(cp["slew_qdd_max"][j]),
+                            "delay_s_folds": [float(v) for v in cp["p_folds"][:, j, 2]], "servo_dt_s": float(cp["servo_dt_s"]),
+                            "holdout_rmse_own_windows": {m: float(cp["holdout_own"][m][j]) for m in ("q", "qd")},
+                            "holdout_rmse_all_windows": {m: float(cp["holdout_all"][m][j]) for m in ("q", "qd")},
+                            "all_windows_q_over_default": float(cp["holdout_all"]["q"][j]
+                                                                / max(errs["default"]["q"][j], 1e-30))}
     sp = ident.spread
     if sp["informative"][:, j].any():
         e = sp["per_episode_s"][sp["informative"][:, j], j]
@@ -102,7 +112,12 @@ def build(ident, extra: dict) -> dict:
                             f"by over {S.MIN_RELATIVE_GAIN:.0%}: then it is refused and the selection's fit stays "
                             "(its single-joint values are still reported)",
             "delay_spread": "per-episode delays (the fit with only the delay moved), noise from the episodes' halves, "
-                            "kept where the F test of between-episode over noise variance has p < 0.01"},
+                            "kept where the F test of between-episode over noise variance has p < 0.01",
+            **({"coupled": "--coupled: all joints at once on the single-joint windows (each joint's residual on its own), "
+                           "v'' = M(q0)^-1 (Kp (u - v) - C v') with the MJCF's M at each window's first pose, u the delayed "
+                           "command slew-limited and clipped to the selection's speed limit; per joint kp, C (x the "
+                           "MJCF's kp, kv), delay, slew limit (x qdd_max); held out by the same folds; reported only "
+                           "(ttjax.sysid_robot.coupled)"} if getattr(ident, "coupled", None) else {})},
         "units": {"q": "m (gantry), rad (arm)", "qd": "m/s, rad/s", "tau_s": "s", "delay_s": "s",
                   "qd_max": "m/s, rad/s", "qdd_max": "m/s^2, rad/s^2", "wn_radps": "rad/s"},
         "per_joint": per_joint,
