@@ -484,19 +484,27 @@ def write_play_set(out_dir, cfg: PlayConfig = PlayConfig(), seed: int = 0) -> di
 
 
 def main(argv=None) -> None:
+    """`python -m ttjax.sysid.play_synth OUT [--rallies N ...]`: write a play set (play.csv, its copy cut
+    at the true racket hits, truth.json, truth.npz) into OUT; with `--score SYSID_OUT`: instead compare
+    the sysid run in SYSID_OUT with the truth in OUT and write SYSID_OUT/play_score.json."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out")
     ap.add_argument("--rallies", type=int, default=PlayConfig.n_rallies)
     ap.add_argument("--strokes", type=int, default=PlayConfig.strokes)
     ap.add_argument("--duration-s", type=float, default=PlayConfig.duration_s)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--score", metavar="SYSID_OUT", default=None)
     a = ap.parse_args(argv)
+    if a.score:
+        s = score(a.out, a.score)
+        (Path(a.score) / "play_score.json").write_text(json.dumps(s, indent=1, default=float) + "\n")
+        print(json.dumps(s, indent=1, default=float))
+        return
     info = write_play_set(a.out, PlayConfig(n_rallies=a.rallies, strokes=a.strokes, duration_s=a.duration_s), a.seed)
+    write_cut_at_hits(a.out)
     print(json.dumps({k: info[k] for k in ("simulate_s", "n_rows", "n_false_detections", "physics")}, indent=1))
 
 
-if __name__ == "__main__":
-    main()
 
 
 def write_cut_at_hits(play_dir) -> Path:
@@ -616,6 +624,8 @@ def score(play_dir, out_dir) -> dict:
         n_uncut_hits=sum(len(p["hits_inside"]) for p in located),
         n_clean_after_hit=len(clean),
         frame_fit_residual_rms_m=float(np.sqrt(np.mean(resid ** 2))),
+        fit_frame_from_world=dict(yaw_deg=math.degrees(math.atan2(rot[1, 0], rot[0, 0])), offset_m=off.tolist(),
+                                  tilt_deg=math.degrees(math.acos(min(1.0, abs(rot[2, 2]))))),
         noise_floor_m=floor, holdout_rmse_m=fin["holdout_rmse_m"], holdout_over_floor=fin["holdout_rmse_m"] / floor,
         forecast_before_m=rep["baseline"]["forecast_rmse_m"], forecast_after_m=fin["forecast_rmse_m"],
         forecast_reduction=1.0 - fin["forecast_rmse_m"] / rep["baseline"]["forecast_rmse_m"],
@@ -632,3 +642,7 @@ def score(play_dir, out_dir) -> dict:
         pieces_over_3x_floor_with_uncut_hit=sum(p["holdout_rmse_m"] > 3 * floor and bool(p.get("hits_inside"))
                                                 for p in pieces),
         wall_time_s=rep["diagnosis"].get("wall_time_s"))
+
+
+if __name__ == "__main__":
+    main()
