@@ -301,11 +301,15 @@ def identify_coupled(ctx, own: np.ndarray, theta_final: np.ndarray, single: dict
     free = np.repeat(fitted[:, None], 4, axis=1)
     n_f = ctx.weights.shape[0] - 1
     p_all = fit(win, minv, const, joint, all_w, w.dt_s, w.history, p, free, servo_dt_s)
-    # Again around that fit, finer: least squares walks the valley slowly (on the cell j1 stopped at +12.5 %, where
-    # the gains refitted at the hidden delay cost less).
+    # Again around that fit, finer, and the delays are the profile's (each joint's lowest own-window objective with
+    # the gains refitted, to REFINE_DELAY_S's 0.5 ms): least squares with the delays free walks the valley and
+    # trades a joint's delay against the other joints' windows (on the cell j1 back to 14.8 ms, +12 %, where the
+    # profile has 13.8 ms at a lower own-window objective).
     p = profile_start(p_all, win, minv, const, joint, all_w, own[rows], w.dt_s, w.history, servo_dt_s,
                       offsets=REFINE_DELAY_S)
-    p_all = fit(win, minv, const, joint, all_w, w.dt_s, w.history, p, free, servo_dt_s, max_nfev=REFINE_NFEV)
+    held = free.copy()
+    held[:, 2] = False
+    p_all = fit(win, minv, const, joint, all_w, w.dt_s, w.history, p, held, servo_dt_s, max_nfev=REFINE_NFEV)
     progress(f"[sysid-robot] coupled fit on the single-joint windows: delays (ms) {np.round(p_all[:, 2] * 1e3, 2).tolist()}")
     folds = []
     for f in range(n_f):     # the folds from the all-episode fit (the start the held-out errors should not depend on)
