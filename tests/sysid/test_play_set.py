@@ -1,6 +1,6 @@
 """Long tier (TTJAX_SLOW_TESTS=1): `ttjax sysid` on a synthetic play set (issue 37, item 5).
 
-ttjax.sysid.play_synth simulates rallies with the cell's MuJoCo ball (racket hits at both ends,
+ttjax.cell.play_synth simulates rallies with the cell's MuJoCo ball (racket hits at both ends,
 serves from a toss, 100-300 rad/s spins, several bounces) and records them at 200 Hz with noise,
 dropouts and false detections in a lab frame (the table turned and off the origin). The CLI runs
 on it with `--frame auto`, as a user would run it on a first recording of play.
@@ -31,7 +31,7 @@ RALLIES, STROKES, SEED = 6, 5, 0
 
 @pytest.fixture(scope="module")
 def play_set(tmp_path_factory):
-    from ttjax.sysid import play_synth as ps
+    from ttjax.cell import play_synth as ps
 
     play = tmp_path_factory.mktemp("play")
     info = ps.write_play_set(play, ps.PlayConfig(n_rallies=RALLIES, strokes=STROKES, duration_s=4.0), SEED)
@@ -49,7 +49,7 @@ def _sysid(csv, out, *args):
 
 
 def test_sysid_on_a_synthetic_play_set(play_set, tmp_path):
-    from ttjax.sysid import play_synth as ps
+    from ttjax.cell import play_synth as ps
 
     play, info = play_set
     phys = info["physics"]
@@ -90,7 +90,7 @@ def test_the_model_meets_the_bars_once_the_rackets_are_cut_and_the_frame_is_know
 
     import numpy as np
 
-    from ttjax.sysid import play_synth as ps
+    from ttjax.cell import play_synth as ps
 
     play, info = play_set
     rot = np.asarray(info["lab_from_world"]["rot"])

@@ -33,7 +33,7 @@ by a drawn yaw (20-40 deg) and moved by a drawn horizontal offset (1-3 m) and +0
 origin). One recording per rally (traj_id r00, r01, ...), from the toss to the ball's death.
 
 Physics checks (`physics_checks`, written to truth.json). 12 rallies of up to 6 strokes, 5 s each,
-seed 0 (`python -m ttjax.sysid.play_synth OUT --rallies 12`), on the shared 2-core CPU VM,
+seed 0 (`python -m ttjax.cell.play_synth OUT --rallies 12`), on the shared 2-core CPU VM,
 2026-12-24: 67 racket hits (6, 6, 6, 6, 3, 6, 6, 5, 5, 6, 6, 6 per rally), 92.5 % of them cross the
 net and land on the far half, 74 table bounces, 3 net touches, no aim without a valid candidate,
 0 pass-throughs (MjxBall's count); the table bounces' normal restitution (vz out / in at the
@@ -484,7 +484,7 @@ def write_play_set(out_dir, cfg: PlayConfig = PlayConfig(), seed: int = 0) -> di
 
 
 def main(argv=None) -> None:
-    """`python -m ttjax.sysid.play_synth OUT [--rallies N ...]`: write a play set (play.csv, its copy cut
+    """`python -m ttjax.cell.play_synth OUT [--rallies N ...]`: write a play set (play.csv, its copy cut
     at the true racket hits, truth.json, truth.npz) into OUT; with `--score SYSID_OUT`: instead compare
     the sysid run in SYSID_OUT with the truth in OUT and write SYSID_OUT/play_score.json."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
