@@ -33,8 +33,12 @@ The model
   couples spin and tangential velocity; torsional friction (1 mm table, 5 mm rubber: mu times a
   contact-patch radius) slows the spin about the normal a little; rolling resistance is left at 0
   (it acts over a ball rolling for a while, not over a ~1 ms bounce). The defaults were tuned by measurement
-  (experiments/bench/cell_ball_convergence.py): table normal restitution 0.89-0.90 at 2-12 m/s (the
-  ITTF drop rule gives 0.876, Gao's table 0.97, Nakashima 0.93; REFERENCE.md "Bounce"), contact
+  (experiments/bench/cell_ball_convergence.py): table normal restitution 0.89-0.90 at 2-12 m/s for a
+  ball dropped square on without spin (the ITTF drop rule gives 0.876, Gao's table 0.97, Nakashima
+  0.93; REFERENCE.md "Bounce"); it is lower where friction acts in the contact: 0.84 at 45 deg
+  without spin, 0.80-0.89 with 150 rad/s spin (convergence.json's physics_at_finest_dt), median 0.857
+  over the play set's bounces (ttjax.cell.play_synth, docs/sysid.md), so the soft contact's normal
+  and tangential responses are coupled as the impulse model's are not; contact
   ~1.1 ms long, friction 0.25 (Nakashima); paddle restitution ~0.81 (inverted rubber 0.69-0.77 by
   Gossard 2026, Gao's racket 0.9) with friction 1.0 (Gao's racket) and a ~1.3 ms contact;
   net nearly dead and floor hard (by the spring-damper's e = exp(-zeta pi / sqrt(1 - zeta^2)):
