@@ -1,0 +1,62 @@
+"""The rally env in every robot mode x kinematics path ({servo, dynamics} x {chain, mjx}), a few envs
+and steps each: the default RallyConfig() (servo, mjx) included. One compiled reset + 10 steps of 2
+envs per mode (CPU, idle 2-core VM: ~63 s for the four).
+
+Checks: every mode steps without a fault, finitely, with the episode still running and the robot
+moving the way it was commanded; the two kinematics paths put the paddle in the same place (the
+same servo joints, the pose by mjx.kinematics or by the chain extracted from the MJCF)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs.rally import RallyConfig, RallyEnv
+
+N_ENVS, N_STEPS = 2, 10      # 133 ms: past Table 4's 64.5-71 ms action latency
+CMD = jnp.asarray([0.3, -0.2, 0.4, -0.3, 0.3, 0.5, -0.4, 0.6])     # m/s, rad/s: well inside the limits
+
+
+def _run(env):
+    @jax.jit
+    def run(key):
+        s = jax.vmap(env.reset)(jax.random.split(key, N_ENVS))
+        q0 = s.data.q
+
+        def body(s, _):
+            s = jax.vmap(env.step)(s, jnp.broadcast_to(CMD, (N_ENVS, 8)))
+            return s, (s.reward, s.metrics["physics_fault"], s.done)
+
+        s, per_step = jax.lax.scan(body, s, None, length=N_STEPS)
+        return q0, s, per_step
+
+    return run(jax.random.PRNGKey(0))
+
+
+@pytest.fixture(scope="module")
+def runs():
+    out = {}
+    for mode, kin in (("servo", "chain"), ("servo", "mjx"), ("dynamics", "chain"), ("dynamics", "mjx")):
+        cfg = RallyConfig() if (mode, kin) == ("servo", "mjx") else RallyConfig(robot_mode=mode, kinematics=kin)
+        if (mode, kin) == ("servo", "mjx"):
+            assert (cfg.robot_mode, cfg.kinematics) == ("servo", "mjx")   # the default config is this case
+        out[mode, kin] = jax.device_get(_run(RallyEnv(cfg)))
+    return out
+
+
+@pytest.mark.parametrize("mode,kin", [("servo", "chain"), ("servo", "mjx"), ("dynamics", "chain"), ("dynamics", "mjx")])
+def test_every_mode_steps_without_a_fault(runs, mode, kin):
+    q0, s, (reward, fault, done) = runs[mode, kin]
+    assert np.all(np.isfinite(s.obs)) and np.all(np.isfinite(reward))
+    assert not np.any(fault) and not np.any(done)
+    moved = s.data.q - q0
+    # Every joint has moved the way it was commanded (servo lag or PD through the inertia: same sign).
+    assert np.all(np.sign(moved) == np.sign(np.asarray(CMD))), (mode, kin, moved)
+
+
+@pytest.mark.parametrize("mode", ["servo", "dynamics"])
+def test_the_kinematics_paths_agree(runs, mode):
+    a, b = runs[mode, "chain"][1], runs[mode, "mjx"][1]
+    np.testing.assert_allclose(a.data.q, b.data.q, atol=1e-5)
+    np.testing.assert_allclose(a.data.paddle_pos, b.data.paddle_pos, atol=1e-4)
+    np.testing.assert_allclose(a.data.paddle_rot, b.data.paddle_rot, atol=1e-4)
