@@ -30,7 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default: the i-S2R model of seed 000 C.4)")
     parser.add_argument("--dt", type=float, metavar="S", help="integration step (default: the model's "
                         "dt_s; the i-S2R default keeps the path within 1 mm of the exact ODE)")
-    parser.add_argument("--integrator", choices=("isr", "rk4"), help="override the model's integrator")
+    parser.add_argument("--integrator", choices=("isr", "rk4"),
+                        help="override the model's integrator (at the rally env's 4.44 ms step, isr is within 2.5 mm "
+                             "of RK4 at 0.1 ms over 0.45 s of S2R-Oracle throws, rk4 within 0.01 mm)")
     parser.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV to write")
     parser.add_argument("--json", action="store_true", help="print the events as a JSON object on stdout")
 
