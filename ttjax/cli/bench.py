@@ -127,25 +127,21 @@ def _policy_dir(spec: str):
     return rally.check_run_folder(str(path), field="--policy")
 
 
-def _policy(spec: str, obs_shape, n_act):
-    """(FlatPolicy, theta (d,), ObsNorm, its normalised-observation clip, what it is) of --policy."""
+def _policy(spec: str, path, obs_shape, n_act):
+    """(FlatPolicy, theta (d,), ObsNorm, its normalised-observation clip, what it is) of --policy
+    (`path`: its checked run folder, None for 'random')."""
     import jax
-    from jax.flatten_util import ravel_pytree
 
-    from ttjax import config, policies
-    from ttjax.trainers import rally
+    from ttjax import policies
+    from ttjax.trainers.rally import load_flat_policy
 
-    path = _policy_dir(spec)
     if path is None:
         pcfg = policies.PolicyConfig()
         flat = policies.flat(policies.make(pcfg, obs_shape, n_act), jax.random.PRNGKey(0))
         return flat, flat.theta0, policies.ObsNorm.create(obs_shape[-1]), pcfg.obs_clip, f"random init ({pcfg.kind})"
-    params, cfg, norm = rally.load_policy(path)
-    pcfg = config.from_dict(policies.PolicyConfig, cfg.get("policy", {}), file=str(path / "config.json"),
-                            prefix="policy.")
-    flat = policies.flat(policies.make(pcfg, obs_shape, n_act), jax.random.PRNGKey(0))
+    flat, theta, norm, cfg, _ = load_flat_policy(path)
     what = "update-24700, shipped" if spec == "shipped" else str(path)
-    return flat, ravel_pytree(params)[0], norm, pcfg.obs_clip, f"{what} ({pcfg.kind})"
+    return flat, theta, norm, cfg.policy.obs_clip, f"{what} ({cfg.policy.kind})"
 
 
 def measure_training_rollout(batch: int, mode: str = "servo", kinematics: str = "mjx", substeps: int | None = None,
@@ -162,11 +158,11 @@ def measure_training_rollout(batch: int, mode: str = "servo", kinematics: str = 
     for name, value in (("batch", batch), ("repeats", repeats), ("substeps", substeps)):
         if value is not None and value < 1:
             raise InputError(f"must be >= 1, got {value}", field=f"--{name}")
-    _policy_dir(policy)                                  # a bad --policy before any work
+    path = _policy_dir(policy)                           # a bad --policy before any work
     kw = {} if substeps is None else {"substeps": substeps}
     env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, **kw))
     obs_shape, n_act = env.spaces()
-    flat, theta, norm, obs_clip, what = _policy(policy, obs_shape, n_act)
+    flat, theta, norm, obs_clip, what = _policy(policy, path, obs_shape, n_act)
     lcfg = es.ESConfig(preset="bgs_sim").resolved()
     sp = lcfg.speed
     rollouts = es.make_batch_rollout(env, flat, lcfg.horizon, rally.action_scale(env), obs_clip, lcfg.obs_norm,

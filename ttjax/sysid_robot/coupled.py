@@ -186,6 +186,16 @@ def start_of(theta_final: np.ndarray, single: dict | None, m_rows: np.ndarray, j
     return p
 
 
+def _keep_better(best, best_p, p, win, minv, arrays, own_rows, dt_s, history, servo_dt_s):
+    """Per joint: p's row where its own-window objective beats `best` (updated in place on best_p)."""
+    obj = np.asarray(_window_sse(jnp.asarray(p, jnp.float32), minv, win, arrays, dt_s=dt_s, history=history,
+                                 servo_dt_s=servo_dt_s)[2])
+    sse = (obj * own_rows).sum(0)
+    better = sse < best
+    best_p[better] = p[better]
+    return np.where(better, sse, best)
+
+
 def grid_start(p0: np.ndarray, win, minv, arrays: dict, own_rows: np.ndarray, dt_s: float, history: int,
                servo_dt_s: float = 0.0) -> np.ndarray:
     """Per joint the best of a grid around p0 (delay offsets GRID_DELAY_S x kp factors GRID_KP x C factors
@@ -202,12 +212,7 @@ def grid_start(p0: np.ndarray, win, minv, arrays: dict, own_rows: np.ndarray, dt
                 p[:, 0] = np.clip(p0[:, 0] + np.log(fk), -LOG_GAIN_BOUND, LOG_GAIN_BOUND)
                 p[:, 1] = np.clip(p0[:, 1] + np.log(fc), -LOG_GAIN_BOUND, LOG_GAIN_BOUND)
                 p[:, 2] = np.maximum(p0[:, 2] + dd, 0.0)
-                obj = np.asarray(_window_sse(jnp.asarray(p, jnp.float32), minv, win, arrays, dt_s=dt_s, history=history,
-                                             servo_dt_s=servo_dt_s)[2])
-                sse = (obj * own_rows).sum(0)
-                better = sse < best
-                best = np.where(better, sse, best)
-                best_p[better] = p[better]
+                best = _keep_better(best, best_p, p, win, minv, arrays, own_rows, dt_s, history, servo_dt_s)
     return best_p
 
 
@@ -225,12 +230,7 @@ def profile_start(p0: np.ndarray, win, minv, const: dict, joint, weight, own_row
         p = p0.copy()
         p[:, 2] = np.clip(p0[:, 2] + dd, 0.0, const["max_delay_s"])
         p = fit(win, minv, const, joint, weight, dt_s, history, p, free, servo_dt_s, max_nfev=PROFILE_NFEV)
-        obj = np.asarray(_window_sse(jnp.asarray(p, jnp.float32), minv, win, arrays, dt_s=dt_s, history=history,
-                                     servo_dt_s=servo_dt_s)[2])
-        sse = (obj * own_rows).sum(0)
-        better = sse < best
-        best = np.where(better, sse, best)
-        best_p[better] = p[better]
+        best = _keep_better(best, best_p, p, win, minv, arrays, own_rows, dt_s, history, servo_dt_s)
     return best_p
 
 

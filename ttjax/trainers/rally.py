@@ -29,7 +29,7 @@ from ttjax.trainers._rally.envs import action_scale, import_env_class, make_env,
 from ttjax.trainers._rally.group import Group, build_group, init_states, learner_parts, seed_keys, speed_used  # noqa: F401
 from ttjax.trainers._rally.loop import RunLog, device_name, evaluate_runs, train_batch, train_group  # noqa: F401
 from ttjax.trainers._rally.players import build_player_batch  # noqa: F401
-from ttjax.trainers._rally.policy_io import check_run_folder, load_policy, save_policy, warm_start  # noqa: F401
+from ttjax.trainers._rally.policy_io import check_run_folder, load_flat_policy, load_policy, save_policy, warm_start  # noqa: F401
 from ttjax.trainers._rally.pretrain_run import pretrain  # noqa: F401
 from ttjax.trainers._rally.resume import check_resume, prepare_out  # noqa: F401
 from ttjax.trainers._rally.sweep import sweep, sweep_figure, sweep_markdown  # noqa: F401
@@ -39,7 +39,7 @@ CONFIG = RallyConfig
 __all__ = ["CONFIG", "Group", "RallyConfig", "RunLog", "SweepConfig", "TrainSpeed", "action_scale", "algo_of",
            "build_group", "build_player_batch", "check_resume", "check_run_folder", "config_dict", "device_name", "evaluate_runs",
            "import_env_class", "init_states", "learner_parts", "load_policy", "make_env", "policy_spaces", "pretrain",
-           "save_policy", "seed_keys", "speed_used", "sweep", "sweep_figure", "sweep_markdown", "train", "train_batch",
+           "load_flat_policy", "save_policy", "seed_keys", "speed_used", "sweep", "sweep_figure", "sweep_markdown", "train", "train_batch",
            "train_group", "warm_start"]
 
 

@@ -52,6 +52,12 @@ def warm_start(run_dir: str, group: Group, file: str | None = None):
 def load_policy(run_dir) -> tuple[dict, dict, policies.ObsNorm]:
     """(params pytree, config dict, obs normalizer) of a finished or checkpointed rally run. The
     policy is rebuilt from the config and the env class's sizes: no env is built or compiled."""
+    flat, theta, norm, _, cfg_dict = load_flat_policy(run_dir)
+    return flat.unravel(theta), cfg_dict, norm
+
+
+def load_flat_policy(run_dir) -> tuple[policies.FlatPolicy, jax.Array, policies.ObsNorm, RallyConfig, dict]:
+    """(FlatPolicy, theta (d,), obs normalizer, RallyConfig, config dict) of a rally run (load_policy's)."""
     from ttjax.checkpoint import Checkpointer
 
     run_dir = Path(run_dir)
@@ -70,7 +76,7 @@ def load_policy(run_dir) -> tuple[dict, dict, policies.ObsNorm]:
     finally:
         ckpt.close()
     norm = jax.tree_util.tree_map(lambda x: x[0], state.obs_norm)
-    return flat.unravel(state.theta[0]), cfg_dict, norm
+    return flat, state.theta[0], norm, cfg, cfg_dict
 
 
 def save_policy(out_dir: Path, cfg: RallyConfig, theta, obs_norm, update: int, wall_s: float = 0.0) -> Path:
