@@ -5,7 +5,7 @@ driven by the identification's command sequences, for `ttjax sysid-robot` and it
 (experiments/bench/sysid_robot_bars.py reads them).
 
     python experiments/bench/sysid_robot_logs.py OUT_DIR [--source cell|dynamics] [--episodes N]
-        [--duration S] [--seed K] [--delay-ms D1,...,D8 (dynamics)]
+        [--duration S] [--seed K] [--delay-ms D1,...,D8 (dynamics)] [--cell FILE (cell)]
 
 Writes OUT_DIR/joints.csv (the fit's log: fit_servo's smooth random + per-joint step sequences, made safe
 by the safety layer, from rest at home), OUT_DIR/steps.csv (one small velocity step per joint at the
@@ -27,12 +27,12 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def cell_robot(overrides=None):
+def cell_robot(overrides=None, cell=None):
     from ttjax.cell import config as cellcfg
     from ttjax.cell.robot import CellRobot
     from ttjax.robot import default_limits
 
-    cfg = cellcfg.load(None, overrides or None)
+    cfg = cellcfg.load(cell, overrides or None)
     hidden = cellcfg.hidden_values(cfg)
     return CellRobot(hidden, cfg.robot.dt_s, default_limits(), tick_steps=cfg.log_every_steps), hidden, cfg
 
@@ -80,13 +80,15 @@ def main(argv=None) -> int:
     ap.add_argument("--extra-stairs", default="", metavar="B1,B2,...",
                     help="one more single-joint staircase sequence per joint at each base fraction of the speed limit "
                          "(ttjax.sysid_robot.record.staircase: small steps while moving)")
+    ap.add_argument("--cell", type=Path, default=None,
+                    help="cell: the cell file (default experiments/cells/default.yaml), e.g. experiments/cells/seed1.yaml")
     ap.add_argument("--cell-set", action="append", default=[], metavar="KEY=VALUE",
                     help="cell: an override of the default cell file (e.g. robot.hidden.frictionloss=[0,0,0,0,0,0,0,0])")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     lim, q0 = default_limits(), home_q()
     if args.source == "cell":
-        rob, hidden, cfg = cell_robot(args.cell_set)
+        rob, hidden, cfg = cell_robot(args.cell_set, args.cell)
         tick = cfg.recorder.joint_log_dt_s
         run = lambda c: run_cell(rob, c)  # noqa: E731
         robot_dt = rob.dt_s
@@ -113,7 +115,8 @@ def main(argv=None) -> int:
     (args.out / "hidden.json").write_text(json.dumps(
         {"hidden": {k: np.asarray(v).tolist() for k, v in hidden.items()}, "source": args.source, "tick_s": tick,
          "robot_dt_s": robot_dt,
-         "episodes": int(cmds.shape[0]), "extra_steps": list(extra), "extra_stairs": list(stairs), "cell_set": args.cell_set, "duration_s": args.duration, "seed": args.seed,
+         "episodes": int(cmds.shape[0]), "extra_steps": list(extra), "extra_stairs": list(stairs), "cell_set": args.cell_set,
+         "cell": None if args.cell is None else str(args.cell), "duration_s": args.duration, "seed": args.seed,
          "device": str(jax.devices()[0]), "wall_s": time.perf_counter() - t0}, indent=1))
     print(f"{args.out}: {cmds.shape[0]} episodes, {time.perf_counter() - t0:.0f} s on {jax.devices()[0]}")
     return 0
