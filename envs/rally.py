@@ -38,6 +38,7 @@ from envs.base import Env, State
 from ttjax import ball, constants, latency, robot, samplers
 from ttjax.config import bounded, choice, nested
 from ttjax.errors import InputError
+from ttjax.robot import inertia as robot_inertia
 from ttjax.robot import servo
 from ttjax.rotation import vee_over_dt
 
@@ -87,7 +88,7 @@ class RallyConfig:
     servo_model: str = dataclasses.field(default="", metadata={
         "doc": "servo mode's surrogate: '' (ttjax/data/servo_params.json, no actuator delay) or the path of a "
                "servo_model.json (ttjax sysid-robot output: per-joint delays drawn per episode, limits, "
-               "second-order term)"})
+               "second-order term; format 2, from --coupled: the coupled model through the MJCF's M(q))"})
     kinematics: str = choice("mjx", "mjx", "chain",
                              doc="paddle pose by mjx.kinematics, or by ttjax.robot's plain-array chain "
                                  "extracted from the same MJCF (same numbers; far cheaper on CPU)")
@@ -108,7 +109,8 @@ class RallyData:
     cmd_line: jax.Array       # (La, 8) policy-rate history of safe commands, newest first
     cmd_prev: jax.Array       # (8,) last safe command
     cmd_prev2: jax.Array      # (8,) the one before
-    qdd: jax.Array | None = None  # (8,) velocity rate, the servo's second-order state (None: first order)
+    qdd: jax.Array | None = None  # (8,) velocity rate, the servo's second-order / coupled state (None: first order)
+    servo_cmd: jax.Array | None = None  # (8,) the coupled servo's slewed command (None: not the coupled model)
 
 
 def _throw_spin(spin: str, spec: str):
@@ -158,10 +160,13 @@ class RallyEnv(Env):
         self.limits = limits.replace(chain=limits.chain.replace(products=config.speed.chain_products))
         self.servo_params = robot.load_servo_params(config.servo_model or None)
         # A fitted servo model's actuator delays (drawn per episode) ride on the command line after the
-        # Table 4 action latency; its second-order term steps with servo_step_2nd (a qdd state).
+        # Table 4 action latency; its second-order term steps with servo_step_2nd (a qdd state); the coupled
+        # model (format 2) with coupled_servo_step through the MJCF's M(q) (qdd and slewed-command states).
         servo_on = config.robot_mode == "servo"
         self.servo_delay = servo_on and self.servo_params.has_delay
         self.servo_second = servo_on and self.servo_params.second_order
+        self.servo_coupled = servo_on and self.servo_params.coupled
+        self.servo_inertia = robot_inertia.default_chain_inertia() if self.servo_coupled else None
         self.servo_transition = (servo.second_order_transition(
             self.servo_params.tau_s, jnp.where(self.servo_params.wn_radps > 0, self.servo_params.wn_radps, 1.0),
             self._sim_dt) if self.servo_second else None)
@@ -278,7 +283,9 @@ class RallyEnv(Env):
         data = RallyData(q=q, qd=qd, mjx_data=mjx_data, ball=b, paddle_pos=pos, paddle_rot=rot,
                          obs_line=latency.init_line(self.obs_rows, jnp.concatenate([b.pos, q])),
                          cmd_line=latency.init_line(self.cmd_rows, zeros8),
-                         cmd_prev=zeros8, cmd_prev2=zeros8, qdd=zeros8 if self.servo_second else None)
+                         cmd_prev=zeros8, cmd_prev2=zeros8,
+                         qdd=zeros8 if self.servo_second or self.servo_coupled else None,
+                         servo_cmd=zeros8 if self.servo_coupled else None)
         info = {
             "delays_s": delays,
             "obs_delay_steps": latency.observation_delays(delays) / self._sim_dt,
@@ -317,12 +324,16 @@ class RallyEnv(Env):
             ball_params = ball_params.replace(extra={**ball_params.extra, **own})
 
         def body(carry, j):
-            q, qd, qdd, mjd, b, ppos, prot, obs_line, ev = carry
+            q, qd, qdd, uc, mjd, b, ppos, prot, obs_line, ev = carry
             cmd = latency.read(cmd_line, info["act_delay_steps"], since_push=j, hold=S)
             if dynamics:
                 mjd = robot.dynamics_step(self.mjx_model, mjd, cmd, 1)
                 q2, qd2 = mjd.qpos, mjd.qvel
                 bad = robot.physics_diverged(mjd)
+            elif self.servo_coupled:
+                q2, qd2, qdd, uc = servo.coupled_servo_step(self.servo_params, self.limits, self.servo_inertia, q, qd,
+                                                            qdd, uc, cmd, dt)
+                bad = jnp.zeros((), bool)
             elif self.servo_second:
                 q2, qd2, qdd = servo.servo_step_2nd(self.servo_params, self.limits, q, qd, qdd, cmd, dt,
                                                     self.servo_transition)
@@ -349,21 +360,22 @@ class RallyEnv(Env):
                 "bad": ev["bad"] | bad | e.nonfinite,
                 "min_dist": jnp.minimum(ev["min_dist"], jnp.linalg.norm(b2.pos - ppos2)),
             }
-            return (q2, qd2, qdd, mjd, b2, ppos2, prot2, obs_line, ev), None
+            return (q2, qd2, qdd, uc, mjd, b2, ppos2, prot2, obs_line, ev), None
 
         f = jnp.zeros((), bool)
         ev0 = {"hit": f, "cross_out": f, "cross_h": jnp.zeros((), jnp.float32), "bounce": f,
                "bounce_pos": jnp.zeros(3, jnp.float32), "n_bounces": jnp.zeros((), jnp.int32),
                "net_hit": f, "floor_hit": f, "bad": f, "min_dist": jnp.full((), jnp.inf, jnp.float32)}
-        carry = (data.q, data.qd, data.qdd, data.mjx_data, data.ball, data.paddle_pos, data.paddle_rot,
+        carry = (data.q, data.qd, data.qdd, data.servo_cmd, data.mjx_data, data.ball, data.paddle_pos, data.paddle_rot,
                  data.obs_line, ev0)
         # Servo substeps are unrolled on an accelerator: they fuse into one kernel sequence (no device
         # loop). On the CPU a loop runs as fast and compiles faster (rally evaluate + BGS update,
         # 2-core VM: 35 -> 26 s and 43 -> 32 s of XLA compile, the same numbers); mjx.step is big
         # enough that a loop costs little anywhere and unrolling triples its compile.
         unroll = (not dynamics) and jax.default_backend() != "cpu"
-        (q, qd, qdd, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S), unroll=unroll)
-        return data.replace(q=q, qd=qd, qdd=qdd, mjx_data=mjd, ball=b, paddle_pos=ppos, paddle_rot=prot,
+        (q, qd, qdd, uc, mjd, b, ppos, prot, obs_line, ev), _ = jax.lax.scan(body, carry, jnp.arange(S),
+                                                                             unroll=unroll)
+        return data.replace(q=q, qd=qd, qdd=qdd, servo_cmd=uc, mjx_data=mjd, ball=b, paddle_pos=ppos, paddle_rot=prot,
                             obs_line=obs_line), ev
 
     def step(self, state: State, action: jax.Array) -> State:

@@ -233,3 +233,16 @@ def test_coupled_model_is_the_mjcf_servo_through_the_mass_matrix():
         np.testing.assert_allclose(qd[e, :, j], lg.qd[e, 1:, j], atol=0.02 * amp)
         assert np.abs(lg.qd[e, :, other]).max() > 0.01 * amp                    # the coupling is there ...
         np.testing.assert_allclose(qd[e, :, other], lg.qd[e, 1:, other], atol=0.02 * amp)   # ... and modelled
+
+
+@pytest.mark.skipif(not os.environ.get("TTJAX_SLOW_TESTS"), reason="long tier: a second identification")
+def test_a_real_delay_spread_is_kept_where_the_held_out_error_earns_it(setup):
+    """Logs of the surrogate whose delays differ by episode (2 ms spread, half a tick): the held-out test (each
+    episode's half predicted with its other half's delay against the pooled one) takes the spread on every joint
+    and reads it within 25 %; the control (no spread) keeps none (test_control_...)."""
+    lim, q0, cmds, default = setup
+    truth = default.replace(delay_s=jnp.asarray(DELAYS_S, jnp.float32), delay_spread_s=jnp.full(8, 0.002, jnp.float32))
+    ident = identify.identify(record.surrogate_log(truth, lim, cmds, q0, seed=1), progress=lambda m: None)
+    sp = ident.spread
+    assert sp["kept"].all(), (sp["heldout_z"], sp["heldout_gain"], sp["p_value"])
+    np.testing.assert_allclose(sp["spread_s"], 0.002, rtol=0.25)

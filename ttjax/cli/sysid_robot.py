@@ -24,7 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="open-loop window (s) over which the surrogate is simulated from the measured state")
     parser.add_argument("--coupled", action="store_true",
                         help="also fit the coupled model (the chain's mass matrix, the command slew) on the single-joint "
-                             "windows: report.json's 'coupled' (delays, gains; minutes on a CPU); servo_model.json unchanged")
+                             "windows (minutes on a CPU): servo_model.json is then the coupled model (format 2, which the rally env "
+                             "steps through the MJCF's M(q)), the per-joint surrogate servo_model_per_joint.json")
     parser.add_argument("--servo-dt-s", type=float, default=0.0,
                         help="with --coupled: the logged qd is the position step over the robot's last servo step of "
                              "this length (s; 0: the instantaneous velocity)")

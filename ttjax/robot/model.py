@@ -141,8 +141,9 @@ def _mv(a, v, products: str = "auto"):
     return (a * v[None, :]).sum(axis=1) if resolve_products(products) == "broadcast" else a @ v
 
 
-def chain_frames(chain: KinematicChain, q, xp=jnp):
-    """World pose (pos (3,), rot (3,3)) of the last joint frame (j6) for joint vector q.
+def chain_joint_frames(chain: KinematicChain, q, xp=jnp):
+    """World poses [(pos (3,), rot (3,3))] * 8 of every joint's body frame (after its motion) for joint
+    vector q; the last is `chain_frames`'.
 
     `xp` is `jax.numpy` or `numpy`: the exporter runs the same arithmetic without JAX.
     The 8 joints are unrolled (a fixed, tiny chain), so this traces to a flat graph.
@@ -152,6 +153,7 @@ def chain_frames(chain: KinematicChain, q, xp=jnp):
     mm = lambda a, b: _mm(a, b, p)   # noqa: E731
     pos = xp.zeros(3)
     rot = xp.eye(3)
+    frames = []
     for i in range(len(JOINT_NAMES)):
         pos = pos + _mv(rot, chain.joint_pos[i], p)
         rot = mm(rot, chain.joint_rot[i])
@@ -159,7 +161,14 @@ def chain_frames(chain: KinematicChain, q, xp=jnp):
             pos = pos + _mv(rot, chain.joint_axis[i] * q[i], p)
         else:
             rot = mm(rot, rotation.axis_angle(chain.joint_axis[i], q[i], xp, mm=mm))
-    return pos, rot
+        frames.append((pos, rot))
+    return frames
+
+
+def chain_frames(chain: KinematicChain, q, xp=jnp):
+    """World pose (pos (3,), rot (3,3)) of the last joint frame (j6) for joint vector q
+    (`chain_joint_frames`' last)."""
+    return chain_joint_frames(chain, q, xp)[-1]
 
 
 def chain_paddle_pose(chain: KinematicChain, q, xp=jnp):

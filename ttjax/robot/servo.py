@@ -15,6 +15,13 @@ Both take a joint-velocity command (8,) per policy step. The servo surrogate, pe
 The defaults (ttjax/data/servo_params.json, written by ttjax.robot.fit_servo) have no delay, no
 second-order term and the robot's limits (ttjax.robot.default_limits); a fitted `servo_model.json` (`ttjax
 sysid-robot`, `save_servo_model`) carries them all, per joint, with its provenance.
+
+The coupled model (`servo_model.json` format 2, `ttjax sysid-robot --coupled`, `CoupledServoParams`,
+`coupled_servo_step`): the 8 joints as the PD servos they are, through the chain's inertia,
+M(q) q'' = Kp (a - q) - C q' with a' = u, i.e. in velocity form v'' = M(q)^-1 (Kp (u - v) - C v') (v = q'),
+M(q) the MJCF's (ttjax.robot.inertia, at each step's start pose), u the delayed command slew-limited to
+`slew_qdd_max` and clipped to `qd_max`; per joint kp, C, the delay and its spread, the slew and the speed
+clip. The delay line is the same as the per-joint model's.
 """
 
 from __future__ import annotations
@@ -32,7 +39,10 @@ from ttjax.robot.limits import JOINT_NAMES
 
 SERVO_PARAMS_PATH = Path(__file__).resolve().parent.parent / "data" / "servo_params.json"
 SERVO_MODEL_FORMAT = "ttjax.servo_model/1"
+COUPLED_MODEL_FORMAT = "ttjax.servo_model/2"
 DELAY_SPREAD_CLIP = 4.0      # per-episode delay draws stay within mean +- this many spreads
+COUPLED_SUBSTEP_S = 0.00125  # coupled_servo_step's sub-steps are at most this long (s): 4 per 4 ms tick, 4.44 ms step
+COUPLED_TERMS = 8            # its series per sub-step (exact for a held input to (|A| h)^9 / 9!, < 3e-8 at |A| h 0.6)
 
 
 @struct.dataclass
@@ -59,6 +69,30 @@ class ServoParams:
     def second_order(self) -> bool:
         """True when any joint has a second-order term (servo_step_2nd, with an acceleration state)."""
         return self.wn_radps is not None and float(jnp.max(self.wn_radps)) > 0
+
+    coupled = False
+
+
+@struct.dataclass
+class CoupledServoParams:
+    """The coupled servo model (`coupled_servo_step`), arrays (8,) in JOINT_NAMES order.
+
+    kp: stiffness (N/m gantry, N m/rad arm); c: velocity damping, actuator kv + joint damping (N s/m, N m s/rad);
+    delay_s, delay_spread_s: command-to-motion delay mean and per-episode spread (s), as ServoParams';
+    slew_qdd_max: the delayed command's slew limit (m/s^2, rad/s^2); qd_max: its speed clip (m/s, rad/s)."""
+    kp: jnp.ndarray
+    c: jnp.ndarray
+    delay_s: jnp.ndarray
+    delay_spread_s: jnp.ndarray
+    slew_qdd_max: jnp.ndarray
+    qd_max: jnp.ndarray
+
+    coupled = True
+    second_order = False
+
+    @property
+    def has_delay(self) -> bool:
+        return float(jnp.max(self.delay_s)) > 0 or float(jnp.max(self.delay_spread_s)) > 0
 
 
 # ---------------------------------------------------------------- files
@@ -101,9 +135,22 @@ def _load_model_format(raw: dict, path: Path) -> ServoParams:
                        wn_radps=f32("wn_radps") if max(cols["wn_radps"]) > 0 else None)
 
 
-def load_servo_params(path: str | Path | None = None) -> ServoParams:
+COUPLED_KEYS = ("kp", "c", "delay_s", "delay_spread_s", "slew_qdd_max", "qd_max")
+
+
+def _load_coupled_format(raw: dict, path: Path) -> CoupledServoParams:
+    """CoupledServoParams from a servo_model.json (COUPLED_MODEL_FORMAT): every joint's COUPLED_KEYS."""
+    if not isinstance(raw.get("joints"), dict):
+        raise InputError("needs a mapping 'joints'", file=str(path), field="joints")
+    cols = {k: [_joint_value(raw, name, k, path) for name in JOINT_NAMES] for k in COUPLED_KEYS}
+    return CoupledServoParams(**{k: jnp.asarray(v, jnp.float32) for k, v in cols.items()})
+
+
+def load_servo_params(path: str | Path | None = None, coupled: bool = True) -> ServoParams | CoupledServoParams:
     """ServoParams from servo_params.json (the default: per-joint tau_s only) or from a fitted
-    servo_model.json (`"format": "ttjax.servo_model/1"`, see `save_servo_model`)."""
+    servo_model.json (`"format": "ttjax.servo_model/1"`, see `save_servo_model`); CoupledServoParams from a
+    format-2 file (`"ttjax.servo_model/2"`, `save_coupled_model`) unless coupled=False (then a format-2 file
+    is an InputError naming its format: for callers that step the per-joint surrogate only)."""
     path = Path(path) if path else SERVO_PARAMS_PATH
     if not path.is_file():
         raise InputError("servo parameter file not found", file=str(path))
@@ -113,9 +160,14 @@ def load_servo_params(path: str | Path | None = None) -> ServoParams:
         raise InputError(f"not JSON ({err})", file=str(path)) from None
     if isinstance(raw, dict) and raw.get("format") == SERVO_MODEL_FORMAT:
         return _load_model_format(raw, path)
+    if isinstance(raw, dict) and raw.get("format") == COUPLED_MODEL_FORMAT:
+        if not coupled:
+            raise InputError(f"is the coupled model ({COUPLED_MODEL_FORMAT!r}); this needs a per-joint surrogate "
+                             f"({SERVO_MODEL_FORMAT!r})", file=str(path), field="format")
+        return _load_coupled_format(raw, path)
     if isinstance(raw, dict) and "format" in raw:
-        raise InputError(f"unknown format {raw['format']!r}, expected {SERVO_MODEL_FORMAT!r}", file=str(path),
-                         field="format")
+        raise InputError(f"unknown format {raw['format']!r}, expected {SERVO_MODEL_FORMAT!r} or "
+                         f"{COUPLED_MODEL_FORMAT!r}", file=str(path), field="format")
     try:
         tau = [float(raw["tau_s"][name]) for name in JOINT_NAMES]
     except (KeyError, TypeError, ValueError) as err:
@@ -155,6 +207,36 @@ def save_servo_model(path: str | Path, params: ServoParams, limits, provenance: 
     from ttjax.runs import write_json
 
     write_json(path, servo_model_dict(params, limits, provenance))
+
+
+def coupled_model_dict(params: CoupledServoParams, provenance: dict, per_joint_extra: dict | None = None) -> dict:
+    """The format-2 servo_model.json content of `params`; per_joint_extra {joint: {...}} adds reported (not read)
+    values to each joint's entry (e.g. the gains over the MJCF's, the folds' delays)."""
+    import numpy as np
+
+    joints = {}
+    for i, name in enumerate(JOINT_NAMES):
+        joints[name] = {k: float(np.asarray(getattr(params, k))[i]) for k in COUPLED_KEYS}
+        joints[name].update((per_joint_extra or {}).get(name, {}))
+    return {"format": COUPLED_MODEL_FORMAT,
+            "model": "all joints at once: M(q) q'' = kp (a - q) - c q', a' = u (in velocity form v'' = M(q)^-1 (kp (u - v) "
+                     "- c v')), M(q) the joint-space inertia of assets/irb120t_gantry.xml (armature included; "
+                     "ttjax.robot.inertia, at each servo step's start pose), u the command acting delay_s later (each "
+                     "episode draws delay_s + delay_spread_s N(0,1), clipped to [0, delay_s + 4 delay_spread_s]), "
+                     "slew-limited to slew_qdd_max and clipped to qd_max; hard stops at the joint range. Read: "
+                     + ", ".join(COUPLED_KEYS) + "; the other entries are reported only",
+            "units": {"kp": "N/m (gantry), N m/rad (arm)", "c": "N s/m (gantry), N m s/rad (arm)", "delay_s": "s",
+                      "delay_spread_s": "s", "slew_qdd_max": "m/s^2 (gantry), rad/s^2 (arm)",
+                      "qd_max": "m/s (gantry), rad/s (arm)"},
+            "joints": joints, "provenance": provenance}
+
+
+def save_coupled_model(path: str | Path, params: CoupledServoParams, provenance: dict,
+                       per_joint_extra: dict | None = None) -> None:
+    """Write `params` as a format-2 servo_model.json (atomically)."""
+    from ttjax.runs import write_json
+
+    write_json(path, coupled_model_dict(params, provenance, per_joint_extra))
 
 
 # ---------------------------------------------------------------- delays
@@ -288,6 +370,60 @@ def servo_step_2nd(params: ServoParams, limits, q, qd, qdd, qd_cmd, dt_s, transi
     q_next, qd_next, bound = _limit_and_stop(limits, q, qd, qd_exact, dq_exact, vmax, amax, dt_s)
     qdd_next = jnp.where(bound | (jnp.abs(qd_next) >= vmax), 0.0, jnp.clip(qdd_exact, -amax, amax))
     return q_next, qd_next, qdd_next
+
+
+def coupled_substeps(dt_s: float) -> int:
+    """Sub-steps of coupled_servo_step over dt_s (s): each at most COUPLED_SUBSTEP_S."""
+    return max(1, math.ceil(dt_s / COUPLED_SUBSTEP_S - 1e-9))
+
+
+def coupled_slew(params: CoupledServoParams, u_state, qd_cmd, dt_s: float):
+    """The command's slew over dt_s: coupled_substeps(dt_s) steps of |change| <= slew_qdd_max h toward the
+    (delayed) command, clipped to qd_max -> (the slewed command after each sub-step (n, 8), the last (8,))."""
+    n = coupled_substeps(dt_s)
+    step = params.slew_qdd_max * (dt_s / n)
+    out = []
+    for _ in range(n):
+        u_state = jnp.clip(u_state + jnp.clip(qd_cmd - u_state, -step, step), -params.qd_max, params.qd_max)
+        out.append(u_state)
+    return jnp.stack(out), u_state
+
+
+def coupled_servo_step(params: CoupledServoParams, limits, inertia, q, qd, qdd, u_state, qd_cmd, dt_s: float,
+                       minv=None):
+    """One step of dt_s of the coupled servo model -> (q, qd, qdd, u_state).
+
+    qdd (m/s^2, rad/s^2) is the velocity's rate of change and u_state (m/s, rad/s) the slewed command, the extra
+    states; qd_cmd the command as the servo sees it (after the delay: the env's command line). M(q) (ttjax.robot.
+    inertia, `inertia` a ChainInertia; or pass `minv`, M^-1 (8, 8)) at the step's start pose, held over the step;
+    then coupled_substeps(dt_s) sub-steps, each the slew's step and the linear system v'' = M^-1 (kp (u - v) - c v')
+    for that sub-step's held u (its exponential's series to COUPLED_TERMS); the joint range's hard stops at the end
+    (q clipped, qd and qdd zeroed where a joint runs into its stop)."""
+    if minv is None:
+        from ttjax.robot.inertia import mass_matrix
+
+        minv = jnp.linalg.inv(mass_matrix(limits.chain, inertia, q))
+    mk, mc = minv * params.kp[None, :], minv * params.c[None, :]
+    n = coupled_substeps(dt_s)
+    h = dt_s / n
+    slewed, u_state = coupled_slew(params, u_state, qd_cmd, dt_s)
+
+    def a_times(dq, dv, da, w):       # A (dq, dv, da) + B w with B w entering the jerk row only
+        return dv, da, mk @ (w - dv) - mc @ da
+
+    for i in range(n):
+        d0 = a_times(q, qd, qdd, slewed[i])
+        # x + sum_k h^k / k! A^(k-1) (A x + B u), by Horner: y = d0 + (h / k) A y from k = COUPLED_TERMS down to 2.
+        y = d0
+        for k in range(COUPLED_TERMS, 1, -1):
+            ay = a_times(*y, jnp.zeros_like(qd))
+            y = tuple(a + (h / k) * b for a, b in zip(d0, ay))
+        q, qd, qdd = q + h * y[0], qd + h * y[1], qdd + h * y[2]
+    at_hi = q >= limits.q_max
+    at_lo = q <= limits.q_min
+    q = jnp.clip(q, limits.q_min, limits.q_max)
+    stopped = (at_hi & (qd > 0)) | (at_lo & (qd < 0))
+    return q, jnp.where(stopped, 0.0, qd), jnp.where(stopped, 0.0, qdd), u_state
 
 
 def make_dynamics_data(mjx_model, q, qd=None):

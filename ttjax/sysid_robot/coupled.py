@@ -24,8 +24,8 @@ limit, drives x = (q, v, v'). Fitted (a grid start, the delay profiled with the 
 squares: scipy's trust region, the Jacobian by JAX forward mode; see identify_coupled) on the single-joint windows (ttjax.sysid_robot.single.own_windows: joint j's residual on j's own
 windows; the chain's coupling needs every joint's gains at once, so all 32 parameters in one fit), the same
 objective as the selection (qd error^2 + (q error / 0.1 s)^2), 4-fold by episode for the held-out errors.
-A report, not the surrogate the env loads (ttjax.robot.servo has no coupled model): report.json's
-`coupled`.
+The model servo_model.json format 2 carries (ttjax.sysid_robot.loaded: the rally env steps it with
+ttjax.robot.servo.coupled_servo_step); the fit's own figures are report.json's `coupled`.
 """
 
 from __future__ import annotations
@@ -270,7 +270,7 @@ def identify_coupled(ctx, own: np.ndarray, theta_final: np.ndarray, single: dict
     """The coupled fit on each joint's own windows (own (N, 8) bool, ttjax.sysid_robot.single.own_windows), all
     episodes and per fold; held-out errors on the held-out episodes' own windows and on all windows. The speed
     clip is the selection's (theta_final (8, 5)), the slew starts at the published acceleration limits.
-    -> {"p" (8, 4), "p_folds" (F, 8, 4), "fitted" (8,) bool, "delay_s", "kp_scale", "c_scale", "slew_qdd_max",
+    -> {"p" (8, 4), "p_folds" (F, 8, 4), "const" (kp, c, amax, vmax (8,) each, max_delay_s), "fitted" (8,) bool, "delay_s", "kp_scale", "c_scale", "slew_qdd_max",
     "holdout_own" {"q", "qd"} (8,) RMSE, "holdout_all" {"q", "qd"} (8,) RMSE, "own_windows" (8,)}."""
     from ttjax.sysid_robot import model as M
 
@@ -335,11 +335,36 @@ def identify_coupled(ctx, own: np.ndarray, theta_final: np.ndarray, single: dict
     def pooled(a, mask):
         return np.sqrt((a * mask).sum(0) / np.maximum(mask.sum(0) * n_tick, 1))
     ones = np.ones_like(own, dtype=float)
-    out.update(p=p_all, p_folds=p_folds, delay_s=p_all[:, 2], kp_scale=np.exp(p_all[:, 0]), c_scale=np.exp(p_all[:, 1]),
+    out.update(p=p_all, p_folds=p_folds, const=const, delay_s=p_all[:, 2], kp_scale=np.exp(p_all[:, 0]), c_scale=np.exp(p_all[:, 1]),
                slew_qdd_max=const["amax"] * np.exp(p_all[:, 3]), vmax=const["vmax"], servo_dt_s=servo_dt_s,
                holdout_own={"q": pooled(held[0], own), "qd": pooled(held[1], own)},
                holdout_all={"q": pooled(held[0], ones), "qd": pooled(held[1], ones)})
     return out
+
+
+SPREAD_OFFSETS_S = np.arange(-6e-3, 6e-3 + 1e-9, 2.5e-4)
+
+
+def episode_delays(ctx, cfit: dict, own: np.ndarray) -> dict:
+    """The delay spread test (ttjax.sysid_robot.spread.spread_test) of the coupled fit cfit on each joint's own
+    windows (own (N, 8) bool): the objective at the fitted delays + SPREAD_OFFSETS_S (all joints moved together; a
+    joint's own windows are its own delay's), per episode and half."""
+    from ttjax.sysid_robot import model as M
+    from ttjax.sysid_robot import spread as SP
+
+    w = ctx.windows
+    rows = np.flatnonzero(own.any(axis=1))
+    sub = w.subset(rows)
+    win = M.as_arrays(sub)
+    minv = jnp.asarray(inverse_mass_matrices(sub.q[:, 0]), jnp.float32)
+    arrays = {k: jnp.asarray(v) for k, v in cfit["const"].items() if k != "max_delay_s"}
+    sse = np.zeros((len(SPREAD_OFFSETS_S), len(w.episode), 8))
+    for g, dd in enumerate(SPREAD_OFFSETS_S):
+        p = np.asarray(cfit["p"], np.float64).copy()
+        p[:, 2] = np.clip(p[:, 2] + dd, 0.0, cfit["const"]["max_delay_s"])
+        sse[g, rows] = np.asarray(_window_sse(jnp.asarray(p, jnp.float32), minv, win, arrays, dt_s=w.dt_s,
+                                              history=w.history, servo_dt_s=float(cfit["servo_dt_s"]))[2])
+    return SP.spread_test(sse, SPREAD_OFFSETS_S, np.asarray(cfit["p"])[:, 2], w, ctx.eps, mask=own)
 
 
 def step_response(p: np.ndarray, limits, vmax, dt_s: float, servo_dt_s: float = 0.0) -> dict:

@@ -42,6 +42,19 @@ def score_params(ident, params) -> dict:
     return {m: {n: float(err[m][j]) for j, n in enumerate(JOINT_NAMES)} for m in ("q", "qd")}
 
 
+def loaded_summary(rep: dict) -> list[str]:
+    """The printed lines of what servo_model.json holds, per joint: its delay (and spread), the first-order time
+    constant of its step response at the reference pose, its held-out q RMSE over the default surrogate's."""
+    fmt = rep["summary"]["loaded_model"]["format"]
+    lines = [f"[sysid-robot] servo_model.json: {'the coupled model (format 2)' if fmt == 2 else 'the per-joint surrogate (format 1)'}"]
+    for name, pj in rep["per_joint"].items():
+        lm = pj["loaded_model"]
+        tau = "-" if lm["step_tau_s"] is None else f"{lm['step_tau_s'] * 1e3:6.2f}"
+        lines.append(f"[sysid-robot]   {name:8s} delay {lm['delay_s'] * 1e3:6.2f} ms (spread {lm['delay_spread_s'] * 1e3:.2f}), "
+                     f"step tau {tau} ms, held-out q RMSE / default {lm['holdout_q_over_default']:.3f}")
+    return lines
+
+
 def identify_file(data, out_dir, *, folds: int = 4, seed: int = 0, window_s: float | None = None,
                   previous: str | Path | None = None, progress=print, coupled: bool = False,
                   servo_dt_s: float = 0.0) -> dict:
@@ -49,8 +62,8 @@ def identify_file(data, out_dir, *, folds: int = 4, seed: int = 0, window_s: flo
     the residual PNGs into `out_dir` (whole); returns report.json's content. `previous`: an
     earlier servo_model.json, scored on the same windows (report['previous_fit'], not written to
     report.json; the fit itself starts from its own grid, not from it). coupled: also the coupled fit
-    (ttjax.sysid_robot.coupled; report.json's `coupled`, servo_model.json unchanged), servo_dt_s its velocity
-    sample's servo step. InputError on bad input."""
+    (ttjax.sysid_robot.coupled; report.json's `coupled`; servo_model.json is then that model, format 2, and the
+    per-joint surrogate servo_model_per_joint.json), servo_dt_s its velocity sample's servo step. InputError on bad input."""
     from ttjax.robot.joint_log import read_joint_log
     from ttjax.sysid_robot import identify, report
     from ttjax.sysid_robot.windows import WINDOW_S
@@ -66,7 +79,7 @@ def identify_file(data, out_dir, *, folds: int = 4, seed: int = 0, window_s: flo
     if previous:
         from ttjax.robot.servo import load_servo_params
 
-        prev_params = load_servo_params(previous)
+        prev_params = load_servo_params(previous, coupled=False)
     t0 = time.perf_counter()
     log = read_joint_log(str(data))
     ident = identify.identify(log, folds=folds, seed=seed, window_s=window_s, progress=progress, coupled=coupled,
@@ -79,6 +92,8 @@ def identify_file(data, out_dir, *, folds: int = 4, seed: int = 0, window_s: flo
     progress(f"[sysid-robot] terms {s['terms']}; held-out q RMSE fit / default: median "
              f"{s['final_over_default_q_median']:.3f}, worst joint {s['final_over_default_q_max']:.3f}; "
              f"{time.perf_counter() - t0:.0f} s")
+    for line in loaded_summary(rep):
+        progress(line)
     if prev_params is not None:
         rep["previous_fit"] = {"servo_model": str(previous), "rmse": score_params(ident, prev_params)}
     return rep

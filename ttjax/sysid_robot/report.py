@@ -1,5 +1,6 @@
-"""What the identification found, written down: servo_model.json (the rally env loads it), report.json
-and one residual PNG per joint (before: the default surrogate, after: the fit, held out), all into a
+"""What the identification found, written down: servo_model.json (the rally env loads it: the per-joint
+surrogate, format 1, or with --coupled the coupled model, format 2, the per-joint one then in
+servo_model_per_joint.json), report.json and one residual PNG per joint (before: the default surrogate, after: the fit, held out), all into a
 temporary folder first, moved into place whole."""
 
 from __future__ import annotations
@@ -68,15 +69,42 @@ def _joint_entry(j: int, ident, errs: dict) -> dict:
                             "holdout_rmse_all_windows": {m: float(cp["holdout_all"][m][j]) for m in ("q", "qd")},
                             "all_windows_q_over_default": float(cp["holdout_all"]["q"][j]
                                                                 / max(errs["default"]["q"][j], 1e-30))}
-    sp = ident.spread
-    if sp["informative"][:, j].any():
-        e = sp["per_episode_s"][sp["informative"][:, j], j]
-        entry["delay_per_episode"] = {"episodes": int(len(e)), "mean_s": float(e.mean()) if len(e) else None,
-                                      "sd_s": float(e.std(ddof=1)) if len(e) > 1 else 0.0,
-                                      "noise_sd_s": float(np.sqrt(sp["var_noise_s2"][j])),
-                                      "f_ratio": float(sp["f_ratio"][j]), "p_value": float(sp["p_value"][j]),
-                                      "spread_kept": bool(sp["kept"][j])}
+    entry["loaded_model"] = _loaded_entry(j, ident, errs)
+    if ident.spread["informative"][:, j].any():
+        entry["delay_per_episode"] = _spread_entry(ident.spread, j)
+    if cp is not None and "spread" in cp and cp["spread"]["informative"][:, j].any():
+        entry["coupled"]["delay_per_episode"] = _spread_entry(cp["spread"], j)
     return entry
+
+
+def _spread_entry(sp: dict, j: int) -> dict:
+    e = sp["per_episode_s"][sp["informative"][:, j], j]
+    return {"episodes": int(len(e)), "mean_s": float(e.mean()) if len(e) else None,
+            "sd_s": float(e.std(ddof=1)) if len(e) > 1 else 0.0, "noise_sd_s": float(np.sqrt(sp["var_noise_s2"][j])),
+            "f_ratio": float(sp["f_ratio"][j]), "p_value": float(sp["p_value"][j]),
+            "spread_s_before_acceptance": float(sp["spread_unaccepted_s"][j]),
+            "heldout_other_half_z": float(sp["heldout_z"][j]), "heldout_other_half_gain": float(sp["heldout_gain"][j]),
+            "spread_kept": bool(sp["kept"][j]), "spread_s": float(sp["spread_s"][j])}
+
+
+def _loaded_entry(j: int, ident, errs: dict) -> dict:
+    """What servo_model.json holds for joint j and how it scores: the coupled model (format 2) where the coupled
+    fit ran on every joint, else the per-joint surrogate (format 1): its delay, the first-order time constant of
+    its own step response at the reference pose, its held-out q RMSE over the default surrogate's (the coupled
+    model as the env steps it, on all windows)."""
+    name = JOINT_NAMES[j]
+    ld = getattr(ident, "loaded", None)
+    if ld is not None:
+        p = ld["params"]
+        return {"format": 2, "delay_s": float(p.delay_s[j]), "delay_spread_s": float(p.delay_spread_s[j]),
+                "kp": float(p.kp[j]), "c": float(p.c[j]), "slew_qdd_max": float(p.slew_qdd_max[j]),
+                "qd_max": float(p.qd_max[j]), "step_tau_s": ld["step"][name]["tau_s"],
+                "step_dead_s": ld["step"][name]["dead_s"], "holdout_rmse_q": float(ld["holdout_q"][j]),
+                "holdout_q_over_default": float(ld["holdout_q_over_default"][j])}
+    st = (getattr(ident, "per_joint_steps", None) or {}).get(name, {})
+    return {"format": 1, "delay_s": float(ident.params.delay_s[j]), "delay_spread_s": float(ident.params.delay_spread_s[j]),
+            "step_tau_s": st.get("tau_s"), "step_dead_s": st.get("dead_s"), "holdout_rmse_q": float(errs["final"]["q"][j]),
+            "holdout_q_over_default": float(errs["final"]["q"][j] / max(errs["default"]["q"][j], 1e-30))}
 
 
 def build(ident, extra: dict) -> dict:
@@ -111,18 +139,25 @@ def build(ident, extra: dict) -> dict:
                             "coupling does not enter), unless that raises the joint's pooled held-out RMSE on all windows "
                             f"by over {S.MIN_RELATIVE_GAIN:.0%}: then it is refused and the selection's fit stays "
                             "(its single-joint values are still reported)",
-            "delay_spread": "per-episode delays (the fit with only the delay moved), noise from the episodes' halves, "
-                            "kept where the F test of between-episode over noise variance has p < 0.01",
+            "delay_spread": "per-episode delays (the fit with only the delay moved; with --coupled the coupled fit's on "
+                            "each joint's own windows), noise from the episodes' halves; kept where the held-out error "
+                            "earns it: each half predicted with the delay of the episode's other half beats the pooled "
+                            f"delay, paired over episodes, z > {S.SIGNIFICANCE_Z:g} and RMSE cut > {S.MIN_RELATIVE_GAIN:.0%}, "
+                            "and the F test of between-episode over noise variance has p < 0.01 (ttjax.sysid_robot.spread)",
             **({"coupled": "--coupled: all joints at once on the single-joint windows (each joint's residual on its own), "
                            "v'' = M(q0)^-1 (Kp (u - v) - C v') with the MJCF's M at each window's first pose, u the delayed "
                            "command slew-limited and clipped to the selection's speed limit; per joint kp, C (x the "
-                           "MJCF's kp, kv), delay, slew limit (x qdd_max); held out by the same folds; reported only "
-                           "(ttjax.sysid_robot.coupled)"} if getattr(ident, "coupled", None) else {})},
+                           "MJCF's kp, kv), delay, slew limit (x qdd_max); held out by the same folds (ttjax.sysid_robot.coupled); "
+                           "servo_model.json is this model (format 2), per_joint.*.loaded_model scores it as the env "
+                           "steps it (ttjax.sysid_robot.loaded: M(q) at each step's pose)"} if getattr(ident, "coupled", None) else {})},
         "units": {"q": "m (gantry), rad (arm)", "qd": "m/s, rad/s", "tau_s": "s", "delay_s": "s",
                   "qd_max": "m/s, rad/s", "qdd_max": "m/s^2, rad/s^2", "wn_radps": "rad/s"},
         "per_joint": per_joint,
         "summary": {"terms": {n: per_joint[n]["terms"] for n in JOINT_NAMES},
-                    "final_over_default_q_max": float(ratio.max()), "final_over_default_q_median": float(np.median(ratio))},
+                    "final_over_default_q_max": float(ratio.max()), "final_over_default_q_median": float(np.median(ratio)),
+                    "loaded_model": {"format": per_joint[JOINT_NAMES[0]]["loaded_model"]["format"],
+                                     "holdout_q_over_default_max": max(per_joint[n]["loaded_model"]["holdout_q_over_default"]
+                                                                       for n in JOINT_NAMES)}},
         "selection": ident.rounds,
         "applied": {**extra, "wall_time_s": ident.wall_time_s},
     }
@@ -153,6 +188,28 @@ def plots(ident, out: Path) -> list[str]:
     return [_plot_joint(j, name, t_ms, before, after, out) for j, name in enumerate(JOINT_NAMES)]
 
 
+def _save_coupled(path: Path, ident, report: dict, extra: dict) -> None:
+    """servo_model.json format 2: the coupled fit as the env loads it, with what it was fitted on and how it
+    scored (reported per joint, not read)."""
+    from ttjax.robot.servo import save_coupled_model
+
+    cp = ident.coupled
+    pj = report["per_joint"]
+    per_joint = {n: {"kp_over_mjcf": float(cp["kp_scale"][j]), "c_over_mjcf_kv": float(cp["c_scale"][j]),
+                     "delay_s_folds": [float(v) for v in cp["p_folds"][:, j, 2]],
+                     "own_windows": int(cp["own_windows"][j]), "step_tau_s": pj[n]["loaded_model"]["step_tau_s"],
+                     "holdout_q_over_default": pj[n]["loaded_model"]["holdout_q_over_default"]}
+                 for j, n in enumerate(JOINT_NAMES)}
+    save_coupled_model(path, ident.loaded["params"], provenance={
+        "how": f"ttjax sysid-robot --coupled on {ident.source} (ttjax.sysid_robot.coupled: all joints at once on the "
+               "single-joint windows, the MJCF's M at each window's first pose; the delays the profile's, the gains and "
+               "slew refitted at them; qd_max the per-joint selection's speed clip; delay_spread_s: "
+               + report["method"]["delay_spread"] + ")",
+        "holdout": "held-out q RMSE on all windows over the default surrogate's, each window with its fold's fit, "
+                   "stepped as the env steps this model (ttjax.sysid_robot.loaded)",
+        "servo_dt_s": float(cp["servo_dt_s"]), "made": extra.get("made")}, per_joint_extra=per_joint)
+
+
 def write(out_dir: str | Path, ident, extra: dict) -> dict:
     """Write servo_model.json, report.json and the PNGs; the folder appears complete or not at all."""
     from ttjax.robot.limits import default_limits
@@ -163,11 +220,14 @@ def write(out_dir: str | Path, ident, extra: dict) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:
         report["plots"] = plots(ident, tmp)
-        save_servo_model(tmp / "servo_model.json", ident.params, default_limits(), provenance={
+        per_joint_file = "servo_model.json" if getattr(ident, "loaded", None) is None else "servo_model_per_joint.json"
+        save_servo_model(tmp / per_joint_file, ident.params, default_limits(), provenance={
             "how": f"ttjax sysid-robot on {ident.source}", "terms": report["summary"]["terms"],
             "holdout_rmse_q_final_over_default": {n: report["per_joint"][n]["final_over_default"]["q"]
                                                   for n in JOINT_NAMES},
             "made": extra.get("made")})
+        if getattr(ident, "loaded", None) is not None:
+            _save_coupled(tmp / "servo_model.json", ident, report, extra)
         write_json(tmp / "report.json", report)
         if out_dir.exists():
             for f in tmp.iterdir():
