@@ -45,9 +45,10 @@ def test_bounce_tilts_that_follow_the_incoming_ball_are_told_from_a_scatter():
     assert max(report._r2_on(scatter, vel)) < 0.2
 
 
-def test_a_fitted_quantity_on_its_box_bound_is_listed():
-    """A per-trajectory spin at the fit's +1500 rad/s bound is named with its count; a spin inside is not,
-    and a quantity that is not free (the drag's bound under no drag effect) is not judged."""
+def test_a_fitted_quantity_on_its_bound_is_listed():
+    """A per-trajectory spin whose parameter sits at the +1500 rad/s box flies just under the 1,000 rad/s bound
+    (effects.bounded_spin) and is named with its count; a spin inside is not, and a quantity that is not free
+    (the drag's bound under no drag effect) is not judged; a shared value within 2 % of its range from a bound is."""
     import types
 
     from ttjax.sysid import effects as E
@@ -58,10 +59,35 @@ def test_a_fitted_quantity_on_its_box_bound_is_listed():
     local[1, spin.start] = 1500.0
     local[2, spin.start + 1] = 900.0
     ev = types.SimpleNamespace(effects=("magnus_spin",), shared=np.zeros(E.N_SHARED, np.float32), local=local)
-    assert report.on_bounds(ev) == [{"quantity": "spin0_radps", "scope": "per trajectory", "bounds": [-1500.0, 1500.0],
-                                     "components": [0], "count": 1}]
+    assert report.on_bounds(ev) == [{"quantity": "spin0_radps", "scope": "per trajectory", "bounds": [0.0, 1000.0],
+                                     "components": "magnitude", "count": 1}]
     local[1, spin.start] = 0.0
     assert report.on_bounds(ev) == []
+    e = E.SHARED_INDEX["table_restitution"]
+    ev.effects = ("magnus_spin", "table_restitution")
+    ev.shared[e] = 0.985
+    assert [b["quantity"] for b in report.on_bounds(ev)] == ["table_restitution"]
+    ev.shared[e] = 0.95
+    assert report.on_bounds(ev) == []
+
+
+def test_the_spin_map_is_the_identity_below_its_knee_and_bounded_above():
+    """effects.bounded_spin: spins under 800 rad/s are their parameter's bits, above it the magnitude stays under
+    the 1,000 rad/s bound, smoothly; unbounded_spin inverts it."""
+    import jax.numpy as jnp
+
+    from ttjax.sysid import effects as E
+
+    u = np.array([[100.0, -300.0, 50.0], [700.0, 300.0, 0.0], [900.0, 0.0, 0.0], [0.0, 3000.0, -3000.0]], np.float32)
+    w = np.asarray(E.bounded_spin(jnp.asarray(u)))
+    assert np.array_equal(w[:2], u[:2])
+    mag = np.linalg.norm(w, axis=1)
+    assert 800 < mag[2] < 900 and 999 < mag[3] <= 1000 * (1 + 1e-6)           # float32 tanh reaches 1
+    assert np.allclose(np.cross(w, u), 0.0, atol=1e-2)                      # the direction is kept
+    assert np.allclose(E.unbounded_spin(w[:3]), u[:3], rtol=1e-4)
+    eps = 0.05                                                                # slope 1 on both sides of the knee
+    s = np.array([[800.0 - eps, 0, 0], [800.0 + eps, 0, 0]])
+    assert abs(np.diff(np.asarray(E.bounded_spin(jnp.asarray(s)))[:, 0])[0] / (2 * eps) - 1.0) < 1e-3
 
 
 def test_a_model_file_records_no_machine_folder(tmp_path, monkeypatch):

@@ -256,3 +256,27 @@ def test_a_soft_racket_touch_soon_after_the_bounce_is_cut(after_bounce_s, durati
     assert found[touched].mean() >= 0.9, (found[touched], t_touch[touched])
     assert weak[touched].sum() == found[touched].sum()      # nothing else cut in the touched throws
     assert not weak[~touched].any()
+
+
+def test_a_trajectory_keeps_every_impact_and_a_toss_is_recognised():
+    """A ball bouncing along the table for 2.5 s has 7 or more bounces, all kept (until 2026-12-25 the first
+    four were, and everything after them was one segment); a slow rising flight (a serve's toss) is a toss,
+    a throw toward the robot is not (segment.tosses)."""
+    import jax.numpy as jnp
+
+    model, params = ball.isr_model()
+    model = model.replace(integrator="rk4", dt_s=0.002)
+    # one bouncing along the table, a toss behind its end, a throw toward the robot: one compiled recording
+    state = ball.BallState(pos=jnp.asarray([[0.0, -1.0, 0.4], [0.2, 1.6, 0.2], [0.0, 1.2, 0.4]], jnp.float32),
+                           vel=jnp.asarray([[0.05, 0.4, 0.0], [0.1, -0.1, 2.5], [0.3, -4.5, 0.8]], jnp.float32),
+                           spin=jnp.zeros((3, 3), jnp.float32))
+    rec = synth.record(model, params, state, synth.Rig(duration_s=2.5, noise_m=0.001, outlier_fraction=0.0), 1)
+    bouncing = rec.subset(np.array([0]))
+    seg = segment.segment(bouncing)
+    table = seg.impact_is_table & segment.modelled_impacts(seg)
+    assert table.sum() >= 7 and seg.impact_t_s.shape[1] >= 7, np.round(seg.impact_t_s, 3)
+    assert segment.split_at_unmodelled(bouncing, seg)[2]["impacts"]["table_bounces"] == table.sum()
+    flights = rec.subset(np.array([1, 2]))
+    early = flights.valid & (flights.t_s < 0.45)            # the toss until the serve's hit, the throw to its bounce
+    flights = dataclasses.replace(flights, valid=early)
+    assert segment.tosses(flights, segment.segment(flights)).tolist() == [True, False]

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ttjax import ball, rotation
+from ttjax import constants as C
 
 # ------------------------------------------------------------------ parameters
 
@@ -40,13 +41,33 @@ class Slot:
     probe: float | None = None
 
 
+# Physical ranges of the air's coefficients (issue 37, item 4), for the 40 mm, 2.7 g ball (ITTF 2.3) in air
+# of density 1.0-1.3 kg/m^3 (about 2,000 m up to 0 C at sea level): Kd = C_D rho A / (2 m) with the drag
+# coefficient C_D in [0.2, 1.0] (a smooth sphere below the drag crisis has 0.4-0.5, e.g. White, Fluid
+# Mechanics, Fig. 7.16; the seeds' balls 0.40 and 0.47, seed 001 Table 1 and seed 000 C.4), and
+# k_M = C_M rho A r / (2 m) (seed 001 Eq. 3) with the lift slope C_M = C_L / S in [0, 2] (the seed's 0.6;
+# sports balls' C_L is about S for S up to ~0.3, Nathan, Am. J. Phys. 76, 119 (2008)): wide enough for a ball
+# and a lab, so that a fit ending at one is a stand-in, not a measurement.
+_AIR_FACTOR = (1.0 * math.pi * C.BALL_RADIUS_M ** 2 / (2 * C.BALL_MASS_KG),
+               1.3 * math.pi * C.BALL_RADIUS_M ** 2 / (2 * C.BALL_MASS_KG))       # rho A / (2 m), 1/m
+DRAG_KD_RANGE_PER_M = (round(0.2 * _AIR_FACTOR[0], 4), round(1.0 * _AIR_FACTOR[1], 4))     # 0.0465-0.3025
+MAGNUS_KM_RANGE = (0.0, round(2.0 * _AIR_FACTOR[1] * C.BALL_RADIUS_M, 5))                   # 0-0.0121 1/rad
+# A ball's spin: play rarely passes 150 rev/s (~940 rad/s); the fit's spin is bounded at SPIN_MAX_RADPS in
+# magnitude by a smooth map of its parameter (`bounded_spin`): the identity up to SPIN_KNEE_RADPS, then
+# saturating toward the bound (a box per component would allow sqrt(3) times it along a diagonal).
+SPIN_MAX_RADPS = 1000.0
+SPIN_KNEE_RADPS = 800.0
+ON_BOUND_FRACTION = 0.02     # a value within this fraction of a bound's range (or of the spin bound) is on it
+
 SHARED_SLOTS = (
-    Slot("drag_kd_per_m", 1, SHARED, 0.0, 2.0, "quadratic drag a = -Kd |v_rel| v_rel, 1/m"),
+    Slot("drag_kd_per_m", 1, SHARED, *DRAG_KD_RANGE_PER_M,
+         "quadratic drag a = -Kd |v_rel| v_rel, 1/m (C_D 0.2-1.0 in air of 1.0-1.3 kg/m^3)"),
     Slot("gravity_mps2", 1, SHARED, 5.0, 15.0, "gravity magnitude, m/s^2"),
     Slot("wind_mps", 3, SHARED, -10.0, 10.0, "air velocity in the world frame, m/s"),
     Slot("linear_drag_per_s", 1, SHARED, -5.0, 5.0, "linear drag a = -c v_rel, 1/s"),
     Slot("spin_decay_per_s", 1, SHARED, 0.0, 50.0, "dw/dt = -c w, 1/s"),
-    Slot("magnus_km", 1, SHARED, 0.0, 0.05, "Magnus lift a = k_M w x v_rel, 1/rad"),
+    Slot("magnus_km", 1, SHARED, *MAGNUS_KM_RANGE,
+         "Magnus lift a = k_M w x v_rel, 1/rad (C_M 0-2 in air of 1.0-1.3 kg/m^3)"),
     Slot("table_restitution", 1, SHARED, 0.0, 1.0, "normal restitution of the table"),
     Slot("table_friction", 1, SHARED, 0.0, 2.0, "Coulomb friction of the table"),
     Slot("sensor_height_m", 1, SHARED, -0.5, 0.5, "sensor frame z offset (table plane height error), m"),
@@ -79,7 +100,9 @@ SHARED_SLOTS = (
 LOCAL_SLOTS = (
     Slot("pos0_m", 3, LOCAL, doc="ball centre at the first detection, m"),
     Slot("vel0_mps", 3, LOCAL, doc="velocity at the first detection, m/s"),
-    Slot("spin0_radps", 3, LOCAL, -1500.0, 1500.0, "angular velocity at the first detection, rad/s"),
+    Slot("spin0_radps", 3, LOCAL, -1500.0, 1500.0,
+         "angular velocity at the first detection, rad/s: the parameter u of bounded_spin (the spin itself is "
+         f"u up to {SPIN_KNEE_RADPS:g} rad/s, then saturates below {SPIN_MAX_RADPS:g} rad/s in magnitude)"),
     Slot(ball.TABLE_NORMAL_TILT, 2, LOCAL, -0.1, 0.1,
          "tilt of the table's effective contact normal at this trajectory's table bounces, about x and y, rad"),
     Slot(ball.TABLE_RESTITUTION_KICK, 1, LOCAL, -0.2, 0.2,
@@ -268,19 +291,56 @@ def _rotation(tilt):
     return rotation.rotvec_to_mat(jnp.array([tilt[0], tilt[1], 0.0]))
 
 
+def bounded_spin(u, xp=jnp):
+    """The spin (..., 3) of spin parameters u (..., 3): u itself up to SPIN_KNEE_RADPS in magnitude, above it
+    the magnitude K + (W - K) tanh((|u| - K) / (W - K)) (W = SPIN_MAX_RADPS; value and first two derivatives
+    continuous at the knee), so no fit can leave a spin above W, and spins under the knee are the parameter's
+    bits (the launcher reports' spins are all under it). xp: jnp (in the model) or np."""
+    k, w = SPIN_KNEE_RADPS, SPIN_MAX_RADPS
+    s = xp.sqrt(xp.sum(u * u, axis=-1, keepdims=True) + 1e-12)
+    over = xp.maximum(s - k, 0.0)
+    mag = k + (w - k) * xp.tanh(over / (w - k))
+    return xp.where(s <= k, u, u * (mag / s))
+
+
+def unbounded_spin(w):
+    """The spin parameter (..., 3) of spins w (..., 3) (numpy; the inverse of bounded_spin, a spin at or
+    above the bound taken just under it): for starts read off the data."""
+    w = np.asarray(w, np.float64)
+    k, top = SPIN_KNEE_RADPS, SPIN_MAX_RADPS
+    s = np.sqrt(np.sum(w * w, axis=-1, keepdims=True) + 1e-12)
+    frac = np.clip((s - k) / (top - k), 0.0, 0.999)
+    mag = k + (top - k) * np.arctanh(frac)
+    return np.where(s <= k, w, w * (mag / s))
+
+
+def physical_local(local, toss=None) -> np.ndarray:
+    """Per-trajectory quantities (N, p) as the model uses them (numpy): the spin slot through bounded_spin,
+    and 0 on a toss (`toss` (N,) bool: no spin is read there). What the report and fit.npz give."""
+    out = np.array(local, np.float64, copy=True)
+    sl = LOCAL_INDEX["spin0_radps"]
+    out[:, sl] = bounded_spin(out[:, sl], np)
+    if toss is not None:
+        out[np.asarray(toss, bool), sl] = 0.0
+    return out
+
+
 def make_predict(spec: ModelSpec, fixed: ball.BallParams):
-    """predict(shared, local, t_s (L,)) -> (positions (L, 3) in the sensor frame, time of the
-    first table bounce (inf if none), any non-finite state) through ttjax.ball.rollout."""
+    """predict(shared, local, t_s (L,), spin_read (L,) or None) -> (positions (L, 3) in the sensor frame, time
+    of the first table bounce (inf if none), any non-finite state) through ttjax.ball.rollout. The spin is
+    bounded_spin of its slot, and 0 where spin_read (a trajectory's constant flag) is 0: a toss."""
     model, n_steps, dt = spec.model, spec.n_steps, spec.dt_s
 
-    def predict(shared, local, t_s):
+    def predict(shared, local, t_s, spin_read=None):
         params = ball_params(fixed, shared)
         # every scatter latent of the trajectory (ball.SCATTER_KEYS; 0 where its effect is not free)
         params = params.replace(extra={**params.extra, **{
             latent: local[LOCAL_INDEX[latent]] if size > 1 else local[LOCAL_INDEX[latent]][0]
             for latent, _, size in ball.SCATTER_KEYS}})
-        state0 = ball.BallState(pos=local[LOCAL_INDEX["pos0_m"]], vel=local[LOCAL_INDEX["vel0_mps"]],
-                                spin=local[LOCAL_INDEX["spin0_radps"]])
+        spin0 = bounded_spin(local[LOCAL_INDEX["spin0_radps"]])
+        if spin_read is not None:
+            spin0 = jnp.where(spin_read[0] > 0, spin0, 0.0)
+        state0 = ball.BallState(pos=local[LOCAL_INDEX["pos0_m"]], vel=local[LOCAL_INDEX["vel0_mps"]], spin=spin0)
         states, events = ball.rollout(model, params, state0, n_steps, dt)
         # Timestamps of a clock running at rate (1 + c) put the ball at t (1 + c).
         t_true = t_s * (1.0 + shared[SHARED_INDEX["clock_rate_error"]][0])
@@ -317,7 +377,7 @@ def make_residual(spec: ModelSpec, fixed: ball.BallParams):
     predict = make_predict(spec, fixed)
 
     def residual(shared, local, data_i):
-        sensed, _, blew_up = predict(shared, local, data_i["t_s"])
+        sensed, _, blew_up = predict(shared, local, data_i["t_s"], data_i.get("spin_read"))
         # Blown-up physics must never look like a good fit: NaN residuals are counted and rejected.
         return jnp.where(blew_up, jnp.nan, sensed - data_i["pos_m"])
 

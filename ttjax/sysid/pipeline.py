@@ -113,12 +113,19 @@ def _read(data: str, frame: str, transform, timestamps: str, same_time: str, max
 
 
 def _cut_unmodelled(traj, seg, applied: dict, log):
-    """Impacts with no surface in the model (a paddle, the launcher's mouth, the table's edge):
-    each flight between them is fitted as a trajectory of its own. Returns (traj, seg)."""
+    """Impacts with no surface in the model (a racket, the launcher's mouth, the table's edge):
+    each flight between them is fitted as a trajectory of its own; the tosses among them are
+    recognised (segment.tosses: no spin is read on one). Returns (traj, seg, toss (N,) bool)."""
     from ttjax.sysid import segment
 
-    traj, seg, applied["unmodelled_impacts"] = segment.split_at_unmodelled(traj, seg)
-    cuts = applied["unmodelled_impacts"]
+    traj, seg, cuts = segment.split_at_unmodelled(traj, seg)
+    toss = cuts.pop("toss")
+    cuts["toss_ids"] = [traj.traj_id[i] for i in np.flatnonzero(toss)]
+    applied["unmodelled_impacts"] = cuts
+    imp = cuts["impacts"]
+    log(f"[sysid] {imp['found']} impacts: {imp['table_bounces']} table bounces, {imp['net_hits']} net hits, "
+        f"{imp['floor_hits']} floor hits, {imp['no_surface']} with no surface in the model (at most "
+        f"{imp['most_in_one_trajectory']} in one trajectory)")
     if cuts["unmodelled_impacts"]:
         log(f"[sysid] {cuts['unmodelled_impacts']} impacts the model has no surface for (in "
             f"{cuts['trajectories_cut']} trajectories): cut there, {cuts['pieces']} flights kept, "
@@ -126,7 +133,9 @@ def _cut_unmodelled(traj, seg, applied: dict, log):
     if cuts["pieces_not_in_free_flight"]:
         log(f"[sysid] {cuts['pieces_not_in_free_flight']} flights not in free flight (slow and falling at under a "
             f"third of gravity: a ball held or rolling; {cuts['points_not_in_free_flight']} points) dropped")
-    return traj, seg
+    if cuts["tosses"]:
+        log(f"[sysid] {cuts['tosses']} tosses (one slow rising flight: a serve's toss), their spin held at 0")
+    return traj, seg, toss
 
 
 def _xla_record(applied: dict) -> None:
@@ -160,7 +169,7 @@ def identify(data, out_dir, *, frame: str = "world", transform=None, folds: int 
     traj, seg, applied, notes = _read(data, frame, transform, timestamps, same_time, max_trajectories, folds)
     for note in notes:
         log(note)
-    traj, seg = _cut_unmodelled(traj, seg, applied, log)
+    traj, seg, toss = _cut_unmodelled(traj, seg, applied, log)
     _xla_record(applied)
     log(f"[sysid] {traj.n_trajectories} trajectories, {traj.n_points} points; {seg.outliers_rejected} false "
         f"detections rejected; noise floor {seg.noise_floor_m * 1e3:.2f} mm "
@@ -169,7 +178,7 @@ def identify(data, out_dir, *, frame: str = "world", transform=None, folds: int 
     config = loop.LoopConfig(folds=folds, search_trajectories=search_trajectories, fit_dt_s=fit_dt_s,
                              max_rounds=max_rounds, seed=seed,
                              fit_contacts_per_step=None if fit_contacts == "auto" else int(fit_contacts))
-    problem = loop.prepare(traj, seg, config)
+    problem = loop.prepare(traj, seg, config, tosses=toss)
     log(f"[sysid] fit step {problem.spec.dt_s * 1e3:g} ms, {problem.spec.model.max_impacts_per_step} contact(s) "
         f"per step")
     result = loop.search(problem, config, log=log)

@@ -75,6 +75,7 @@ class Problem:
     early_local: np.ndarray | None = None
     bounce_velocities: tuple[np.ndarray, np.ndarray] | None = None   # segment.bounce_velocities, once
     bounce_spin: np.ndarray | None = None
+    toss: np.ndarray | None = None   # (N,) bool: tosses (segment.tosses), whose spin the model holds at 0
 
 
 _FITTERS: dict = {}
@@ -143,7 +144,10 @@ def contacts_per_step(seg: Segmentation, config: LoopConfig) -> int:
     return 2 if at_net(seg).any() else 1
 
 
-def prepare(traj: Trajectories, seg: Segmentation, config: LoopConfig) -> Problem:
+def prepare(traj: Trajectories, seg: Segmentation, config: LoopConfig, tosses: np.ndarray | None = None) -> Problem:
+    """The problem of `traj` under the superset model. `tosses` (N,) bool: trajectories whose spin the model
+    holds at 0 (segment.tosses; the data carry the flag as `spin_read` only where some trajectory is one, so
+    a set without tosses runs the same programs as before)."""
     base_model, base_params = ball.isr_model()
     _, gao_params = ball.gao_model()
     spec = E.superset_model(base_model, config.fit_dt_s, float(traj.t_s.max()) + config.fit_dt_s,
@@ -164,5 +168,8 @@ def prepare(traj: Trajectories, seg: Segmentation, config: LoopConfig) -> Proble
     lo, hi, llo, lhi = E.bounds()
     # Host arrays: the fitter selects and pads rows on the host, its chunk kernels see fixed shapes.
     data = {"t_s": np.asarray(traj.t_s, np.float32), "pos_m": np.asarray(traj.pos_m, np.float32)}
+    toss = None if tosses is None or not np.any(tosses) else np.asarray(tosses, bool)
+    if toss is not None:
+        data["spin_read"] = np.repeat((~toss).astype(np.float32)[:, None], traj.t_s.shape[1], axis=1)
     return Problem(traj, seg, spec, fitter, fixed, base_model, base_params, shared0, initial_states(traj, seg),
-                   data, inlier, early.astype(np.float32), late, forecast_ok, folds, lo, hi, llo, lhi)
+                   data, inlier, early.astype(np.float32), late, forecast_ok, folds, lo, hi, llo, lhi, toss=toss)

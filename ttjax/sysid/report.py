@@ -99,11 +99,15 @@ def _common_fraction(t: np.ndarray, r: np.ndarray, d: np.ndarray, m: np.ndarray,
     return float(1.0 - left / max(np.mean(d[m] ** 2), 1e-30))
 
 
-def _spin_vs_rmse(ev: Evaluation, count: np.ndarray, per: np.ndarray) -> dict:
+def spins(problem: Problem, ev: Evaluation) -> np.ndarray:
+    """(N, 3) the spins the model flies in `ev` (rad/s): the spin slot through effects.bounded_spin, 0 on a toss."""
+    return E.physical_local(ev.local, problem.toss)[:, E.LOCAL_INDEX["spin0_radps"]]
+
+
+def _spin_vs_rmse(spin: np.ndarray, count: np.ndarray, per: np.ndarray) -> dict:
     """Does the fit get worse the less a trajectory spins? (A ball with little spin can wobble:
-    erratic aerodynamic forces no deterministic per-throw spin reproduces.)"""
-    spin = E.LOCAL_INDEX["spin0_radps"]
-    w = np.linalg.norm(ev.local[count > 0][:, spin], axis=1)
+    erratic aerodynamic forces no deterministic per-throw spin reproduces.) spin (N, 3) rad/s."""
+    w = np.linalg.norm(spin[count > 0], axis=1)
     rank = lambda x: np.argsort(np.argsort(x)).astype(float)
     rho = float(np.corrcoef(rank(w), rank(per))[0, 1])
     low = w <= np.median(w)
@@ -152,7 +156,7 @@ def residual_structure(problem: Problem, ev: Evaluation) -> dict:
     }
     spin = E.LOCAL_INDEX["spin0_radps"]
     if E.free_masks(ev.effects)[1][spin].any() and (count > 0).sum() >= 8:
-        out["spin_vs_per_trajectory_rmse"] = _spin_vs_rmse(ev, count, per)
+        out["spin_vs_per_trajectory_rmse"] = _spin_vs_rmse(spins(problem, ev), count, per)
     return out
 
 
@@ -192,8 +196,9 @@ def _describe(struct: dict, floor: float) -> str:
     return "; ".join(parts)
 
 
-def _params_table(ev: Evaluation) -> dict:
-    """Shared values with 1-sigma uncertainties (free ones) and per-trajectory latent summaries."""
+def _params_table(ev: Evaluation, spin: np.ndarray) -> dict:
+    """Shared values with 1-sigma uncertainties (free ones) and per-trajectory latent summaries (spin (N, 3):
+    the spins the model flies, rad/s)."""
     fs, fl = E.free_masks(ev.effects)
     sd = np.sqrt(np.clip(np.diag(ev.shared_cov), 0, None))
     out = {}
@@ -206,7 +211,6 @@ def _params_table(ev: Evaluation) -> dict:
             entry["sd"] = sd[sl].tolist() if slot.size > 1 else float(sd[sl][0])
         out[slot.name] = entry
     if fl[E.LOCAL_INDEX["spin0_radps"]].any():
-        spin = ev.local[:, E.LOCAL_INDEX["spin0_radps"]]
         out["spin0_radps_per_trajectory"] = {"mean": spin.mean(0).tolist(), "std": spin.std(0).tolist(),
                                              "median_sd": np.median(ev.local_sd[:, E.LOCAL_INDEX["spin0_radps"]], 0).tolist()}
     units = {ball.TABLE_NORMAL_TILT: "rad, about x and y", ball.TABLE_RESTITUTION_KICK: "1, added to the law's e",
@@ -328,19 +332,27 @@ def flagged_flights(problem: Problem, ev: Evaluation, factor: float = FLAG_OVER_
     return out
 
 
-def on_bounds(ev: Evaluation) -> list[dict]:
-    """The free fitted quantities that end on their box bounds (effects.Slot lo/hi, the fit's constraints):
-    a shared value by name and component, a per-trajectory one by how many trajectories sit there."""
+def on_bounds(ev: Evaluation, spin: np.ndarray | None = None) -> list[dict]:
+    """The free fitted quantities that end on a bound: within effects.ON_BOUND_FRACTION of their box's range
+    from one of its ends (effects.Slot lo/hi, the fit's constraints), a shared value by name and component, a
+    per-trajectory one by how many trajectories sit there; and spins (spin (N, 3), the spins the model flies;
+    default those of ev.local) within that fraction of effects.SPIN_MAX_RADPS in magnitude."""
     fs, fl = E.free_masks(ev.effects)
     out = []
+    if fl[E.LOCAL_INDEX["spin0_radps"]].any():
+        spin = E.physical_local(ev.local)[:, E.LOCAL_INDEX["spin0_radps"]] if spin is None else spin
+        at = np.linalg.norm(np.asarray(spin, np.float64), axis=1) >= (1.0 - E.ON_BOUND_FRACTION) * E.SPIN_MAX_RADPS
+        if at.any():
+            out.append({"quantity": "spin0_radps", "scope": "per trajectory", "bounds": [0.0, E.SPIN_MAX_RADPS],
+                        "components": "magnitude", "count": int(at.sum())})
     for slots, index, free, values, scope in ((E.SHARED_SLOTS, E.SHARED_INDEX, fs, ev.shared[None], "shared"),
                                               (E.LOCAL_SLOTS, E.LOCAL_INDEX, fl, ev.local, "per trajectory")):
         for slot in slots:
             sl = index[slot.name]
-            if not free[sl].any() or not (np.isfinite(slot.lo) or np.isfinite(slot.hi)):
+            if slot.name == "spin0_radps" or not free[sl].any() or not (np.isfinite(slot.lo) and np.isfinite(slot.hi)):
                 continue
             v = np.asarray(values[:, sl], np.float64)
-            tol = 1e-6 * max(1.0, abs(slot.lo) if np.isfinite(slot.lo) else 0.0, abs(slot.hi) if np.isfinite(slot.hi) else 0.0)
+            tol = E.ON_BOUND_FRACTION * (slot.hi - slot.lo)
             at = (v <= slot.lo + tol) | (v >= slot.hi - tol)
             if at.any():
                 out.append({"quantity": slot.name, "scope": scope, "bounds": [slot.lo, slot.hi],
@@ -417,14 +429,14 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
                    f"{holdout_ratio:.2f}x): nothing added")
     shared_spin = None
     if "magnus_spin" in final.effects:
-        shared_spin = common_spin(final.local[:, E.LOCAL_INDEX["spin0_radps"]], final.local[:, E.LOCAL_INDEX["vel0_mps"]],
+        shared_spin = common_spin(spins(problem, final), final.local[:, E.LOCAL_INDEX["vel0_mps"]],
                                   float(final.shared[E.SHARED_INDEX["magnus_km"]][0]),
                                   float(final.shared[E.SHARED_INDEX["drag_kd_per_m"]][0]))
         if "note" in shared_spin:
             summary += "; " + shared_spin["note"]
     summary += _scatter_notes(final)
     flagged = flagged_flights(problem, final)
-    bounded = on_bounds(final)
+    bounded = on_bounds(final, spins(problem, final))
     summary += _flag_notes(bounded, flagged)
     terms = lambda ev: {"flight_terms": list(E.final_ball_model(problem.spec, problem.base_model, ev.effects).flight_terms),
                         "table_impact": E.final_ball_model(problem.spec, problem.base_model, ev.effects).table_impact,
@@ -438,7 +450,7 @@ def build(problem: Problem, result: dict, config: LoopConfig, extra: dict) -> di
                      "forecast_rmse_m": base.forecast_rmse},
         "steps": result["steps"],
         "final": {"terms": terms(final), "rmse_m": final.rmse, "holdout_rmse_m": final.holdout_rmse,
-                  "forecast_rmse_m": final.forecast_rmse, "params": _params_table(final)},
+                  "forecast_rmse_m": final.forecast_rmse, "params": _params_table(final, spins(problem, final))},
         "unexplained": unexplained,
         "diagnosis": {
             "summary": summary,
@@ -562,7 +574,7 @@ def _plot_trajectories(problem: Problem, base: Evaluation, final: Evaluation, rb
     ax.legend(fontsize=8)
     if spin_free:
         ax = axes[0, 1]
-        w = np.linalg.norm(final.local[:, spin], axis=1)
+        w = np.linalg.norm(spins(problem, final), axis=1)
         ax.scatter(w[ok], pa_[ok] * 1e3, s=6, color="C1")
         ax.axhline(floor * 1e3, color="k", lw=1, ls="--")
         ax.set_xlabel("fitted |spin| at the first detection (rad/s)")
@@ -585,7 +597,8 @@ def _save_fit(path: Path, problem: Problem, result: dict) -> None:
     """fit.npz: what a further diagnosis or a ball sampler needs of the fit, per trajectory and point, in the
     frame the fit ran in (the world frame): traj_id (N,), t_s, pos_m (measured), inlier, segment (N, L[, 3]);
     for "baseline" and "final": <name>_pred_m (N, L, 3, the model's positions), <name>_shared (q,),
-    <name>_local (N, p) and <name>_local_sd, <name>_holdout_sse / _forecast_sse (N,, m^2); local_slots and
+    <name>_local (N, p: the quantities the model flies, effects.physical_local: spins bounded, 0 on a toss),
+    <name>_local_param (the fit's parameters of them) and <name>_local_sd (of the parameters), <name>_holdout_sse / _forecast_sse (N,, m^2); local_slots and
     shared_slots name the columns (name:start:size)."""
     traj, seg = problem.traj, problem.seg
     arrays = {"traj_id": np.asarray(traj.traj_id), "t_s": traj.t_s, "pos_m": traj.pos_m, "inlier": seg.inlier,
@@ -596,7 +609,9 @@ def _save_fit(path: Path, problem: Problem, result: dict) -> None:
         ev = result[name]
         arrays[f"{name}_effects"] = np.array(list(ev.effects) or [""])
         arrays[f"{name}_pred_m"] = traj.pos_m + residuals(problem, ev)     # residual = model - measured
-        arrays[f"{name}_shared"], arrays[f"{name}_local"], arrays[f"{name}_local_sd"] = ev.shared, ev.local, ev.local_sd
+        arrays[f"{name}_shared"], arrays[f"{name}_local_sd"] = ev.shared, ev.local_sd
+        arrays[f"{name}_local"] = E.physical_local(ev.local, problem.toss).astype(np.asarray(ev.local).dtype)
+        arrays[f"{name}_local_param"] = ev.local
         for k in ("insample_sse", "holdout_sse", "forecast_sse", "count", "forecast_count"):
             if getattr(ev, k) is not None:
                 arrays[f"{name}_{k}"] = getattr(ev, k)

@@ -29,7 +29,10 @@ IMPACT_MAX_THRESHOLD_MPS = 4.0   # a jump threshold above this (noisy data) woul
 # lowest threshold kept): longer ones average noise down; shorter ones serve low frame rates, where six
 # samples (0.2 s at 30 Hz) reach across a neighbouring impact (a net hit before the bounce).
 IMPACT_SIDE_WINDOWS = (SIDE_WINDOW, 2 * SIDE_WINDOW, 4 * SIDE_WINDOW, SIDE_WINDOW - 1, SIDE_WINDOW - 2)
-MAX_IMPACTS = 4
+# Impacts kept per trajectory: at least this many columns (a launcher throw's one or two bounces fit),
+# more where a trajectory shows more (a rally: ~13 impacts in 5 s). Until 2026-12-25 it was also the most
+# kept, and everything after a recording's fourth impact was one segment (70 % of a rally dropped).
+MIN_IMPACT_COLUMNS = 4
 TIME_UNIT_S = 0.05       # polynomial time scaling, for well-conditioned normal equations
 MIN_PIECE_POINTS = 12    # a flight cut off by an impact the model cannot make is kept from this many inliers
 
@@ -38,7 +41,8 @@ MIN_PIECE_POINTS = 12    # a flight cut off by an impact the model cannot make i
 class Segmentation:
     """Per-point inlier flags and flight segment ids, impacts, and the noise estimate.
 
-    impact_t_s / impact_pos_m: (N, MAX_IMPACTS) / (..., 3), NaN where none;
+    impact_t_s / impact_pos_m: (N, K) / (..., 3), NaN where none (K: the most impacts of a
+    trajectory, at least MIN_IMPACT_COLUMNS);
     impact_is_table: ball moving down before and up after; segment: (N, L)
     number of impacts before each point; noise_sigma_m: (3,) per-axis sensor
     noise; noise_floor_m: RMS 3-D distance a perfect model would leave.
@@ -162,11 +166,12 @@ def _impacts(traj: Trajectories, inlier: np.ndarray, side_window: int = SIDE_WIN
     # Non-maximum suppression over +-side_window samples: one impact per kink.
     is_peak = (jump > threshold) & _local_max(jump, side_window)
     n = jump.shape[0]
-    impact_t = np.full((n, MAX_IMPACTS), np.nan)
-    impact_p = np.full((n, MAX_IMPACTS, 3), np.nan)
-    impact_table = np.zeros((n, MAX_IMPACTS), bool)
+    k = max(MIN_IMPACT_COLUMNS, int(is_peak.sum(1).max(initial=0)))
+    impact_t = np.full((n, k), np.nan)
+    impact_p = np.full((n, k, 3), np.nan)
+    impact_table = np.zeros((n, k), bool)
     rank = np.cumsum(is_peak, axis=1) - 1
-    rows, cols = np.nonzero(is_peak & (rank < MAX_IMPACTS))
+    rows, cols = np.nonzero(is_peak)
     impact_t[rows, rank[rows, cols]] = t_hit[rows, cols]
     impact_p[rows, rank[rows, cols]] = p_hit[rows, cols]
     impact_table[rows, rank[rows, cols]] = is_table[rows, cols]
@@ -402,7 +407,7 @@ def _bounce_plane(seg: Segmentation) -> np.ndarray:
 
 
 def modelled_impacts(seg: Segmentation) -> np.ndarray:
-    """(N, MAX_IMPACTS) bool: the impacts ttjax.ball simulates (world frame): a bounce on the table
+    """(N, K) bool: the impacts ttjax.ball simulates (world frame): a bounce on the table
     (down before, up after, the centre on the plane of the data's bounces, over the table), a net
     hit (at the net plane, below its top) or a floor hit. Anything else (a paddle or a hand, the
     launcher's mouth, the table's edge, a wall) is an impact the model has no surface for."""
@@ -505,7 +510,7 @@ def weak_unmodelled_impacts(traj: Trajectories, seg: Segmentation) -> tuple[np.n
 
 
 def at_net(seg: Segmentation) -> np.ndarray:
-    """(N, MAX_IMPACTS) bool: impacts at the net (world frame): the centre within a radius (and the
+    """(N, K) bool: impacts at the net (world frame): the centre within a radius (and the
     tolerance) of its plane, below its top. A net hit followed by a table bounce a few ms later
     shows as one impact there."""
     return np.isfinite(seg.impact_t_s) & _near_net(seg.impact_pos_m)
@@ -523,7 +528,7 @@ def _held(traj: Trajectories, seg: Segmentation) -> np.ndarray:
     ball may fall that slowly (backspin lift, drag on a steep descent: rig_a has throws at 6-8 m/s
     with a_z -2 to -3 m/s^2), a slow one cannot; segments too short to judge are taken as flying."""
     held = np.zeros(traj.valid.shape, bool)
-    for k in range(MAX_IMPACTS + 1):
+    for k in range(seg.impact_t_s.shape[1] + 1):
         w = (seg.inlier & (seg.segment == k)).astype(float)
         enough = w.sum(1) >= FREE_FLIGHT_MIN_POINTS
         if not enough.any():
@@ -537,21 +542,78 @@ def _held(traj: Trajectories, seg: Segmentation) -> np.ndarray:
     return held
 
 
+TOSS_MAX_HORIZONTAL_MPS = 1.0    # a toss: one free flight moving under this along the table...
+TOSS_MIN_RISE_MPS = 0.5          # ...that starts rising at least this fast (a serve's toss from the open palm)
+
+
+def tosses(traj: Trajectories, seg: Segmentation) -> np.ndarray:
+    """(N,) bool: trajectories that are a toss: one flight (no table, net or floor impact inside it), rising at
+    its first detections and moving horizontally at under TOSS_MAX_HORIZONTAL_MPS (the parabola through its
+    inliers; a piece cut before the serve's hit, so no impact the model has no surface for is inside either,
+    but for the spurious kinks of a piece's last 2-3 samples).
+    A serve's toss leaves the palm without spin (ITTF Handbook 2.6.2-2.6.3: projected near vertically,
+    "without imparting spin"), and a slow flight shows none: the fit holds a toss's spin at 0 instead of
+    reading one (on the synthetic play set a free spin fitted 25-196 rad/s on tosses without any)."""
+    w = (seg.inlier & traj.valid).astype(float)
+    t_ref = np.sum(w * traj.t_s, 1) / np.maximum(w.sum(1), 1)
+    coef, _ = masked_quadratic((traj.t_s - t_ref[:, None]) / TIME_UNIT_S, traj.pos_m, w)
+    vel = coef[:, 1] / TIME_UNIT_S
+    acc_z = 2.0 * coef[:, 2, 2] / TIME_UNIT_S ** 2
+    t_first = np.min(np.where(w > 0, traj.t_s, np.inf), axis=1)
+    vz_first = vel[:, 2] + acc_z * (t_first - t_ref)
+    one_flight = ~modelled_impacts(seg).any(1)
+    return (one_flight & (w.sum(1) >= FREE_FLIGHT_MIN_POINTS) & (np.linalg.norm(vel[:, :2], axis=1) < TOSS_MAX_HORIZONTAL_MPS)
+            & (vz_first > TOSS_MIN_RISE_MPS))
+
+
+def impact_counts(seg: Segmentation) -> dict:
+    """Every impact the segmentation found, by what it is (world frame): a table bounce, a net hit, a floor
+    hit, or one the model has no surface for (`modelled_impacts`), and how many each trajectory has."""
+    found = np.isfinite(seg.impact_t_s)
+    modelled = modelled_impacts(seg)
+    net = at_net(seg)
+    r, tol = C.BALL_RADIUS_M, SURFACE_TOLERANCE_M
+    with np.errstate(invalid="ignore"):
+        floor = found & (np.abs(seg.impact_pos_m[..., 2] - (C.FLOOR_Z_M + r)) <= tol)
+    table = modelled & ~net & ~floor & seg.impact_is_table
+    per = found.sum(1)
+    return {"found": int(found.sum()), "table_bounces": int(table.sum()), "net_hits": int(net.sum()),
+            "floor_hits": int(floor.sum()), "no_surface": int((found & ~modelled).sum()),
+            "most_in_one_trajectory": int(per.max(initial=0))}
+
+
 def split_at_unmodelled(traj: Trajectories, seg: Segmentation, min_points: int = MIN_PIECE_POINTS):
-    """Cut every trajectory at the impacts the model cannot make (`modelled_impacts`): each flight
-    between two such cuts becomes a trajectory of its own (id "<id>/<k>", time from its own first
-    detection), so one ball state and the simulated bounces describe each piece. Pieces with
-    fewer than `min_points` inliers are dropped, and so are pieces whose every flight is not in
-    free flight (`_held`: the ball in the hand before a throw). Returns (traj, seg (re-segmented),
-    info dict)."""
+    """Cut every trajectory at the impacts the model cannot make (`modelled_impacts`, and the weak ones:
+    `weak_unmodelled_impacts`): each flight between two such cuts becomes a trajectory of its own (id
+    "<id>/<k>", time from its own first detection), so one ball state and the simulated bounces describe each
+    piece (any number of bounces and net hits stay inside it). Pieces with fewer than `min_points` inliers
+    are dropped, and so are pieces whose every flight is not in free flight (`_held`: the ball in the hand
+    before a throw). Returns (traj, seg (re-segmented), info dict: the counts of every impact and of the cuts
+    and pieces, and `toss` (N,) bool over the pieces kept: the tosses among them, `tosses`).
+    (The pieces are not cut again at the impacts their own segmentation finds: within the last 2-3 samples
+    of a piece, where the right-hand fit has 3 points, noise makes kinks of 1.5-3 m/s that are none; cutting
+    there again peeled 2-3 real samples off the piece per pass.)"""
+    info = {"unmodelled_impacts": 0, "trajectories_cut": 0, "weak_unmodelled_impacts": 0, "impacts": impact_counts(seg),
+            "pieces_dropped": 0, "points_dropped": 0, "pieces_not_in_free_flight": 0, "points_not_in_free_flight": 0}
+    out = _split_once(traj, seg, min_points, info)
+    if out is not None:
+        traj, seg = out
+    toss = tosses(traj, seg)
+    info.update(pieces=traj.n_trajectories, tosses=int(toss.sum()), toss=toss)
+    return traj, seg, info
+
+
+def _split_once(traj: Trajectories, seg: Segmentation, min_points: int, info: dict):
+    """split_at_unmodelled's cut: (traj, seg) of the pieces, the counts added to `info`; None where there is
+    nothing to cut or drop."""
     cut = np.isfinite(seg.impact_t_s) & ~modelled_impacts(seg)
     weak, weak_t = weak_unmodelled_impacts(traj, seg)
     held = _held(traj, seg)
-    info = {"unmodelled_impacts": int(cut.sum() + weak.sum()), "trajectories_cut": int((cut.any(1) | weak.any(1)).sum()),
-            "weak_unmodelled_impacts": int(weak.sum()),
-            "pieces_dropped": 0, "points_dropped": 0, "pieces_not_in_free_flight": 0, "points_not_in_free_flight": 0}
     if not cut.any() and not weak.any() and not held.any():
-        return traj, seg, info
+        return None
+    info["unmodelled_impacts"] += int(cut.sum() + weak.sum())
+    info["weak_unmodelled_impacts"] += int(weak.sum())
+    info["trajectories_cut"] += int((cut.any(1) | weak.any(1)).sum())
     pieces = []                                   # (row, point mask, id) per kept piece
     for i in range(traj.n_trajectories):          # host-side bookkeeping, once per data set
         edges = np.sort(np.concatenate([seg.impact_t_s[i][cut[i]], weak_t[i][weak[i]]]))
@@ -571,5 +633,4 @@ def split_at_unmodelled(traj: Trajectories, seg: Segmentation, min_points: int =
         raise InputError(f"no flight of {min_points} or more detections in free flight is left after cutting at "
                          f"the impacts the model cannot make", file=traj.source)
     out = traj.pieces(pieces)
-    info["pieces"] = len(pieces)
-    return out, segment(out), info
+    return out, segment(out)

@@ -88,10 +88,12 @@ def _spin_meets_bounce(effects: tuple[str, ...]) -> bool:
 
 def _bounce_starts(problem: Problem, rows: np.ndarray) -> np.ndarray:
     """(R, K, 3) spin starts read off each trajectory's first table bounce (rolling, and sliding
-    with 2x and 4x the rolling slip; segment.bounce_spin), NaN where it has none."""
+    with 2x and 4x the rolling slip; segment.bounce_spin), NaN where it has none: the spin slot's
+    parameters of those spins (effects.unbounded_spin; a reading above the bound starts just under it)."""
     if problem.bounce_spin is None:
-        problem.bounce_spin = bounce_spin(problem.traj, problem.seg, float(problem.base_params.radius_m),
-                                          shell_inertia_factor(), BOUNCE_SLIP_SCALES, _bounce_velocities(problem))
+        problem.bounce_spin = E.unbounded_spin(bounce_spin(problem.traj, problem.seg, float(problem.base_params.radius_m),
+                                                           shell_inertia_factor(), BOUNCE_SLIP_SCALES,
+                                                           _bounce_velocities(problem)))
     return problem.bounce_spin[rows]
 
 
