@@ -14,7 +14,12 @@
   fit (what the actuator was identified as, whether or not servo_model.json kept it);
 - and, where the fit ran with --coupled, the same readings of the coupled fit (ttjax.sysid_robot.coupled: its
   delay, its own simulated step at home through the chain's mass matrix, its held-out q RMSE on all windows
-  over the default surrogate's).
+  over the default surrogate's);
+- and the bars for the loaded model, what servo_model.json holds and the rally env steps (`loaded`): with
+  --coupled format 2, its step simulated here as the env steps it (ttjax.sysid_robot.loaded.step_response:
+  ttjax.robot.servo.coupled_servo_step, M(q) of the MJCF at each step's pose), its held-out tracking
+  report.json's per_joint.*.loaded_model (each window with its fold's fit, stepped the same way); without,
+  the per-joint surrogate's rows above.
 """
 
 from __future__ import annotations
@@ -39,7 +44,10 @@ def bars(logs: Path, fit: Path) -> dict:
     hidden = json.loads((logs / "hidden.json").read_text())
     tick = hidden["tick_s"]
     lim = default_limits()
-    params = load_servo_params(fit / "servo_model.json").replace(delay_spread_s=None)
+    per_joint_file = fit / "servo_model_per_joint.json"
+    params = load_servo_params(per_joint_file if per_joint_file.is_file() else fit / "servo_model.json",
+                               coupled=False).replace(delay_spread_s=None)
+    loaded_params = load_servo_params(fit / "servo_model.json")
     report = json.loads((fit / "report.json").read_text())
     cell_steps = steps.step_time_constants(read_joint_log(logs / "steps.csv"), lim, tick)
     sc = steps.step_commands(lim, tick)
@@ -66,6 +74,12 @@ def bars(logs: Path, fit: Path) -> dict:
         p = np.array([[np.log(coupled[n]["kp_scale"]), np.log(coupled[n]["c_scale"]), coupled[n]["delay_s"],
                        np.log(coupled[n]["slew_qdd_max"] / lim.qdd_max[j])] for j, n in enumerate(JOINT_NAMES)])
         coupled_steps = C.step_response(p, lim, params.qd_max, tick, coupled[JOINT_NAMES[0]].get("servo_dt_s", 0.0))
+    loaded_steps = surrogate_steps
+    if loaded_params.coupled:
+        from ttjax.robot.inertia import default_chain_inertia
+        from ttjax.sysid_robot import loaded as LD
+
+        loaded_steps = LD.step_response(loaded_params, lim, default_chain_inertia(), tick)
     out = {}
     for j, name in enumerate(JOINT_NAMES):
         d_true = hidden["hidden"]["delay_ms"][j] * 1e-3
@@ -96,8 +110,26 @@ def bars(logs: Path, fit: Path) -> dict:
                                     "track_q_ratio_all_windows": cp["all_windows_q_over_default"],
                                     "kp_scale": cp["kp_scale"], "c_scale": cp["c_scale"], "slew_qdd_max": cp["slew_qdd_max"],
                                     "kp_scale_hidden": hidden["hidden"].get("kp_scale", [None] * 8)[j]}
+        lm = pj["loaded_model"]
+        d_l = float(loaded_params.delay_s[j])
+        out[name]["loaded"] = {"format": 2 if loaded_params.coupled else 1, "delay_s": d_l,
+                               "delay_rel_err": d_l / d_true - 1, "delay_spread_s": float(loaded_params.delay_spread_s[j])
+                               if loaded_params.delay_spread_s is not None else 0.0,
+                               "step_tau_s": loaded_steps[name]["tau_s"], "cell_step_tau_s": c["tau_s"],
+                               "step_tau_rel_err": loaded_steps[name]["tau_s"] / c["tau_s"] - 1,
+                               "report_step_tau_s": lm["step_tau_s"], "track_q_ratio": lm["holdout_q_over_default"]}
     e = out.values()
-    summary = {
+    ld = [v["loaded"] for v in e]
+    loaded_summary = {
+        "format": ld[0]["format"],
+        "delay_within_10pct": int(sum(abs(v["delay_rel_err"]) <= BAR_DELAY for v in ld)),
+        "delay_rel_err_max": max(abs(v["delay_rel_err"]) for v in ld),
+        "step_tau_within_10pct": int(sum(abs(v["step_tau_rel_err"]) <= BAR_TAU for v in ld)),
+        "step_tau_rel_err_max": max(abs(v["step_tau_rel_err"]) for v in ld),
+        "track_q_within_third": int(sum(v["track_q_ratio"] <= BAR_TRACK for v in ld)),
+        "track_q_ratio_max": max(v["track_q_ratio"] for v in ld),
+        "delay_spread_s_max": max(v["delay_spread_s"] for v in ld)}
+    summary = {"loaded": loaded_summary,
         "delay_within_10pct": int(sum(abs(v["delay_rel_err"]) <= BAR_DELAY for v in e)),
         "delay_rel_err_max": max(abs(v["delay_rel_err"]) for v in e),
         "delay_abs_err_ms_mean": 1e3 * float(np.mean([v["delay_fit_s"] - v["delay_hidden_s"] for v in e])),
@@ -131,6 +163,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     res = bars(args.logs, args.fit)
     for name, v in res["per_joint"].items():
+        o = v["loaded"]
+        print(f"{name:9s} LOADED (format {o['format']}): delay {o['delay_s'] * 1e3:6.2f} ms ({o['delay_rel_err']:+.1%}; "
+              f"spread {o['delay_spread_s'] * 1e3:.2f}), step tau {o['step_tau_s'] * 1e3:5.1f} ms vs cell "
+              f"{o['cell_step_tau_s'] * 1e3:5.1f} ({o['step_tau_rel_err']:+.1%}), held-out q RMSE / default "
+              f"{o['track_q_ratio']:.3f}")
         print(f"{name:9s} delay {v['delay_fit_s'] * 1e3:6.2f} ms (hidden {v['delay_hidden_s'] * 1e3:5.1f}, "
               f"{v['delay_rel_err']:+.0%}; cell step dead {v['cell_step_dead_s'] * 1e3:5.1f}) | step tau fit "
               f"{v['fit_step_tau_s'] * 1e3:5.1f} ms vs cell {v['cell_step_tau_s'] * 1e3:5.1f} ({v['tau_rel_err']:+.0%}) | "

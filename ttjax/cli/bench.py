@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="paddle pose by mjx.kinematics or the plain-array chain")
     parser.add_argument("--substeps", type=int, default=None, help="physics steps per policy step (default: the env's)")
     parser.add_argument("--no-latency", action="store_true", help="turn the Table 4 delays off")
+    parser.add_argument("--servo-model", default="", metavar="PATH",
+                        help="servo mode's servo_model.json (ttjax sysid-robot's; format 2: the coupled model) "
+                             "(default: ttjax/data/servo_params.json)")
     parser.add_argument("--repeats", type=int, default=2, help="timed rollouts; the best is reported")
     parser.add_argument("--rollout", choices=["training", "open-loop"], default="training",
                         help="training: BGS's episodes of a policy; open-loop: a smooth command through AutoReset")
@@ -87,7 +90,7 @@ def time_open_loop(env, batch: int, steps: int, repeats: int, record):
 
 
 def measure_env(batch: int, steps: int, mode: str = "servo", kinematics: str = "mjx",
-                substeps: int | None = None, latency: bool = True, repeats: int = 2) -> dict:
+                substeps: int | None = None, latency: bool = True, repeats: int = 2, servo_model: str = "") -> dict:
     """Throughput of `steps` auto-reset policy steps of `batch` rally envs, compile excluded."""
     from envs.rally import RallyConfig, RallyEnv
     from ttjax.errors import InputError
@@ -96,7 +99,7 @@ def measure_env(batch: int, steps: int, mode: str = "servo", kinematics: str = "
         if value is not None and value < 1:
             raise InputError(f"must be >= 1, got {value}", field=f"--{name}")
     kw = {} if substeps is None else {"substeps": substeps}
-    env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, **kw))
+    env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, servo_model=servo_model, **kw))
     state, out, reset_s, first_s, best = time_open_loop(
         env, batch, steps, repeats,
         lambda e: (e.reward.sum(), e.done.sum(), e.metrics["physics_fault"].sum(), e.metrics["hit"].sum(),
@@ -105,7 +108,7 @@ def measure_env(batch: int, steps: int, mode: str = "servo", kinematics: str = "
     policy_sps = batch * steps / best
     return {"policy_steps_per_s": policy_sps, "physics_steps_per_s": policy_sps * env.n_substeps,
             "batch": batch, "steps": steps, "mode": mode, "kinematics": kinematics,
-            "substeps": env.n_substeps, "latency": latency, "device": device_name(),
+            "substeps": env.n_substeps, "latency": latency, "servo_model": servo_model, "device": device_name(),
             "wall_s": best, "compile_and_first_run_s": compile_s,
             "episodes_ended": float(out[1].sum()), "physics_faults": float(out[2].sum()),
             "hits": float(out[3].sum()), "mean_reset_backlog": float(out[4].mean()),
@@ -145,7 +148,8 @@ def _policy(spec: str, path, obs_shape, n_act):
 
 
 def measure_training_rollout(batch: int, mode: str = "servo", kinematics: str = "mjx", substeps: int | None = None,
-                             latency: bool = True, repeats: int = 2, policy: str = "shipped") -> dict:
+                             latency: bool = True, repeats: int = 2, policy: str = "shipped",
+                             servo_model: str = "") -> dict:
     """Env steps per second of `batch` BGS training episodes (module docstring), compile excluded."""
     import jax
     import jax.numpy as jnp
@@ -160,7 +164,7 @@ def measure_training_rollout(batch: int, mode: str = "servo", kinematics: str = 
             raise InputError(f"must be >= 1, got {value}", field=f"--{name}")
     path = _policy_dir(policy)                           # a bad --policy before any work
     kw = {} if substeps is None else {"substeps": substeps}
-    env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, **kw))
+    env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, servo_model=servo_model, **kw))
     obs_shape, n_act = env.spaces()
     flat, theta, norm, obs_clip, what = _policy(policy, path, obs_shape, n_act)
     lcfg = es.ESConfig(preset="bgs_sim").resolved()
@@ -187,16 +191,16 @@ def measure_training_rollout(batch: int, mode: str = "servo", kinematics: str = 
             "mean_episode_steps": float(steps.mean()), "longest_episode_steps": int(steps.max()),
             "faulted_episodes": int(jax.device_get(out.faulted).sum()), "sigma": lcfg.sigma,
             "batch": batch, "mode": mode, "kinematics": kinematics, "substeps": env.n_substeps, "latency": latency,
-            "device": device_name(), "wall_s": best, "compile_and_first_run_s": first_s}
+            "servo_model": servo_model, "device": device_name(), "wall_s": best, "compile_and_first_run_s": first_s}
 
 
 def run(args) -> int:
     if args.rollout == "training":
         res = measure_training_rollout(args.batch, args.mode, args.kinematics, args.substeps, not args.no_latency,
-                                       args.repeats, args.policy)
+                                       args.repeats, args.policy, args.servo_model)
     else:
         res = measure_env(args.batch, args.steps, args.mode, args.kinematics, args.substeps,
-                          not args.no_latency, args.repeats)
+                          not args.no_latency, args.repeats, args.servo_model)
     if args.json:
         print(json.dumps(res))
     else:
