@@ -29,7 +29,7 @@ seed 000 Table 4, drawn per episode), so IK (ttjax.robot.ik, damped least square
 every iteration) is solved inside the box home +- D_j intersected with the joint range, from several
 starts (home; gantry moved toward the target; the arm turned toward it; random poses in the box):
 any solution it finds is time-feasible by construction. The candidate counts if the paddle centre
-ends within TOL of b. TOL = blade radius of the env's contact model (0.075 m) minus --margin
+ends within TOL of b. TOL = blade radius of the env's contact model (ttjax.robot.blade_disc, 0.0770 m) minus --margin
 (default 0.02 m): the ball centre must pass >= 2 cm inside the blade's rim, with the face turned to
 contain it (the ball touches the face when its centre is within the radius of the blade's axis). A
 stricter 1.5 cm ("centre hit") figure is reported too. Over the table the IK target's height is

@@ -85,6 +85,12 @@ def test_joint_names_ranges_and_speeds_are_the_limits(mj, limits_file):
     a, b, h = mj.geom("paddle_blade").size
     assert float(lim.paddle_radius_m) == pytest.approx(np.sqrt(a * b), rel=1e-7)
     assert float(lim.paddle_half_thickness_m) == pytest.approx(h, rel=1e-7)
+    # One paddle geometry: the ball collides with the same disc, and no data file holds a blade size.
+    from ttjax import ball
+    from ttjax.ball.params import _presets
+
+    assert ball.paddle_dimensions() == pytest.approx((np.sqrt(a * b), h), rel=1e-7)
+    assert "paddle" not in _presets()
 
 
 def _reference():

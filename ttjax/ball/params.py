@@ -31,9 +31,11 @@ def shell_inertia_factor() -> float:
 
 
 def paddle_dimensions() -> tuple[float, float]:
-    """(radius_m, half_thickness_m) of the default blade disc."""
-    p = _presets()["paddle"]
-    return float(_value(p["radius_m"])), float(_value(p["half_thickness_m"]))
+    """(radius_m, half_thickness_m) of the blade disc the ball collides with: the MJCF blade's
+    equal-area disc (ttjax.robot.blade_disc, the one paddle geometry; 0.0770 m, 5 mm)."""
+    from ttjax.robot.model import blade_disc
+
+    return blade_disc()
 
 
 def _preset(name: str) -> tuple[BallModel, BallParams]:

@@ -187,18 +187,18 @@ def default_limits() -> RobotLimits:
     """The limits (`read_limits_file`) and the chain of assets/irb120t_gantry.xml; the safety layer's
     blade is the equal-area disc of the MJCF's elliptical blade, its half thickness the blade's."""
     from ttjax.constants import TABLE_HALF_LENGTH_M, TABLE_HALF_WIDTH_M
-    from ttjax.robot.model import load_mjmodel
+    from ttjax.robot.model import blade_disc, load_mjmodel
 
     lim = read_limits_file()
     paddle = lim["paddle"]
     mj = load_mjmodel()
-    blade = mj.geom("paddle_blade").size                 # ellipsoid semi-axes (m): length, width, thickness
+    blade_radius_m, blade_half_m = blade_disc()
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     return RobotLimits(
         q_min=f32(lim["q_min"]), q_max=f32(lim["q_max"]), qd_max=f32(lim["qd_max"]),
         qdd_max=f32(lim["qdd_max"]), chain=chain_from_mjmodel(mj),
-        paddle_radius_m=f32(np.sqrt(blade[0] * blade[1])),
-        paddle_half_thickness_m=f32(blade[2]),
+        paddle_radius_m=f32(blade_radius_m),
+        paddle_half_thickness_m=f32(blade_half_m),
         table_clearance_m=f32(paddle["table_clearance_m"]),
         table_brake_mps2=f32(paddle["table_brake_mps2"]),
         table_half_extent_m=f32([TABLE_HALF_WIDTH_M, TABLE_HALF_LENGTH_M]))

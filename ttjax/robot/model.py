@@ -57,6 +57,15 @@ def load_mjmodel():
     return copy.copy(_load_cached())
 
 
+def blade_disc() -> tuple[float, float]:
+    """(radius_m, half_thickness_m) of the paddle as every consumer models it: the equal-area disc of
+    the MJCF's elliptical blade (geom `paddle_blade`, semi-axes a x b: radius sqrt(a b)) and the
+    blade's half thickness. The one paddle geometry (docs/CONTRACTS.md): the ball's paddle contact
+    (ttjax.ball.paddle_dimensions), the safety layer (RobotLimits.paddle_radius_m) and the cell read it."""
+    a, b, half = (float(x) for x in _load_cached().geom("paddle_blade").size)
+    return float(np.sqrt(a * b)), half
+
+
 def load_mjx(mjmodel=None):
     """The scene as an `mjx.Model` (JAX backend, float32)."""
     mjx = mjx_module()
