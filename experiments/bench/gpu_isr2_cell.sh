@@ -27,6 +27,10 @@ case $WHAT in
     CONFIG=${CONFIG:-experiments/isr2_cell_scratch.yaml}
     RUN=${RUN:-runs/isr2_cell_scratch}
     [ ! -d "$RUN" ] && [ -f ".gpu/$(basename "$RUN").tgz" ] && tar xzf ".gpu/$(basename "$RUN").tgz" && echo "restored $RUN"
+    # else the committed cut-short run (experiments/results/isr2_cell_scratch, its last checkpoint)
+    KEPT=experiments/results/$(basename "$RUN")
+    [ ! -d "$RUN" ] && [ -d "$KEPT/checkpoints" ] && mkdir -p "$RUN" && cp -r "$KEPT"/config.json "$KEPT"/metrics.csv \
+      "$KEPT"/checkpoints "$RUN"/ && echo "restored $RUN from $KEPT"
     if [ -d "$RUN/checkpoints" ]; then CMD=($PY -m ttjax.cli train "$CONFIG" --out "$RUN" --resume "$RUN")
     else CMD=($PY -m ttjax.cli train "$CONFIG" --out "$RUN"); fi
     KEEP='update|eval|hit' ;;
