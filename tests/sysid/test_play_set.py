@@ -1,18 +1,18 @@
-"""Long tier (TTJAX_SLOW_TESTS=1): `ttjax sysid` on a synthetic play set (issue 37, item 5).
+"""Long tier (TTJAX_SLOW_TESTS=1): `ttjax sysid` on a synthetic play set (issue 37, items 3-5).
 
 ttjax.cell.play_synth simulates rallies with the cell's MuJoCo ball (racket hits at both ends,
 serves from a toss, 100-300 rad/s spins, several bounces) and records them at 200 Hz with noise,
 dropouts and false detections in a lab frame (the table turned and off the origin). The CLI runs
 on it with `--frame auto`, as a user would run it on a first recording of play.
 
-What holds today is asserted (the generator's physics, the run, its report); the issue's bars
-(held-out <= 1.3x the floor, forecast across the bounce cut >= 50 %, fitted spins tracking the
-truth at r >= 0.9, nothing on a bound) are checked and, where they fail, the test is an xfail
-that prints the measured numbers: items 3-4 (play segmentation, physical bounds) must fix them,
-and then this test passes and should lose its xfail. A second run of the same set, cut at its true
-racket hits and put in the world by the true transform, separates the model's part: there three
-bars hold and are asserted, and the forecast (49.7 % on this set) is an xfail. 3.5-5 minutes
-on 2 cores in all (docs/sysid.md, "A synthetic play set").
+As recorded, the issue's bars are asserted (held-out <= 1.3x the floor, forecast across the bounce
+cut >= 50 %, fitted spins tracking the truth at r >= 0.9, nothing on a bound), with every true flight
+a piece of its own, no racket hit left uncut and every rally's toss recognised: 1.05x, 50.4 %, r 0.93,
+none on a bound on this set (2026-12-25; before items 3-4 it met none: 14 pieces for 34 flights, 8.1x,
+forecast -0.3 %, r 0.33, a spin on the bound). A second run of the same set, cut at its true racket
+hits and put in the world by the true transform, separates the model's part: there three bars hold
+and are asserted, and the forecast (49.7 % on this set before the bounds) is an xfail where it falls
+short. 20-25 minutes on the shared 2-core VM under load (docs/sysid.md, "A synthetic play set").
 """
 
 import json
@@ -70,17 +70,16 @@ def test_sysid_on_a_synthetic_play_set(play_set, tmp_path):
     assert s["frame_fit_residual_rms_m"] < 0.01, s                # the fit's frame is the world turned and moved
     assert s["n_pieces"] >= RALLIES, s
 
-    bars = {"held-out <= 1.3x floor": s["holdout_over_floor"] <= 1.3,
-            "forecast cut >= 50 %": s["forecast_reduction"] >= 0.5,
-            "spin r >= 0.9": (s["spin_r_components"] or 0.0) >= 0.9,
-            "nothing on a bound": not s["on_bounds"]}
-    failing = [k for k, ok in bars.items() if not ok]
-    if failing:
-        pytest.xfail(f"issue 37 bars not met yet: {failing}; measured: held-out {s['holdout_over_floor']:.2f}x floor, "
-                     f"forecast {1e3 * s['forecast_before_m']:.1f} -> {1e3 * s['forecast_after_m']:.1f} mm "
-                     f"({100 * s['forecast_reduction']:.0f} %), spin r {s['spin_r_components']}, "
-                     f"on bounds {s['on_bounds']}, {s['n_pieces']} pieces for {s['n_true_flights']} flights, "
-                     f"{s['n_uncut_hits']} racket hits uncut")
+    rep = json.loads((out / "report.json").read_text())
+    cuts = rep["diagnosis"]["unmodelled_impacts"]
+    assert s["n_pieces"] == s["n_true_flights"] and s["n_uncut_hits"] == 0, s     # every flight, cut at its hit
+    assert cuts["tosses"] == RALLIES, cuts                                          # each serve's toss, no spin read
+    assert not rep["diagnosis"]["auto_frame"]["flights_one_way"], rep["diagnosis"]["auto_frame"]
+    assert abs((s["fit_frame_from_world"]["yaw_deg"] + 90.0) % 180.0 - 90.0) < 5.0, s   # the table's axis (either way)
+    assert s["holdout_over_floor"] <= 1.3, s                     # 1.05x (2026-12-25)
+    assert s["forecast_reduction"] >= 0.5, s                     # 250 -> 124 mm, 50.4 %
+    assert s["spin_r_components"] >= 0.9, s                      # 0.93 (magnitude 0.95)
+    assert not s["on_bounds"], s
 
 
 def test_the_model_meets_the_bars_once_the_rackets_are_cut_and_the_frame_is_known(play_set, tmp_path):
