@@ -320,6 +320,10 @@ class RallyEnv(Env):
         dynamics = self.config.robot_mode == "dynamics"
         ball_params = self.ball_params
         own = {latent: info[info_key] for latent, _, _, info_key in _SCATTER_DRAWS if info_key in info}
+        # The coupled model's M(q)^-1 at the policy step's start pose, held over its substeps (13.3 ms at 75 Hz: the
+        # pose moves little; computing it per substep cost 3x its share of the step on a CPU).
+        minv = (robot_inertia.spd_inverse(robot_inertia.mass_matrix(self.limits.chain, self.servo_inertia, data.q))
+                if self.servo_coupled else None)
         if own:
             ball_params = ball_params.replace(extra={**ball_params.extra, **own})
 
@@ -332,7 +336,7 @@ class RallyEnv(Env):
                 bad = robot.physics_diverged(mjd)
             elif self.servo_coupled:
                 q2, qd2, qdd, uc = servo.coupled_servo_step(self.servo_params, self.limits, self.servo_inertia, q, qd,
-                                                            qdd, uc, cmd, dt)
+                                                            qdd, uc, cmd, dt, minv=minv)
                 bad = jnp.zeros((), bool)
             elif self.servo_second:
                 q2, qd2, qdd = servo.servo_step_2nd(self.servo_params, self.limits, q, qd, qdd, cmd, dt,

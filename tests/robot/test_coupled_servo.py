@@ -17,7 +17,7 @@ import pytest
 
 from ttjax import robot
 from ttjax.errors import InputError
-from ttjax.robot.inertia import default_chain_inertia, mass_matrix
+from ttjax.robot.inertia import default_chain_inertia, mass_matrix, spd_inverse
 from ttjax.robot.servo import (COUPLED_MODEL_FORMAT, CoupledServoParams, coupled_servo_step, delayed_commands,
                                load_servo_params, save_coupled_model)
 from ttjax.sysid_robot import coupled as C
@@ -45,6 +45,9 @@ def test_mass_matrix_is_mujocos():
     theirs = np.linalg.inv(C.inverse_mass_matrices(poses))            # mj_fullM, armature included
     np.testing.assert_allclose(ours, theirs, atol=1e-5 * np.abs(theirs).max())
     assert np.abs(theirs[0] - np.diag(np.diag(theirs[0]))).max() > 0.1   # coupled: off-diagonal terms there
+    inv = np.asarray(jax.jit(jax.vmap(spd_inverse))(jnp.asarray(ours)))
+    minv = C.inverse_mass_matrices(poses)
+    np.testing.assert_allclose(inv, minv, atol=1e-5 * np.abs(minv).max())
 
 
 def test_coupled_step_is_the_mjcf_servo():
@@ -107,7 +110,7 @@ def test_format2_file_round_trip_and_errors(tmp_path):
 def test_rally_env_steps_the_format2_model(tmp_path):
     """RallyEnv(servo_model: a format-2 file) steps coupled_servo_step: its joints over 12 policy steps equal the
     model driven directly by the env's own safe commands through the env's delays (latency off, so the delay is
-    the servo's), and they move the commanded way."""
+    the servo's; M(q)^-1 at each policy step's start pose), and they move the commanded way."""
     from envs.rally import RallyConfig, RallyEnv
 
     path = tmp_path / "servo_model.json"
@@ -139,7 +142,9 @@ def test_rally_env_steps_the_format2_model(tmp_path):
     c = (jnp.asarray(env.q_home), jnp.zeros(8), jnp.zeros(8), jnp.zeros(8))
     q_direct = []
     for k, u in enumerate(seen):
-        c = coupled_servo_step(params, env.limits, default_chain_inertia(), *c, u, env.sim_dt)
+        if k % sub == 0:             # M(q)^-1 at each policy step's start pose, held over its substeps
+            minv = spd_inverse(mass_matrix(env.limits.chain, default_chain_inertia(), c[0]))
+        c = coupled_servo_step(params, env.limits, default_chain_inertia(), *c, u, env.sim_dt, minv=minv)
         if k >= pad and (k - pad) % sub == sub - 1:
             q_direct.append(np.asarray(c[0]))
     np.testing.assert_allclose(q_env, np.asarray(q_direct), atol=2e-6)

@@ -32,6 +32,8 @@ class ChainInertia:
     com_m: jnp.ndarray
     inertia_kgm2: jnp.ndarray
     armature: jnp.ndarray
+    principal_kgm2: jnp.ndarray     # (8, 3) inertia_kgm2's eigenvalues
+    principal_axes: jnp.ndarray     # (8, 3, 3) its eigenvectors (columns), in the joint's body frame
 
 
 def chain_inertia_from_mjmodel(model) -> ChainInertia:
@@ -64,8 +66,10 @@ def chain_inertia_from_mjmodel(model) -> ChainInertia:
                                                  - np.einsum("ia,ib->iab", com, com))
     dof = [int(model.jnt_dofadr[j]) for j in jids]
     f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731  numpy: safe to cache and to build under a trace
+    eig, axes = np.linalg.eigh(about_com)
     return ChainInertia(mass_kg=f32(mass), com_m=f32(com), inertia_kgm2=f32(about_com),
-                        armature=f32(model.dof_armature[dof]))
+                        armature=f32(model.dof_armature[dof]), principal_kgm2=f32(np.maximum(eig, 0.0)),
+                        principal_axes=f32(axes))
 
 
 @functools.lru_cache(maxsize=1)
@@ -77,20 +81,40 @@ def default_chain_inertia() -> ChainInertia:
 
 
 def mass_matrix(chain: KinematicChain, inertia: ChainInertia, q) -> jnp.ndarray:
-    """M(q) (8, 8) (kg, kg m, kg m^2) at joint position q (8,): one forward-mode pass through the chain per joint."""
+    """M(q) (8, 8) (kg, kg m, kg m^2) at joint position q (8,), from the geometric Jacobians: joint k (world axis
+    a_k through its frame's origin p_k) moves segment i >= k's centre c_i by a_k x (c_i - p_k) (hinge) or a_k (slide)
+    and turns it by a_k (hinge); M = sum_i J_i^T J_i with J_i's rows sqrt(m_i) Jv_i and sqrt(d_ia) (g_ia . Jw_i)
+    (d, g: segment i's principal moments and world principal axes). Elementwise products throughout (on a CPU,
+    batched 3 x 3 matmuls and reductions of 3 x 3 blocks under vmap cost 10-50x more)."""
     from ttjax.robot.model import chain_joint_frames
 
-    def centres(x):
-        frames = chain_joint_frames(chain, x)
-        rot = jnp.stack([r for _, r in frames])
-        pos = jnp.stack([p for p, _ in frames]) + jnp.einsum("iab,ib->ia", rot, inertia.com_m)
-        return pos, rot
+    frames = chain_joint_frames(chain.replace(products="broadcast"), q)
+    rot = jnp.stack([r for _, r in frames])                                      # (8, 3, 3)
+    org = jnp.stack([p for p, _ in frames])                                      # (8, 3)
+    axis = jnp.sum(rot * jnp.asarray(chain.joint_axis)[:, None, :], axis=2)      # (8, 3) world axes a_k
+    com = org + jnp.sum(rot * jnp.asarray(inertia.com_m)[:, None, :], axis=2)    # (8, 3) centres c_i
+    slide = np.asarray(chain.joint_is_slide, bool)
+    below = np.tril(np.ones((8, 8), bool))                                       # [i, k]: k <= i moves segment i
+    lever = com[:, None, :] - org[None, :, :]                                    # (i, k, 3)
+    a = jnp.broadcast_to(axis[None], lever.shape)
+    jv = jnp.where(slide[None, :, None], a, jnp.cross(a, lever)) * below[:, :, None]
+    jw = a * (below & ~slide[None, :])[:, :, None]
+    # World principal axes g_i = R_i Q_i, the angular Jacobian in them: w[i, k, c] = g_i[:, c] . jw[i, k].
+    g = jnp.sum(rot[:, :, :, None] * jnp.asarray(inertia.principal_axes)[:, None, :, :], axis=2)      # (8, 3, 3)
+    w = jnp.sum(g[:, None, :, :] * jw[:, :, :, None], axis=2)                                         # (i, k, 3)
+    rows = jnp.concatenate([jnp.sqrt(jnp.asarray(inertia.mass_kg))[:, None, None] * jv,
+                            jnp.sqrt(jnp.asarray(inertia.principal_kgm2))[:, None, :] * w], axis=2)   # (i, k, 6)
+    m = jnp.sum(rows[:, :, None, :] * rows[:, None, :, :], axis=(0, 3))
+    return m + jnp.diag(jnp.asarray(inertia.armature))
 
-    basis = jnp.eye(len(JOINT_NAMES), dtype=jnp.float32)
-    (_, rot), (dpos, drot) = jax.vmap(lambda t: jax.jvp(centres, (q,), (t,)), out_axes=((None, None), (0, 0)))(basis)
-    w = jnp.einsum("kiab,icb->kiac", drot, rot)                 # dR R^T = [omega]x, (8 tangents, 8 segments, 3, 3)
-    omega = 0.5 * jnp.stack([w[..., 2, 1] - w[..., 1, 2], w[..., 0, 2] - w[..., 2, 0], w[..., 1, 0] - w[..., 0, 1]], -1)
-    i_world = jnp.einsum("iab,ibc,idc->iad", rot, inertia.inertia_kgm2, rot)
-    m = (jnp.einsum("kia,lia,i->kl", dpos, dpos, inertia.mass_kg)
-         + jnp.einsum("kia,iab,lib->kl", omega, i_world, omega))
-    return 0.5 * (m + m.T) + jnp.diag(inertia.armature)
+
+def spd_inverse(m) -> jnp.ndarray:
+    """The inverse of a symmetric positive definite (n, n) matrix by Gauss-Jordan without pivoting, unrolled
+    (elementwise: it fuses, where a batched LAPACK inverse is a call per matrix)."""
+    n = m.shape[-1]
+    a = jnp.concatenate([m, jnp.eye(n, dtype=m.dtype)], axis=-1)
+    for k in range(n):
+        row = a[k] / a[k, k]
+        a = a - a[:, k:k + 1] * row[None, :]
+        a = a.at[k].set(row)
+    return a[:, n:]

@@ -19,7 +19,7 @@ sysid-robot`, `save_servo_model`) carries them all, per joint, with its provenan
 The coupled model (`servo_model.json` format 2, `ttjax sysid-robot --coupled`, `CoupledServoParams`,
 `coupled_servo_step`): the 8 joints as the PD servos they are, through the chain's inertia,
 M(q) q'' = Kp (a - q) - C q' with a' = u, i.e. in velocity form v'' = M(q)^-1 (Kp (u - v) - C v') (v = q'),
-M(q) the MJCF's (ttjax.robot.inertia, at each step's start pose), u the delayed command slew-limited to
+M(q) the MJCF's (ttjax.robot.inertia; the rally env's at each policy step's start pose), u the delayed command slew-limited to
 `slew_qdd_max` and clipped to `qd_max`; per joint kp, C, the delay and its spread, the slew and the speed
 clip. The delay line is the same as the per-joint model's.
 """
@@ -221,7 +221,7 @@ def coupled_model_dict(params: CoupledServoParams, provenance: dict, per_joint_e
     return {"format": COUPLED_MODEL_FORMAT,
             "model": "all joints at once: M(q) q'' = kp (a - q) - c q', a' = u (in velocity form v'' = M(q)^-1 (kp (u - v) "
                      "- c v')), M(q) the joint-space inertia of assets/irb120t_gantry.xml (armature included; "
-                     "ttjax.robot.inertia, at each servo step's start pose), u the command acting delay_s later (each "
+                     "ttjax.robot.inertia; the rally env takes it at each policy step's start pose), u the command acting delay_s later (each "
                      "episode draws delay_s + delay_spread_s N(0,1), clipped to [0, delay_s + 4 delay_spread_s]), "
                      "slew-limited to slew_qdd_max and clipped to qd_max; hard stops at the joint range. Read: "
                      + ", ".join(COUPLED_KEYS) + "; the other entries are reported only",
@@ -395,14 +395,15 @@ def coupled_servo_step(params: CoupledServoParams, limits, inertia, q, qd, qdd, 
 
     qdd (m/s^2, rad/s^2) is the velocity's rate of change and u_state (m/s, rad/s) the slewed command, the extra
     states; qd_cmd the command as the servo sees it (after the delay: the env's command line). M(q) (ttjax.robot.
-    inertia, `inertia` a ChainInertia; or pass `minv`, M^-1 (8, 8)) at the step's start pose, held over the step;
+    inertia, `inertia` a ChainInertia) at the step's start pose, held over the step; or pass `minv`, M^-1 (8, 8) at
+    a pose of the caller's (the rally env: the policy step's start pose, held over its substeps);
     then coupled_substeps(dt_s) sub-steps, each the slew's step and the linear system v'' = M^-1 (kp (u - v) - c v')
     for that sub-step's held u (its exponential's series to COUPLED_TERMS); the joint range's hard stops at the end
     (q clipped, qd and qdd zeroed where a joint runs into its stop)."""
     if minv is None:
-        from ttjax.robot.inertia import mass_matrix
+        from ttjax.robot.inertia import mass_matrix, spd_inverse
 
-        minv = jnp.linalg.inv(mass_matrix(limits.chain, inertia, q))
+        minv = spd_inverse(mass_matrix(limits.chain, inertia, q))
     mk, mc = minv * params.kp[None, :], minv * params.c[None, :]
     n = coupled_substeps(dt_s)
     h = dt_s / n

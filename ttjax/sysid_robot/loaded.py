@@ -1,6 +1,6 @@
 """The coupled fit as the model the rally env loads (servo_model.json format 2, ttjax.robot.servo.CoupledServoParams)
-and scored as the env steps it (ttjax.robot.servo.coupled_servo_step: M(q) of the MJCF at each step's simulated
-pose, the command delayed on the command line's interpolation, then slewed), not through the fit's own simulation
+and scored as the env steps it (ttjax.robot.servo.coupled_servo_step: M(q) of the MJCF at the simulated pose
+once per policy step's length, the command delayed on the command line's interpolation, then slewed), not through the fit's own simulation
 (coupled.simulate: M at the window's first pose, slew before delay on 1 ms sub-steps).
 
 Per joint: the delay the env draws around, the time constant of a first-order fit to the model's own step
@@ -30,23 +30,34 @@ def params_of(p: np.ndarray, const: dict, spread_s=None) -> CoupledServoParams:
                               slew_qdd_max=f32(const["amax"] * np.exp(p[:, 3])), qd_max=f32(const["vmax"]))
 
 
+INERTIA_HOLD_S = 1.0 / 75.0   # the rally env takes M(q) once per policy step (75 Hz) and holds it over its substeps
+
+
 @functools.partial(jax.jit, static_argnames=("dt_s", "history"))
 def simulate(params: CoupledServoParams, limits, inertia, win: dict, dt_s: float, history: int):
     """Open loop over every window as the env steps the model -> (q (N, W, 8), qd (N, W, 8)) after each tick:
     the window's commands (N, H + W, 8) delayed per tick (servo.delayed_commands' arithmetic), the slew run over
-    the history, then coupled_servo_step per tick from the measured q, qd, qdd at the window's first tick."""
+    the history, then coupled_servo_step per tick from the measured q, qd, qdd at the window's first tick, M(q)^-1
+    taken at the simulated pose every round(INERTIA_HOLD_S / dt_s) ticks and held between (3 ticks of 4 ms)."""
+    from ttjax.robot.inertia import mass_matrix, spd_inverse
+
     length = win["q"].shape[1] - 1
     u = M.delayed(win["cmd"], params.delay_s, 0, history + length, dt_s)                  # (N, H + W, 8)
+    every = max(1, round(INERTIA_HOLD_S / dt_s))
 
     def one(u_seq, q0, qd0, qdd0):
         def slew(s, ui):
             return coupled_slew(params, s, ui, dt_s)[1], None
         s0, _ = jax.lax.scan(slew, u_seq[0], u_seq[:history])
 
-        def step(c, ui):
-            q, qd, qdd, s = coupled_servo_step(params, limits, inertia, *c, ui, dt_s)
-            return (q, qd, qdd, s), (q, qd)
-        return jax.lax.scan(step, (q0, qd0, qdd0, s0), u_seq[history:])[1]
+        def step(c, x):
+            ui, k = x
+            q, qd, qdd, s, minv = c
+            minv = jnp.where(k % every == 0, spd_inverse(mass_matrix(limits.chain, inertia, q)), minv)
+            q, qd, qdd, s = coupled_servo_step(params, limits, inertia, q, qd, qdd, s, ui, dt_s, minv=minv)
+            return (q, qd, qdd, s, minv), (q, qd)
+        c0 = (q0, qd0, qdd0, s0, jnp.zeros((8, 8), q0.dtype))
+        return jax.lax.scan(step, c0, (u_seq[history:], jnp.arange(length)))[1]
 
     return jax.vmap(one)(u, win["q"][:, 0], win["qd"][:, 0], win["qdd0"])
 
