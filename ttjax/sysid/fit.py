@@ -11,6 +11,7 @@ folds) and which points are seen (forecast: early part only).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from typing import Callable
 
 import jax
@@ -23,7 +24,11 @@ LAMBDA_INIT = 1e-3
 LAMBDA_UP, LAMBDA_DOWN = 10.0, 0.3
 LAMBDA_MAX = 1e7
 TANGENT_BLOCK = 6       # free-parameter counts are rounded up to this: few distinct compiles
-CHUNK_ROWS = 16         # rows per compiled call (small: finished rows leave the batch, little padding)
+CHUNK_ROWS = 16         # rows per device in a compiled call of the residuals
+JAC_CHUNK_ROWS = 4      # and of the Jacobian: its cost per row is the same at 4 as at 16 or 64 rows (it
+                        # is arithmetic, not call overhead), and the few rows still iterating at the end
+                        # of a fit pay for less padding
+MEMO_FITS = 64          # fits remembered (Fitter.fit: the same inputs give the same result)
 POINT_BUCKET = 32       # the point axis is padded to a multiple of this: data sets of other lengths
                         # (missing frames, other rates) reuse the compiled kernels of one process
 
@@ -92,6 +97,33 @@ class _LMState:
     group_done: np.ndarray      # (G,) bool
 
 
+@dataclasses.dataclass(eq=False)
+class _LinCache:
+    """Each row's last linearisation in a fit (float64 Hessian and gradient, prior included) and the
+    point it was taken at (NaN: none yet): the uncertainties at the optimum reuse those taken there."""
+
+    hess: np.ndarray            # (R, q + p, q + p)
+    grad: np.ndarray            # (R, q + p)
+    at_shared: np.ndarray       # (R, q)
+    at_local: np.ndarray        # (R, p)
+
+    @staticmethod
+    def empty(rows: int, q: int, p: int) -> "_LinCache":
+        return _LinCache(np.zeros((rows, q + p, q + p)), np.zeros((rows, q + p)), np.full((rows, q), np.nan, np.float32),
+                         np.full((rows, p), np.nan, np.float32))
+
+    def store(self, rows, hess, grad, shared_rows, local):
+        self.hess[rows], self.grad[rows] = hess[rows], grad[rows]
+        self.at_shared[rows], self.at_local[rows] = shared_rows[rows], local[rows]
+
+    def at(self, shared_rows, local) -> np.ndarray:
+        """(R,) bool: rows whose last linearisation was taken at exactly (shared_rows, local), bit for bit."""
+        def bits(x):
+            return np.ascontiguousarray(x, np.float32).view(np.int32)
+        return (np.all(bits(self.at_shared) == bits(shared_rows), axis=1)
+                & np.all(bits(self.at_local) == bits(local), axis=1))
+
+
 def _huber(dist, scale):
     c = HUBER_SCALE * scale
     cost = jnp.where(dist <= c, 0.5 * dist ** 2, c * dist - 0.5 * c ** 2)
@@ -110,15 +142,22 @@ class Fitter:
         self.q, self.p = n_shared, n_local
         self.chunk_rows = chunk_rows
         self.devices = jax.local_devices()      # each call's rows are sharded over these
+        self._memo: dict = {}                   # Fitter.fit's results by a digest of their inputs
+        self.memo_hits = 0
 
-        def per_traj(shared, local, data_i, w_i, basis, scale):
+        def jac_block(shared, local, data_i, basis_block):
+            # Residuals and their forward-mode derivatives along TANGENT_BLOCK tangents (one block of
+            # a row's free parameters): one compiled kernel serves every tangent width, block by block.
             z = jnp.concatenate([shared, local])
             q = shared.shape[0]
 
             def flat(zz):
                 return residual_fn(zz[:q], zz[q:], data_i)
 
-            r, jac_red = jax.vmap(lambda e: jax.jvp(flat, (z,), (e,)), out_axes=(None, -1))(basis)
+            return jax.vmap(lambda e: jax.jvp(flat, (z,), (e,)), out_axes=(None, -1))(basis_block)
+
+        def normal_eqs(r, jac_blocks, w_i, basis, scale):
+            jac_red = jnp.concatenate(jac_blocks, axis=-1)
             dist = jnp.sqrt(jnp.sum(r ** 2, -1) + 1e-18)
             cost, hw = _huber(dist, scale)
             good = jnp.isfinite(dist)
@@ -137,7 +176,8 @@ class Fitter:
         def residuals(shared, local, data_i):
             return residual_fn(shared, local, data_i)
 
-        self._linearize_chunk = jax.jit(jax.vmap(per_traj, in_axes=(0, 0, 0, 0, 0, None)))
+        self._jac_block_chunk = jax.jit(jax.vmap(jac_block, in_axes=(0, 0, 0, 0)))
+        self._normal_eqs_chunk = jax.jit(jax.vmap(normal_eqs, in_axes=(0, 0, 0, 0, None)))
         self._residuals_chunk = jax.jit(jax.vmap(residuals, in_axes=(0, 0, 0)))
         self._solve = _solve
 
@@ -156,12 +196,21 @@ class Fitter:
             self._replicated = NamedSharding(mesh, PartitionSpec())
         return self._row_sharding, self._replicated
 
-    def _chunked(self, fn, *args, static=()):
+    def _linearize_chunk(self, shared, local, data, w, basis, basis_blocks, scale):
+        """Hessian, gradient and cost of one chunk of rows (device arrays): the residuals' Jacobian
+        block by block of TANGENT_BLOCK tangents (_jac_block_chunk), then the normal equations."""
+        r, blocks = None, []
+        for block in basis_blocks:
+            r, jac = self._jac_block_chunk(shared, local, data, block)
+            blocks.append(jac)
+        return self._normal_eqs_chunk(r, tuple(blocks), w, basis, scale)
+
+    def _chunked(self, fn, *args, static=(), rows_per_device=None):
         # Host arrays in, host arrays out: only the fixed-shape chunk kernels run on a device
         # (an eager jnp gather, pad or concatenate compiles anew for every row count it meets).
         rows_sharding, replicated = self._shardings()
         rows = args[0].shape[0]
-        block = self.chunk_rows * len(self.devices)
+        block = (rows_per_device or self.chunk_rows) * len(self.devices)
         pad = (-rows) % block
 
         def padded_np(x):
@@ -196,12 +245,14 @@ class Fitter:
         basis = np.asarray(basis)
         width = _tangent_width(basis.any(axis=2).sum(axis=1))
         if np.all(width == basis.shape[1]):
-            return self._chunked(self._linearize_chunk, shared, local, data, w, basis, static=(scale,))
+            return self._chunked(self._linearize_chunk, shared, local, data, w, basis, _blocks(basis), static=(scale,),
+                                 rows_per_device=JAC_CHUNK_ROWS)
         out = None
         for k in np.unique(width):
             sel = np.flatnonzero(width == k)
             part = self._chunked(self._linearize_chunk, shared[sel], local[sel], jax.tree.map(lambda x: x[sel], data),
-                                 w[sel], basis[sel, :k], static=(scale,))
+                                 w[sel], basis[sel, :k], _blocks(basis[sel, :k]), static=(scale,),
+                                 rows_per_device=JAC_CHUNK_ROWS)
             if out is None:
                 out = [np.zeros((len(width),) + np.shape(x)[1:], np.asarray(x).dtype) for x in part]
             for o, x in zip(out, part):
@@ -210,14 +261,7 @@ class Fitter:
 
     def _cost(self, shared, local, data, w, scale):
         """Robust cost per row from the residuals (inf where a counted point went NaN)."""
-        r = np.asarray(self._residuals(shared, local, data), np.float64)
-        w = np.asarray(w)
-        dist = np.sqrt(np.sum(r ** 2, -1) + 1e-18)
-        c = HUBER_SCALE * float(scale)
-        with np.errstate(invalid="ignore"):
-            cost = np.where(dist <= c, 0.5 * dist ** 2, c * dist - 0.5 * c ** 2)
-        bad = np.any(~np.isfinite(dist) & (w > 0), axis=1)
-        return np.where(bad, np.inf, np.sum(np.where(np.isfinite(dist), w * cost, 0.0), axis=1))
+        return _robust_cost(self._residuals(shared, local, data), w, scale)
 
     def _residuals(self, shared, local, data):
         n_points = jax.tree.leaves(data)[0].shape[1]
@@ -245,19 +289,37 @@ class Fitter:
         local_prior: optional (mean (R, p), precision (R, p, p)) Gaussian prior on each row's own
         quantities, in units of the robust cost (1/m^2 per unit^2): it pins directions the seen
         points cannot (spin about the velocity axis before any bounce).
+        A fit asked for again with the same inputs (the search refits some sets exactly as before: a
+        backward check's simpler set, a candidate screened in an earlier round from the same start)
+        returns the result of the first, copied: the fit is deterministic, so it is the same result.
         """
-        b, shared, local = self._batch(shared0, local0, data, free_shared, free_local, informs_shared,
-                                       point_weight, noise_floor_m, group, local_prior,
-                                       (lo, hi, local_lo, local_hi), tolerance)
-        st = _LMState(shared, local, self._total_cost(b, shared, local),
+        args = (shared0, local0, data, free_shared, free_local, informs_shared, point_weight, noise_floor_m, group, lo,
+                hi, local_lo, local_hi, max_iterations, tolerance, local_prior, uncertainties)
+        key = _fingerprint((len(self.devices),) + args)     # a one-device program computes other bits
+        if key not in self._memo:
+            if len(self._memo) >= MEMO_FITS:
+                self._memo.pop(next(iter(self._memo)))
+            self._memo[key] = self._fit(*args)
+        else:
+            self.memo_hits += 1
+        return _copy_result(self._memo[key])
+
+    def _fit(self, shared0, local0, data, free_shared, free_local, informs_shared, point_weight, noise_floor_m, group,
+             lo, hi, local_lo, local_hi, max_iterations, tolerance, local_prior, uncertainties) -> FitResult:
+        """Fitter.fit's work (positional arguments in its order)."""
+        b, shared, local, r0 = self._batch(shared0, local0, data, free_shared, free_local, informs_shared,
+                                           point_weight, noise_floor_m, group, local_prior,
+                                           (lo, hi, local_lo, local_hi), tolerance)
+        st = _LMState(shared, local, self._total_cost(b, shared, local, r0),
                       np.full(b.n_groups, LAMBDA_INIT, np.float32), np.full(b.rows, LAMBDA_INIT, np.float32),
                       # Convergence is tracked per row (rows of problems without free theta) and per problem
                       # (with free theta: its rows move together); finished rows leave the batch, so the few
                       # slow ones get every iteration without the cost of relinearising the rest.
                       np.zeros(b.rows, bool), ~np.bincount(b.group, minlength=b.n_groups).astype(bool))
+        lin = _LinCache.empty(b.rows, self.q, self.p)
         it = 0
         for it in range(1, max_iterations + 1):
-            nxt = self._lm_iteration(b, st)
+            nxt = self._lm_iteration(b, st, lin)
             if nxt is None:
                 break
             st = nxt
@@ -266,12 +328,13 @@ class Fitter:
         if not uncertainties:
             return FitResult(shared, local, cost, np.zeros((b.n_groups, self.q, self.q)), np.zeros_like(local), it,
                              int((~good).sum()))
-        shared_cov, local_sd = self._uncertainties(b, shared, local, cost, point_weight)
+        shared_cov, local_sd = self._uncertainties(b, shared, local, cost, point_weight, lin)
         return FitResult(shared, local, cost, shared_cov, local_sd, it, int((~good).sum()))
 
     def _batch(self, shared0, local0, data, free_shared, free_local, informs_shared, point_weight,
                noise_floor_m, group, local_prior, bounds, tolerance):
-        """The fit's constants (_LMBatch) and its starting shared (G, q) and local (R, p)."""
+        """The fit's constants (_LMBatch), its starting shared (G, q) and local (R, p), and the residuals
+        (R, L, 3) there."""
         rows = local0.shape[0]
         group = np.zeros(rows, np.int32) if group is None else np.asarray(group, np.int32)
         n_groups = int(group.max()) + 1
@@ -288,7 +351,7 @@ class Fitter:
         # Huber scale: the noise floor, or the fit's current residual level if that is larger, so a
         # far-off starting model is still fitted by (fast) least squares while false detections
         # decimetres away stay down-weighted.
-        scale = self._scale(shared[group], local, data, point_weight, noise_floor_m)
+        scale, r0 = self._scale(shared[group], local, data, point_weight, noise_floor_m, with_residuals=True)
         if local_prior is None:
             prior_mean, prior_prec = np.zeros((rows, self.p)), np.zeros((rows, self.p, self.p))
         else:
@@ -298,11 +361,13 @@ class Fitter:
         b = _LMBatch(rows, group, n_groups, free_shared, free_local, coupled, informs, w, data, basis, scale,
                      free_shared[group].astype(np.float32), free_local[group].astype(np.float32),
                      free_local[group].astype(np.float64), prior_mean, prior_prec, *bounds, tolerance)
-        return b, shared, local
+        return b, shared, local, r0
 
-    def _total_cost(self, b: "_LMBatch", sh, loc):
+    def _total_cost(self, b: "_LMBatch", sh, loc, residuals=None):
+        """Robust cost plus prior per row at (sh, loc); `residuals`: those already computed there."""
         d = np.asarray(loc, np.float64) - b.prior_mean
-        return np.asarray(self._cost(sh[b.group], loc, b.data, b.w, b.scale)) + 0.5 * np.einsum(
+        r = self._residuals(sh[b.group], loc, b.data) if residuals is None else residuals
+        return _robust_cost(r, b.w, b.scale) + 0.5 * np.einsum(
             "np,npq,nq->n", d, b.prior_prec, d)
 
     def _total_cost_rows(self, b: "_LMBatch", sh, loc, rows_sel):
@@ -343,14 +408,15 @@ class Fitter:
             flat[solo_rows] = np.isfinite(cost[solo_rows]) & (dec < b.tolerance * np.maximum(cost[solo_rows], 1e-30))
         return flat
 
-    def _lm_iteration(self, b: "_LMBatch", st: "_LMState") -> "_LMState | None":
+    def _lm_iteration(self, b: "_LMBatch", st: "_LMState", lin: "_LinCache") -> "_LMState | None":
         """One LM iteration over the rows and problems not yet converged: the state after it, or None
-        where none is left (the fit ends)."""
+        where none is left (the fit ends). Each row's linearisation goes into `lin`."""
         coupled_rows = b.coupled[b.group]
         act = np.where(coupled_rows, ~st.group_done[b.group], ~st.row_done)
         if not act.any():
             return None
         hess, grad = self._linearize_rows(b, st.shared, st.local, act)
+        lin.store(act, hess, grad, st.shared[b.group], st.local)
         flat = self._flat_rows(b, hess, grad, act, st.cost)
         row_done = st.row_done | flat
         if flat.any():
@@ -420,11 +486,14 @@ class Fitter:
         group_done = st.group_done | (coupled & g_act & ((group_ok & (rel < b.tolerance)) | ((lam_s >= LAMBDA_MAX) & stuck)))
         return _LMState(shared, local, new_cost, lam_s, lam_l, row_done, group_done)
 
-    def _uncertainties(self, b: "_LMBatch", shared, local, cost, point_weight):
+    def _uncertainties(self, b: "_LMBatch", shared, local, cost, point_weight, lin: "_LinCache"):
         """(shared_cov (G, q, q), local_sd (R, p)) at the optimum, from the Gauss-Newton Hessian scaled
-        by each problem's residual variance."""
+        by each problem's residual variance (rows last linearised at the optimum, e.g. those whose final
+        step was refused, are not linearised again: the same inputs, the same numbers)."""
         group, n_groups, free_shared, free_local = b.group, b.n_groups, b.free_shared, b.free_local
-        hess, grad = self._linearize_rows(b, shared, local)
+        known = lin.at(shared[group], local)
+        hess, grad = self._linearize_rows(b, shared, local, ~known)
+        hess[known], grad[known] = lin.hess[known], lin.grad[known]
         _, _, (schur, a, _) = self._solve(hess, grad, b.informs, b.fs_rows, b.fl_rows, group, n_groups,
                                        np.zeros(n_groups), np.zeros(b.rows))
         good = np.isfinite(cost)
@@ -445,11 +514,13 @@ class Fitter:
         local_var = np.abs(np.diagonal(np.linalg.pinv(a_reg), axis1=1, axis2=2)) * sigma2[group][:, None]
         return shared_cov, np.sqrt(local_var) * fl_mask
 
-    def _scale(self, shared_rows, local, data, point_weight, noise_floor_m):
-        r0 = np.linalg.norm(np.asarray(self._residuals(np.asarray(shared_rows, np.float32), np.asarray(local, np.float32),
-                                                       data)), axis=-1)
+    def _scale(self, shared_rows, local, data, point_weight, noise_floor_m, with_residuals=False):
+        """The Huber scale at (shared_rows, local) (and, with_residuals, the residuals there)."""
+        r = self._residuals(np.asarray(shared_rows, np.float32), np.asarray(local, np.float32), data)
+        r0 = np.linalg.norm(np.asarray(r), axis=-1)
         typical = np.nanmedian(np.where(np.asarray(point_weight) > 0, r0, np.nan))
-        return np.float32(max(noise_floor_m, 1.5 * float(typical) if np.isfinite(typical) else noise_floor_m))
+        scale = np.float32(max(noise_floor_m, 1.5 * float(typical) if np.isfinite(typical) else noise_floor_m))
+        return (scale, r) if with_residuals else scale
 
     def fold_shared(self, shared, local, data, free_shared, free_local, point_weight, noise_floor_m, group, fold,
                     n_folds: int, lo=None, hi=None) -> np.ndarray:
@@ -534,6 +605,56 @@ class Fitter:
         slot = np.cumsum(free_rows, axis=1)[r, c] - 1
         basis[r, slot, c] = 1.0
         return basis
+
+
+def _fingerprint(obj) -> bytes:
+    """A digest of nested arguments (arrays by dtype, shape and bytes; None, numbers, dicts, tuples):
+    equal digests, equal inputs."""
+    h = hashlib.sha1()
+
+    def walk(x):
+        if isinstance(x, dict):
+            h.update(b"{")
+            for k in sorted(x):
+                h.update(repr(k).encode())
+                walk(x[k])
+            h.update(b"}")
+        elif isinstance(x, (tuple, list)):
+            h.update(b"(%d" % len(x))
+            for v in x:
+                walk(v)
+            h.update(b")")
+        elif x is None or isinstance(x, (bool, int, float, str)):
+            h.update(repr((type(x).__name__, x)).encode())
+        else:
+            a = np.ascontiguousarray(np.asarray(x))
+            h.update(repr((a.dtype.str, a.shape)).encode())
+            h.update(a.tobytes())
+    walk(obj)
+    return h.digest()
+
+
+def _copy_result(res: FitResult) -> FitResult:
+    return dataclasses.replace(res, **{f.name: np.array(getattr(res, f.name), copy=True)
+                                       for f in dataclasses.fields(res) if isinstance(getattr(res, f.name), np.ndarray)})
+
+
+def _robust_cost(r, w, scale):
+    """(R,) robust cost of residuals r (R, L, 3) under point weights w (R, L) (inf where a counted point
+    went NaN)."""
+    r = np.asarray(r, np.float64)
+    w = np.asarray(w)
+    dist = np.sqrt(np.sum(r ** 2, -1) + 1e-18)
+    c = HUBER_SCALE * float(scale)
+    with np.errstate(invalid="ignore"):
+        cost = np.where(dist <= c, 0.5 * dist ** 2, c * dist - 0.5 * c ** 2)
+    bad = np.any(~np.isfinite(dist) & (w > 0), axis=1)
+    return np.where(bad, np.inf, np.sum(np.where(np.isfinite(dist), w * cost, 0.0), axis=1))
+
+
+def _blocks(basis):
+    """The tangents (R, k, n) as a tuple of k / TANGENT_BLOCK blocks (R, TANGENT_BLOCK, n)."""
+    return tuple(basis[:, s:s + TANGENT_BLOCK] for s in range(0, basis.shape[1], TANGENT_BLOCK))
 
 
 def _tangent_width(counts):
