@@ -57,7 +57,8 @@ def markdown(res: dict) -> str:
     pct = lambda x: f"{x:+.1%}"  # noqa: E731
     mark = lambda ok, text: f"**{text}**" if ok else text  # noqa: E731
     out = ["# The robot identification on two cells (issue 34)", "",
-           f"Written by `experiments/bench/sysid_robot_cells.py` ({res['device']}). Per joint, the model the rally env "
+           f"Written by `experiments/bench/sysid_robot_cells.py` ({res['device']}; the fits by `ttjax sysid-robot "
+           f"--coupled` at {res['fit_commit']}, the bars at {res['bars_commit']}). Per joint, the model the rally env "
            "loads (`ttjax sysid-robot --coupled`'s servo_model.json, format 2, stepped as the env steps it) against the "
            "cell's hidden values: the mean delay within 10 %, the first-order time constant of its step response at the "
            "reference pose against the same fit to the cell's step (within 10 %), the held-out q RMSE over the default "
@@ -94,6 +95,16 @@ def markdown(res: dict) -> str:
     return "\n".join(out)
 
 
+def _commit() -> str | None:
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True,
+                              cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
 def main(argv=None) -> int:
     from ttjax.runs import write_json
 
@@ -101,6 +112,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cell", action="append", required=True, metavar="NAME=LOGS_DIR:FIT_DIR")
     ap.add_argument("--out", type=Path, default=Path("experiments/results/sysid_robot_cells"))
     ap.add_argument("--device", default="shared 2-core CPU VM")
+    ap.add_argument("--fit-commit", default=None, help="the commit the fits ran at (default: this one)")
     args = ap.parse_args(argv)
     cells = {}
     for spec in args.cell:
@@ -110,7 +122,8 @@ def main(argv=None) -> int:
             ap.error(f"--cell {spec!r}: expected NAME=LOGS_DIR:FIT_DIR")
         cells[name] = one_cell(name, Path(logs), Path(fit))
         print(name, json.dumps(cells[name]["summary"]))
-    res = {"device": args.device, "cells": cells}
+    here = _commit()
+    res = {"device": args.device, "bars_commit": here, "fit_commit": args.fit_commit or here, "cells": cells}
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "cells.json", res)
     (args.out / "cells.md").write_text(markdown(res) + "\n")
