@@ -150,6 +150,7 @@ CASES = [
     ("bench-zero-batch", lambda f: ["bench", "env", "--batch", "0"], "--batch"),
     ("bench-zero-substeps", lambda f: ["bench", "env", "--substeps", "0"], "substeps"),
     ("bench-bad-policy", lambda f: ["bench", "env", "--policy", _s(f.adir)], "--policy"),
+    ("bench-bad-servo-model", lambda f: ["bench", "env", "--servo-model", _s(f.adir / "keep.txt")], "keep.txt"),
     ("table4-bad-set", lambda f: ["table4", "--out", _s(f.out), "--set", "algo.no_such=1"], "no_such"),
     ("sweep-config-unknown-key", lambda f: ["sweep", _s(f.unknown_key_yaml), "--out", _s(f.out)], "no_such_key"),
     ("isr2-unknown-player", lambda f: ["isr2", "--player", "nobody", "--out", _s(f.out)], "nobody"),

@@ -89,6 +89,14 @@ def time_open_loop(env, batch: int, steps: int, repeats: int, record):
     return state, out, reset_s, first_s, best
 
 
+def _check_servo_model(servo_model: str) -> None:
+    """A bad --servo-model is one line before any work (the env would compile its ball and chain first)."""
+    if servo_model:
+        from ttjax.robot.servo import load_servo_params
+
+        load_servo_params(servo_model)
+
+
 def measure_env(batch: int, steps: int, mode: str = "servo", kinematics: str = "mjx",
                 substeps: int | None = None, latency: bool = True, repeats: int = 2, servo_model: str = "") -> dict:
     """Throughput of `steps` auto-reset policy steps of `batch` rally envs, compile excluded."""
@@ -98,6 +106,7 @@ def measure_env(batch: int, steps: int, mode: str = "servo", kinematics: str = "
     for name, value in (("batch", batch), ("steps", steps), ("repeats", repeats), ("substeps", substeps)):
         if value is not None and value < 1:
             raise InputError(f"must be >= 1, got {value}", field=f"--{name}")
+    _check_servo_model(servo_model)
     kw = {} if substeps is None else {"substeps": substeps}
     env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, servo_model=servo_model, **kw))
     state, out, reset_s, first_s, best = time_open_loop(
@@ -163,6 +172,7 @@ def measure_training_rollout(batch: int, mode: str = "servo", kinematics: str = 
         if value is not None and value < 1:
             raise InputError(f"must be >= 1, got {value}", field=f"--{name}")
     path = _policy_dir(policy)                           # a bad --policy before any work
+    _check_servo_model(servo_model)
     kw = {} if substeps is None else {"substeps": substeps}
     env = RallyEnv(RallyConfig(robot_mode=mode, kinematics=kinematics, latency=latency, servo_model=servo_model, **kw))
     obs_shape, n_act = env.spaces()
