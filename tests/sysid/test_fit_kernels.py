@@ -1,6 +1,6 @@
 """The fitter's kernels (ttjax.sysid.fit): the Jacobian taken block by block of TANGENT_BLOCK tangents gives
-the normal equations of the whole Jacobian; a fit asked for twice is done once; the uncertainties reuse
-the linearisations taken at the optimum and equal those computed afresh."""
+the normal equations of the whole Jacobian; the uncertainties reuse the linearisations taken at the
+optimum and equal those computed afresh."""
 
 import jax
 import jax.numpy as jnp
@@ -49,24 +49,6 @@ def test_blockwise_jacobian_gives_the_normal_equations_of_the_whole_one():
         r = np.asarray(flat(z, d), np.float64)
         np.testing.assert_allclose(hess[i], jac.T @ jac, rtol=2e-4, atol=1e-5)
         np.testing.assert_allclose(grad[i], jac.T @ r, rtol=2e-4, atol=1e-5)
-
-
-def test_a_fit_asked_for_twice_is_done_once_and_returned_as_a_copy():
-    f, data, true = _problem(seed=1)
-    n, p = true.shape
-    args = (np.zeros(2, np.float32), true + 0.1, data, np.ones(2, bool), np.ones(p, bool), np.ones(n),
-            np.ones(data["t"].shape), 1e-3)
-    first = f.fit(*args, max_iterations=15)
-    first.local[:] = 0.0                                 # the caller's copy, not the remembered result
-    again = f.fit(*args, max_iterations=15)
-    assert f.memo_hits == 1
-    assert np.abs(again.local).sum() > 0
-    other = f.fit(*args, max_iterations=14)              # other inputs: fitted
-    assert f.memo_hits == 1
-    fresh = F.Fitter(_residual, 2, p).fit(*args, max_iterations=15)
-    for name in ("shared", "local", "cost", "shared_cov", "local_sd"):
-        assert np.array_equal(getattr(again, name), getattr(fresh, name)), name
-    assert other.iterations <= 14
 
 
 def test_the_uncertainties_reuse_the_linearisations_at_the_optimum_bit_for_bit():

@@ -11,7 +11,6 @@ folds) and which points are seen (forecast: early part only).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from typing import Callable
 
 import jax
@@ -28,7 +27,6 @@ CHUNK_ROWS = 16         # rows per device in a compiled call of the residuals
 JAC_CHUNK_ROWS = 4      # and of the Jacobian: its cost per row is the same at 4 as at 16 or 64 rows (it
                         # is arithmetic, not call overhead), and the few rows still iterating at the end
                         # of a fit pay for less padding
-MEMO_FITS = 64          # fits remembered (Fitter.fit: the same inputs give the same result)
 POINT_BUCKET = 32       # the point axis is padded to a multiple of this: data sets of other lengths
                         # (missing frames, other rates) reuse the compiled kernels of one process
 
@@ -142,8 +140,6 @@ class Fitter:
         self.q, self.p = n_shared, n_local
         self.chunk_rows = chunk_rows
         self.devices = jax.local_devices()      # each call's rows are sharded over these
-        self._memo: dict = {}                   # Fitter.fit's results by a digest of their inputs
-        self.memo_hits = 0
 
         def jac_block(shared, local, data_i, basis_block):
             # Residuals and their forward-mode derivatives along TANGENT_BLOCK tangents (one block of
@@ -289,24 +285,7 @@ class Fitter:
         local_prior: optional (mean (R, p), precision (R, p, p)) Gaussian prior on each row's own
         quantities, in units of the robust cost (1/m^2 per unit^2): it pins directions the seen
         points cannot (spin about the velocity axis before any bounce).
-        A fit asked for again with the same inputs (the search refits some sets exactly as before: a
-        backward check's simpler set, a candidate screened in an earlier round from the same start)
-        returns the result of the first, copied: the fit is deterministic, so it is the same result.
         """
-        args = (shared0, local0, data, free_shared, free_local, informs_shared, point_weight, noise_floor_m, group, lo,
-                hi, local_lo, local_hi, max_iterations, tolerance, local_prior, uncertainties)
-        key = _fingerprint((len(self.devices),) + args)     # a one-device program computes other bits
-        if key not in self._memo:
-            if len(self._memo) >= MEMO_FITS:
-                self._memo.pop(next(iter(self._memo)))
-            self._memo[key] = self._fit(*args)
-        else:
-            self.memo_hits += 1
-        return _copy_result(self._memo[key])
-
-    def _fit(self, shared0, local0, data, free_shared, free_local, informs_shared, point_weight, noise_floor_m, group,
-             lo, hi, local_lo, local_hi, max_iterations, tolerance, local_prior, uncertainties) -> FitResult:
-        """Fitter.fit's work (positional arguments in its order)."""
         b, shared, local, r0 = self._batch(shared0, local0, data, free_shared, free_local, informs_shared,
                                            point_weight, noise_floor_m, group, local_prior,
                                            (lo, hi, local_lo, local_hi), tolerance)
@@ -605,38 +584,6 @@ class Fitter:
         slot = np.cumsum(free_rows, axis=1)[r, c] - 1
         basis[r, slot, c] = 1.0
         return basis
-
-
-def _fingerprint(obj) -> bytes:
-    """A digest of nested arguments (arrays by dtype, shape and bytes; None, numbers, dicts, tuples):
-    equal digests, equal inputs."""
-    h = hashlib.sha1()
-
-    def walk(x):
-        if isinstance(x, dict):
-            h.update(b"{")
-            for k in sorted(x):
-                h.update(repr(k).encode())
-                walk(x[k])
-            h.update(b"}")
-        elif isinstance(x, (tuple, list)):
-            h.update(b"(%d" % len(x))
-            for v in x:
-                walk(v)
-            h.update(b")")
-        elif x is None or isinstance(x, (bool, int, float, str)):
-            h.update(repr((type(x).__name__, x)).encode())
-        else:
-            a = np.ascontiguousarray(np.asarray(x))
-            h.update(repr((a.dtype.str, a.shape)).encode())
-            h.update(a.tobytes())
-    walk(obj)
-    return h.digest()
-
-
-def _copy_result(res: FitResult) -> FitResult:
-    return dataclasses.replace(res, **{f.name: np.array(getattr(res, f.name), copy=True)
-                                       for f in dataclasses.fields(res) if isinstance(getattr(res, f.name), np.ndarray)})
 
 
 def _robust_cost(r, w, scale):
