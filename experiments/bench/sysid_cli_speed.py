@@ -65,7 +65,10 @@ def run_case(name: str, repo: Path, work: Path) -> dict:
     old = json.loads((HERE / "experiments" / "sysid" / name / "report.json").read_text())
     rec.update(effects=new["final"]["terms"]["effects"],
                same_effects=new["final"]["terms"]["effects"] == old["final"]["terms"]["effects"],
-               xla_devices=new["diagnosis"].get("xla_devices"), xla_cpu_code_pinned=new["diagnosis"].get("xla_cpu_code_pinned"))
+               xla_devices=new["diagnosis"].get("xla_devices"), xla_cpu_code_pinned=new["diagnosis"].get("xla_cpu_code_pinned"),
+               # the process's own CPU seconds (its share of a loaded machine does not enter them)
+               cpu_s=round(new["diagnosis"].get("cpu_time_s", float("nan")), 1),
+               identify_wall_s=round(new["diagnosis"].get("wall_time_s", float("nan")), 1))
     for key in ("holdout_rmse_m", "forecast_rmse_m"):
         rec[key] = new["final"][key]
         rec[key.replace("_m", "_rel_diff")] = new["final"][key] / old["final"][key] - 1.0
