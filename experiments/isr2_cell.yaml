@@ -41,7 +41,11 @@ identification:
   # a GPU call is 9 minutes, and a fit cut short restarts from scratch.
   fit_max_throws: 300
   sysid: {}          # the ttjax sysid CLI's defaults (4 folds, 32 search trajectories, 8 rounds)
-  sysid_robot: {}    # the ttjax sysid-robot CLI's defaults (4 folds, 0.2 s windows)
+  # The coupled servo model (format 2, which the next sim round steps), fitted on single-joint windows: each
+  # iteration the robot also runs a lab's identification excitation in the cell (CellReality.record_excitation;
+  # 64 episodes of 2.4 s, as issue 34's bars were measured), whose joint log joins the rounds' play logs.
+  sysid_robot: {coupled: true}
+  excitation: {episodes: 16, duration_s: 2.4, extra_steps: [0.1, 0.2, 0.3], extra_stairs: [0.08, 0.15]}
   spin: true
 baselines: [isr2, s2r, s2r_ft, s2r_oracle]
 s2r_distribution: large

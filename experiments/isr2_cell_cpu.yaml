@@ -24,7 +24,8 @@ identification:
   enabled: true
   max_throws: 16
   sysid: {folds: 2, search_trajectories: 4, max_rounds: 1}
-  sysid_robot: {folds: 2}
+  sysid_robot: {folds: 2, coupled: true}
+  excitation: {episodes: 1, duration_s: 0.6, extra_steps: [], extra_stairs: [0.08]}
   spin: true
 baselines: [s2r]
 min_throws: 2

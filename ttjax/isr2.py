@@ -61,7 +61,8 @@ class EvalSettings:
 
 SYSID_OPTIONS = ("frame", "transform", "folds", "search_trajectories", "max_rounds", "seed", "fit_step_ms",
                  "timestamps", "same_time", "fit_contacts")
-SYSID_ROBOT_OPTIONS = ("folds", "seed", "window_s")
+SYSID_ROBOT_OPTIONS = ("folds", "seed", "window_s", "coupled", "servo_dt_s")
+EXCITATION_OPTIONS = ("episodes", "duration_s", "extra_steps", "extra_stairs")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,11 +81,16 @@ class IdentificationConfig:
         "doc": f"ttjax.sysid.pipeline.identify options ({', '.join(SYSID_OPTIONS)})"})
     sysid_robot: dict = dataclasses.field(default_factory=dict, metadata={
         "doc": f"ttjax.sysid_robot.entry.identify_file options ({', '.join(SYSID_ROBOT_OPTIONS)})"})
+    excitation: dict = dataclasses.field(default_factory=dict, metadata={
+        "doc": "a robot identification run each iteration, on a reality that has one (CellReality.record_excitation "
+               f"options: {', '.join(EXCITATION_OPTIONS)}); its joint log joins the fine-tuning rounds' in "
+               "sysid-robot's fit, uncapped. Empty: none, the fit sees play only"})
     spin: bool = dataclasses.field(default=True, metadata={
         "doc": "the next human model carries the spin of the fitted throws (where the fit names magnus_spin)"})
 
     def __post_init__(self):
-        for name, known in (("sysid", SYSID_OPTIONS), ("sysid_robot", SYSID_ROBOT_OPTIONS)):
+        for name, known in (("sysid", SYSID_OPTIONS), ("sysid_robot", SYSID_ROBOT_OPTIONS),
+                            ("excitation", EXCITATION_OPTIONS)):
             bad = sorted(set(getattr(self, name)) - set(known))
             if bad:
                 raise ValueError(f"identification.{name}: unknown option {bad[0]!r} (known: {', '.join(known)})")
@@ -444,13 +450,15 @@ def save_policy(out_dir: Path, rcfg, theta, obs_norm, update: int) -> Path:
 
 
 # ------------------------------------------------------------------ identification
-def _concat_csv(parts: list[Path], out: Path, keep_per_part: int | None = None) -> int:
+def _concat_csv(parts: list[Path], out: Path, keep_per_part=None) -> int:
     """The CSVs `parts` (one header each, the same header) as one file; returns the data rows.
-    `keep_per_part`: only the first that many ids (column 0: traj_id / episode) of each part."""
+    `keep_per_part`: only the first that many ids (column 0: traj_id / episode) of each part; one
+    number for all, or one per part (None: all of that part)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     header, rows = None, 0
+    caps = list(keep_per_part) if isinstance(keep_per_part, (list, tuple)) else [keep_per_part] * len(parts)
     with open(out, "w") as fh:
-        for p in parts:
+        for p, keep_this in zip(parts, caps):
             ids: set = set()
             with open(p) as src:
                 head = src.readline()
@@ -460,15 +468,35 @@ def _concat_csv(parts: list[Path], out: Path, keep_per_part: int | None = None) 
                 elif head != header:
                     raise InputError(f"header differs from {parts[0]}'s", file=str(p))
                 for line in src:
-                    if keep_per_part is not None:
+                    if keep_this is not None:
                         key = line.split(",", 1)[0]
                         if key not in ids:
-                            if len(ids) >= keep_per_part:
+                            if len(ids) >= keep_this:
                                 continue
                             ids.add(key)
                     fh.write(line)
                     rows += 1
     return rows
+
+
+def excitations_so_far(out: Path, iteration: int) -> list[Path]:
+    """The robot identification runs' joint logs (record_excitation) of iterations 1..iteration."""
+    paths = [out / f"iter{i}" / "finetune" / "excitation" / "joints.csv" for i in range(1, iteration + 1)]
+    return [p for p in paths if p.is_file()]
+
+
+def record_excitation(cfg: "ISR2Config", reality, out: Path, iteration: int, log=print) -> dict | None:
+    """Iteration `iteration`'s (1-based) robot identification run on the reality, where the config asks
+    for one and the reality has one; cached (its joints.csv is written whole)."""
+    opts = cfg.identification.excitation
+    if not opts or not hasattr(reality, "record_excitation"):
+        return None
+    d = out / f"iter{iteration}" / "finetune" / "excitation"
+    if (d / "joints.csv").is_file():
+        return {"joints_csv": str(d / "joints.csv"), "cached": True}
+    log(f"[isr2] iteration {iteration}: the robot's identification run on the reality ({opts})")
+    return reality.record_excitation(d, seed=1000 * cfg.seed + iteration, first_id=100_000 * iteration + 50_000,
+                                     **opts)
 
 
 def recordings_so_far(out: Path, iteration: int) -> list[Path]:
@@ -539,12 +567,18 @@ def identify(cfg: ISR2Config, out: Path, iteration: int, previous: dict | None, 
     # with its trajectories; a GPU call is 9 minutes).
     share = None if not idc.fit_max_throws else max(1, idc.fit_max_throws // len(dirs))
     ball_rows = _concat_csv([p / "ball.csv" for p in dirs], d / "data" / "ball.csv", share)
-    joint_rows = _concat_csv([p / "joints.csv" for p in dirs], d / "data" / "joints.csv", share)
+    excite = excitations_so_far(out, iteration)
+    joint_rows = _concat_csv([p / "joints.csv" for p in dirs] + excite, d / "data" / "joints.csv",
+                             [share] * len(dirs) + [None] * len(excite))
     log(f"[isr2] iteration {iteration}: ttjax sysid on {len(dirs)} rounds' ball tracks ({ball_rows} detections)")
     ball = sysid_identify(d / "data" / "ball.csv", d / "sysid", log=log, **idc.sysid)
     t_ball = time.perf_counter() - t0
-    log(f"[isr2] iteration {iteration}: ttjax sysid-robot on {joint_rows} joint ticks")
+    log(f"[isr2] iteration {iteration}: ttjax sysid-robot on {joint_rows} joint ticks "
+        f"({len(excite)} identification runs among them)")
     prev_servo = (previous or {}).get("servo_model")
+    if prev_servo and (Path(prev_servo).parent / "servo_model_per_joint.json").is_file():
+        # A coupled fit's servo_model.json is format 2; the previous fit is scored as its per-joint surrogate.
+        prev_servo = str(Path(prev_servo).parent / "servo_model_per_joint.json")
     robot = identify_file(d / "data" / "joints.csv", d / "sysid_robot", previous=prev_servo, progress=log,
                           **idc.sysid_robot)
     t_robot = time.perf_counter() - t0 - t_ball
@@ -558,6 +592,7 @@ def identify(cfg: ISR2Config, out: Path, iteration: int, previous: dict | None, 
     q_fin = {n: per[n]["holdout_rmse"]["final"]["q"] for n in per}
     res = {
         "rounds": [str(p) for p in dirs], "per_round_cap": share, "ball_detections": ball_rows, "joint_ticks": joint_rows,
+        "identification_runs": [str(p) for p in excite],
         "ball_model": str((d / "sysid" / "ball_model.json").resolve()),
         "servo_model": str((d / "sysid_robot" / "servo_model.json").resolve()),
         "sysid": {"trajectories": ball.get("n_trajectories"),
@@ -580,6 +615,11 @@ def identify(cfg: ISR2Config, out: Path, iteration: int, previous: dict | None, 
                                 "fit is scored on these windows (previous_fit_q_rmse)",
                   "wall_s": t_robot},
     }
+    loaded = {n: per[n]["loaded_model"] for n in per if "loaded_model" in per[n]}
+    if loaded:
+        # What servo_model.json holds and the next sim round steps (the coupled model where fitted).
+        res["robot"]["loaded_model"] = {"format": robot["summary"].get("loaded_model", {}).get("format"),
+                                        "per_joint": loaded}
     if "previous_fit" in robot:
         pq = robot["previous_fit"]["rmse"]["q"]
         res["robot"]["previous_fit_q_rmse"] = pq
@@ -751,6 +791,7 @@ def _iteration(cfg: ISR2Config, reality, out: Path, d: Path, it: int, rounds: li
     n_seen = 0 if seen is None else int(seen.lands_on_robot_half.sum())
     ident = None
     if identification:
+        record_excitation(cfg, reality, out, it + 1, log)
         ident = identify(cfg, out, it + 1, None if it == 0 else _previous_identification(out, it), log)
     spin_next = (ident or {}).get("spin") if cfg.identification.spin else None
     if seen is not None and n_seen >= cfg.min_throws:
@@ -832,8 +873,6 @@ def _spin_of(path: Path) -> dict | None:
 def run(cfg: ISR2Config, out_dir, log=print) -> dict:
     """i-S2R for `cfg.player` (with identification where enabled) plus the variants of
     cfg.baselines; writes everything under `out_dir`; a rerun on the folder resumes."""
-    import json
-
     from ttjax import eval as ev
     from ttjax import human_models as hm
     from ttjax.runs import atomic_write_text, write_json

@@ -23,7 +23,6 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 
@@ -39,26 +38,7 @@ def cell_robot(overrides=None, cell=None):
 
 def run_cell(rob, cmds: np.ndarray):
     """(q, qd) (E, T, 8) at each control tick of the cell driven by cmds (E, T, 8), one per tick."""
-    n_sub = rob.tick_steps
-
-    @jax.jit
-    def run(cmds):
-        def one(seq):
-            def tick(carry, c):
-                st, k = carry
-                q, qd = rob.q(st), rob.qd(st)
-
-                def sub(cc, _):
-                    s, kk = cc
-                    s, _, _, _ = rob.step(s, c, kk)
-                    return (s, kk + 1), None
-                (st, k), _ = jax.lax.scan(sub, (st, k), None, length=n_sub)
-                return (st, k), (q, qd)
-            return jax.lax.scan(tick, (rob.init(), jnp.zeros((), jnp.int32)), seq)[1]
-        return jax.vmap(one)(cmds)
-
-    q, qd = run(jnp.asarray(cmds, jnp.float32))
-    return np.asarray(q, np.float64), np.asarray(qd, np.float64)
+    return rob.drive(cmds)
 
 
 def main(argv=None) -> int:

@@ -87,6 +87,11 @@ def test_cpu_config_one_iteration_with_both_fits_then_eval_cell(tmp_path):
         assert ident["sysid"][key]["holdout_mm"] > 0 and ident["sysid"][key]["forecast_mm"] > 0
     assert set(ident["robot"]["after_q_rmse"]) == set(ident["robot"]["before_q_rmse"])
     assert Path(ident["ball_model"]).is_file() and Path(ident["servo_model"]).is_file()
+    # The robot's identification run in the cell joined the fit, and servo_model.json is the coupled model,
+    # which the next sim round steps.
+    assert ident["identification_runs"] == [str(out / "iter1" / "finetune" / "excitation" / "joints.csv")]
+    assert json.loads(Path(ident["servo_model"]).read_text())["format"].endswith("/2")
+    assert ident["robot"]["loaded_model"]["format"] == 2
     assert it["env_next"] == {"ball_model": ident["ball_model"], "servo_model": ident["servo_model"]}
     for k in ("hit_ci95", "return_ci95", "turns"):
         assert k in it["eval_finetuned"]

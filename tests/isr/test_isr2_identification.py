@@ -64,8 +64,18 @@ def test_identification_step_feeds_the_next_sim_round(tmp_path, wind_mps):
     (out / "iter1" / "identification" / "identification.json").unlink()
 
     _recordings(out / "iter1" / "finetune" / "recordings", wind_mps)
+    # A robot identification run's log (where CellReality.record_excitation writes it): it joins play's.
+    lim, q0 = robot.default_limits(), robot.home_q()
+    cmds = record.commands(lim, q0, 1, 4, 1.2, safe=False)
+    truth = load_servo_params().replace(delay_s=jnp.asarray(DELAYS_S, jnp.float32))
+    ex = record.surrogate_log(truth, lim, cmds, q0)
+    write_joint_log(out / "iter1" / "finetune" / "excitation" / "joints.csv", ex.t_s, ex.cmd, ex.q, ex.qd,
+                    episode=[150_000 + i for i in range(len(ex.t_s))])
     logs = []
     res = isr2.identify(cfg, out, 1, None, log=logs.append)
+    assert res["identification_runs"] == [str(out / "iter1" / "finetune" / "excitation" / "joints.csv")]
+    play_ticks = sum(1 for _ in open(out / "iter1" / "finetune" / "recordings" / "joints.csv")) - 1
+    assert res["joint_ticks"] == play_ticks + ex.t_s.size
     assert any(m.startswith("[sysid] baseline held-out") for m in logs)      # the CLI's own messages
     sy, ro = res["sysid"], res["robot"]
     assert not sy["before"]["effects"] and sy["after"]["holdout_mm"] <= sy["before"]["holdout_mm"]
@@ -103,6 +113,12 @@ def test_identification_step_feeds_the_next_sim_round(tmp_path, wind_mps):
     np.testing.assert_allclose(q[:, 1], spin_doc["quantiles_radps"]["y"], atol=1e-3)
     np.testing.assert_allclose(np.median(spins, 0), q[np.argmin(np.abs(np.asarray(env.throw_spin.levels) - 0.5))],
                                atol=1e-3)
+
+
+def test_identification_options_are_checked_by_name():
+    for key, bad in (("excitation", {"episode": 4}), ("sysid_robot", {"coupld": True})):
+        with pytest.raises(ValueError, match=f"identification.{key}: unknown option"):
+            config.from_dict(isr2.ISR2Config, {"identification": {"enabled": True, key: bad}}, file="test")
 
 
 def test_paired_difference_interval():

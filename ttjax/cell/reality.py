@@ -99,6 +99,42 @@ class CellReality(SimReality):
         info = recorders.write_recordings(rec, self.cell_config.recorder, Path(out_dir), seed=seed, first_id=first_id)
         return {"episodes": int(len(rec.hit)), "hits": int(rec.hit.sum()), "returns": int(rec.returned.sum()), **info}
 
+    def record_excitation(self, out_dir, seed: int = 0, first_id: int = 0, episodes: int = 16, duration_s: float = 2.4,
+                          extra_steps=(0.1, 0.2, 0.3), extra_stairs=(0.08, 0.15)) -> dict:
+        """A lab's robot identification run in the cell: the robot alone (no ball), from rest at home, driven
+        by ttjax sysid-robot's excitation (ttjax.sysid_robot.record.commands: `episodes` smooth random
+        sequences, one step sequence per joint, one more per fraction in extra_steps and one staircase per
+        fraction in extra_stairs, all made safe by the safety layer), its controller's log written as
+        out_dir/joints.csv (episode ids from first_id on, the recorder's joint noise on q) with the same
+        columns as the fine-tuning rounds' joints.csv. Single-joint windows, which play hardly has, are what
+        the coupled fit (`sysid_robot: {coupled: true}`) needs. The file appears whole or not at all."""
+        import os
+        import time
+
+        from ttjax.cell import config as cellcfg
+        from ttjax.cell.robot import CellRobot
+        from ttjax.robot import default_limits, home_q
+        from ttjax.robot.joint_log import write_joint_log
+        from ttjax.sysid_robot import record
+
+        t0 = time.perf_counter()
+        cfg, rcfg = self.cell_config, self.cell_config.recorder
+        rob = CellRobot(cellcfg.hidden_values(cfg), cfg.robot.dt_s, default_limits(), tick_steps=cfg.log_every_steps)
+        tick = rcfg.joint_log_dt_s
+        cmds = record.commands(default_limits(), home_q(), int(seed), int(episodes), float(duration_s), dt_s=tick,
+                               extra_step_fractions=tuple(extra_steps), extra_stair_fractions=tuple(extra_stairs))
+        q, qd = rob.drive(cmds)
+        if rcfg.joint_noise > 0:
+            q = q + np.random.default_rng(int(seed) + 1).normal(0.0, rcfg.joint_noise, q.shape)
+        t = np.broadcast_to(np.arange(cmds.shape[1]) * tick, cmds.shape[:2])
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = out / "joints.csv.tmp"
+        write_joint_log(tmp, t, cmds, q, qd, episode=[int(first_id) + i for i in range(cmds.shape[0])])
+        os.replace(tmp, out / "joints.csv")
+        return {"joints_csv": str(out / "joints.csv"), "episodes": int(cmds.shape[0]), "ticks": int(t.size),
+                "duration_s": float(duration_s), "wall_s": time.perf_counter() - t0}
+
 
 def _recording_rollout(env, flat, horizon: int, scale, obs_clip: float, use_obs_norm: bool, keys):
     """rollout(theta, obs_norm, key) -> (es.Rollout, per-robot-step arrays (T * S, ...), outcomes):

@@ -99,6 +99,31 @@ class CellRobot:
         return (CellRobotState(mjx_data=d, cmd_held=held, delay_line=line, qd_target=target), pos, rot,
                 robot.physics_diverged(d))
 
+    def drive(self, cmds):
+        """(q, qd) (E, T, 8) float64 numpy at each control tick of the robot driven from rest at home by
+        the joint-velocity commands `cmds` (E, T, 8), one per control tick (the controller holds each for
+        `tick_steps` robot steps); q, qd are measured at the tick, before its command acts. One jit, vmapped
+        over the episodes (a lab's identification run: ttjax.cell.reality.CellReality.record_excitation)."""
+
+        @jax.jit
+        def run(cmds):
+            def one(seq):
+                def tick(carry, c):
+                    st, k = carry
+                    q, qd = self.q(st), self.qd(st)
+
+                    def sub(cc, _):
+                        s, kk = cc
+                        s, _, _, _ = self.step(s, c, kk)
+                        return (s, kk + 1), None
+                    (st, k), _ = jax.lax.scan(sub, (st, k), None, length=self.tick_steps)
+                    return (st, k), (q, qd)
+                return jax.lax.scan(tick, (self.init(), jnp.zeros((), jnp.int32)), seq)[1]
+            return jax.vmap(one)(cmds)
+
+        q, qd = run(jnp.asarray(cmds, jnp.float32))
+        return np.asarray(q, np.float64), np.asarray(qd, np.float64)
+
     @staticmethod
     def q(st: CellRobotState):
         return st.mjx_data.qpos
