@@ -11,9 +11,9 @@ a piece of its own, no racket hit left uncut and every rally's toss recognised: 
 none on a bound on this set (2026-12-25; before items 3-4 it met none: 14 pieces for 34 flights, 8.1x,
 forecast -0.3 %, r 0.33, a spin on the bound). A second run of the same set, cut at its true racket
 hits and put in the world by the true transform, separates the model's part: there three bars hold
-and are asserted, and the forecast (49.7 % on this set before the bounds) is an xfail where it falls
-short. 20-25 minutes on the shared 2-core VM under load (docs/sysid.md, "A synthetic play set").
-"""
+and are asserted, and the forecast (49.7 % on this set, before and after the bounds) is an xfail where it
+falls short. 28 minutes on the shared 2-core VM under a load of 13-17 (2026-12-25: generation 151 s, as
+recorded 851 s, true frame 707 s; docs/sysid.md, "A synthetic play set")."""
 
 import json
 import os
