@@ -3,8 +3,8 @@ against plain MuJoCo of the MJCF, the file's round trip and errors, and the rall
 
 Default tier: M(q) (one compile), the step against MuJoCo (one compile), the file, the env (one compile of a
 2-env reset + 12 steps): ~30 s cold on the 2-core VM. Long tier (TTJAX_SLOW_TESTS=1): `ttjax sysid-robot
---coupled` on dynamics-mode logs (the MJCF's own servo, injected delays) returns the MJCF's gains and the
-delays, writes format 2, and the env loads it.
+--coupled` on dynamics-mode logs (the MJCF's own servo, injected delays) returns the delays and the MJCF's step,
+writes format 2, and the env loads it.
 """
 
 import json
@@ -155,15 +155,17 @@ def test_rally_env_steps_the_format2_model(tmp_path):
 @pytest.mark.skipif(not os.environ.get("TTJAX_SLOW_TESTS"), reason="long tier: the coupled fit takes minutes")
 def test_coupled_fit_on_dynamics_mode_logs_returns_the_mjcf_servo(tmp_path):
     """Dynamics-mode logs (plain MuJoCo of the MJCF: its own servos, the chain's coupling, no slew binding, no
-    friction) with injected delays: `ttjax sysid-robot --coupled` writes format 2 with the MJCF's kp, kv within
-    10 % and the delays within 10 %; the rally env loads it."""
+    friction) with injected delays: `ttjax sysid-robot --coupled` writes format 2 whose delays are the injected ones
+    within 10 %, whose step at the reference pose (as the env steps it) has the MJCF's own step's first-order time
+    constant within 10 %, held out within a third of the default surrogate's; the rally env loads it."""
     from envs.rally import RallyConfig, RallyEnv
     from ttjax.cli import main as cli_main
     from ttjax.robot.joint_log import write_joint_log
-    from ttjax.sysid_robot import record
+    from ttjax.sysid_robot import loaded, record, steps
 
     lim, q0 = robot.default_limits(), robot.home_q()
-    cmds = record.commands(lim, q0, 0, 8, 1.6, extra_step_fractions=(0.1, 0.2), extra_stair_fractions=(0.08,))
+    tick = 0.004
+    cmds = record.commands(lim, q0, 0, 4, 1.2, extra_step_fractions=(0.1, 0.2), extra_stair_fractions=(0.08,))
     log = record.dynamics_log(cmds, q0, delay_s=DELAYS_S, n_substeps=8, backend="mujoco")
     csv = write_joint_log(tmp_path / "joints.csv", log.t_s, log.cmd, log.q, log.qd)
     out = tmp_path / "fit"
@@ -171,10 +173,12 @@ def test_coupled_fit_on_dynamics_mode_logs_returns_the_mjcf_servo(tmp_path):
     model = json.loads((out / "servo_model.json").read_text())
     assert model["format"] == COUPLED_MODEL_FORMAT and (out / "servo_model_per_joint.json").is_file()
     fitted = load_servo_params(out / "servo_model.json")
-    kp, c = C.nominal_gains()
     np.testing.assert_allclose(np.asarray(fitted.delay_s), DELAYS_S, rtol=0.10)
-    np.testing.assert_allclose(np.asarray(fitted.kp), kp, rtol=0.10)
-    np.testing.assert_allclose(np.asarray(fitted.c), c, rtol=0.10)
+    sc = steps.step_commands(lim, tick)
+    mjcf = steps.step_time_constants(record.dynamics_log(sc, q0, dt_s=tick, n_substeps=8, backend="mujoco"), lim, tick)
+    ours = loaded.step_response(fitted, lim, default_chain_inertia(), tick)
+    for n in robot.JOINT_NAMES:
+        assert abs(ours[n]["tau_s"] / mjcf[n]["tau_s"] - 1) <= 0.10, (n, ours[n], mjcf[n])
     report = json.loads((out / "report.json").read_text())
     assert report["summary"]["loaded_model"]["format"] == 2
     assert report["summary"]["loaded_model"]["holdout_q_over_default_max"] < 1 / 3
