@@ -1,4 +1,4 @@
-"""The fitter's kernels (ttjax.sysid.fit): the Jacobian taken block by block of TANGENT_BLOCK tangents gives
+"""The fitter's kernels (ttjax.sysid.fit): the Jacobian kernel and the normal-equations kernel give
 the normal equations of the whole Jacobian; the uncertainties reuse the linearisations taken at the
 optimum and equal those computed afresh."""
 
@@ -28,11 +28,11 @@ def _problem(n=11, length=40, p=9, seed=0):
     return f, data, true
 
 
-def test_blockwise_jacobian_gives_the_normal_equations_of_the_whole_one():
+def test_the_linearisation_gives_the_normal_equations_of_the_jacobian():
     f, data, true = _problem()
     n, p = true.shape
     q = f.q
-    free = np.ones((n, q + p), bool)                    # 11 free parameters: 2 blocks of TANGENT_BLOCK
+    free = np.ones((n, q + p), bool)                    # 11 free parameters: 12 tangents, one zero
     basis = f._basis(free)
     assert basis.shape[1] == 2 * F.TANGENT_BLOCK
     shared = np.tile(np.array([0.5, -0.3], np.float32), (n, 1))

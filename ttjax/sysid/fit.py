@@ -23,6 +23,10 @@ LAMBDA_INIT = 1e-3
 LAMBDA_UP, LAMBDA_DOWN = 10.0, 0.3
 LAMBDA_MAX = 1e7
 TANGENT_BLOCK = 6       # free-parameter counts are rounded up to this: few distinct compiles
+# The Jacobian kernel is compiled once per tangent width (TANGENT_BLOCK multiples), each row linearised in one
+# call: a forward-mode call costs about P + k T for k tangents with P ~ 4.5 T (64 rig_a rows on the loaded
+# 2-core VM, one process: 12 tangents 0.73 s, 18 0.97, 24 1.32), so blocks of 6 (one compile for every
+# width) cost 27-40 % more per call at 12-18 tangents, more than the compiles they save on MPI.
 CHUNK_ROWS = 16         # rows per device in a compiled call of the residuals
 JAC_CHUNK_ROWS = 4      # and of the Jacobian: its cost per row is the same at 4 as at 16 or 64 rows (it
                         # is arithmetic, not call overhead), and the few rows still iterating at the end
@@ -142,8 +146,8 @@ class Fitter:
         self.devices = jax.local_devices()      # each call's rows are sharded over these
 
         def jac_block(shared, local, data_i, basis_block):
-            # Residuals and their forward-mode derivatives along TANGENT_BLOCK tangents (one block of
-            # a row's free parameters): one compiled kernel serves every tangent width, block by block.
+            # Residuals and their forward-mode derivatives along a block of a row's tangents (all of them:
+            # _blocks).
             z = jnp.concatenate([shared, local])
             q = shared.shape[0]
 
@@ -194,7 +198,7 @@ class Fitter:
 
     def _linearize_chunk(self, shared, local, data, w, basis, basis_blocks, scale):
         """Hessian, gradient and cost of one chunk of rows (device arrays): the residuals' Jacobian
-        block by block of TANGENT_BLOCK tangents (_jac_block_chunk), then the normal equations."""
+        block by block (_jac_block_chunk, _blocks), then the normal equations."""
         r, blocks = None, []
         for block in basis_blocks:
             r, jac = self._jac_block_chunk(shared, local, data, block)
@@ -600,8 +604,9 @@ def _robust_cost(r, w, scale):
 
 
 def _blocks(basis):
-    """The tangents (R, k, n) as a tuple of k / TANGENT_BLOCK blocks (R, TANGENT_BLOCK, n)."""
-    return tuple(basis[:, s:s + TANGENT_BLOCK] for s in range(0, basis.shape[1], TANGENT_BLOCK))
+    """The tangents (R, k, n) as the tuple of blocks the Jacobian kernel takes: one, all k of them (one compile
+    per width k; see the note at TANGENT_BLOCK)."""
+    return (basis,)
 
 
 def _tangent_width(counts):
