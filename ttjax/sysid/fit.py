@@ -23,14 +23,7 @@ LAMBDA_INIT = 1e-3
 LAMBDA_UP, LAMBDA_DOWN = 10.0, 0.3
 LAMBDA_MAX = 1e7
 TANGENT_BLOCK = 6       # free-parameter counts are rounded up to this: few distinct compiles
-# The Jacobian kernel is compiled once per tangent width (TANGENT_BLOCK multiples), each row linearised in one
-# call: a forward-mode call costs about P + k T for k tangents with P ~ 4.5 T (64 rig_a rows on the loaded
-# 2-core VM, one process: 12 tangents 0.73 s, 18 0.97, 24 1.32), so blocks of 6 (one compile for every
-# width) cost 27-40 % more per call at 12-18 tangents, more than the compiles they save on MPI.
-CHUNK_ROWS = 16         # rows per device in a compiled call of the residuals
-JAC_CHUNK_ROWS = 4      # and of the Jacobian: its cost per row is the same at 4 as at 16 or 64 rows (it
-                        # is arithmetic, not call overhead), and the few rows still iterating at the end
-                        # of a fit pay for less padding
+CHUNK_ROWS = 16         # rows per compiled call (small: finished rows leave the batch, little padding)
 POINT_BUCKET = 32       # the point axis is padded to a multiple of this: data sets of other lengths
                         # (missing frames, other rates) reuse the compiled kernels of one process
 
@@ -99,33 +92,6 @@ class _LMState:
     group_done: np.ndarray      # (G,) bool
 
 
-@dataclasses.dataclass(eq=False)
-class _LinCache:
-    """Each row's last linearisation in a fit (float64 Hessian and gradient, prior included) and the
-    point it was taken at (NaN: none yet): the uncertainties at the optimum reuse those taken there."""
-
-    hess: np.ndarray            # (R, q + p, q + p)
-    grad: np.ndarray            # (R, q + p)
-    at_shared: np.ndarray       # (R, q)
-    at_local: np.ndarray        # (R, p)
-
-    @staticmethod
-    def empty(rows: int, q: int, p: int) -> "_LinCache":
-        return _LinCache(np.zeros((rows, q + p, q + p)), np.zeros((rows, q + p)), np.full((rows, q), np.nan, np.float32),
-                         np.full((rows, p), np.nan, np.float32))
-
-    def store(self, rows, hess, grad, shared_rows, local):
-        self.hess[rows], self.grad[rows] = hess[rows], grad[rows]
-        self.at_shared[rows], self.at_local[rows] = shared_rows[rows], local[rows]
-
-    def at(self, shared_rows, local) -> np.ndarray:
-        """(R,) bool: rows whose last linearisation was taken at exactly (shared_rows, local), bit for bit."""
-        def bits(x):
-            return np.ascontiguousarray(x, np.float32).view(np.int32)
-        return (np.all(bits(self.at_shared) == bits(shared_rows), axis=1)
-                & np.all(bits(self.at_local) == bits(local), axis=1))
-
-
 def _huber(dist, scale):
     c = HUBER_SCALE * scale
     cost = jnp.where(dist <= c, 0.5 * dist ** 2, c * dist - 0.5 * c ** 2)
@@ -145,19 +111,14 @@ class Fitter:
         self.chunk_rows = chunk_rows
         self.devices = jax.local_devices()      # each call's rows are sharded over these
 
-        def jac_block(shared, local, data_i, basis_block):
-            # Residuals and their forward-mode derivatives along a block of a row's tangents (all of them:
-            # _blocks).
+        def per_traj(shared, local, data_i, w_i, basis, scale):
             z = jnp.concatenate([shared, local])
             q = shared.shape[0]
 
             def flat(zz):
                 return residual_fn(zz[:q], zz[q:], data_i)
 
-            return jax.vmap(lambda e: jax.jvp(flat, (z,), (e,)), out_axes=(None, -1))(basis_block)
-
-        def normal_eqs(r, jac_blocks, w_i, basis, scale):
-            jac_red = jnp.concatenate(jac_blocks, axis=-1)
+            r, jac_red = jax.vmap(lambda e: jax.jvp(flat, (z,), (e,)), out_axes=(None, -1))(basis)
             dist = jnp.sqrt(jnp.sum(r ** 2, -1) + 1e-18)
             cost, hw = _huber(dist, scale)
             good = jnp.isfinite(dist)
@@ -176,8 +137,7 @@ class Fitter:
         def residuals(shared, local, data_i):
             return residual_fn(shared, local, data_i)
 
-        self._jac_block_chunk = jax.jit(jax.vmap(jac_block, in_axes=(0, 0, 0, 0)))
-        self._normal_eqs_chunk = jax.jit(jax.vmap(normal_eqs, in_axes=(0, 0, 0, 0, None)))
+        self._linearize_chunk = jax.jit(jax.vmap(per_traj, in_axes=(0, 0, 0, 0, 0, None)))
         self._residuals_chunk = jax.jit(jax.vmap(residuals, in_axes=(0, 0, 0)))
         self._solve = _solve
 
@@ -196,21 +156,12 @@ class Fitter:
             self._replicated = NamedSharding(mesh, PartitionSpec())
         return self._row_sharding, self._replicated
 
-    def _linearize_chunk(self, shared, local, data, w, basis, basis_blocks, scale):
-        """Hessian, gradient and cost of one chunk of rows (device arrays): the residuals' Jacobian
-        block by block (_jac_block_chunk, _blocks), then the normal equations."""
-        r, blocks = None, []
-        for block in basis_blocks:
-            r, jac = self._jac_block_chunk(shared, local, data, block)
-            blocks.append(jac)
-        return self._normal_eqs_chunk(r, tuple(blocks), w, basis, scale)
-
-    def _chunked(self, fn, *args, static=(), rows_per_device=None):
+    def _chunked(self, fn, *args, static=()):
         # Host arrays in, host arrays out: only the fixed-shape chunk kernels run on a device
         # (an eager jnp gather, pad or concatenate compiles anew for every row count it meets).
         rows_sharding, replicated = self._shardings()
         rows = args[0].shape[0]
-        block = (rows_per_device or self.chunk_rows) * len(self.devices)
+        block = self.chunk_rows * len(self.devices)
         pad = (-rows) % block
 
         def padded_np(x):
@@ -245,14 +196,12 @@ class Fitter:
         basis = np.asarray(basis)
         width = _tangent_width(basis.any(axis=2).sum(axis=1))
         if np.all(width == basis.shape[1]):
-            return self._chunked(self._linearize_chunk, shared, local, data, w, basis, _blocks(basis), static=(scale,),
-                                 rows_per_device=JAC_CHUNK_ROWS)
+            return self._chunked(self._linearize_chunk, shared, local, data, w, basis, static=(scale,))
         out = None
         for k in np.unique(width):
             sel = np.flatnonzero(width == k)
             part = self._chunked(self._linearize_chunk, shared[sel], local[sel], jax.tree.map(lambda x: x[sel], data),
-                                 w[sel], basis[sel, :k], _blocks(basis[sel, :k]), static=(scale,),
-                                 rows_per_device=JAC_CHUNK_ROWS)
+                                 w[sel], basis[sel, :k], static=(scale,))
             if out is None:
                 out = [np.zeros((len(width),) + np.shape(x)[1:], np.asarray(x).dtype) for x in part]
             for o, x in zip(out, part):
@@ -261,7 +210,14 @@ class Fitter:
 
     def _cost(self, shared, local, data, w, scale):
         """Robust cost per row from the residuals (inf where a counted point went NaN)."""
-        return _robust_cost(self._residuals(shared, local, data), w, scale)
+        r = np.asarray(self._residuals(shared, local, data), np.float64)
+        w = np.asarray(w)
+        dist = np.sqrt(np.sum(r ** 2, -1) + 1e-18)
+        c = HUBER_SCALE * float(scale)
+        with np.errstate(invalid="ignore"):
+            cost = np.where(dist <= c, 0.5 * dist ** 2, c * dist - 0.5 * c ** 2)
+        bad = np.any(~np.isfinite(dist) & (w > 0), axis=1)
+        return np.where(bad, np.inf, np.sum(np.where(np.isfinite(dist), w * cost, 0.0), axis=1))
 
     def _residuals(self, shared, local, data):
         n_points = jax.tree.leaves(data)[0].shape[1]
@@ -290,19 +246,18 @@ class Fitter:
         quantities, in units of the robust cost (1/m^2 per unit^2): it pins directions the seen
         points cannot (spin about the velocity axis before any bounce).
         """
-        b, shared, local, r0 = self._batch(shared0, local0, data, free_shared, free_local, informs_shared,
-                                           point_weight, noise_floor_m, group, local_prior,
-                                           (lo, hi, local_lo, local_hi), tolerance)
-        st = _LMState(shared, local, self._total_cost(b, shared, local, r0),
+        b, shared, local = self._batch(shared0, local0, data, free_shared, free_local, informs_shared,
+                                       point_weight, noise_floor_m, group, local_prior,
+                                       (lo, hi, local_lo, local_hi), tolerance)
+        st = _LMState(shared, local, self._total_cost(b, shared, local),
                       np.full(b.n_groups, LAMBDA_INIT, np.float32), np.full(b.rows, LAMBDA_INIT, np.float32),
                       # Convergence is tracked per row (rows of problems without free theta) and per problem
                       # (with free theta: its rows move together); finished rows leave the batch, so the few
                       # slow ones get every iteration without the cost of relinearising the rest.
                       np.zeros(b.rows, bool), ~np.bincount(b.group, minlength=b.n_groups).astype(bool))
-        lin = _LinCache.empty(b.rows, self.q, self.p)
         it = 0
         for it in range(1, max_iterations + 1):
-            nxt = self._lm_iteration(b, st, lin)
+            nxt = self._lm_iteration(b, st)
             if nxt is None:
                 break
             st = nxt
@@ -311,13 +266,12 @@ class Fitter:
         if not uncertainties:
             return FitResult(shared, local, cost, np.zeros((b.n_groups, self.q, self.q)), np.zeros_like(local), it,
                              int((~good).sum()))
-        shared_cov, local_sd = self._uncertainties(b, shared, local, cost, point_weight, lin)
+        shared_cov, local_sd = self._uncertainties(b, shared, local, cost, point_weight)
         return FitResult(shared, local, cost, shared_cov, local_sd, it, int((~good).sum()))
 
     def _batch(self, shared0, local0, data, free_shared, free_local, informs_shared, point_weight,
                noise_floor_m, group, local_prior, bounds, tolerance):
-        """The fit's constants (_LMBatch), its starting shared (G, q) and local (R, p), and the residuals
-        (R, L, 3) there."""
+        """The fit's constants (_LMBatch) and its starting shared (G, q) and local (R, p)."""
         rows = local0.shape[0]
         group = np.zeros(rows, np.int32) if group is None else np.asarray(group, np.int32)
         n_groups = int(group.max()) + 1
@@ -334,7 +288,7 @@ class Fitter:
         # Huber scale: the noise floor, or the fit's current residual level if that is larger, so a
         # far-off starting model is still fitted by (fast) least squares while false detections
         # decimetres away stay down-weighted.
-        scale, r0 = self._scale(shared[group], local, data, point_weight, noise_floor_m, with_residuals=True)
+        scale = self._scale(shared[group], local, data, point_weight, noise_floor_m)
         if local_prior is None:
             prior_mean, prior_prec = np.zeros((rows, self.p)), np.zeros((rows, self.p, self.p))
         else:
@@ -344,13 +298,11 @@ class Fitter:
         b = _LMBatch(rows, group, n_groups, free_shared, free_local, coupled, informs, w, data, basis, scale,
                      free_shared[group].astype(np.float32), free_local[group].astype(np.float32),
                      free_local[group].astype(np.float64), prior_mean, prior_prec, *bounds, tolerance)
-        return b, shared, local, r0
+        return b, shared, local
 
-    def _total_cost(self, b: "_LMBatch", sh, loc, residuals=None):
-        """Robust cost plus prior per row at (sh, loc); `residuals`: those already computed there."""
+    def _total_cost(self, b: "_LMBatch", sh, loc):
         d = np.asarray(loc, np.float64) - b.prior_mean
-        r = self._residuals(sh[b.group], loc, b.data) if residuals is None else residuals
-        return _robust_cost(r, b.w, b.scale) + 0.5 * np.einsum(
+        return np.asarray(self._cost(sh[b.group], loc, b.data, b.w, b.scale)) + 0.5 * np.einsum(
             "np,npq,nq->n", d, b.prior_prec, d)
 
     def _total_cost_rows(self, b: "_LMBatch", sh, loc, rows_sel):
@@ -391,15 +343,14 @@ class Fitter:
             flat[solo_rows] = np.isfinite(cost[solo_rows]) & (dec < b.tolerance * np.maximum(cost[solo_rows], 1e-30))
         return flat
 
-    def _lm_iteration(self, b: "_LMBatch", st: "_LMState", lin: "_LinCache") -> "_LMState | None":
+    def _lm_iteration(self, b: "_LMBatch", st: "_LMState") -> "_LMState | None":
         """One LM iteration over the rows and problems not yet converged: the state after it, or None
-        where none is left (the fit ends). Each row's linearisation goes into `lin`."""
+        where none is left (the fit ends)."""
         coupled_rows = b.coupled[b.group]
         act = np.where(coupled_rows, ~st.group_done[b.group], ~st.row_done)
         if not act.any():
             return None
         hess, grad = self._linearize_rows(b, st.shared, st.local, act)
-        lin.store(act, hess, grad, st.shared[b.group], st.local)
         flat = self._flat_rows(b, hess, grad, act, st.cost)
         row_done = st.row_done | flat
         if flat.any():
@@ -469,14 +420,11 @@ class Fitter:
         group_done = st.group_done | (coupled & g_act & ((group_ok & (rel < b.tolerance)) | ((lam_s >= LAMBDA_MAX) & stuck)))
         return _LMState(shared, local, new_cost, lam_s, lam_l, row_done, group_done)
 
-    def _uncertainties(self, b: "_LMBatch", shared, local, cost, point_weight, lin: "_LinCache"):
+    def _uncertainties(self, b: "_LMBatch", shared, local, cost, point_weight):
         """(shared_cov (G, q, q), local_sd (R, p)) at the optimum, from the Gauss-Newton Hessian scaled
-        by each problem's residual variance (rows last linearised at the optimum, e.g. those whose final
-        step was refused, are not linearised again: the same inputs, the same numbers)."""
+        by each problem's residual variance."""
         group, n_groups, free_shared, free_local = b.group, b.n_groups, b.free_shared, b.free_local
-        known = lin.at(shared[group], local)
-        hess, grad = self._linearize_rows(b, shared, local, ~known)
-        hess[known], grad[known] = lin.hess[known], lin.grad[known]
+        hess, grad = self._linearize_rows(b, shared, local)
         _, _, (schur, a, _) = self._solve(hess, grad, b.informs, b.fs_rows, b.fl_rows, group, n_groups,
                                        np.zeros(n_groups), np.zeros(b.rows))
         good = np.isfinite(cost)
@@ -497,13 +445,11 @@ class Fitter:
         local_var = np.abs(np.diagonal(np.linalg.pinv(a_reg), axis1=1, axis2=2)) * sigma2[group][:, None]
         return shared_cov, np.sqrt(local_var) * fl_mask
 
-    def _scale(self, shared_rows, local, data, point_weight, noise_floor_m, with_residuals=False):
-        """The Huber scale at (shared_rows, local) (and, with_residuals, the residuals there)."""
-        r = self._residuals(np.asarray(shared_rows, np.float32), np.asarray(local, np.float32), data)
-        r0 = np.linalg.norm(np.asarray(r), axis=-1)
+    def _scale(self, shared_rows, local, data, point_weight, noise_floor_m):
+        r0 = np.linalg.norm(np.asarray(self._residuals(np.asarray(shared_rows, np.float32), np.asarray(local, np.float32),
+                                                       data)), axis=-1)
         typical = np.nanmedian(np.where(np.asarray(point_weight) > 0, r0, np.nan))
-        scale = np.float32(max(noise_floor_m, 1.5 * float(typical) if np.isfinite(typical) else noise_floor_m))
-        return (scale, r) if with_residuals else scale
+        return np.float32(max(noise_floor_m, 1.5 * float(typical) if np.isfinite(typical) else noise_floor_m))
 
     def fold_shared(self, shared, local, data, free_shared, free_local, point_weight, noise_floor_m, group, fold,
                     n_folds: int, lo=None, hi=None) -> np.ndarray:
@@ -588,25 +534,6 @@ class Fitter:
         slot = np.cumsum(free_rows, axis=1)[r, c] - 1
         basis[r, slot, c] = 1.0
         return basis
-
-
-def _robust_cost(r, w, scale):
-    """(R,) robust cost of residuals r (R, L, 3) under point weights w (R, L) (inf where a counted point
-    went NaN)."""
-    r = np.asarray(r, np.float64)
-    w = np.asarray(w)
-    dist = np.sqrt(np.sum(r ** 2, -1) + 1e-18)
-    c = HUBER_SCALE * float(scale)
-    with np.errstate(invalid="ignore"):
-        cost = np.where(dist <= c, 0.5 * dist ** 2, c * dist - 0.5 * c ** 2)
-    bad = np.any(~np.isfinite(dist) & (w > 0), axis=1)
-    return np.where(bad, np.inf, np.sum(np.where(np.isfinite(dist), w * cost, 0.0), axis=1))
-
-
-def _blocks(basis):
-    """The tangents (R, k, n) as the tuple of blocks the Jacobian kernel takes: one, all k of them (one compile
-    per width k; see the note at TANGENT_BLOCK)."""
-    return (basis,)
 
 
 def _tangent_width(counts):
