@@ -151,7 +151,8 @@ def bars(logs: Path, fit: Path) -> dict:
             "step_tau_within_10pct": int(sum(abs(v["step_tau_rel_err"]) <= BAR_TAU for v in cpl)),
             "step_tau_rel_err_max": max(abs(v["step_tau_rel_err"]) for v in cpl),
             "track_q_within_third_all_windows": int(sum(v["track_q_ratio_all_windows"] <= BAR_TRACK for v in cpl))}
-    return {"logs": str(logs), "fit": str(fit), "source": hidden.get("source", "cell"), "per_joint": out,
+    return {"logs": logs.name, "fit": fit.name,  # folder names: no machine path in a committed JSON
+            "source": hidden.get("source", "cell"), "per_joint": out,
             "summary": summary}
 
 
