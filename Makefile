@@ -22,7 +22,8 @@ run: install
 # XLA compiles are mostly single-threaded, so this halves the wall time on 2 cores. The heaviest
 # files go first (pytest drops the repeats in `tests`) so that no long file starts last: on the
 # 2-core VM of session 21, 616 s in collection order, 588 s this way (the files' times sum to 1133 s).
-HEAVY_FIRST = tests/sysid/test_loop.py tests/envs/test_pretrain.py tests/stroke/test_env.py \
+# test_env_modes.py (the four env modes' compiles, 119 s of a 1,129 s sum in session 31) goes first.
+HEAVY_FIRST = tests/envs/test_env_modes.py tests/sysid/test_loop.py tests/envs/test_pretrain.py tests/stroke/test_env.py \
 	tests/test_train_cli.py tests/stroke/test_td3.py tests/learners/test_es_policy.py
 test: install
 	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -n 2 --dist loadfile --durations=15 $(HEAVY_FIRST) tests

@@ -9,6 +9,7 @@ arithmetic differently, so the digests are of this CPU stack's numbers. ~10 s a 
 """
 
 import hashlib
+import os
 
 import jax
 import jax.numpy as jnp
@@ -65,7 +66,12 @@ def digest(env) -> str:
     return h.hexdigest()
 
 
-@pytest.mark.parametrize("case", ["default", "format1"])
+# The format-1 file in the long tier (session 31, for the 10-minute suite): it goes through the same
+# servo_step as the default, with its own per-joint numbers.
+LONG = pytest.mark.skipif(os.environ.get("TTJAX_SLOW_TESTS") != "1", reason="long tier: make test-all")
+
+
+@pytest.mark.parametrize("case", ["default", pytest.param("format1", marks=LONG)])
 def test_servo_rollout_is_bit_identical(case, tmp_path):
     model = "" if case == "default" else _format1_file(tmp_path / "servo_model.json")
     env = RallyEnv(RallyConfig(kinematics="chain", servo_model=model))

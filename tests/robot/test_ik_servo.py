@@ -2,6 +2,7 @@
 over typical command sequences; servo_step respects the limits; divergence is detected."""
 
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -78,6 +79,9 @@ def test_servo_params_file_names_its_method():
     assert "how" in raw and set(raw["tau_s"]) == set(robot.JOINT_NAMES)
 
 
+# Long tier (session 31, for the 10-minute suite: 24 s, mostly the mjx.step compile); the default tier
+# steps the dynamics mode in the rally env (tests/envs/test_env_modes.py).
+@pytest.mark.skipif(os.environ.get("TTJAX_SLOW_TESTS") != "1", reason="long tier: make test-all")
 def test_servo_mode_tracks_dynamics_mode(lim):
     """1 s at 75 Hz of smooth random commands (half speed, safe along their ideal path) from
     home: the servo mode's paddle stays within SERVO_GAP_MAX_M of the mjx.step dynamics mode."""
