@@ -10,7 +10,9 @@
 # sim_updates_first = 5,000 updates on its own distribution: i-S2R on the player's first model (D_0 =
 # player3_M0), S2R on Table 9's hand-designed `large` (s2r_distribution; medium and narrow are the
 # other columns), S2R-Oracle on its own (oracle_distribution). i-S2R without identification (the seed's
-# loop, baseline `isr2`) shares iteration 1 and branches after it. Evaluation: 200 rallies per row
+# loop, baseline `isr2`) shares iteration 1 and branches after it. The three first rounds (i-S2R's, S2R's,
+# S2R-Oracle's) start from the same policy and train as one compiled player batch (speed.batch_first_rounds,
+# default on; first_rounds/ holds its checkpoints). Evaluation: 200 rallies per row
 # (ttjax.eval's rally assembly), the final comparison of every variant on the same throws (compare_seed)
 # with paired 95 % intervals on the return-rate differences.
 # GPU, in <= 9-minute resumable calls:  bash experiments/bench/gpu_isr2_cell.sh   (rerun resumes)

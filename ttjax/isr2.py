@@ -100,6 +100,17 @@ VARIANTS = ("isr2", "s2r", "s2r_ft", "s2r_oracle")
 
 
 @dataclasses.dataclass(frozen=True)
+class ISR2Speed:
+    """Speed switches of the loop (recorded in isr2.json)."""
+
+    batch_first_rounds: bool = dataclasses.field(default=True, metadata={
+        "doc": "train the first sim rounds that start from the same policy (i-S2R's on D_0, S2R's on "
+               "s2r_distribution, S2R-Oracle's) as one compiled player batch (ttjax.trainers.rally."
+               "build_player_batch: their throw boxes an env parameter; the same seeds and keys as one by "
+               "one), where their distributions allow it; else one after the other"})
+
+
+@dataclasses.dataclass(frozen=True)
 class ISR2Config:
     """`experiments/isr2_*.yaml`: the whole i-S2R run of one player."""
 
@@ -125,6 +136,7 @@ class ISR2Config:
                "S2R-Oracle sim round start from its policy; empty = random init (seed 000)"})
     coverage: float = config.bounded(0.98, lo=0.5, hi=1.0, doc="central share of each estimated range")
     min_throws: int = config.bounded(10, lo=2, doc="fewer throws seen: keep the previous human model")
+    speed: ISR2Speed = config.nested(ISR2Speed)
 
     def __post_init__(self):
         if len(self.budgets.finetune_updates) < self.budgets.iterations:
@@ -335,6 +347,59 @@ def train_sim(cfg: ISR2Config, distribution: str, updates: int, out_dir: Path, i
     run.close()
     ckpt.close()
     return group, rcfg, states, seeds
+
+
+def train_sim_batch(cfg: ISR2Config, rounds: list[tuple[str, Path]], updates: int, ckpt_dir: Path, init=None,
+                    label: str = "") -> list | None:
+    """C.1 sim rounds on several distributions from the same `init`, as one compiled player batch
+    (lanes distribution-major, `budgets.seeds` seeds each, the seeds and training keys train_sim gives
+    each alone); `rounds`: (distribution, its sim folder, which gets its metrics). Checkpoints in
+    `ckpt_dir`; a rerun resumes. Returns per round (rally config, states of its seeds, seeds), or None
+    where the distributions cannot share one compile (then train each with train_sim)."""
+    import jax
+    import jax.numpy as jnp
+
+    from ttjax.checkpoint import Checkpointer
+    from ttjax.runs import RunDir, write_json
+    from ttjax.trainers import rally
+
+    dists = [d for d, _ in rounds]
+    base = _rally_cfg(cfg, dists[0], cfg.sim_learner, updates)
+    base = dataclasses.replace(base, env={k: v for k, v in dict(base.env).items() if k != "ball_distribution"})
+    n = cfg.budgets.seeds
+    group = rally.build_player_batch(base, dists, n, base.learner)
+    if group is None:
+        return None
+    seeds = [cfg.seed * 1000 + s for s in range(n)]
+    lanes = [s for _ in dists for s in seeds]
+    states = rally.init_states(group, lanes)
+    if init is not None:
+        theta, norm = init
+        states = states.replace(theta=jnp.broadcast_to(jnp.asarray(theta), states.theta.shape),
+                                obs_norm=jax.tree_util.tree_map(
+                                    lambda x: jnp.broadcast_to(x, (len(lanes), *jnp.shape(x))), norm))
+    rcfgs = [_rally_cfg(cfg, d, cfg.sim_learner, updates) for d in dists]
+    ckpt = Checkpointer(ckpt_dir)
+    meta = {"config": rally.config_dict(rcfgs[0]), "players": dists, "seeds": lanes, "update": 0, "wall_s": 0.0}
+    resumed = ckpt.latest() is not None
+    if resumed:
+        states, meta = ckpt.restore(states)
+    logs = []
+    for i, ((d, sim_dir), rcfg) in enumerate(zip(rounds, rcfgs)):
+        run = RunDir(sim_dir, resume=resumed)
+        if resumed:
+            run.truncate("update", int(meta["update"]))
+        write_json(sim_dir / "config.json", {**rally.config_dict(rcfg), "seeds": seeds, "batched_with": dists})
+        logs.append(rally.RunLog(run, range(i * n, (i + 1) * n), seeds))
+    states, _ = rally.train_batch(base, group, lanes, logs, ckpt, states, meta, label=label)
+    out = []
+    for i, (log, rcfg) in enumerate(zip(logs, rcfgs)):
+        log.run.learning_curve("update", ["return_mean"] + [f"return_mean_seed{s}" for s in seeds],
+                               title=f"{label}: {dists[i]}")
+        log.run.close()
+        out.append((rcfg, jax.tree_util.tree_map(lambda x, i=i: x[i * n:(i + 1) * n], states), seeds))
+    ckpt.close()
+    return out
 
 
 def select_seed(reality: RealityTarget, states, seeds, round_index: int, episodes: int) -> tuple[int, list]:
@@ -870,6 +935,63 @@ def _spin_of(path: Path) -> dict | None:
     return (yaml.safe_load(path.read_text()) or {}).get("spin_distribution")
 
 
+def first_rounds_batched(cfg: ISR2Config, reality, out: Path, rounds0: list, warm, log=print) -> list[str]:
+    """The first sim rounds that start from the same policy, as one player batch (train_sim_batch):
+    i-S2R's on D_0 (iter1/), S2R's on s2r_distribution (s2r/) and S2R-Oracle's (s2r_oracle/), those of
+    them the config runs and that are not done yet (at least two). Each is then seed-selected and
+    written where the run's own stages look for it (sim_selected/, selection.json), so they skip
+    their training. The batch's members are fixed when it starts (first_rounds/rounds.json): a rerun
+    resumes that batch, whichever of its selections were written. Returns the folders trained
+    together ([] where nothing was batched)."""
+    import json
+
+    from ttjax.runs import write_json
+
+    b = cfg.budgets
+    last = b.iterations - 1
+    d1 = out / "iter1"
+    options = {}    # folder name -> (distribution, sim folder, selection round, where the selection goes)
+    d1.mkdir(parents=True, exist_ok=True)
+    model_path = write_player_model_with_spin(d1 / "player_model.yaml", cfg.player, rounds0,
+                                              ["D_0 = D_0 + ... + dD_0 (seed 000 C.3, Fig. 13)"], None)
+    options["iter1"] = (f"file:{model_path.resolve()}", d1 / "sim", 0, d1)
+    if {"s2r", "s2r_ft"} & set(cfg.baselines) and cfg.s2r_distribution:
+        options["s2r"] = (cfg.s2r_distribution, out / "s2r" / "sim", last, out / "s2r")
+    if "s2r_oracle" in cfg.baselines:
+        options["s2r_oracle"] = (cfg.oracle_distribution, out / "s2r_oracle" / "sim", last, out / "s2r_oracle")
+
+    def selected(name):
+        where = options[name][3]
+        return (where / "sim_selected" / "config.json").is_file() and (where / "selection.json").is_file()
+
+    manifest = out / "first_rounds" / "rounds.json"
+    if manifest.is_file():
+        names = [n for n in json.loads(manifest.read_text())["rounds"] if n in options]
+    else:
+        names = [n for n in options if not selected(n)]
+        if len(names) < 2:
+            return []
+        write_json(manifest, {"rounds": names, "updates": b.sim_updates_first, "seeds": b.seeds})
+    if all(selected(n) for n in names):
+        return names
+    log(f"[isr2] first sim rounds batched: {', '.join(names)} ({b.sim_updates_first} updates x {b.seeds} seeds each)")
+    trained = train_sim_batch(cfg, [options[n][:2] for n in names], b.sim_updates_first, out / "first_rounds", warm,
+                              label="first sim rounds")
+    if trained is None:
+        log("[isr2] first sim rounds: their distributions cannot share one compile; one after the other")
+        manifest.unlink()
+        return []
+    for name, (rcfg, states, seeds) in zip(names, trained):
+        if selected(name):
+            continue
+        _, _, round_index, where = options[name]
+        best, scores = select_seed(reality, states, seeds, round_index, b.select_episodes)
+        save_policy(where / "sim_selected", rcfg, *_pick(states, best), b.sim_updates_first)
+        sel = {"seeds": seeds, "selection_scores": scores, "selected_seed": seeds[best], "batched_with": names}
+        write_json(where / "selection.json", {**sel, "env_over": {}} if name == "iter1" else sel)
+    return names
+
+
 def run(cfg: ISR2Config, out_dir, log=print) -> dict:
     """i-S2R for `cfg.player` (with identification where enabled) plus the variants of
     cfg.baselines; writes everything under `out_dir`; a rerun on the folder resumes."""
@@ -906,6 +1028,9 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
         _, th0, nm0, _ = ev.load_run(cfg.init_from)
         warm = (th0, nm0)
     label = "i-S2R+id" if ident_on else "i-S2R"
+    results["speed"] = config.to_dict(cfg.speed)
+    if cfg.speed.batch_first_rounds:
+        results["speed"]["first_rounds_batched"] = first_rounds_batched(cfg, reality, out, rounds0, warm, log)
     final_main, _ = _chain(cfg, reality, out, 0, rounds0, warm, {}, None, ident_on, log, label, results["iterations"])
     finals = {main: final_main}
     last = b.iterations - 1

@@ -18,19 +18,31 @@ def build_player_batch(cfg: RallyConfig, players, n_seeds: int, learner: es.ESCo
 
     Players differ only in their throw boxes (seed 000 Table 1/9 rows), which become a batched
     input, an env parameter, instead of a constant: one compile and one kernel for every run of a
-    sweep. Needs table distributions with equal component counts, an env that takes its throw
+    sweep (or of `ttjax isr2`'s first sim rounds). Needs table distributions or player-model files
+    (`file:<path>`, ttjax.human_models) with equal component counts, an env that takes its throw
     boxes as a parameter (`with_throw_boxes`, envs.rally.RallyEnv) and, with `throw_spin: player`,
-    players of one spin distribution.
+    players of one spin distribution (a file that carries a measured spin is never batched).
     """
-    if len(players) < 2 or any(":" in p for p in players) or "ball_distribution" in cfg.env:
+    named_or_file = all(":" not in p or p.startswith("file:") for p in players)
+    if len(players) < 2 or not named_or_file or "ball_distribution" in cfg.env:
         return None
     from ttjax import samplers
 
-    boxes = [samplers.distribution(p) for p in players]
+    def boxes_of(p):
+        return samplers.distribution_from_file(p[5:]) if p.startswith("file:") else samplers.distribution(p)
+
+    def spin_of(p):
+        if p.startswith("file:"):
+            return None if samplers.player_model_spin(p[5:]) is not None else samplers.player_spin("")
+        return samplers.player_spin(p)
+
+    boxes = [boxes_of(p) for p in players]
     if len({b.n_components for b in boxes}) != 1:
         return None
-    if cfg.env.get("throw_spin") == "player" and len({samplers.player_spin(p) for p in players}) != 1:
-        return None                      # their spins differ: not only their boxes
+    if cfg.env.get("throw_spin") == "player":
+        spins = [spin_of(p) for p in players]
+        if None in spins or len(set(spins)) != 1:
+            return None                  # their spins differ: not only their boxes
     env = make_env(cfg, players[0], file)
     if not callable(getattr(env, "with_throw_boxes", None)):
         return None
