@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -43,6 +44,8 @@ print(json.dumps(out))
 """
 
 
+# Long tier since session 31 (the 10-minute suite; 22 s, a fresh interpreter with 4 simulated devices).
+@pytest.mark.skipif(os.environ.get("TTJAX_SLOW_TESTS") != "1", reason="long tier: make test-all")
 def test_sharded_update_matches_single_device():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
     proc = subprocess.run([sys.executable, "-c", SCRIPT, str(REPO / "tests" / "learners")],

@@ -4,6 +4,8 @@ observed ball by k physics steps, auto-reset draws fresh throws, non-finite stat
 One env and one compiled (auto-reset) step are shared by every test (CPU compile dominates).
 """
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -156,6 +158,8 @@ def test_speed_switches_reach_the_ball_and_the_chain():
     assert env.ball_model.unroll_impacts and env.limits.chain.products == "matmul"
 
 
+# Long tier since session 31 (the 10-minute suite; 16 s, its own env compile).
+@pytest.mark.skipif(os.environ.get("TTJAX_SLOW_TESTS") != "1", reason="long tier: make test-all")
 def test_a_fitted_bounce_scatter_is_drawn_per_episode_and_turns_the_bounce(tmp_path):
     """A ball model whose bounces do not repeat (sysid's bounce_scatter: the mean tilt of the table's
     contact normal and its spread in its extra) gives each episode its own tilt, drawn from them,

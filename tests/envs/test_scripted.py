@@ -1,13 +1,18 @@
 """The scripted controller's plan: a reachable paddle pose at the predicted ball crossing."""
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from envs.rally import RallyConfig, RallyEnv
 from ttjax import robot, samplers, scripted
 
 
+# Long tier since session 31 (the 10-minute suite; 20 s); tests/envs/test_pretrain.py runs the scripted hitter.
+@pytest.mark.skipif(os.environ.get("TTJAX_SLOW_TESTS") != "1", reason="long tier: make test-all")
 def test_plan_puts_the_paddle_on_the_predicted_ball_path():
     env = RallyEnv(RallyConfig(kinematics="chain"))
     boxes = samplers.distribution("s2r_oracle")

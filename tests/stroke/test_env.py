@@ -3,6 +3,7 @@ Eq. 11-20 rewards and metrics, real strokes through ttjax.ball, and save/reload 
 
 import dataclasses
 import math
+import os
 
 import jax
 import jax.numpy as jnp
@@ -101,6 +102,8 @@ def test_strokes_fly_through_ttjax_ball(env, batch):
     assert np.all(m["height_error_m"][succ] >= 0) and np.all(m["distance_m"][succ] < 2.0)
 
 
+# Long tier since session 31 (the 10-minute suite; 20-26 s); the rally trainer's resume is tested in the default tier.
+@pytest.mark.skipif(os.environ.get("TTJAX_SLOW_TESTS") != "1", reason="long tier: make test-all")
 def test_saved_agent_evaluates_identically(tmp_path, env):
     from ttjax.learners import td3
     from ttjax.trainers import stroke as trainer

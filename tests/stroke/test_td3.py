@@ -3,6 +3,7 @@ the critic regresses onto the reward vector, argmax exploration keeps the highes
 candidate, the twin critics are read per Eq. 15."""
 
 import dataclasses
+import os
 
 import jax
 import jax.numpy as jnp
@@ -144,6 +145,8 @@ class _Bandit:
         return state.replace(reward=r, done=jnp.bool_(True), metrics={"success": jnp.float32(1)})
 
 
+# Long tier since session 31 (the 10-minute suite; 19 s); the other TD3 tests stay.
+@pytest.mark.skipif(os.environ.get("TTJAX_SLOW_TESTS") != "1", reason="long tier: make test-all")
 def test_schedule_counts_from_run_start_under_vmap():
     """Seeds vmapped: no updates before `update_after`, random actions before `start_episodes`,
     one actor step per `policy_delay` critic steps, and epochs run in blocks (with their
