@@ -7,6 +7,15 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 _cache = Path(__file__).resolve().parent.parent / ".cache" / "jax"
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_cache))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+# XLA's CPU compiles are most of the suite's time: with LLVM's expensive optimisation passes off, the four
+# env modes' compile + 10 steps took 66 s against 84 s, and the heaviest env and cell test files 124 s
+# against 152 s (-n 2), back to back on the 2-core VM (session 31); no number changes (the servo rollout
+# digests of tests/envs/test_servo_model_rollout.py hold bit for bit; the suite passes). Tests only: ttjax
+# keeps XLA's defaults (what the flag costs a long run's speed is not measured), and the tests that rerun a
+# committed sysid report drop XLA_FLAGS for their subprocess.
+_FAST_COMPILE = "--xla_llvm_disable_expensive_passes=true"
+if _FAST_COMPILE.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _FAST_COMPILE).strip()
 
 import pytest  # noqa: E402
 
