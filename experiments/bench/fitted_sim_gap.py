@@ -7,7 +7,7 @@ If the fitted sim's rates sit near the cell's, a sim round trained on the fits t
   python experiments/bench/fitted_sim_gap.py experiments/results/h200_bgs_warm_24700 \
       --ball-model experiments/results/isr2_cell/cell_record_300/sysid/ball_model.json \
       --servo-model experiments/results/fitted_sim_gap/servo_model.json --throw-spin player \
-      --throws 1024 --out experiments/results/fitted_sim_gap
+      --throws 4096 --batch 1024 --out experiments/results/fitted_sim_gap
 
 Worlds: the own sim; + the fitted ball model (and the cell's throw spin, which the cell's ball world
 has: `--throw-spin`); + the fitted servo model; + both. Compared against the gap table's "ball",
@@ -53,7 +53,7 @@ def markdown(res: dict) -> str:
     for name, r in res["worlds"].items():
         c = res["cell"].get(name)
         cell = (f"{CELL_ROW[name]} | {100 * c['hit_rate']:.1f} % | {100 * c['return_rate']:.1f} % "
-                f"({100 * c['return_ci95'][0]:.1f}-{100 * c['return_ci95'][1]:.1f})") if c else "| |"
+                f"({100 * c['return_ci95'][0]:.1f}-{100 * c['return_ci95'][1]:.1f})") if c else "| | |"
         lines.append(f"| {name} | {100 * r['hit_rate']:.1f} % | {100 * r['return_rate']:.1f} % "
                      f"({100 * r['return_ci95'][0]:.1f}-{100 * r['return_ci95'][1]:.1f}) | {cell} |")
     return "\n".join(lines) + "\n"
@@ -86,7 +86,7 @@ def main(argv=None) -> int:
     p.add_argument("--servo-model", default="", help="servo_model.json fitted on its joint logs (ttjax sysid-robot)")
     p.add_argument("--throw-spin", default="player", help="the sim's throw spin with the fitted ball (RallyConfig.throw_spin)")
     p.add_argument("--gap-table", default="experiments/results/transfer_gap/transfer_gap.json")
-    p.add_argument("--throws", type=int, default=1024)
+    p.add_argument("--throws", type=int, default=4096, help="turns (one throw each); the gap table's count gives its keys")
     p.add_argument("--batch", type=int, default=1024)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
@@ -111,12 +111,14 @@ def _run(a) -> int:
             raise InputError("no such file", file=f, field=field)
     run_cfg, theta, norm, _ = ev.load_run(a.run)
     table = json.loads(Path(a.gap_table).read_text())
-    same_keys = table.get("seed") == a.seed and Path(table.get("run", "")).name == Path(a.run).name
+    # The same throw keys only for the same seed and count (jax.random.split of the seed's key into --throws).
+    same_keys = (table.get("seed") == a.seed and table.get("throws") == a.throws
+                 and Path(table.get("run", "")).name == Path(a.run).name)
     res = {"run": a.run, "throws": a.throws, "seed": a.seed, "ball_model": a.ball_model, "servo_model": a.servo_model,
            "throw_spin": a.throw_spin, "gap_table": a.gap_table, "device": str(jax.devices()[0].device_kind),
            "worlds": {}, "cell": {}}
     if not same_keys:
-        print(f"fitted_sim_gap: {a.gap_table} is of another run or seed: no cell rows", file=sys.stderr)
+        print(f"fitted_sim_gap: {a.gap_table} is of another run, seed or throw count: no cell rows", file=sys.stderr)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
