@@ -29,8 +29,10 @@ case $WHAT in
     [ ! -d "$RUN" ] && [ -f ".gpu/$(basename "$RUN").tgz" ] && tar xzf ".gpu/$(basename "$RUN").tgz" && echo "restored $RUN"
     # else the committed cut-short run (experiments/results/isr2_cell_scratch, its last checkpoint)
     KEPT=experiments/results/$(basename "$RUN")
-    [ ! -d "$RUN" ] && [ -d "$KEPT/checkpoints" ] && mkdir -p "$RUN" && cp -r "$KEPT"/config.json "$KEPT"/metrics.csv \
-      "$KEPT"/checkpoints "$RUN"/ && echo "restored $RUN from $KEPT"
+    # (its metrics.csv committed gzipped when over 5 MB)
+    [ ! -d "$RUN" ] && [ -d "$KEPT/checkpoints" ] && mkdir -p "$RUN" && cp -r "$KEPT"/config.json \
+      "$KEPT"/checkpoints "$RUN"/ && { if [ -f "$KEPT/metrics.csv.gz" ]; then gzip -dc "$KEPT/metrics.csv.gz" > "$RUN/metrics.csv"; \
+      else cp "$KEPT/metrics.csv" "$RUN"/; fi; } && echo "restored $RUN from $KEPT"
     if [ -d "$RUN/checkpoints" ]; then CMD=($PY -m ttjax.cli train "$CONFIG" --out "$RUN" --resume "$RUN")
     else CMD=($PY -m ttjax.cli train "$CONFIG" --out "$RUN"); fi
     KEEP='update|eval|hit' ;;
