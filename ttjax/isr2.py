@@ -311,27 +311,37 @@ def _load_learner(d: dict):
     return config.from_dict(es.ESConfig, d, file="isr2 config", prefix="learner.")
 
 
+def _sim_seeds(cfg: ISR2Config) -> list[int]:
+    """C.1: the seeds of a sim round (different seeds per player)."""
+    return [cfg.seed * 1000 + s for s in range(cfg.budgets.seeds)]
+
+
+def _with_init(states, init):
+    """Every run of `states` (leading run axis) started from `init = (theta, obs_norm)`; None: as they are."""
+    import jax
+    import jax.numpy as jnp
+
+    if init is None:
+        return states
+    theta, norm = init
+    n = states.theta.shape[0]
+    return states.replace(theta=jnp.broadcast_to(jnp.asarray(theta), states.theta.shape),
+                          obs_norm=jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), norm))
+
+
 def train_sim(cfg: ISR2Config, distribution: str, updates: int, out_dir: Path, init=None, label: str = "",
               env_over: dict | None = None):
     """C.1: train `budgets.seeds` seeds in sim on `distribution` (vmapped), optionally from
     `init = (theta, obs_norm)`; `env_over`: env-config keys over cfg.env (the identified
     ball_model / servo_model); returns (group, rally config, states, seeds)."""
-    import jax
-    import jax.numpy as jnp
-
     from ttjax.checkpoint import Checkpointer
     from ttjax.runs import RunDir, write_json
     from ttjax.trainers import rally
 
     rcfg = _rally_cfg(cfg, distribution, cfg.sim_learner, updates, env_over)
     group = rally.build_group(rcfg, distribution, rcfg.learner)
-    seeds = [cfg.seed * 1000 + s for s in range(cfg.budgets.seeds)]   # C.1: different seeds per player
-    states = rally.init_states(group, seeds)
-    if init is not None:
-        theta, norm = init
-        n = len(seeds)
-        states = states.replace(theta=jnp.broadcast_to(jnp.asarray(theta), states.theta.shape),
-                                obs_norm=jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), norm))
+    seeds = _sim_seeds(cfg)
+    states = _with_init(rally.init_states(group, seeds), init)
     ckpt = Checkpointer(out_dir)
     cfg_dict = rally.config_dict(rcfg)
     meta = {"config": cfg_dict, "seeds": seeds, "update": 0, "wall_s": 0.0}
@@ -357,28 +367,22 @@ def train_sim_batch(cfg: ISR2Config, rounds: list[tuple[str, Path]], updates: in
     `ckpt_dir`; a rerun resumes. Returns per round (rally config, states of its seeds, seeds), or None
     where the distributions cannot share one compile (then train each with train_sim)."""
     import jax
-    import jax.numpy as jnp
 
     from ttjax.checkpoint import Checkpointer
     from ttjax.runs import RunDir, write_json
     from ttjax.trainers import rally
 
     dists = [d for d, _ in rounds]
-    base = _rally_cfg(cfg, dists[0], cfg.sim_learner, updates)
-    base = dataclasses.replace(base, env={k: v for k, v in dict(base.env).items() if k != "ball_distribution"})
-    n = cfg.budgets.seeds
+    rcfgs = [_rally_cfg(cfg, d, cfg.sim_learner, updates) for d in dists]
+    # The batch's config: the rounds' own without a ball_distribution (each lane's boxes are an env parameter).
+    base = dataclasses.replace(rcfgs[0], env={k: v for k, v in dict(rcfgs[0].env).items() if k != "ball_distribution"})
+    seeds = _sim_seeds(cfg)
+    n = len(seeds)
     group = rally.build_player_batch(base, dists, n, base.learner)
     if group is None:
         return None
-    seeds = [cfg.seed * 1000 + s for s in range(n)]
     lanes = [s for _ in dists for s in seeds]
-    states = rally.init_states(group, lanes)
-    if init is not None:
-        theta, norm = init
-        states = states.replace(theta=jnp.broadcast_to(jnp.asarray(theta), states.theta.shape),
-                                obs_norm=jax.tree_util.tree_map(
-                                    lambda x: jnp.broadcast_to(x, (len(lanes), *jnp.shape(x))), norm))
-    rcfgs = [_rally_cfg(cfg, d, cfg.sim_learner, updates) for d in dists]
+    states = _with_init(rally.init_states(group, lanes), init)
     ckpt = Checkpointer(ckpt_dir)
     meta = {"config": rally.config_dict(rcfgs[0]), "players": dists, "seeds": lanes, "update": 0, "wall_s": 0.0}
     resumed = ckpt.latest() is not None

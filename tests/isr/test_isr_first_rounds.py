@@ -11,21 +11,16 @@ import os
 import jax
 import numpy as np
 import pytest
+import test_isr_loop
 import yaml
 
 from ttjax import config, isr2
 from ttjax import human_models as hm
 
-TINY = {
-    "player": "player3", "seed": 0,
-    "env": {"episode_steps": 30, "throw_candidates": 4, "kinematics": "chain", "substeps": 1},
-    "sim_learner": {"preset": "bgs_sim", "n_directions": 2, "n_repeats": 1, "horizon": 30},
-    "real_learner": {"preset": "bgs_real", "n_directions": 2, "n_repeats": 1, "horizon": 30},
-    "budgets": {"iterations": 1, "sim_updates_first": 2, "sim_updates_adapt": 1, "finetune_updates": [1],
-                "seeds": 2, "select_episodes": 4},
-    "evaluation": {"rallies": 3, "max_robot_turns": 3, "batch": 8},
-    "baselines": ["s2r", "s2r_oracle"], "s2r_distribution": "large", "min_throws": 2,
-}
+# test_isr_loop's tiny run, with its own S2R round on a Table 9 column and S2R-Oracle: three first rounds.
+TINY = {**test_isr_loop.TINY,
+        "budgets": {**test_isr_loop.TINY["budgets"], "sim_updates_first": 2, "finetune_updates": [1]},
+        "baselines": ["s2r", "s2r_oracle"], "s2r_distribution": "large"}
 
 pytestmark = pytest.mark.skipif(os.environ.get("TTJAX_SLOW_TESTS") != "1", reason="long tier: make test-all")
 
