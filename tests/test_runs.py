@@ -45,3 +45,19 @@ def test_progress_rate_counts_only_this_process_units():
     elapsed = time.perf_counter() - t0
     rate = float(re.search(r"\] +([0-9.]+) updates/s", buf.getvalue()).group(1))
     assert 9.0 < rate * elapsed < 15.0, (rate, elapsed, buf.getvalue())    # 10 units, not 60
+
+
+def test_resume_reads_a_gzipped_metrics_csv_and_writes_it_whole(tmp_path):
+    import gzip
+
+    run = RunDir(tmp_path, tensorboard=False)
+    for u in (1, 2, 3):
+        run.log({"update": u, "return_mean": 0.5 * u})
+    with open(tmp_path / "metrics.csv", "rb") as fh, gzip.open(tmp_path / "metrics.csv.gz", "wb") as gz:
+        gz.write(fh.read())
+    (tmp_path / "metrics.csv").unlink()             # a committed run keeps only the .gz
+    again = RunDir(tmp_path, resume=True, tensorboard=False)
+    assert [r["update"] for r in again.rows] == [1, 2, 3]
+    again.log({"update": 4, "return_mean": 2.0})
+    with open(tmp_path / "metrics.csv") as fh:
+        assert [int(r["update"]) for r in csv.DictReader(fh)] == [1, 2, 3, 4]

@@ -406,18 +406,23 @@ def train_sim_batch(cfg: ISR2Config, rounds: list[tuple[str, Path]], updates: in
     return out
 
 
-def select_seed(reality: RealityTarget, states, seeds, round_index: int, episodes: int) -> tuple[int, list]:
+def select_seed(reality: RealityTarget, states, seeds, round_index: int, episodes: int,
+                log=print) -> tuple[int, list]:
     """C.1: each seed's model plays `episodes` episodes on the reality target (with its own
     observation statistics, so one call per seed); the highest mean sparse reward wins."""
     import jax
 
     scores = []
+    t0 = time.perf_counter()
     for i in range(len(seeds)):
         theta = states.theta[i]
         norm = jax.tree_util.tree_map(lambda x: x[i], states.obs_norm)
         batch = reality.episodes(theta[None], norm, episodes, round_index, seed=seeds[i])
         sparse = np.where(batch.faulted, -2.0, batch.sparse)
         scores.append(float(sparse.mean()))
+        # (the first call on a cell compiles it: minutes on a GPU, with nothing else to show)
+        log(f"[isr2] seed selection: seed {seeds[i]} ({i + 1} of {len(seeds)}), {episodes} episodes in the reality: "
+            f"mean sparse reward {scores[-1]:.3f} [{time.perf_counter() - t0:.0f} s]")
     return int(np.argmax(scores)), scores
 
 
@@ -836,7 +841,7 @@ def _iteration(cfg: ISR2Config, reality, out: Path, d: Path, it: int, rounds: li
             f"{'; fitted ' + ', '.join(sorted(env_over)) if env_over else ''})")
         group, rcfg, states, seeds = train_sim(cfg, dist, updates, d / "sim", init, label=f"{label} sim {it + 1}",
                                                env_over=env_over)
-        best, scores = select_seed(reality, states, seeds, it, b.select_episodes)
+        best, scores = select_seed(reality, states, seeds, it, b.select_episodes, log=log)
         theta, norm = _pick(states, best)
         save_policy(d / "sim_selected", rcfg, theta, norm, updates)
         sel = {"seeds": seeds, "selection_scores": scores, "selected_seed": seeds[best], "env_over": env_over}
@@ -989,7 +994,7 @@ def first_rounds_batched(cfg: ISR2Config, reality, out: Path, rounds0: list, war
         if selected(name):
             continue
         _, _, round_index, where = options[name]
-        best, scores = select_seed(reality, states, seeds, round_index, b.select_episodes)
+        best, scores = select_seed(reality, states, seeds, round_index, b.select_episodes, log=log)
         save_policy(where / "sim_selected", rcfg, *_pick(states, best), b.sim_updates_first)
         sel = {"seeds": seeds, "selection_scores": scores, "selected_seed": seeds[best], "batched_with": names}
         write_json(where / "selection.json", {**sel, "env_over": {}} if name == "iter1" else sel)
@@ -1063,7 +1068,7 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
                 log(f"[isr2] S2R: sim training on {cfg.s2r_distribution} ({b.sim_updates_first} updates)")
                 group, rcfg, states, seeds = train_sim(cfg, cfg.s2r_distribution, b.sim_updates_first,
                                                        out / "s2r" / "sim", warm, label="S2R sim")
-                best, scores = select_seed(reality, states, seeds, last, b.select_episodes)
+                best, scores = select_seed(reality, states, seeds, last, b.select_episodes, log=log)
                 save_policy(sdir, rcfg, *_pick(states, best), b.sim_updates_first)
                 write_json(out / "s2r" / "selection.json", {"seeds": seeds, "selection_scores": scores,
                                                             "selected_seed": seeds[best]})
@@ -1094,7 +1099,7 @@ def run(cfg: ISR2Config, out_dir, log=print) -> dict:
             log(f"[isr2] S2R-Oracle: sim training on {cfg.oracle_distribution}")
             group, rcfg, states, seeds = train_sim(cfg, cfg.oracle_distribution, b.sim_updates_first, odir / "sim",
                                                    warm, label="S2R-Oracle sim")
-            best, scores = select_seed(reality, states, seeds, last, b.select_episodes)
+            best, scores = select_seed(reality, states, seeds, last, b.select_episodes, log=log)
             save_policy(odir / "sim_selected", rcfg, *_pick(states, best), b.sim_updates_first)
         rcfg_o, th_o, nm_o, _ = ev.load_run(odir / "sim_selected")
         finals["s2r_oracle"] = (th_o, nm_o)

@@ -156,12 +156,16 @@ class RunDir:
         self._rows: list[dict] = []
         self._keys: list[str] = []       # metrics.csv's columns, in order of first appearance
         self._written = 0                # rows of _rows that metrics.csv holds
-        if resume and self.metrics_path.exists():
-            with open(self.metrics_path) as fh:
+        packed = self.path / "metrics.csv.gz"    # a committed run's rows, gzipped where large
+        if resume and (self.metrics_path.exists() or packed.exists()):
+            import gzip
+
+            plain = self.metrics_path.exists()
+            with (open(self.metrics_path) if plain else gzip.open(packed, "rt")) as fh:
                 self._rows = [{k: _num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
             for r in self._rows:
                 self._keys.extend(k for k in r if k not in self._keys)
-            self._written = len(self._rows)
+            self._written = len(self._rows) if plain else 0     # from a .gz: metrics.csv is written whole
         self._tb = None
         if tensorboard:
             try:

@@ -5,10 +5,13 @@
 #            against the cell, the i-S2R / S2R / S2R+FT / S2R-Oracle(+FT) variants, the paired comparison)
 #   scratch: ttjax train experiments/isr2_cell_scratch.yaml --out runs/isr2_cell_scratch (30,000 updates
 #            from random init, the C.1 hit rate every 1,000; --resume once it has checkpoints)
-# Each call runs for T seconds (default 500) and tars the run folder (no TensorBoard events) to
-# $OUT/<run>.tgz whether it finished or not. A rerun on the same warm machine resumes from the folder;
-# on a fresh machine it first unpacks .gpu/<run>.tgz if present: copy the last call's $OUT/<run>.tgz
-# there and pass `carry: [".gpu/<run>.tgz"]`. The stages resume at: sim-round checkpoints (every 10
+# Each call runs for T seconds (default 500) and packs the run folder to $OUT/<run>.tgz whether it
+# finished or not (experiments/bench/pack_run.py: no TensorBoard events, only the newest step of each
+# checkpoint folder, split into <run>.tgz.000, .001, ... of 15 MiB where larger: 16 MiB is the most a
+# file that comes back may hold). A rerun on the same warm machine resumes from the folder; on a fresh
+# machine it first unpacks .gpu/<run>.tgz (or its parts) if present: copy the last call's $OUT/<run>.tgz*
+# there and carry them (`carry: [".gpu/<run>.tgz.000", ...]`; the working tree and .whl take ~57 MB of
+# the 64 MiB a call carries). The stages resume at: sim-round checkpoints (every 10
 # updates in isr2, 100 in train), finished seed selections, fine-tuning rounds, evaluations and fits.
 # Run from the repo root after the wheel install line (README). SMALL=1: the CPU config (minutes).
 set -u -o pipefail
@@ -20,13 +23,13 @@ case $WHAT in
   main)
     CONFIG=${CONFIG:-experiments/isr2_cell.yaml}; RUN=${RUN:-runs/isr2_cell}
     [ "${SMALL:-0}" = 1 ] && CONFIG=experiments/isr2_cell_cpu.yaml && RUN=runs/isr2_cell_cpu
-    [ ! -d "$RUN" ] && [ -f ".gpu/$(basename "$RUN").tgz" ] && tar xzf ".gpu/$(basename "$RUN").tgz" && echo "restored $RUN"
+    [ ! -d "$RUN" ] && $PY experiments/bench/pack_run.py --unpack ".gpu/$(basename "$RUN").tgz" && echo "restored $RUN"
     CMD=($PY -m ttjax.cli isr2 --config "$CONFIG" --out "$RUN")
     KEEP='isr2\]|sysid|\|' ;;
   scratch)
     CONFIG=${CONFIG:-experiments/isr2_cell_scratch.yaml}
     RUN=${RUN:-runs/isr2_cell_scratch}
-    [ ! -d "$RUN" ] && [ -f ".gpu/$(basename "$RUN").tgz" ] && tar xzf ".gpu/$(basename "$RUN").tgz" && echo "restored $RUN"
+    [ ! -d "$RUN" ] && $PY experiments/bench/pack_run.py --unpack ".gpu/$(basename "$RUN").tgz" && echo "restored $RUN"
     # else the committed cut-short run (experiments/results/isr2_cell_scratch, its last checkpoint)
     KEPT=experiments/results/$(basename "$RUN")
     # (its metrics.csv committed gzipped when over 5 MB)
@@ -48,5 +51,4 @@ echo "$WHAT rc=$rc ($why), wall $(( $(date +%s) - start )) s"
 import csv,sys; rows=[r for r in csv.DictReader(open(sys.argv[1])) if r.get('eval_hit_rate')]
 [print(f\"update {r['update']}: hit {float(r['eval_hit_rate']):.3f} return {float(r['eval_return_rate']):.3f}\") for r in rows[-30:]]" "$RUN/metrics.csv"
 tail -n 3 "$OUT/$WHAT.log"
-tar czf "$OUT/$(basename "$RUN").tgz" --exclude=tb --exclude='identification/data' "$RUN"
-ls -la "$OUT/$(basename "$RUN").tgz"
+$PY experiments/bench/pack_run.py "$RUN" "$OUT/$(basename "$RUN").tgz"

@@ -19,9 +19,12 @@ RATES = ("eval_hit_rate", "eval_return_rate")
 
 
 def _rows(metrics: Path) -> list[dict]:
-    if not metrics.is_file():
+    import gzip
+
+    packed = metrics.with_name(metrics.name + ".gz")      # a committed run's rows, gzipped where large
+    if not metrics.is_file() and not packed.is_file():
         raise InputError("no metrics.csv (not a ttjax train run folder?)", file=str(metrics))
-    with open(metrics, newline="") as fh:
+    with (open(metrics, newline="") if metrics.is_file() else gzip.open(packed, "rt", newline="")) as fh:
         rows = list(csv.DictReader(fh))
     if not rows or "update" not in rows[0]:
         raise InputError("field 'update' missing", file=str(metrics), line=1)

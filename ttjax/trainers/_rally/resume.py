@@ -47,7 +47,7 @@ def check_resume(cfg_dict: dict, saved: dict, saved_update: int, file: str | Non
 def prepare_out(out_dir: Path, resume: Path | None) -> None:
     if resume is not None and resume.resolve() != out_dir.resolve():
         out_dir.mkdir(parents=True, exist_ok=True)
-        for name in ("metrics.csv",):
+        for name in ("metrics.csv", "metrics.csv.gz"):
             if (resume / name).exists():
                 shutil.copy2(resume / name, out_dir / name)
         if (resume / "checkpoints").is_dir() and not (out_dir / "checkpoints").exists():
