@@ -1,8 +1,9 @@
 # i-S2R that closes on measured data (issue 35), against the robot cell (experiments/cells/default.yaml,
 # MuJoCo ball): each iteration fine-tunes in the cell with its recorders on (at most
 # identification.max_throws episodes per round), then fits `ttjax sysid` on the cameras' ball tracks and
-# `ttjax sysid-robot` on the joint logs of every round so far; the next sim round trains on the fitted
-# ball_model.json and servo_model.json, and on the human model with the fitted throws' spin.
+# `ttjax sysid-robot` on the joint logs of every round so far, and reads the paddle's restitution from their
+# racket hits (`ttjax sysid-racket`); the next sim round trains on the fitted ball_model.json (with that
+# restitution) and servo_model.json, and on the human model with the fitted throws' spin.
 # Seed 000 C budgets: 3 iterations, adaptation rounds of 5,000 updates, real fine-tuning 60 + 70 + 70
 # updates with the Table 3 real preset (bgs_real: 5 directions x 3 repeats x 200 steps).
 # The first round starts from the committed update-24700 policy (init_from; it was trained on S2R-Oracle
@@ -49,6 +50,10 @@ identification:
   sysid_robot: {coupled: true}
   excitation: {episodes: 16, duration_s: 2.4, extra_steps: [0.1, 0.2, 0.3], extra_stairs: [0.08, 0.15]}
   spin: true
+  # The paddle's restitution from the rounds' racket hits (ttjax sysid-racket: each hit's ball track on both
+  # sides and the paddle's motion from the joint log): ttjax sysid cuts the flights there and never sees the
+  # paddle, whose training default (0.73) would otherwise stay whatever the cell's blade does.
+  racket: true
 baselines: [isr2, s2r, s2r_ft, s2r_oracle]
 s2r_distribution: large
 compare_seed: 7

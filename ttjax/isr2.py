@@ -87,6 +87,10 @@ class IdentificationConfig:
                "sysid-robot's fit, uncapped. Empty: none, the fit sees play only"})
     spin: bool = dataclasses.field(default=True, metadata={
         "doc": "the next human model carries the spin of the fitted throws (where the fit names magnus_spin)"})
+    racket: bool = dataclasses.field(default=True, metadata={
+        "doc": "also read the paddle's restitution from the rounds' racket hits (`ttjax sysid-racket`: ball tracks "
+               "and joint logs); the next sim round's ball model carries it (the sysid fit's, paddle_restitution "
+               "replaced where enough hits agree)"})
 
     def __post_init__(self):
         for name, known in (("sysid", SYSID_OPTIONS), ("sysid_robot", SYSID_ROBOT_OPTIONS),
@@ -656,6 +660,20 @@ def identify(cfg: ISR2Config, out: Path, iteration: int, previous: dict | None, 
     robot = identify_file(d / "data" / "joints.csv", d / "sysid_robot", previous=prev_servo, progress=log,
                           **idc.sysid_robot)
     t_robot = time.perf_counter() - t0 - t_ball
+    ball_model = d / "sysid" / "ball_model.json"
+    racket_res = None
+    if idc.racket:
+        from ttjax.sysid import racket
+
+        log(f"[isr2] iteration {iteration}: ttjax sysid-racket on the rounds' racket hits")
+        t_r = time.perf_counter()
+        rk = racket.identify(d / "data" / "ball.csv", d / "data" / "joints.csv", d / "racket",
+                             ball_model=str(ball_model), log=log)
+        e = rk["paddle_restitution"]
+        racket_res = {k: e.get(k) for k in ("identified", "value", "prior", "ci95", "hits", "used", "refused",
+                                            "holdout_departure_rmse_mps", "why")}
+        racket_res["wall_s"] = time.perf_counter() - t_r
+        ball_model = d / "racket" / "ball_model.json"
 
     def mm(x):
         return None if x is None else float(x) * 1e3
@@ -667,7 +685,7 @@ def identify(cfg: ISR2Config, out: Path, iteration: int, previous: dict | None, 
     res = {
         "rounds": [str(p) for p in dirs], "per_round_cap": share, "ball_detections": ball_rows, "joint_ticks": joint_rows,
         "identification_runs": [str(p) for p in excite],
-        "ball_model": str((d / "sysid" / "ball_model.json").resolve()),
+        "ball_model": str(ball_model.resolve()),
         "servo_model": str((d / "sysid_robot" / "servo_model.json").resolve()),
         "sysid": {"trajectories": ball.get("n_trajectories"),
                   "before": {"effects": list(b["terms"]["effects"]), "holdout_mm": mm(b["holdout_rmse_m"]),
@@ -698,6 +716,8 @@ def identify(cfg: ISR2Config, out: Path, iteration: int, previous: dict | None, 
         pq = robot["previous_fit"]["rmse"]["q"]
         res["robot"]["previous_fit_q_rmse"] = pq
         res["robot"]["previous_fit_q_rmse_median"] = float(np.median(list(pq.values())))
+    if racket_res is not None:
+        res["racket"] = racket_res
     if idc.spin:
         spins = fitted_spins(d / "sysid")
         res["spin"] = None if spins is None or len(spins) < 8 else spin_distribution_doc(
@@ -982,6 +1002,7 @@ def first_rounds_batched(cfg: ISR2Config, reality, out: Path, rounds0: list, war
             return []
         write_json(manifest, {"rounds": names, "updates": b.sim_updates_first, "seeds": b.seeds})
     if all(selected(n) for n in names):
+        _drop_batch_checkpoints(out / "first_rounds", log)
         return names
     log(f"[isr2] first sim rounds batched: {', '.join(names)} ({b.sim_updates_first} updates x {b.seeds} seeds each)")
     trained = train_sim_batch(cfg, [options[n][:2] for n in names], b.sim_updates_first, out / "first_rounds", warm,
@@ -998,7 +1019,19 @@ def first_rounds_batched(cfg: ISR2Config, reality, out: Path, rounds0: list, war
         save_policy(where / "sim_selected", rcfg, *_pick(states, best), b.sim_updates_first)
         sel = {"seeds": seeds, "selection_scores": scores, "selected_seed": seeds[best], "batched_with": names}
         write_json(where / "selection.json", {**sel, "env_over": {}} if name == "iter1" else sel)
+    _drop_batch_checkpoints(out / "first_rounds", log)
     return names
+
+
+def _drop_batch_checkpoints(d: Path, log=print) -> None:
+    """The batch's training checkpoints once every member's selection is written (sim_selected/ holds each
+    chosen policy; nothing trains the batch on): 9 lanes of policy state, ~6.5 MB per step, that a run folder
+    carried between lent GPUs would otherwise take along."""
+    import shutil
+
+    if (d / "checkpoints").is_dir():
+        shutil.rmtree(d / "checkpoints")
+        log(f"[isr2] first sim rounds selected: their batch's checkpoints removed ({d / 'checkpoints'})")
 
 
 def run(cfg: ISR2Config, out_dir, log=print) -> dict:
@@ -1158,6 +1191,16 @@ NAMES = {"isr2_id": "i-S2R+id", "isr2": "i-S2R", "s2r": "S2R", "s2r_ft": "S2R+FT
          "s2r_oracle_ft": "S2R-Oracle+FT"}
 
 
+def _racket_cell(rk: dict | None) -> str:
+    """isr2.md's paddle column: the fitted restitution with its interval and hits, or why the prior stays."""
+    if not rk:
+        return "-"
+    if not rk.get("identified"):
+        return f"{rk['prior']:.2f} kept ({rk.get('used', 0)} hits)"
+    lo, hi = rk["ci95"]
+    return f"{rk['value']:.3f} ({lo:.3f}-{hi:.3f}; {rk['used']} hits; prior {rk['prior']:.2f})"
+
+
 def _ci(r: dict, key: str) -> str:
     ci = r.get(f"{key}_ci95")
     return f" ({ci[0]:.2f}-{ci[1]:.2f})" if ci else ""
@@ -1194,10 +1237,11 @@ def markdown(results: dict) -> str:
                   "before = the training default; robot: `ttjax sysid-robot`, median over joints of the held-out "
                   "q RMSE, before = the default surrogate):", "",
                   "| iteration | ball tracks | effects | held-out before / after (mm) | forecast before / after (mm) | "
-                  "forecast cut | robot q RMSE before / after | previous fit | robot terms |", "|" + "---|" * 9]
+                  "forecast cut | robot q RMSE before / after | previous fit | robot terms | paddle restitution |",
+                  "|" + "---|" * 10]
         for i, idn in idents:
             if "skipped" in idn:
-                lines.append(f"| {i} | skipped: {idn['skipped']} |" + " |" * 7)
+                lines.append(f"| {i} | skipped: {idn['skipped']} |" + " |" * 8)
                 continue
             sy, ro = idn["sysid"], idn["robot"]
             terms = "; ".join(f"{j}: {'+'.join(t) or '-'}" for j, t in ro["terms"].items())
@@ -1206,7 +1250,8 @@ def markdown(results: dict) -> str:
                          f"{sy['before']['holdout_mm']:.1f} / {sy['after']['holdout_mm']:.1f} | "
                          f"{sy['before']['forecast_mm']:.1f} / {sy['after']['forecast_mm']:.1f} | "
                          f"{100 * (sy['forecast_cut'] or 0):.0f} % | {ro['before_q_rmse_median']:.2e} / "
-                         f"{ro['after_q_rmse_median']:.2e} | {'-' if prev is None else f'{prev:.2e}'} | {terms} |")
+                         f"{ro['after_q_rmse_median']:.2e} | {'-' if prev is None else f'{prev:.2e}'} | {terms} | "
+                         f"{_racket_cell(idn.get('racket'))} |")
     comp = results.get("comparison")
     if comp and comp.get("paired"):
         lines += ["", f"Final comparison on the same throws and seeds (seed {comp['seed']}, {comp['player']}, "

@@ -85,6 +85,12 @@ def test_identification_step_feeds_the_next_sim_round(tmp_path, wind_mps):
     else:          # nothing to find: no effect, the errors at the noise floor
         assert sy["after"]["effects"] == [] and sy["after"]["holdout_mm"] < 1.3 * sy["noise_floor_mm"], sy
     assert res["spin"] is None            # no free spin in the fit: the human model keeps the default spin
+    # No racket in these tracks: the paddle's restitution stays the prior, said so, and the next round's
+    # ball model is the sysid fit's.
+    assert res["racket"]["identified"] is False and res["racket"]["value"] == res["racket"]["prior"], res["racket"]
+    fitted_doc = json.loads((out / "iter1" / "identification" / "sysid" / "ball_model.json").read_text())
+    written = json.loads(open(res["ball_model"]).read())
+    assert (written["model"], written["params"]) == (fitted_doc["model"], fitted_doc["params"])
     # The robot: the injected delays are found; the tracking error falls on every joint.
     fitted = load_servo_params(res["servo_model"])
     np.testing.assert_allclose(np.asarray(fitted.delay_s), DELAYS_S, atol=0.0015)

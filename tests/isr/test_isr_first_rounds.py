@@ -48,13 +48,14 @@ def test_the_three_first_rounds_are_one_batch_and_each_is_selected(batched):
         assert len(rows) == 1 + TINY["budgets"]["sim_updates_first"]
     saved = json.loads((out / "s2r" / "sim_selected" / "config.json").read_text())
     assert saved["env"]["ball_distribution"] == "large"
-    assert (out / "first_rounds" / "checkpoints").is_dir()
+    # Every member selected: the batch's own checkpoints are gone (a run folder carried between lent GPUs
+    # would take 9 lanes of policy state along), its members' metrics and selections stay.
+    assert not (out / "first_rounds" / "checkpoints").exists() and (out / "first_rounds" / "rounds.json").is_file()
 
 
 def test_a_batched_round_trains_as_it_does_alone(batched, tmp_path):
     cfg, _, out, _, _ = batched
     from ttjax import eval as ev
-    from ttjax.checkpoint import Checkpointer
 
     _, states, seeds = isr2.train_sim(cfg, cfg.oracle_distribution, TINY["budgets"]["sim_updates_first"],
                                       tmp_path / "alone")[1:]
@@ -62,7 +63,6 @@ def test_a_batched_round_trains_as_it_does_alone(batched, tmp_path):
     _, theta, _, _ = ev.load_run(out / "s2r_oracle" / "sim_selected")
     alone = np.asarray(jax.device_get(states.theta))[seeds.index(sel["selected_seed"])]
     np.testing.assert_allclose(np.asarray(theta), alone, rtol=1e-4, atol=1e-6)
-    assert Checkpointer(out / "first_rounds").latest() == TINY["budgets"]["sim_updates_first"]
 
 
 def test_a_rerun_resumes_the_batch_and_trains_nothing(batched):
