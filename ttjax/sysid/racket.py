@@ -48,6 +48,7 @@ TRIM_SD = 3.5               # hits this many robust sd off the fitted e are refu
 CONTACT_GRID_S = 1e-4       # the contact time's resolution
 MAX_CROSSING_DISAGREEMENT_S = 3e-3   # the outgoing fit may leave the face this much before the incoming meets it
 BOOTSTRAP = 2000
+FK_BUCKET = 64              # the paddle's kinematics run on rows padded to a multiple of this
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,7 +90,16 @@ def _paddle_fn(chain):
         return pos, rot, vel, ang
 
     f = jax.jit(jax.vmap(one))
-    return lambda q, qd: tuple(np.asarray(x, np.float64) for x in f(np.asarray(q, np.float32), np.asarray(qd, np.float32)))
+
+    def call(q, qd):
+        # Rows padded to a multiple of FK_BUCKET (the last one repeated): one compile serves every
+        # trajectory's length and contact grid.
+        n = len(q)
+        pad = (-n) % FK_BUCKET
+        q, qd = (np.concatenate([np.asarray(a, np.float32), np.repeat(np.asarray(a, np.float32)[-1:], pad, 0)])
+                 for a in (q, qd))
+        return tuple(np.asarray(x, np.float64)[:n] for x in f(q, qd))
+    return call
 
 
 def _interp(t, tj, x):
