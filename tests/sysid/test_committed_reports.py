@@ -39,6 +39,10 @@ def test_the_committed_report_reproduces(name, args, tmp_path):
     assert run.returncode == 0, run.stderr[-3000:]
     report = json.loads((out / "report.json").read_text())
     assert report["diagnosis"]["xla_cpu_code_pinned"] and committed["diagnosis"].get("xla_cpu_code_pinned")
+    # numpy's and OpenBLAS's kernels too (ttjax.sysid.pin_host_numerics), or the figures are another
+    # host's bits (a Zen 3 VM did not reproduce the MPI report written on a Zen 4 one before they were)
+    assert report["diagnosis"]["host_numerics"]["pinned"], report["diagnosis"]["host_numerics"]
+    assert committed["diagnosis"].get("host_numerics", {}).get("pinned")
     new, old = report["final"], committed["final"]
     assert new["terms"]["effects"] == old["terms"]["effects"], run.stderr[-6000:]
     for key in ("holdout_rmse_m", "forecast_rmse_m"):

@@ -4,6 +4,8 @@
 import subprocess
 import sys
 
+import pytest
+
 SCRIPT = r"""
 import os
 os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
@@ -63,3 +65,39 @@ def test_the_cli_asks_for_two_devices_at_least_and_pins_the_cpu_code():
     pinned to AVX2 without YNNPACK fusions (an AVX-512 host otherwise computes other bits)."""
     run = subprocess.run([sys.executable, "-c", PIN_SCRIPT], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0 and run.stdout.strip().endswith("ok"), run.stderr[-3000:]
+
+
+HOST_SCRIPT = r"""
+import os, sys
+os.environ.pop("NPY_DISABLE_CPU_FEATURES", None)
+os.environ["OPENBLAS_CORETYPE"] = sys.argv[1] if len(sys.argv) > 1 else ""
+if not os.environ["OPENBLAS_CORETYPE"]:
+    del os.environ["OPENBLAS_CORETYPE"]
+from ttjax.sysid import PINNED_HOST_ENV, _has_avx2, host_numerics, pin_host_numerics
+assert pin_host_numerics() == _has_avx2()
+import numpy
+print(host_numerics()["pinned"], host_numerics()["blas_core"])
+"""
+
+
+def test_ttjax_sysid_pins_numpy_and_openblas_kernels_before_numpy_loads():
+    """numpy's AVX-512 loops and OpenBLAS's per-CPU kernels are chosen when numpy loads: the sysid
+    process sets PINNED_HOST_ENV first (a value a user set is kept, and the record says it is not the
+    pinned one); a call after numpy is imported is too late and says so."""
+    from ttjax.sysid import _has_avx2
+
+    if not _has_avx2():
+        pytest.skip("not an x86-64 host with AVX2: nothing is pinned")
+    run = subprocess.run([sys.executable, "-c", HOST_SCRIPT], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    pinned, core = run.stdout.split()
+    assert core.lower() == "haswell" or core == "None"   # None: numpy without OpenBLAS (then not pinned)
+    assert pinned == str(core != "None")
+    kept = subprocess.run([sys.executable, "-c", HOST_SCRIPT, "Sandybridge"], capture_output=True, text=True,
+                          timeout=120)
+    assert kept.returncode == 0, kept.stderr[-2000:]
+    if core != "None":
+        assert kept.stdout.split() == ["False", "Sandybridge"]
+    late = subprocess.run([sys.executable, "-c", "import numpy\nfrom ttjax.sysid import pin_host_numerics\n"
+                           "print(pin_host_numerics())"], capture_output=True, text=True, timeout=120)
+    assert late.stdout.strip() == "False", late.stderr[-2000:]

@@ -166,6 +166,12 @@ def main(argv: list[str] | None = None) -> int:
     if (sys.argv[1:] if argv is None else list(argv)) == ["--version"]:   # without importing every command
         print(f"ttjax {_version()}")
         return 0
+    if argv is None and sys.argv[1:2] == ["sysid"]:
+        # This process is `ttjax sysid`: numpy's and OpenBLAS's kernels pinned before numpy loads
+        # (ttjax.sysid.pin_host_numerics; the subcommands' modules import it).
+        from ttjax.sysid import pin_host_numerics
+
+        pin_host_numerics()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

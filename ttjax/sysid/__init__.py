@@ -4,10 +4,19 @@
 # (and FMA), whatever its core count (see use_cpu_cores): code generated for AVX2 at most (an AVX-512
 # host otherwise compiles other vector code: residuals differ by up to 1e-3 relative on rig_a rows),
 # and no YNNPACK fusions (library kernels chosen at run time for the host's CPU).
-PINNED_CPU_FLAGS = ("--xla_cpu_max_isa=AVX2",
+PINNED_CPU_FLAGS = ("--xla_cpu_max_isa=AVX2", "--xla_cpu_prefer_vector_width=256",
                     "--xla_cpu_experimental_ynn_fusion_type=-reduce,-eltwise,-dot,-individual_dot,"
                     "-individual_convolution")
 MIN_DEVICES = 2
+
+# The host's float64 work (segmentation, the noise floor, the fit's per-trajectory solves and Schur
+# step) picks its kernels at run time by the CPU as well: numpy's AVX-512 loops (X86_V4 and up) on an
+# AVX-512 host, and OpenBLAS's core type (SkylakeX/Cooperlake kernels there, Haswell on AVX2). Measured
+# on rig_a (2026-12-25): a Zen 3 (AVX2) VM's noise floor was 1 ulp off the Zen 4 (AVX-512) VM's that
+# wrote the committed report, its fit.npz other bits from there on, and MPI's search took another path;
+# another OpenBLAS core type moves the per-trajectory quantities by 1e-14 on one machine. Both libraries
+# read their choice once, when numpy loads: pin_host_numerics sets these first.
+PINNED_HOST_ENV = {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512F AVX512_SKX AVX512_ICL AVX512_SPR", "OPENBLAS_CORETYPE": "Haswell"}
 
 
 def _has_avx2() -> bool:
@@ -33,7 +42,8 @@ def use_cpu_cores(max_devices: int = 8) -> int:
     XLA_FLAGS already sets is kept, but raised to MIN_DEVICES: each device runs the program of one
     chunk (fit.Fitter), the same for 2 to 8 devices, but a one-device program compiles differently
     (other bits). Only for a process that is sysid's own (the CLI command, a bench): it sets the devices
-    and code of everything else in the process too. Returns the device count asked for."""
+    and code of everything else in the process too. The host's numpy and OpenBLAS kernels are pinned
+    apart from this, before numpy loads (pin_host_numerics). Returns the device count asked for."""
     import os
     import re
 
@@ -53,3 +63,55 @@ def use_cpu_cores(max_devices: int = 8) -> int:
         extra += [f for f in PINNED_CPU_FLAGS if f.split("=")[0] not in flags]
     os.environ["XLA_FLAGS"] = " ".join([flags] + extra).strip()
     return n
+
+
+def pin_host_numerics() -> bool:
+    """Set PINNED_HOST_ENV in this process's environment (a value already set is kept) on x86-64 hosts
+    with AVX2, so numpy and its OpenBLAS, once imported, run the same kernels on every such machine.
+    Effective only before numpy is imported (`ttjax sysid` calls it first thing, ttjax.cli.main);
+    returns whether it was in time. host_numerics() says what is in force."""
+    import os
+    import sys
+
+    if not _has_avx2():
+        return False
+    for key, value in PINNED_HOST_ENV.items():
+        os.environ.setdefault(key, value)
+    return "numpy" not in sys.modules
+
+
+def _blas_core() -> str | None:
+    """The core type of the OpenBLAS that numpy loaded (None: not found, or another BLAS)."""
+    import ctypes
+
+    try:
+        with open("/proc/self/maps") as f:
+            libs = sorted({line.split()[-1] for line in f if "openblas" in line.lower() and ".so" in line})
+    except OSError:
+        return None
+    for path in libs:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename", "openblas_get_corename64_",
+                     "openblas_get_corename"):
+            fn = getattr(lib, name, None)
+            if fn is not None:
+                fn.restype = ctypes.c_char_p
+                return fn().decode()
+    return None
+
+
+def host_numerics() -> dict:
+    """What numpy runs on this host: its highest x86 SIMD level in use, OpenBLAS's core type, and
+    whether both are PINNED_HOST_ENV's (numpy below X86_V4, OpenBLAS Haswell)."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:         # numpy < 2
+        from numpy.core._multiarray_umath import __cpu_features__ as features
+    levels = [lv for lv in ("X86_V2", "X86_V3", "X86_V4") if features.get(lv)]
+    simd = levels[-1] if levels else None
+    core = _blas_core()
+    pinned = _has_avx2() and simd != "X86_V4" and not features.get("AVX512F") and (core or "").lower() == "haswell"
+    return {"numpy_simd": simd, "blas_core": core, "pinned": bool(pinned)}

@@ -139,14 +139,16 @@ def _cut_unmodelled(traj, seg, applied: dict, log):
 
 
 def _xla_record(applied: dict) -> None:
-    """The XLA devices, and whether XLA's CPU code was pinned (ttjax.sysid.use_cpu_cores): then the
-    figures are the same bits on any x86-64 host with AVX2, whatever its cores."""
+    """The XLA devices, whether XLA's CPU code was pinned (ttjax.sysid.use_cpu_cores) and what numpy's
+    kernels are (ttjax.sysid.host_numerics, pinned by ttjax.sysid.pin_host_numerics): with both pinned,
+    the figures are meant to be the same bits on any x86-64 host with AVX2, whatever its cores."""
     import jax
 
-    from ttjax.sysid import PINNED_CPU_FLAGS
+    from ttjax.sysid import PINNED_CPU_FLAGS, host_numerics
 
     applied["xla_devices"] = len(jax.local_devices())
     applied["xla_cpu_code_pinned"] = all(f in os.environ.get("XLA_FLAGS", "").split() for f in PINNED_CPU_FLAGS)
+    applied["host_numerics"] = host_numerics()
 
 
 def identify(data, out_dir, *, frame: str = "world", transform=None, folds: int | None = None,
