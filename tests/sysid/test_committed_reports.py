@@ -2,8 +2,8 @@
 
 Each case runs the documented command (`ttjax sysid ...`, its own process, so the CLI's XLA device
 count and pinned CPU code apply) into a fresh folder with an empty compilation cache, and checks the
-same effects as the committed report, with the held-out and forecast errors within 1 %. rig_a takes
-about 2-3 minutes on 2 cores, MPI about 20-25 (docs/sysid.md).
+same effects as the committed report, with the held-out and forecast errors within 1 %. On the idle
+2-core VM of 2026-12-25 rig_a took about 2 minutes, MPI about 8 (up to 25 on a loaded VM; docs/sysid.md).
 """
 
 import json

@@ -11,12 +11,14 @@ MIN_DEVICES = 2
 
 # The host's float64 work (segmentation, the noise floor, the fit's per-trajectory solves and Schur
 # step) picks its kernels at run time by the CPU as well: numpy's AVX-512 loops (X86_V4 and up) on an
-# AVX-512 host, and OpenBLAS's core type (SkylakeX/Cooperlake kernels there, Haswell on AVX2). Measured
-# on rig_a (2026-12-25): a Zen 3 (AVX2) VM's noise floor was 1 ulp off the Zen 4 (AVX-512) VM's that
-# wrote the committed report, its fit.npz other bits from there on, and MPI's search took another path;
-# another OpenBLAS core type moves the per-trajectory quantities by 1e-14 on one machine. Both libraries
-# read their choice once, when numpy loads: pin_host_numerics sets these first.
-PINNED_HOST_ENV = {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512F AVX512_SKX AVX512_ICL AVX512_SPR", "OPENBLAS_CORETYPE": "Haswell"}
+# AVX-512 host, and OpenBLAS's core type (Haswell kernels on the AVX2 VM; an AVX-512 host gets AVX-512
+# ones). Measured on rig_a (2026-12-25): a Zen 3 (AVX2) VM's noise floor was 1 ulp off the Zen 4
+# (AVX-512) VM's that wrote the committed report, its fit.npz other bits from there on, and MPI's search
+# took another path; another OpenBLAS core type moves the per-trajectory quantities by 1e-14 on one
+# machine. Both libraries read their choice once, when numpy loads: pin_host_numerics sets these first
+# (numpy 2.4's feature names, the version pyproject pins; a name it does not dispatch draws an
+# ImportWarning).
+PINNED_HOST_ENV = {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR", "OPENBLAS_CORETYPE": "Haswell"}
 
 
 def _has_avx2() -> bool:
