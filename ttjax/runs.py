@@ -108,6 +108,22 @@ def plt():
     return pyplot
 
 
+def metrics_file(path: str | Path) -> Path | None:
+    """`path` (a run's metrics.csv), or its gzipped copy `path`.gz where only that exists (a committed run's
+    rows, gzipped where large); None where neither does."""
+    path = Path(path)
+    packed = path.with_name(path.name + ".gz")
+    return path if path.exists() else packed if packed.exists() else None
+
+
+def open_text(path: str | Path):
+    """A text file for reading, gunzipped on the fly where its name ends in .gz."""
+    import gzip
+
+    path = Path(path)
+    return gzip.open(path, "rt", newline="") if path.suffix == ".gz" else open(path, newline="")
+
+
 class Progress:
     """One line per report: done/total, rate, ETA and the latest numbers."""
 
@@ -156,16 +172,14 @@ class RunDir:
         self._rows: list[dict] = []
         self._keys: list[str] = []       # metrics.csv's columns, in order of first appearance
         self._written = 0                # rows of _rows that metrics.csv holds
-        packed = self.path / "metrics.csv.gz"    # a committed run's rows, gzipped where large
-        if resume and (self.metrics_path.exists() or packed.exists()):
-            import gzip
-
-            plain = self.metrics_path.exists()
-            with (open(self.metrics_path) if plain else gzip.open(packed, "rt")) as fh:
+        found = metrics_file(self.metrics_path) if resume else None
+        if found is not None:
+            with open_text(found) as fh:
                 self._rows = [{k: _num(v) for k, v in r.items()} for r in csv.DictReader(fh)]
             for r in self._rows:
                 self._keys.extend(k for k in r if k not in self._keys)
-            self._written = len(self._rows) if plain else 0     # from a .gz: metrics.csv is written whole
+            # from a .gz: metrics.csv is written whole
+            self._written = len(self._rows) if found == self.metrics_path else 0
         self._tb = None
         if tensorboard:
             try:

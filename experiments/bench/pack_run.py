@@ -35,7 +35,7 @@ def members(run: Path) -> list[Path]:
     for p in sorted(run.rglob("*")):
         rel = p.relative_to(run)
         if not p.is_file() or any(part in SKIP_DIRS for part in rel.parts) \
-                or any(str(rel).startswith(s) or f"/{s}" in f"/{rel}" for s in SKIP_PATHS) \
+                or any(f"/{s}" in f"/{rel}" for s in SKIP_PATHS) \
                 or any(a in drop for a in p.parents):
             continue
         out.append(p)

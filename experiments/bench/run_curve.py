@@ -13,18 +13,16 @@ import sys
 from pathlib import Path
 
 from ttjax.errors import InputError
-from ttjax.runs import RunDir, write_json
+from ttjax.runs import RunDir, metrics_file, open_text, write_json
 
 RATES = ("eval_hit_rate", "eval_return_rate")
 
 
 def _rows(metrics: Path) -> list[dict]:
-    import gzip
-
-    packed = metrics.with_name(metrics.name + ".gz")      # a committed run's rows, gzipped where large
-    if not metrics.is_file() and not packed.is_file():
+    found = metrics_file(metrics)      # or a committed run's metrics.csv.gz
+    if found is None:
         raise InputError("no metrics.csv (not a ttjax train run folder?)", file=str(metrics))
-    with (open(metrics, newline="") if metrics.is_file() else gzip.open(packed, "rt", newline="")) as fh:
+    with open_text(found) as fh:
         rows = list(csv.DictReader(fh))
     if not rows or "update" not in rows[0]:
         raise InputError("field 'update' missing", file=str(metrics), line=1)
