@@ -10,8 +10,12 @@
 # checkpoint folder, split into <run>.tgz.000, .001, ... of 15 MiB where larger: 16 MiB is the most a
 # file that comes back may hold). A rerun on the same warm machine resumes from the folder; on a fresh
 # machine it first unpacks .gpu/<run>.tgz (or its parts) if present: copy the last call's $OUT/<run>.tgz*
-# there and carry them (`carry: [".gpu/<run>.tgz.000", ...]`; the working tree and .whl take ~57 MB of
-# the 64 MiB a call carries). The stages resume at: sim-round checkpoints (every 10
+# there and carry them (`carry: [".gpu/<run>.tgz.000", ...]`), else the state a session committed at its
+# end (experiments/results/<run>/resume/<run>.tgz.NNN, parts under 5 MB; refresh it with
+# `pack_run.py runs/<run> experiments/results/<run>/resume/<run>.tgz --part-mib 4.5`). A call carries
+# 64 MiB in all: the working tree with such a state is ~44 MB, so carry only the wheels the runs import
+# (mujoco, mujoco_core, mujoco_mjx, trimesh: ~18 MB; move mujoco_studio, pyopengl and glfw out of .whl,
+# mujoco imports them only for its viewer and renderers). The stages resume at: sim-round checkpoints (every 10
 # updates in isr2, 100 in train), finished seed selections, fine-tuning rounds, evaluations and fits.
 # Run from the repo root after the wheel install line (README). SMALL=1: the CPU config (minutes).
 set -u -o pipefail
@@ -24,6 +28,8 @@ case $WHAT in
     CONFIG=${CONFIG:-experiments/isr2_cell.yaml}; RUN=${RUN:-runs/isr2_cell}
     [ "${SMALL:-0}" = 1 ] && CONFIG=experiments/isr2_cell_cpu.yaml && RUN=runs/isr2_cell_cpu
     [ ! -d "$RUN" ] && $PY experiments/bench/pack_run.py --unpack ".gpu/$(basename "$RUN").tgz" && echo "restored $RUN"
+    KEPT=experiments/results/$(basename "$RUN")/resume/$(basename "$RUN").tgz
+    [ ! -d "$RUN" ] && $PY experiments/bench/pack_run.py --unpack "$KEPT" && echo "restored $RUN from $KEPT"
     CMD=($PY -m ttjax.cli isr2 --config "$CONFIG" --out "$RUN")
     KEEP='isr2\]|sysid|\|' ;;
   scratch)
