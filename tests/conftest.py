@@ -13,9 +13,16 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
 # digests of tests/envs/test_servo_model_rollout.py hold bit for bit; the suite passes). Tests only: ttjax
 # keeps XLA's defaults (what the flag costs a long run's speed is not measured), and the tests that rerun a
 # committed sysid report drop XLA_FLAGS for their subprocess.
-_FAST_COMPILE = "--xla_llvm_disable_expensive_passes=true"
-if _FAST_COMPILE.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _FAST_COMPILE).strip()
+#
+# XLA's newer CPU fusion emitters (MLIR-based, on by default in jaxlib 0.10.2) compile about twice as slowly as
+# the classic elemental emitters: the rally env's dynamics-mode step took 35.4 s of compile CPU with them and
+# 15.6-18.4 s without (wall 22 -> 11-14 s, back to back on the idle 2-core VM, suite-speed branch), with the same
+# numbers out (the servo rollout digests of tests/envs/test_servo_model_rollout.py hold bit for bit; the suite
+# passes). Tests only, like the flag above.
+_FAST_COMPILE = ("--xla_llvm_disable_expensive_passes=true", "--xla_cpu_use_fusion_emitters=false")
+for _flag in _FAST_COMPILE:
+    if _flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _flag).strip()
 
 import pytest  # noqa: E402
 
