@@ -4,7 +4,16 @@ envs per mode (CPU, idle 2-core VM: ~63 s for the four).
 
 Checks: every mode steps without a fault, finitely, with the episode still running and the robot
 moving the way it was commanded; the two kinematics paths put the paddle in the same place (the
-same servo joints, the pose by mjx.kinematics or by the chain extracted from the MJCF)."""
+same servo joints, the pose by mjx.kinematics or by the chain extracted from the MJCF).
+
+Default tier: servo x {chain, mjx} and dynamics x chain. (dynamics, mjx) is in the long tier
+(TTJAX_SLOW_TESTS=1): its program is mjx.step and mjx.kinematics together, the suite's largest
+compile (trace + compile ~47 s of the file's ~130 s cold), and each of its parts has a default-tier
+check: mjx.step in dynamics mode by (dynamics, chain), the env's mjx.kinematics paddle against the
+chain's by the servo pair (the paddle pose is the same function of q in either robot mode, and in
+dynamics mode the joints do not depend on the kinematics path)."""
+
+import os
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +24,9 @@ from envs.rally import RallyConfig, RallyEnv
 
 N_ENVS, N_STEPS = 2, 10      # 133 ms: past Table 4's 64.5-71 ms action latency
 CMD = jnp.asarray([0.3, -0.2, 0.4, -0.3, 0.3, 0.5, -0.4, 0.6])     # m/s, rad/s: well inside the limits
+SLOW_TIER = os.environ.get("TTJAX_SLOW_TESTS") == "1"
+MODES = [("servo", "chain"), ("servo", "mjx"), ("dynamics", "chain")] + ([("dynamics", "mjx")] if SLOW_TIER else [])
+slow = pytest.mark.skipif(not SLOW_TIER, reason="long tier: make test-all")
 
 
 def _run(env):
@@ -36,7 +48,7 @@ def _run(env):
 @pytest.fixture(scope="module")
 def runs():
     out = {}
-    for mode, kin in (("servo", "chain"), ("servo", "mjx"), ("dynamics", "chain"), ("dynamics", "mjx")):
+    for mode, kin in MODES:
         cfg = RallyConfig() if (mode, kin) == ("servo", "mjx") else RallyConfig(robot_mode=mode, kinematics=kin)
         if (mode, kin) == ("servo", "mjx"):
             assert (cfg.robot_mode, cfg.kinematics) == ("servo", "mjx")   # the default config is this case
@@ -44,7 +56,8 @@ def runs():
     return out
 
 
-@pytest.mark.parametrize("mode,kin", [("servo", "chain"), ("servo", "mjx"), ("dynamics", "chain"), ("dynamics", "mjx")])
+@pytest.mark.parametrize("mode,kin", [("servo", "chain"), ("servo", "mjx"), ("dynamics", "chain"),
+                                      pytest.param("dynamics", "mjx", marks=slow)])
 def test_every_mode_steps_without_a_fault(runs, mode, kin):
     q0, s, (reward, fault, done) = runs[mode, kin]
     assert np.all(np.isfinite(s.obs)) and np.all(np.isfinite(reward))
@@ -54,7 +67,7 @@ def test_every_mode_steps_without_a_fault(runs, mode, kin):
     assert np.all(np.sign(moved) == np.sign(np.asarray(CMD))), (mode, kin, moved)
 
 
-@pytest.mark.parametrize("mode", ["servo", "dynamics"])
+@pytest.mark.parametrize("mode", ["servo", pytest.param("dynamics", marks=slow)])
 def test_the_kinematics_paths_agree(runs, mode):
     a, b = runs[mode, "chain"][1], runs[mode, "mjx"][1]
     np.testing.assert_allclose(a.data.q, b.data.q, atol=1e-5)
