@@ -7,7 +7,9 @@ the final comparison.
 Default tier. The recordings are stand-ins with a known truth: the ball tracks are ttjax.sysid.synth's
 throws in a cross wind (which the training default, the ISR ball, lacks), the joint log is the
 pure-JAX servo surrogate with injected delays; their shapes are those of tests/sysid and
-tests/robot/test_sysid_robot.py, so the fits' kernels come from the shared compile cache.
+tests/robot/test_sysid_robot.py, and the ball fit runs at the 16 ms step of tests/sysid/test_loop.py's
+LoopConfig (fit_step_ms: 16; the automatic choice would be 8 ms for 12 throws, a second set of kernels), so
+the fits' kernels come from the shared compile cache.
 """
 
 import json
@@ -56,7 +58,8 @@ def test_identification_step_feeds_the_next_sim_round(tmp_path, wind_mps):
     out = tmp_path / "run"
     cfg = config.from_dict(isr2.ISR2Config, {
         "env": {"kinematics": "chain", "throw_spin": "player"},
-        "identification": {"enabled": True, "sysid": {"folds": 3, "search_trajectories": N_TRAJ, "max_rounds": 2}}},
+        "identification": {"enabled": True, "sysid": {"folds": 3, "search_trajectories": N_TRAJ, "max_rounds": 2,
+                                                    "fit_step_ms": 16}}},
         file="test")
     # Nothing recorded (a SimReality round): skipped, and said so; the next round's env is unchanged.
     skipped = isr2.identify(cfg, out, 1, None, log=lambda m: None)

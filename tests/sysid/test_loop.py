@@ -406,13 +406,15 @@ def test_impacts_the_model_cannot_make_are_cut_not_explained():
 
 def test_cli_end_to_end_writes_report_and_loadable_model(tmp_path):
     """Control data through `ttjax sysid`: report.json has the issue's schema, the PNGs exist,
-    and ball_model.json loads in ttjax.ball and `ttjax ball --model`."""
+    and ball_model.json loads in ttjax.ball and `ttjax ball --model`. At the 16 ms fit step of this
+    file's LoopConfig (the 12 throws' automatic step is 8 ms, test_auto_fit_step_... checks that
+    choice): the fit's kernels are those the loop tests above compiled, not a second set."""
     traj = _data("control", seed=11)
     csv = tmp_path / "throws.csv"
     synth.write_csv(traj, csv)
     out = tmp_path / "fit"
     assert main(["sysid", str(csv), "--out", str(out), "--folds", "3", "--search-trajectories", str(N_TRAJ),
-                 "--max-rounds", "1"]) == 0
+                 "--max-rounds", "1", "--fit-step-ms", "16"]) == 0
     rep = json.loads((out / "report.json").read_text())
     for key in ("n_trajectories", "n_points", "outliers_rejected", "noise_floor_m", "baseline", "steps",
                 "final", "unexplained", "diagnosis"):
