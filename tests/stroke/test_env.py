@@ -135,8 +135,13 @@ def test_fly_to_landing_is_landing_of_the_rollout(env, batch):
     keep = ~np.asarray(old["floor_hit"])
     landed = keep & np.asarray(old["landed"])
     assert landed.mean() > 0.3
-    for k in ("landed", "pos", "crossed", "net_hit", "fault"):
+    # The outcomes exactly; the landing point, flight time and net height to 1 um / 1 us: under the tests' XLA
+    # flags (tests/conftest.py: the classic CPU emitters) the two compiled programs round 2 of 162 coordinates
+    # 1 ulp apart (3e-8 m); a different landing step or crossing would be off by millimetres.
+    for k in ("landed", "crossed", "net_hit", "fault"):
         np.testing.assert_array_equal(np.asarray(old[k])[keep], np.asarray(new[k])[keep], err_msg=k)
-    np.testing.assert_array_equal(np.asarray(old["flight_s"])[landed], np.asarray(new["flight_s"])[landed])
+    np.testing.assert_allclose(np.asarray(old["pos"])[keep], np.asarray(new["pos"])[keep], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(old["flight_s"])[landed], np.asarray(new["flight_s"])[landed], rtol=0, atol=1e-6)
     crossed = keep & np.asarray(old["crossed"])
-    np.testing.assert_array_equal(np.asarray(old["net_height_m"])[crossed], np.asarray(new["net_height_m"])[crossed])
+    np.testing.assert_allclose(np.asarray(old["net_height_m"])[crossed], np.asarray(new["net_height_m"])[crossed],
+                               rtol=0, atol=1e-6)
