@@ -45,15 +45,18 @@ def test_argmax_exploration_keeps_largest_norm_candidate(small):
     cfg, (actor, critic) = small
     state = td3.init(jax.random.PRNGKey(1), cfg, OBS, ACT)
     obs = jax.random.uniform(jax.random.PRNGKey(2), (OBS,), minval=-1, maxval=1)
+    # One compile each for explore and for one raw critic (op by op, the loops below compiled every
+    # primitive of both: ~10 s of the file's cold time); the same functions, the same checks.
+    explore = jax.jit(lambda ap, cp, o, k: td3.explore(actor, critic, ap, cp, o, k, cfg))
+    one_critic = jax.jit(lambda cp, i, x: critic.apply(jax.tree.map(lambda p: p[i], cp), x))
     for k in range(5):
-        a, cands, scores = td3.explore(actor, critic, state.actor_params, state.critic_params, obs,
-                                       jax.random.PRNGKey(10 + k), cfg)
+        a, cands, scores = explore(state.actor_params, state.critic_params, obs, jax.random.PRNGKey(10 + k))
         assert cands.shape == (cfg.argmax_samples, ACT)
         # recompute ||Q|| of each candidate from the raw critics and Eq. 15 by hand
         norms = []
         for c in np.asarray(cands):
-            qs = [np.asarray(critic.apply(jax.tree.map(lambda x: x[i], state.critic_params),
-                                          jnp.concatenate([obs, jnp.asarray(c)]))) for i in range(2)]
+            qs = [np.asarray(one_critic(state.critic_params, i, jnp.concatenate([obs, jnp.asarray(c)])))
+                  for i in range(2)]
             q = qs[0] if np.linalg.norm(qs[0]) < np.linalg.norm(qs[1]) else qs[1]
             norms.append(np.linalg.norm(q))
         np.testing.assert_allclose(np.asarray(scores), norms, rtol=1e-5)
