@@ -101,3 +101,53 @@ def test_ttjax_sysid_pins_numpy_and_openblas_kernels_before_numpy_loads():
     late = subprocess.run([sys.executable, "-c", "import numpy\nfrom ttjax.sysid import pin_host_numerics\n"
                            "print(pin_host_numerics())"], capture_output=True, text=True, timeout=120)
     assert late.stdout.strip() == "False", late.stderr[-2000:]
+
+
+def test_kernels_compiled_ahead_are_the_ones_jit_compiles_and_the_next_width_is_ready():
+    """The fitter's kernels come from ahead-of-time compiles (the next linearisation width on a
+    background thread while the work goes on): each must give what jax.jit gives for the same call,
+    bit for bit, and a fit that frees more parameters must find its width compiled, not compile it."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from ttjax.sysid.fit import TANGENT_BLOCK, Fitter
+
+    def residual(shared, local, data):          # y = a + b t + g t^2 (+ c t^3 where c is free)
+        t = data["t"]
+        y = local[0] + local[1] * t + shared[0] * t ** 2 + shared[1] * t ** 3
+        return y[:, None] * jnp.ones(3) - data["y"]
+
+    rng = np.random.default_rng(1)
+    n, length = 20, 30
+    t = np.tile(np.linspace(0, 1, length), (n, 1)).astype(np.float32)
+    y = (rng.normal(size=(n, 1)) + rng.normal(size=(n, 1)) * t - 4.9 * t ** 2 + 0.7 * t ** 3)[..., None]
+    data = {"t": t, "y": (y + 1e-3 * rng.normal(size=(n, length, 3))).astype(np.float32)}
+    n_local = 2 * TANGENT_BLOCK                  # local slots beyond a, b stay frozen (zero tangents)
+    f = Fitter(residual, 2, n_local)
+    local0 = np.zeros((n, n_local), np.float32)
+    free_local = np.zeros(n_local, bool)
+    free_local[:2] = True
+    f.fit(np.zeros(2, np.float32), local0, data, np.array([True, False]), free_local, np.ones(n),
+          np.ones((n, length)), 1e-3, max_iterations=5)
+    widths = f.compiled_widths()
+    assert set(widths) == {TANGENT_BLOCK, 2 * TANGENT_BLOCK}, widths      # the one used, and the next ahead
+    before = set(f._executables)
+    free_local[2:TANGENT_BLOCK + 1] = True       # 2 + 5 free locals + 1 shared: the 12-wide kernel
+    res = f.fit(np.zeros(2, np.float32), local0, data, np.array([True, True]), free_local, np.ones(n),
+                np.ones((n, length)), 1e-3, max_iterations=10)
+    new = set(f._executables) - before
+    assert len(new) == 1 and set(f.compiled_widths()) == {TANGENT_BLOCK, 2 * TANGENT_BLOCK, 3 * TANGENT_BLOCK}, \
+        f.compiled_widths()                      # 12 was ready: only the guess after it is new
+    assert abs(float(res.shared[0, 1]) - 0.7) < 0.05, res.shared
+    # AOT against jit, bit for bit: one chunk of the 12-wide linearisation and of the residuals
+    rows = f.chunk_rows * len(f.devices)
+    free_rows = np.broadcast_to(np.concatenate([[True, True], free_local]), (rows, 2 + n_local))
+    basis = f._basis(np.asarray(free_rows))
+    args = [np.broadcast_to(res.shared[0], (rows, 2)).astype(np.float32), res.local[:rows],
+            jax.tree.map(lambda x: f._pad_points(x[:rows]), data), f._pad_points(np.ones((rows, length), np.float32), 0.0),
+            basis]
+    aot = f._chunked(f._linearize_chunk, *args, static=(np.float32(1e-3),))
+    jit = f._linearize_chunk(*[jax.tree.map(jnp.asarray, a) for a in args], jnp.float32(1e-3))
+    for a, b in zip(aot, jit):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

@@ -6,7 +6,11 @@
 # and no YNNPACK fusions (library kernels chosen at run time for the host's CPU).
 PINNED_CPU_FLAGS = ("--xla_cpu_max_isa=AVX2", "--xla_cpu_prefer_vector_width=256",
                     "--xla_cpu_experimental_ynn_fusion_type=-reduce,-eltwise,-dot,-individual_dot,"
-                    "-individual_convolution")
+                    "-individual_convolution",
+                    # XLA's classic CPU emitters, not its fusion emitters: the fit kernels compile in ~60 %
+                    # of the time and run faster (rig_a with one round on the 2-core Zen 3 VM, beside other
+                    # work: compile 86 -> 53 s, the whole run 304 -> 212 s; the same effects and figures)
+                    "--xla_cpu_use_fusion_emitters=false")
 MIN_DEVICES = 2
 
 # The host's float64 work (segmentation, the noise floor, the fit's per-trajectory solves and Schur
