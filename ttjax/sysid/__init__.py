@@ -8,8 +8,8 @@ PINNED_CPU_FLAGS = ("--xla_cpu_max_isa=AVX2", "--xla_cpu_prefer_vector_width=256
                     "--xla_cpu_experimental_ynn_fusion_type=-reduce,-eltwise,-dot,-individual_dot,"
                     "-individual_convolution",
                     # XLA's classic CPU emitters, not its fusion emitters: the fit kernels compile in ~60 %
-                    # of the time and run faster (rig_a with one round on the 2-core Zen 3 VM, beside other
-                    # work: compile 86 -> 53 s, the whole run 304 -> 212 s; the same effects and figures)
+                    # of the time and run faster (rig_a through the CLI, cold, on the idle 2-core Zen 3 VM
+                    # back to back: 154.9 -> 133.8 s wall, 252 -> 218 CPU s; the same effects and figures)
                     "--xla_cpu_use_fusion_emitters=false")
 MIN_DEVICES = 2
 

@@ -10,11 +10,7 @@ folds) and which points are seen (forecast: early part only).
 
 from __future__ import annotations
 
-import atexit
 import dataclasses
-import queue
-import threading
-from concurrent.futures import Future
 from typing import Callable
 
 import jax
@@ -32,56 +28,6 @@ POINT_BUCKET = 32       # the point axis is padded to a multiple of this: data s
                         # (missing frames, other rates) reuse the compiled kernels of one process
 
 
-class _AheadCompiler:
-    """One thread that compiles kernels the search will likely need next, beside the work: XLA's compile
-    of one fit kernel is mostly single-threaded (~10 s on 2 CPU cores, three of them a third of a cold
-    rig_a run). At exit the guesses not started are dropped and the one compiling is waited for (a
-    process must not end with XLA compiling on another thread)."""
-
-    def __init__(self):
-        self._jobs: queue.Queue = queue.Queue()
-        self._thread = None
-        self._running: Future | None = None
-
-    def submit(self, job) -> Future:
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._work, name="ttjax-sysid-compile", daemon=True)
-            self._thread.start()
-            atexit.register(self.drain)
-        fut: Future = Future()
-        self._jobs.put((job, fut))
-        return fut
-
-    def drain(self):
-        while True:
-            try:
-                _, fut = self._jobs.get_nowait()
-            except queue.Empty:
-                break
-            fut.cancel()
-        running = self._running
-        if running is not None:
-            try:
-                running.result()
-            except BaseException:           # noqa: BLE001 - nobody waits for a guess at exit
-                pass
-
-    def _work(self):
-        while True:
-            job, fut = self._jobs.get()
-            if not fut.set_running_or_notify_cancel():
-                continue
-            self._running = fut
-            try:
-                fut.set_result(job())
-            except BaseException as e:      # noqa: BLE001 - handed to whoever waits for it
-                fut.set_exception(e)
-            self._running = None
-
-
-_AHEAD = _AheadCompiler()
-
-
 @dataclasses.dataclass
 class FitResult:
     """shared (N, q) (the same row for all trajectories when theta was fitted jointly),
@@ -96,11 +42,6 @@ class FitResult:
     local_sd: np.ndarray
     iterations: int
     n_nonfinite: int
-
-
-def _dtype(x) -> np.dtype:
-    """The dtype JAX gives an array like x (float64 -> float32 unless x64 is on): jit's cache keys on it."""
-    return np.dtype(jax.dtypes.canonicalize_dtype(np.asarray(x).dtype))
 
 
 def _clip(x, a, b):
@@ -199,76 +140,6 @@ class Fitter:
         self._linearize_chunk = jax.jit(jax.vmap(per_traj, in_axes=(0, 0, 0, 0, 0, None)))
         self._residuals_chunk = jax.jit(jax.vmap(residuals, in_axes=(0, 0, 0)))
         self._solve = _solve
-        self._executables: dict = {}        # (kernel, argument shapes) -> Future of its compiled executable
-        self._demanded: set = set()
-        self._lock = threading.Lock()
-
-    # Kernels by ahead-of-time compilation: exactly what jit compiles for the same shapes and shardings,
-    # with the persistent cache as jit has it. A kernel's first call compiles it here (or waits for the
-    # compile started ahead) and starts the one likely next on the other core: after the cost kernel, the
-    # narrowest linearisation; after each linearisation width, the next wider one (a search frees
-    # parameters as it goes: 6, 12 then 18 tangents on rig_a).
-    @staticmethod
-    def _key(fn, args):        # the kernel and its arguments' structure, shapes and dtypes
-        return (id(fn), jax.tree.structure(args)) + tuple((np.shape(x), _dtype(x).str) for x in jax.tree.leaves(args))
-
-    def _key_here(self, fn, args):
-        return (tuple(self._mesh_devices),) + self._key(fn, args)
-
-    @staticmethod
-    def _compile_job(fn, args, shardings):
-        specs = [jax.tree.map(lambda x: jax.ShapeDtypeStruct(np.shape(x), _dtype(x), sharding=sh), a)
-                 for a, sh in zip(args, shardings)]
-        return lambda: fn.lower(*specs).compile()
-
-    def _executable(self, fn, args, shardings):
-        key = self._key_here(fn, args)
-        with self._lock:
-            fut = self._executables.get(key)
-            if fut is not None and fut.cancel():        # queued, not started: compile it here
-                fut = None
-            if fut is None:
-                fut = self._executables[key] = Future()
-                fut.set_running_or_notify_cancel()
-                mine = True
-            else:
-                mine = False
-            if key not in self._demanded:
-                self._demanded.add(key)
-                self._ahead(fn, args)
-        if mine:
-            try:
-                fut.set_result(self._compile_job(fn, args, shardings)())
-            except BaseException as e:
-                fut.set_exception(e)
-        return fut.result()
-
-    def compiled_widths(self) -> dict[int, bool]:
-        """Tangent widths of the linearisation kernels compiled or compiling (-> whether done)."""
-        lin = id(self._linearize_chunk)
-        with self._lock:
-            # key: (devices, kernel, structure, *(shape, dtype) of each leaf); the basis is the last but one
-            return {int(k[-2][0][1]): fut.done() for k, fut in self._executables.items() if k[1] == lin}
-
-    def _ahead(self, fn, args):
-        """Start compiling (on _AHEAD) the linearisation likely needed next, now that `fn` is needed for
-        `args` (caller holds the lock)."""
-        widest = int(_tangent_width(self.q + self.p))
-        if fn is self._residuals_chunk:
-            width = TANGENT_BLOCK
-        elif fn is self._linearize_chunk and args[4].shape[1] + TANGENT_BLOCK <= widest:
-            width = args[4].shape[1] + TANGENT_BLOCK
-        else:
-            return
-        shared, local, data = args[:3]
-        rows, points = np.shape(local)[0], np.shape(jax.tree.leaves(data)[0])[1]
-        nxt = [shared, local, data, np.zeros((rows, points), np.float32),
-               np.zeros((rows, width, self.q + self.p), np.float32), np.zeros((), np.float32)]
-        key = self._key_here(self._linearize_chunk, nxt)
-        if key not in self._executables:
-            rows_sharding, replicated = self._shardings()
-            self._executables[key] = _AHEAD.submit(
-                self._compile_job(self._linearize_chunk, nxt, (rows_sharding,) * 5 + (replicated,)))
 
     # Rows go through in fixed-size chunks: one compiled shape serves every batch of problems.
     # Where JAX has several CPU devices (sysid asks for one per core), each call takes one chunk
@@ -297,13 +168,11 @@ class Fitter:
             x = np.asarray(x)
             return np.concatenate([x, np.repeat(x[-1:], pad, axis=0)]) if pad else x
         args = [jax.tree.map(padded_np, a) for a in args]
-        static_np = [np.asarray(x, np.float32) for x in static]
-        static = jax.device_put(static_np, replicated)
+        static = jax.device_put(list(static), replicated)
         outs = []
         for start in range(0, rows + pad, block):
             part = [jax.tree.map(lambda x: x[start:start + block], a) for a in args]
-            run = self._executable(fn, part + static_np, (rows_sharding,) * len(part) + (replicated,) * len(static))
-            outs.append(run(*jax.device_put(part, rows_sharding), *static))
+            outs.append(fn(*jax.device_put(part, rows_sharding), *static))
         return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:rows], *outs)
 
     @staticmethod
