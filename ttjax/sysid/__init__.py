@@ -9,7 +9,8 @@ PINNED_CPU_FLAGS = ("--xla_cpu_max_isa=AVX2", "--xla_cpu_prefer_vector_width=256
                     "-individual_convolution",
                     # XLA's classic CPU emitters, not its fusion emitters: the fit kernels compile in ~60 %
                     # of the time and run faster (rig_a through the CLI, cold, on the idle 2-core Zen 3 VM
-                    # back to back: 154.9 -> 133.8 s wall, 252 -> 218 CPU s; the same effects and figures)
+                    # minutes apart: 154.9 -> 116.3 s wall, 252 -> 175 CPU s; the same effects, figures within
+                    # 6e-6). Another float path: MPI's report moved with it (docs/sysid.md, reproducibility)
                     "--xla_cpu_use_fusion_emitters=false")
 MIN_DEVICES = 2
 
