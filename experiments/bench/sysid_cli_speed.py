@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -96,7 +97,6 @@ def main() -> int:
         for name in args.cases.split(","):
             rec = run_case(name, repo, Path(tmp))
             if args.keep and rec["returncode"] == 0:
-                import shutil
                 dest = Path(args.keep) / name
                 shutil.rmtree(dest, ignore_errors=True)
                 shutil.copytree(Path(tmp) / name, dest)

@@ -25,7 +25,9 @@ from envs.rally import RallyConfig, RallyEnv
 N_ENVS, N_STEPS = 2, 10      # 133 ms: past Table 4's 64.5-71 ms action latency
 CMD = jnp.asarray([0.3, -0.2, 0.4, -0.3, 0.3, 0.5, -0.4, 0.6])     # m/s, rad/s: well inside the limits
 SLOW_TIER = os.environ.get("TTJAX_SLOW_TESTS") == "1"
-MODES = [("servo", "chain"), ("servo", "mjx"), ("dynamics", "chain")] + ([("dynamics", "mjx")] if SLOW_TIER else [])
+ALL_MODES = [("servo", "chain"), ("servo", "mjx"), ("dynamics", "chain"), ("dynamics", "mjx")]
+LONG_TIER_MODES = [("dynamics", "mjx")]
+MODES = [m for m in ALL_MODES if SLOW_TIER or m not in LONG_TIER_MODES]      # those the fixture compiles
 slow = pytest.mark.skipif(not SLOW_TIER, reason="long tier: make test-all")
 
 
@@ -56,8 +58,7 @@ def runs():
     return out
 
 
-@pytest.mark.parametrize("mode,kin", [("servo", "chain"), ("servo", "mjx"), ("dynamics", "chain"),
-                                      pytest.param("dynamics", "mjx", marks=slow)])
+@pytest.mark.parametrize("mode,kin", [pytest.param(*m, marks=slow) if m in LONG_TIER_MODES else m for m in ALL_MODES])
 def test_every_mode_steps_without_a_fault(runs, mode, kin):
     q0, s, (reward, fault, done) = runs[mode, kin]
     assert np.all(np.isfinite(s.obs)) and np.all(np.isfinite(reward))
