@@ -111,20 +111,14 @@ class Fitter:
         self.chunk_rows = chunk_rows
         self.devices = jax.local_devices()      # each call's rows are sharded over these
 
-        # The linearisation is two kernels: the costly one runs the model forward with TANGENT_BLOCK
-        # tangents at a time (one compiled shape for every width: a wider row takes a pass per block,
-        # re-running the primal, ~10-15 % more work there against 11-13 s of compile per width on
-        # 2 cores), the cheap one assembles the Gauss-Newton blocks from the stacked Jacobian columns.
-        def per_traj_jac(shared, local, data_i, basis):
+        def per_traj(shared, local, data_i, w_i, basis, scale):
             z = jnp.concatenate([shared, local])
             q = shared.shape[0]
 
             def flat(zz):
                 return residual_fn(zz[:q], zz[q:], data_i)
 
-            return jax.vmap(lambda e: jax.jvp(flat, (z,), (e,)), out_axes=(None, -1))(basis)
-
-        def assemble(r, jac_red, w_i, basis, scale):
+            r, jac_red = jax.vmap(lambda e: jax.jvp(flat, (z,), (e,)), out_axes=(None, -1))(basis)
             dist = jnp.sqrt(jnp.sum(r ** 2, -1) + 1e-18)
             cost, hw = _huber(dist, scale)
             good = jnp.isfinite(dist)
@@ -143,8 +137,7 @@ class Fitter:
         def residuals(shared, local, data_i):
             return residual_fn(shared, local, data_i)
 
-        self._jacobian_chunk = jax.jit(jax.vmap(per_traj_jac, in_axes=(0, 0, 0, 0)))
-        self._assemble_chunk = jax.jit(jax.vmap(assemble, in_axes=(0, 0, 0, 0, None)))
+        self._linearize_chunk = jax.jit(jax.vmap(per_traj, in_axes=(0, 0, 0, 0, 0, None)))
         self._residuals_chunk = jax.jit(jax.vmap(residuals, in_axes=(0, 0, 0)))
         self._solve = _solve
 
@@ -203,27 +196,17 @@ class Fitter:
         basis = np.asarray(basis)
         width = _tangent_width(basis.any(axis=2).sum(axis=1))
         if np.all(width == basis.shape[1]):
-            return self._linearize_width(shared, local, data, w, basis, scale)
+            return self._chunked(self._linearize_chunk, shared, local, data, w, basis, static=(scale,))
         out = None
         for k in np.unique(width):
             sel = np.flatnonzero(width == k)
-            part = self._linearize_width(shared[sel], local[sel], jax.tree.map(lambda x: x[sel], data), w[sel],
-                                         basis[sel, :k], scale)
+            part = self._chunked(self._linearize_chunk, shared[sel], local[sel], jax.tree.map(lambda x: x[sel], data),
+                                 w[sel], basis[sel, :k], static=(scale,))
             if out is None:
                 out = [np.zeros((len(width),) + np.shape(x)[1:], np.asarray(x).dtype) for x in part]
             for o, x in zip(out, part):
                 o[sel] = x
         return tuple(out)
-
-    def _linearize_width(self, shared, local, data, w, basis, scale):
-        """_linearize of rows of one tangent width (basis (R, k, q + p), k a multiple of TANGENT_BLOCK):
-        the Jacobian a block of tangents per pass, then its Gauss-Newton blocks."""
-        r, jac = None, []
-        for start in range(0, basis.shape[1], TANGENT_BLOCK):
-            r, j = self._chunked(self._jacobian_chunk, shared, local, data, basis[:, start:start + TANGENT_BLOCK])
-            jac.append(j)
-        jac = jac[0] if len(jac) == 1 else np.concatenate(jac, axis=-1)
-        return self._chunked(self._assemble_chunk, r, jac, w, basis, static=(scale,))
 
     def _cost(self, shared, local, data, w, scale):
         """Robust cost per row from the residuals (inf where a counted point went NaN)."""
