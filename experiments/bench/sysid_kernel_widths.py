@@ -100,7 +100,7 @@ def main() -> int:
             call()
             times[name].append((time.perf_counter() - t0) * 1e3)
     result = {"data": Path(args.data).name, "rows_per_call": rows, "free_parameters": int(len(free)),
-              "fit_step_s": pb.spec.dt_s, "n_steps": pb.spec.n_steps, "cpu": _cpu(), "xla_devices": len(jax.local_devices()),
+              "fit_step_s": pb.spec.dt_s, "n_steps": pb.spec.n_steps, "cpu": _cpu(), "xla_devices": len(jax.local_devices(backend="cpu")),
               "repeats": args.repeats, "compile_and_first_call_s": compile_s, "ms_per_call": {}}
     for name, ts in times.items():
         q1, med, q3 = np.percentile(ts, [25, 50, 75])

@@ -101,3 +101,25 @@ def test_ttjax_sysid_pins_numpy_and_openblas_kernels_before_numpy_loads():
     late = subprocess.run([sys.executable, "-c", "import numpy\nfrom ttjax.sysid import pin_host_numerics\n"
                            "print(pin_host_numerics())"], capture_output=True, text=True, timeout=120)
     assert late.stdout.strip() == "False", late.stderr[-2000:]
+
+
+def test_isr2_on_a_gpu_host_asks_for_cpu_devices_and_leaves_the_code(monkeypatch):
+    """`ttjax isr2` where JAX will start a GPU (gpu_visible): its identification fits get one CPU device
+    per core, and XLA_FLAGS, which the GPU backend reads too, gets the device count and nothing else."""
+    import os
+
+    from ttjax import sysid
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1 --xla_dump_to=/nonexistent")
+    assert sysid.use_cpu_cores(pin_code=False) == sysid.MIN_DEVICES
+    flags = os.environ["XLA_FLAGS"].split()
+    assert flags == ["--xla_dump_to=/nonexistent", f"--xla_force_host_platform_device_count={sysid.MIN_DEVICES}"]
+    monkeypatch.setattr(os.path, "exists", lambda p: p == "/dev/nvidiactl")
+    monkeypatch.setenv("JAX_PLATFORMS", "cpu")
+    assert not sysid.gpu_visible()
+    monkeypatch.setenv("JAX_PLATFORMS", "cuda,cpu")
+    assert sysid.gpu_visible()
+    monkeypatch.delenv("JAX_PLATFORMS")
+    assert sysid.gpu_visible()
+    monkeypatch.setattr(os.path, "exists", lambda p: False)
+    assert not sysid.gpu_visible()

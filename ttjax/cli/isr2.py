@@ -21,6 +21,15 @@ def add_arguments(p):
 
 
 def run(args) -> int:
+    from ttjax.sysid import gpu_visible, use_cpu_cores
+
+    if sys.argv[1:2] == ["isr2"] and gpu_visible():
+        # The identification step's fits (ttjax sysid, in this process) run on the host's CPU cores,
+        # one XLA CPU device per core (at most 8) as `ttjax sysid` has them, while the sim rounds and
+        # the cell run on the GPU; XLA's CPU code is left unpinned (the GPU backend reads the same
+        # XLA_FLAGS). Before JAX starts its backends. Without a GPU the process keeps one CPU device:
+        # its training spreads over every device it sees.
+        use_cpu_cores(pin_code=False)
     from ttjax import config
     from ttjax import isr2
 

@@ -40,7 +40,20 @@ def _has_avx2() -> bool:
     return flags is None or {"avx2", "fma"} <= set(flags)
 
 
-def use_cpu_cores(max_devices: int = 8) -> int:
+def gpu_visible() -> bool:
+    """Whether this process's JAX will start a GPU backend (an NVIDIA driver on the host, and
+    JAX_PLATFORMS, if set, naming one), told without starting JAX: a process that trains on the GPU
+    and fits sysid beside it (`ttjax isr2`) then asks for its CPU devices with use_cpu_cores before
+    JAX starts, which leaves the GPU's work as it is."""
+    import os
+
+    platforms = os.environ.get("JAX_PLATFORMS", "").lower()
+    if platforms and not any(p in platforms for p in ("cuda", "gpu")):
+        return False
+    return os.path.exists("/proc/driver/nvidia/version") or os.path.exists("/dev/nvidiactl")
+
+
+def use_cpu_cores(max_devices: int = 8, pin_code: bool = True) -> int:
     """Ask XLA for one CPU device per core this process may use (at least MIN_DEVICES, at most
     `max_devices`), so the fitter's row chunks run side by side (fit.Fitter._chunked shards them), and
     pin XLA's CPU code generation (PINNED_CPU_FLAGS, on x86-64 hosts with AVX2), so the fit, and the
@@ -48,9 +61,11 @@ def use_cpu_cores(max_devices: int = 8) -> int:
     starts its CPU backend, which reads XLA_FLAGS once (later it changes nothing). A device count that
     XLA_FLAGS already sets is kept, but raised to MIN_DEVICES: each device runs the program of one
     chunk (fit.Fitter), the same for 2 to 8 devices, but a one-device program compiles differently
-    (other bits). Only for a process that is sysid's own (the CLI command, a bench): it sets the devices
-    and code of everything else in the process too. The host's numpy and OpenBLAS kernels are pinned
-    apart from this, before numpy loads (pin_host_numerics). Returns the device count asked for."""
+    (other bits). Only for a process that is sysid's own (the CLI command, a bench) or whose training
+    runs on a GPU (`ttjax isr2` there): it sets the devices and code of everything else in the process too. The host's numpy and OpenBLAS kernels are pinned
+    apart from this, before numpy loads (pin_host_numerics). pin_code=False asks for the devices
+    only (XLA's own CPU code: a process whose GPU backend reads the same XLA_FLAGS). Returns the
+    device count asked for."""
     import os
     import re
 
@@ -66,7 +81,7 @@ def use_cpu_cores(max_devices: int = 8) -> int:
             cores = os.cpu_count() or 1
         n = max(MIN_DEVICES, min(cores, max_devices))
     extra = [f"--xla_force_host_platform_device_count={n}"]
-    if _has_avx2():
+    if pin_code and _has_avx2():
         extra += [f for f in PINNED_CPU_FLAGS if f.split("=")[0] not in flags]
     os.environ["XLA_FLAGS"] = " ".join([flags] + extra).strip()
     return n

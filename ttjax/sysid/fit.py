@@ -109,7 +109,10 @@ class Fitter:
     def __init__(self, residual_fn: Callable, n_shared: int, n_local: int, chunk_rows: int = CHUNK_ROWS):
         self.q, self.p = n_shared, n_local
         self.chunk_rows = chunk_rows
-        self.devices = jax.local_devices()      # each call's rows are sharded over these
+        # Each call's rows are sharded over the host's CPU devices, also where JAX's default device is a
+        # GPU (the isr2 loop's identification step beside its training): the kernels are small and
+        # latency-bound, and the same CPU programs give the same bits on every host (use_cpu_cores).
+        self.devices = jax.local_devices(backend="cpu")
 
         def per_traj(shared, local, data_i, w_i, basis, scale):
             z = jnp.concatenate([shared, local])
@@ -458,7 +461,6 @@ class Fitter:
         Schur-complement step of the rows outside k. From the all-rows optimum this is the
         influence of fold k removed; the rows' own quantities follow in the step but only
         theta is returned. Returns (G * n_folds, q), row g * n_folds + k."""
-        rows = local.shape[0]
         group = np.asarray(group, np.int32)
         n_groups = shared.shape[0]
         free_shared = np.asarray(free_shared, bool)

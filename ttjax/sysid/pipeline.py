@@ -146,7 +146,7 @@ def _xla_record(applied: dict) -> None:
 
     from ttjax.sysid import PINNED_CPU_FLAGS, host_numerics
 
-    applied["xla_devices"] = len(jax.local_devices())
+    applied["xla_devices"] = len(jax.local_devices(backend="cpu"))   # the fit's (fit.Fitter)
     applied["xla_cpu_code_pinned"] = all(f in os.environ.get("XLA_FLAGS", "").split() for f in PINNED_CPU_FLAGS)
     applied["host_numerics"] = host_numerics()
 
