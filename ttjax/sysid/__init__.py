@@ -62,10 +62,10 @@ def use_cpu_cores(max_devices: int = 8, pin_code: bool = True) -> int:
     XLA_FLAGS already sets is kept, but raised to MIN_DEVICES: each device runs the program of one
     chunk (fit.Fitter), the same for 2 to 8 devices, but a one-device program compiles differently
     (other bits). Only for a process that is sysid's own (the CLI command, a bench) or whose training
-    runs on a GPU (`ttjax isr2` there): it sets the devices and code of everything else in the process too. The host's numpy and OpenBLAS kernels are pinned
-    apart from this, before numpy loads (pin_host_numerics). pin_code=False asks for the devices
-    only (XLA's own CPU code: a process whose GPU backend reads the same XLA_FLAGS). Returns the
-    device count asked for."""
+    runs on a GPU (`ttjax isr2` there): it sets the CPU devices and code of everything else in the
+    process too. The host's numpy and OpenBLAS kernels are pinned apart from this, before numpy loads
+    (pin_host_numerics). pin_code=False asks for the devices only (XLA's own CPU code: a process whose
+    GPU backend reads the same XLA_FLAGS). Returns the device count asked for."""
     import os
     import re
 
