@@ -16,13 +16,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE / "experiments" / "bench"))
+
+from sysid_cli_speed import _cpu  # noqa: E402  (stdlib only: numpy is not loaded yet)
 
 from ttjax.sysid import pin_host_numerics, use_cpu_cores  # noqa: E402
 
@@ -38,14 +40,6 @@ from ttjax.sysid import loop, pipeline  # noqa: E402
 from ttjax.sysid.fit import TANGENT_BLOCK  # noqa: E402
 
 EFFECTS = ("table_friction", "magnus_spin", "table_restitution")
-
-
-def _cpu() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), platform.processor())
-    except OSError:
-        return platform.processor()
 
 
 def main() -> int:
